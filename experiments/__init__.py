@@ -1,0 +1,1 @@
+"""Wiring, I/O and the command line of wmrlab."""

@@ -1,0 +1,66 @@
+"""The ``wmrlab`` command line.
+
+Each sub-command lives in its own module exposing ``register(subparsers)``, which adds its parser
+and sets ``func(args) -> int``. User mistakes (bad files, names, values) raise one of
+``USER_ERRORS``; :func:`main` prints them as one line and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import tomllib
+
+from control.errors import ControlConfigError
+from experiments.errors import ScenarioError
+from sim_camera.errors import SceneError
+from vision.errors import VisionError
+
+# What counts as a user mistake (exit code 2, one line). Anything else is a bug and keeps its
+# traceback.
+USER_ERRORS = (
+    ScenarioError,
+    ControlConfigError,
+    VisionError,
+    SceneError,
+    OSError,
+    tomllib.TOMLDecodeError,
+)
+
+# Modules that provide sub-commands, in the order ``wmrlab --help`` lists them.
+COMMAND_MODULES = [
+    "experiments.cmd_scenarios",
+    "experiments.cmd_run",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="wmrlab",
+        description="Vision-guided control experiments with wheeled mobile robots.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except USER_ERRORS as exc:
+        message = str(exc) or exc.__class__.__name__
+        if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:
+            message = f"{message}: {exc.filename}"
+        print(f"wmrlab {args.command}: error: {message}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
