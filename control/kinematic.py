@@ -1,0 +1,172 @@
+"""Posture error and the Kanayama-type kinematic controller (SPEC sections 1-2).
+
+All functions take a leading batch axis: postures (N, 3), velocities (N, 2), reference scalars
+per run (N,). They are compiled with numba so the per-step call costs about a microsecond.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from control.errors import ControlConfigError
+
+
+@dataclass(frozen=True)
+class KanayamaGains:
+    """Gains of v_c = v_r cos e3 + k1 e1, omega_c = omega_r + k2 v_r e2 + k3 v_r sin e3.
+
+    k1 in 1/s, k2 in 1/m^2, k3 in 1/m. Linearised on a straight line at speed v_r, the lateral
+    loop has natural frequency v_r sqrt(k2) and damping k3 / (2 sqrt(k2)).
+    """
+
+    k1: float = 2.0
+    k2: float = 4.0
+    k3: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in ("k1", "k2", "k3"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ControlConfigError(
+                    f"kinematic gain {name} = {value!r} is invalid, must be a finite number > 0"
+                )
+
+
+@njit(cache=True)
+def wrap_angle(a):
+    """Wrap an angle (rad) to (-pi, pi]."""
+    two_pi = 2.0 * math.pi
+    w = a - two_pi * math.floor((a + math.pi) / two_pi)  # in [-pi, pi)
+    if w == -math.pi:
+        w = math.pi
+    return w
+
+
+@njit(cache=True)
+def posture_error(q, q_r):
+    """Posture error in the robot frame, e3 wrapped to (-pi, pi].
+
+    Parameters
+    ----------
+    q, q_r : ndarray of shape (N, 3)
+        Robot and reference postures (x, y, theta), field frame.
+
+    Returns
+    -------
+    ndarray of shape (N, 3)
+        (e1, e2, e3): along the robot heading (m), to its left (m), heading error (rad).
+    """
+    n = q.shape[0]
+    e = np.empty((n, 3))
+    for i in range(n):
+        c, s = math.cos(q[i, 2]), math.sin(q[i, 2])
+        dx, dy = q_r[i, 0] - q[i, 0], q_r[i, 1] - q[i, 1]
+        e[i, 0] = c * dx + s * dy
+        e[i, 1] = -s * dx + c * dy
+        e[i, 2] = wrap_angle(q_r[i, 2] - q[i, 2])
+    return e
+
+
+@njit(cache=True)
+def error_dynamics(e, nu, v_r, w_r):
+    """e' for the robot moving at nu = (v, omega): shape (N, 3) from e (N, 3), nu (N, 2)."""
+    n = e.shape[0]
+    de = np.empty((n, 3))
+    for i in range(n):
+        v, w = nu[i, 0], nu[i, 1]
+        de[i, 0] = w * e[i, 1] - v + v_r[i] * math.cos(e[i, 2])
+        de[i, 1] = -w * e[i, 0] + v_r[i] * math.sin(e[i, 2])
+        de[i, 2] = w_r[i] - w
+    return de
+
+
+@njit(cache=True)
+def kanayama(e, v_r, w_r, k1, k2, k3):
+    """The kinematic command nu_c = (v_c, omega_c), shape (N, 2) (the paper's eq. 7)."""
+    n = e.shape[0]
+    nu_c = np.empty((n, 2))
+    for i in range(n):
+        nu_c[i, 0] = v_r[i] * math.cos(e[i, 2]) + k1 * e[i, 0]
+        nu_c[i, 1] = w_r[i] + k2 * v_r[i] * e[i, 1] + k3 * v_r[i] * math.sin(e[i, 2])
+    return nu_c
+
+
+@njit(cache=True)
+def kanayama_rate(e, nu, v_r, w_r, dv_r, dw_r, k1, k2, k3):
+    """Analytic time derivative of the Kanayama command, shape (N, 2).
+
+    Differentiates the law along the error dynamics with the measured velocity ``nu`` and the
+    reference derivatives (dv_r, dw_r); the impulses of a piecewise reference are not included.
+    """
+    de = error_dynamics(e, nu, v_r, w_r)
+    n = e.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        c3, s3 = math.cos(e[i, 2]), math.sin(e[i, 2])
+        out[i, 0] = dv_r[i] * c3 - v_r[i] * s3 * de[i, 2] + k1 * de[i, 0]
+        out[i, 1] = (
+            dw_r[i]
+            + k2 * (dv_r[i] * e[i, 1] + v_r[i] * de[i, 1])
+            + k3 * (dv_r[i] * s3 + v_r[i] * c3 * de[i, 2])
+        )
+    return out
+
+
+def lyapunov_v1(e, k2: float) -> np.ndarray:
+    """V1 = (e1^2 + e2^2)/2 + (1 - cos e3)/k2, shape (N,)."""
+    e = np.asarray(e, dtype=float)
+    return 0.5 * (e[..., 0] ** 2 + e[..., 1] ** 2) + (1.0 - np.cos(e[..., 2])) / k2
+
+
+#: How the dynamic controller gets nu_c' (SPEC section 4).
+COMMAND_RATE_MODES = ("analytic", "filtered-difference", "zero")
+
+
+@njit(cache=True)
+def filtered_difference(nu_c, prev_nu_c, prev_rate, dt, time_constant):
+    """First-order filtered backward difference of the command, shape (N, 2).
+
+    rate_k = a rate_{k-1} + (1 - a) (nu_c - prev_nu_c) / dt with a = T / (T + dt); with
+    ``time_constant`` 0 it is the plain backward difference.
+    """
+    a = time_constant / (time_constant + dt)
+    return a * prev_rate + (1.0 - a) * (nu_c - prev_nu_c) / dt
+
+
+@njit(cache=True)
+def kanayama_command(q, nu, ref, k1, k2, k3, analytic_rate):
+    """Host-side step: posture error, command and (optionally) its analytic rate.
+
+    Parameters
+    ----------
+    q : ndarray of shape (N, 3)
+        Measured postures.
+    nu : ndarray of shape (N, 2)
+        Measured velocities (for the analytic rate).
+    ref : ndarray of shape (7,)
+        Reference shared by the batch: x_r, y_r, theta_r, v_r, omega_r, dv_r, domega_r.
+    analytic_rate : bool
+        Compute nu_c' analytically; otherwise the returned rate is zero.
+
+    Returns
+    -------
+    e : (N, 3); nu_c : (N, 2); dnu_c : (N, 2)
+    """
+    n = q.shape[0]
+    q_r = np.empty((n, 3))
+    v_r = np.full(n, ref[3])
+    w_r = np.full(n, ref[4])
+    for i in range(n):
+        q_r[i, 0], q_r[i, 1], q_r[i, 2] = ref[0], ref[1], ref[2]
+    e = posture_error(q, q_r)
+    nu_c = kanayama(e, v_r, w_r, k1, k2, k3)
+    if analytic_rate:
+        dnu_c = kanayama_rate(e, nu, v_r, w_r, np.full(n, ref[5]), np.full(n, ref[6]),
+                              k1, k2, k3)
+    else:
+        dnu_c = np.zeros((n, 2))
+    return e, nu_c, dnu_c

@@ -1,0 +1,227 @@
+"""The fixed-step simulation clock: plant, robot controller, host controller, sensing.
+
+One call of :func:`simulate` advances N runs (one per seed) of a scenario together. Per
+controller period ``dt`` (default 1 ms):
+
+1. every ``host_every`` periods the host reads the posture from the sensing stage and computes
+   the kinematic command nu_c (and its analytic rate);
+2. the robot's dynamic controller turns the held command and the measured (encoder) velocity
+   into wheel torques, and the plant advances by ``dt`` (:func:`control.robot_step`);
+3. the step is recorded: row k of the time series holds the state at t_k = k dt, the reference
+   at t_k, the command in force and the torque applied over [t_k, t_k + dt).
+
+Metrics are accumulated while the loop runs, so a large batch needs no full time series.
+Random streams: each run's generator comes from ``SeedSequence(seed)`` with a fixed child per
+consumer (:func:`run_generator`), so a run's numbers do not depend on the batch it is in.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from control import ParameterSchedule, kanayama_command, robot_step
+from control.kinematic import filtered_difference, posture_error
+from experiments.scenario import Scenario
+from experiments.sensing import make_sensing
+
+#: Columns of ``timeseries.csv`` (SI units: m, rad, m/s, rad/s, N m, nu' units for d).
+COLUMNS = (
+    "t", "x", "y", "theta", "x_r", "y_r", "theta_r", "e1", "e2", "e3",
+    "v", "omega", "v_c", "omega_c", "tau_r", "tau_l", "c1", "c2",
+    "s1", "s2", "dv_c", "domega_c", "d_v", "d_omega", "m_true", "I_true",
+)
+
+#: Child index of each consumer's random stream in ``SeedSequence(seed).spawn``.
+STREAMS = {"disturbance": 0, "camera": 1, "vision": 2, "radio": 3}
+
+
+def run_generator(seed: int, stream: str) -> np.random.Generator:
+    """The generator of one consumer (``STREAMS``) of the run with this seed."""
+    child = np.random.SeedSequence(seed).spawn(len(STREAMS))[STREAMS[stream]]
+    return np.random.default_rng(child)
+
+
+@dataclass
+class Accumulator:
+    """Running error and torque statistics of N runs over W windows (plus one "overall").
+
+    Index W (the last) of each window axis is the whole run.
+    """
+
+    edges: np.ndarray  # (W + 1,) window edges, s
+    count: np.ndarray  # (W + 1,) samples per window
+    pos_sq: np.ndarray  # (N, W + 1) sum of squared position error, m^2
+    pos_max: np.ndarray  # (N, W + 1) m
+    head_sq: np.ndarray  # (N, W + 1) rad^2
+    head_max: np.ndarray  # (N, W + 1) rad
+    tau_peak: np.ndarray  # (N, W + 1, 2) peak |tau| per wheel, N m
+
+    @classmethod
+    def zeros(cls, n: int, edges) -> Accumulator:
+        w = len(edges)  # W windows + overall
+        return cls(np.asarray(edges, float), np.zeros(w), np.zeros((n, w)), np.zeros((n, w)),
+                   np.zeros((n, w)), np.zeros((n, w)), np.zeros((n, w, 2)))
+
+
+@njit(cache=True)
+def _record_step(rec, k, t, x, ref, nu_c, dnu_c, tau, c, S, d, m, I, acc_count, pos_sq,
+                 pos_max, head_sq, head_max, tau_peak, window):
+    """Write row k of the time series (if ``rec`` has rows) and accumulate metrics.
+
+    Errors are the TRUE posture errors of the plant state against the reference at t_k.
+    """
+    n = x.shape[0]
+    q_r = np.empty((n, 3))
+    for i in range(n):
+        q_r[i, 0], q_r[i, 1], q_r[i, 2] = ref[0], ref[1], ref[2]
+    e = posture_error(x[:, :3].copy(), q_r)
+    overall = pos_sq.shape[1] - 1
+    acc_count[window] += 1
+    acc_count[overall] += 1
+    for i in range(n):
+        p2 = e[i, 0] ** 2 + e[i, 1] ** 2
+        h = abs(e[i, 2])
+        p = np.sqrt(p2)
+        for w in (window, overall):
+            pos_sq[i, w] += p2
+            head_sq[i, w] += h * h
+            pos_max[i, w] = max(pos_max[i, w], p)
+            head_max[i, w] = max(head_max[i, w], h)
+            tau_peak[i, w, 0] = max(tau_peak[i, w, 0], abs(tau[i, 0]))
+            tau_peak[i, w, 1] = max(tau_peak[i, w, 1], abs(tau[i, 1]))
+        if rec.shape[1] > 0:
+            r = rec[i, k]
+            r[0] = t
+            r[1], r[2], r[3] = x[i, 0], x[i, 1], x[i, 2]
+            r[4], r[5], r[6] = ref[0], ref[1], ref[2]
+            r[7], r[8], r[9] = e[i, 0], e[i, 1], e[i, 2]
+            r[10], r[11] = x[i, 3], x[i, 4]
+            r[12], r[13] = nu_c[i, 0], nu_c[i, 1]
+            r[14], r[15] = tau[i, 0], tau[i, 1]
+            r[16], r[17] = c[i, 0], c[i, 1]
+            r[18], r[19] = S[i, 0], S[i, 1]
+            r[20], r[21] = dnu_c[i, 0], dnu_c[i, 1]
+            r[22], r[23] = d[i, 0], d[i, 1]
+            r[24], r[25] = m, I
+
+
+@dataclass
+class SimResult:
+    """Output of :func:`simulate` for N runs.
+
+    ``records`` has shape (N, T, len(COLUMNS)) (None when not recorded); ``final_c`` (N, 2)
+    the adaptive gains at the end; ``wall_time`` s spent in the loop.
+    """
+
+    scenario: Scenario
+    seeds: list[int]
+    records: np.ndarray | None
+    acc: Accumulator
+    final_c: np.ndarray
+    wall_time: float
+
+    def column(self, name: str) -> np.ndarray:
+        """One column of every run, shape (N, T)."""
+        return self.records[:, :, COLUMNS.index(name)]
+
+
+def simulate(scenario: Scenario, seeds, record: bool = True, progress=None) -> SimResult:
+    """Run the scenario once per seed, all runs advancing together.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    seeds : sequence of int
+    record : bool
+        Keep the full time series (memory N x T x 26 floats).
+    progress : callable(k_done, k_total) or None
+        Called now and then with the number of steps done (for a progress bar).
+    """
+    seeds = [int(s) for s in seeds]
+    n = len(seeds)
+    dt = scenario.timing.control_dt
+    n_steps = int(round(scenario.duration / dt))
+    host_every = scenario.timing.host_every()
+    n_sub = scenario.timing.plant_substeps
+    t_grid = np.arange(n_steps) * dt
+
+    ref = scenario.make_trajectory().evaluate(t_grid)
+    ref_table = np.ascontiguousarray(
+        np.column_stack([ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.dv, ref.domega])
+    )
+    condition = scenario.selected_condition()
+    schedule = ParameterSchedule(scenario.robot, condition.parameter_changes)
+    m_true = np.full(n_steps, scenario.robot.m)
+    I_true = np.full(n_steps, scenario.robot.I)
+    for ch in sorted(condition.parameter_changes, key=lambda c: c.t):
+        m_true[t_grid >= ch.t] = ch.m
+        I_true[t_grid >= ch.t] = ch.I
+    assert schedule.at(0.0).m == m_true[0]  # the two descriptions of the schedule agree
+
+    dist = condition.disturbance
+    zeros2 = np.zeros((n, 2))
+    if dist is not None:
+        tables = np.stack([dist.sample(run_generator(s, "disturbance"), scenario.duration)
+                           for s in seeds])
+        d_index = np.array([dist.index(t) for t in t_grid])
+    else:
+        tables = np.zeros((n, 1, 2))
+        d_index = np.full(n_steps, -1)
+
+    edges = np.asarray(scenario.window_edges())
+    window = np.clip(np.searchsorted(edges, t_grid, side="right") - 1, 0, len(edges) - 2)
+    acc = Accumulator.zeros(n, edges)
+
+    controller = scenario.make_controller()
+    gains = controller.packed()
+    kg = scenario.kinematic
+    nom = scenario.robot
+    tau_max, w_max = nom.limits()
+    sensing = make_sensing(scenario.sensing)
+    rate_mode = scenario.command_rate
+    rate_tc = scenario.command_rate_time_constant
+
+    x = np.zeros((n, 5))
+    x[:, :3] = scenario.start
+    state = controller.initial_state(n)
+    integral, c = state.integral, state.c
+    rec = np.zeros((n, n_steps if record else 0, len(COLUMNS)))
+    nu_c = np.zeros((n, 2))
+    dnu_c = np.zeros((n, 2))
+    prev_nu_c = None
+    rate = np.zeros((n, 2))
+
+    wall0 = time.perf_counter()
+    report_every = max(n_steps // 100, 1)
+    for k in range(n_steps):
+        t = k * dt
+        nu_meas = x[:, 3:5].copy()  # ideal wheel encoders
+        if k % host_every == 0:
+            q_meas = sensing.measure(t, x)
+            _, nu_c, dnu_analytic = kanayama_command(
+                q_meas, nu_meas, ref_table[k], kg.k1, kg.k2, kg.k3, rate_mode == "analytic"
+            )
+        if rate_mode == "analytic":
+            dnu_c = dnu_analytic
+        elif rate_mode == "filtered-difference":
+            if prev_nu_c is not None:
+                rate = filtered_difference(nu_c, prev_nu_c, rate, dt, rate_tc)
+            prev_nu_c = nu_c
+            dnu_c = rate
+        d = tables[:, d_index[k]] if d_index[k] >= 0 else zeros2
+        x_new, tau, integral, c, S = robot_step(
+            controller.kind, gains, nu_c, dnu_c, nu_meas, x, integral, c, d, dt,
+            nom.m, nom.I, nom.R, nom.r, m_true[k], I_true[k], tau_max, w_max, n_sub,
+        )
+        _record_step(rec, k, t, x, ref_table[k], nu_c, dnu_c, tau, c, S, d, m_true[k],
+                     I_true[k], acc.count, acc.pos_sq, acc.pos_max, acc.head_sq,
+                     acc.head_max, acc.tau_peak, window[k])
+        x = x_new
+        if progress is not None and (k + 1) % report_every == 0:
+            progress(k + 1, n_steps)
+    wall = time.perf_counter() - wall0
+    return SimResult(scenario, seeds, rec if record else None, acc, c, wall)

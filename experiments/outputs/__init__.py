@@ -1,0 +1,1 @@
+"""Writers of a run's outputs: tables (CSV, JSON), figures."""

@@ -1,0 +1,57 @@
+"""``figure.png``: the paper's eight panels for one run (SPEC section 5)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: never a window
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from experiments.loop import COLUMNS, SimResult  # noqa: E402
+
+
+def plot_run(path: Path, result: SimResult, run: int = 0) -> None:
+    """Write the eight-panel figure of one run to ``path`` (PNG)."""
+    rec = result.records[run]
+    col = {name: rec[:, i] for i, name in enumerate(COLUMNS)}
+    s = result.scenario
+    t = col["t"]
+    events = s.selected_condition().event_times()
+
+    fig, axes = plt.subplots(4, 2, figsize=(12, 13), constrained_layout=True)
+    fig.suptitle(f"{s.name}: controller {s.controller}, condition {s.condition}, seed "
+                 f"{result.seeds[run]}", fontsize=13)
+    ax = axes[0, 0]
+    ax.plot(col["x_r"], col["y_r"], "k--", lw=1.2, label="reference")
+    ax.plot(col["x"], col["y"], "C0", lw=1.2, label="robot")
+    ax.plot(col["x"][0], col["y"][0], "o", color="C0", ms=5, label="robot start")
+    ax.set(title="(a) trajectory", xlabel="x (m)", ylabel="y (m)", aspect="equal")
+    ax.legend(loc="best", fontsize=8)
+
+    def series(ax, title, ylabel, curves):
+        for y, label, style in curves:
+            ax.plot(t, y, style, lw=1.0, label=label)
+        for te in events:
+            ax.axvline(te, color="grey", lw=0.8, ls=":")
+        ax.set(title=title, xlabel="t (s)", ylabel=ylabel)
+        ax.grid(alpha=0.3)
+        if len(curves) > 1:
+            ax.legend(loc="best", fontsize=8)
+
+    series(axes[0, 1], "(b) x error", "x_r - x (m)", [(col["x_r"] - col["x"], "x error", "C0")])
+    series(axes[1, 0], "(c) y error", "y_r - y (m)", [(col["y_r"] - col["y"], "y error", "C0")])
+    series(axes[1, 1], "(d) heading error", "e3 (deg)",
+           [(np.degrees(col["e3"]), "heading error", "C0")])
+    series(axes[2, 0], "(e) linear velocity", "v (m/s)",
+           [(col["v"], "v (robot)", "C0"), (col["v_c"], "v_c (command)", "C1--")])
+    series(axes[2, 1], "(f) angular velocity", "omega (rad/s)",
+           [(col["omega"], "omega (robot)", "C0"), (col["omega_c"], "omega_c (command)", "C1--")])
+    series(axes[3, 0], "(g) adaptive gains", "c (nu' units)",
+           [(col["c1"], "c1 (v channel)", "C0"), (col["c2"], "c2 (omega channel)", "C1")])
+    series(axes[3, 1], "(h) control torques", "tau (N m)",
+           [(col["tau_r"], "tau right", "C0"), (col["tau_l"], "tau left", "C1")])
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
