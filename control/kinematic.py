@@ -47,6 +47,36 @@ def wrap_angle(a):
 
 
 @njit(cache=True)
+def _error1(x, y, th, xr, yr, thr):
+    """Posture error of one robot (scalar core of :func:`posture_error`)."""
+    c, s = math.cos(th), math.sin(th)
+    dx, dy = xr - x, yr - y
+    return c * dx + s * dy, -s * dx + c * dy, wrap_angle(thr - th)
+
+
+@njit(cache=True)
+def _error_rate1(e1, e2, e3, v, w, v_r, w_r):
+    """Error dynamics of one robot (scalar core of :func:`error_dynamics`)."""
+    return w * e2 - v + v_r * math.cos(e3), -w * e1 + v_r * math.sin(e3), w_r - w
+
+
+@njit(cache=True)
+def _command1(e1, e2, e3, v_r, w_r, k1, k2, k3):
+    """Kanayama command of one robot (scalar core of :func:`kanayama`)."""
+    return v_r * math.cos(e3) + k1 * e1, w_r + k2 * v_r * e2 + k3 * v_r * math.sin(e3)
+
+
+@njit(cache=True)
+def _command_rate1(e1, e2, e3, v, w, v_r, w_r, dv_r, dw_r, k1, k2, k3):
+    """Analytic command rate of one robot (scalar core of :func:`kanayama_rate`)."""
+    de1, de2, de3 = _error_rate1(e1, e2, e3, v, w, v_r, w_r)
+    c3, s3 = math.cos(e3), math.sin(e3)
+    dv_c = dv_r * c3 - v_r * s3 * de3 + k1 * de1
+    dw_c = dw_r + k2 * (dv_r * e2 + v_r * de2) + k3 * (dv_r * s3 + v_r * c3 * de3)
+    return dv_c, dw_c
+
+
+@njit(cache=True)
 def posture_error(q, q_r):
     """Posture error in the robot frame, e3 wrapped to (-pi, pi].
 
@@ -63,11 +93,8 @@ def posture_error(q, q_r):
     n = q.shape[0]
     e = np.empty((n, 3))
     for i in range(n):
-        c, s = math.cos(q[i, 2]), math.sin(q[i, 2])
-        dx, dy = q_r[i, 0] - q[i, 0], q_r[i, 1] - q[i, 1]
-        e[i, 0] = c * dx + s * dy
-        e[i, 1] = -s * dx + c * dy
-        e[i, 2] = wrap_angle(q_r[i, 2] - q[i, 2])
+        e[i, 0], e[i, 1], e[i, 2] = _error1(q[i, 0], q[i, 1], q[i, 2],
+                                            q_r[i, 0], q_r[i, 1], q_r[i, 2])
     return e
 
 
@@ -77,10 +104,8 @@ def error_dynamics(e, nu, v_r, w_r):
     n = e.shape[0]
     de = np.empty((n, 3))
     for i in range(n):
-        v, w = nu[i, 0], nu[i, 1]
-        de[i, 0] = w * e[i, 1] - v + v_r[i] * math.cos(e[i, 2])
-        de[i, 1] = -w * e[i, 0] + v_r[i] * math.sin(e[i, 2])
-        de[i, 2] = w_r[i] - w
+        de[i, 0], de[i, 1], de[i, 2] = _error_rate1(e[i, 0], e[i, 1], e[i, 2], nu[i, 0],
+                                                    nu[i, 1], v_r[i], w_r[i])
     return de
 
 
@@ -90,8 +115,8 @@ def kanayama(e, v_r, w_r, k1, k2, k3):
     n = e.shape[0]
     nu_c = np.empty((n, 2))
     for i in range(n):
-        nu_c[i, 0] = v_r[i] * math.cos(e[i, 2]) + k1 * e[i, 0]
-        nu_c[i, 1] = w_r[i] + k2 * v_r[i] * e[i, 1] + k3 * v_r[i] * math.sin(e[i, 2])
+        nu_c[i, 0], nu_c[i, 1] = _command1(e[i, 0], e[i, 1], e[i, 2], v_r[i], w_r[i],
+                                           k1, k2, k3)
     return nu_c
 
 
@@ -102,17 +127,11 @@ def kanayama_rate(e, nu, v_r, w_r, dv_r, dw_r, k1, k2, k3):
     Differentiates the law along the error dynamics with the measured velocity ``nu`` and the
     reference derivatives (dv_r, dw_r); the impulses of a piecewise reference are not included.
     """
-    de = error_dynamics(e, nu, v_r, w_r)
     n = e.shape[0]
     out = np.empty((n, 2))
     for i in range(n):
-        c3, s3 = math.cos(e[i, 2]), math.sin(e[i, 2])
-        out[i, 0] = dv_r[i] * c3 - v_r[i] * s3 * de[i, 2] + k1 * de[i, 0]
-        out[i, 1] = (
-            dw_r[i]
-            + k2 * (dv_r[i] * e[i, 1] + v_r[i] * de[i, 1])
-            + k3 * (dv_r[i] * s3 + v_r[i] * c3 * de[i, 2])
-        )
+        out[i, 0], out[i, 1] = _command_rate1(e[i, 0], e[i, 1], e[i, 2], nu[i, 0], nu[i, 1],
+                                              v_r[i], w_r[i], dv_r[i], dw_r[i], k1, k2, k3)
     return out
 
 
@@ -157,16 +176,15 @@ def kanayama_command(q, nu, ref, k1, k2, k3, analytic_rate):
     e : (N, 3); nu_c : (N, 2); dnu_c : (N, 2)
     """
     n = q.shape[0]
-    q_r = np.empty((n, 3))
-    v_r = np.full(n, ref[3])
-    w_r = np.full(n, ref[4])
+    e = np.empty((n, 3))
+    nu_c = np.empty((n, 2))
+    dnu_c = np.zeros((n, 2))
+    v_r, w_r = ref[3], ref[4]
     for i in range(n):
-        q_r[i, 0], q_r[i, 1], q_r[i, 2] = ref[0], ref[1], ref[2]
-    e = posture_error(q, q_r)
-    nu_c = kanayama(e, v_r, w_r, k1, k2, k3)
-    if analytic_rate:
-        dnu_c = kanayama_rate(e, nu, v_r, w_r, np.full(n, ref[5]), np.full(n, ref[6]),
-                              k1, k2, k3)
-    else:
-        dnu_c = np.zeros((n, 2))
+        e1, e2, e3 = _error1(q[i, 0], q[i, 1], q[i, 2], ref[0], ref[1], ref[2])
+        e[i, 0], e[i, 1], e[i, 2] = e1, e2, e3
+        nu_c[i, 0], nu_c[i, 1] = _command1(e1, e2, e3, v_r, w_r, k1, k2, k3)
+        if analytic_rate:
+            dnu_c[i, 0], dnu_c[i, 1] = _command_rate1(e1, e2, e3, nu[i, 0], nu[i, 1], v_r, w_r,
+                                                      ref[5], ref[6], k1, k2, k3)
     return e, nu_c, dnu_c
