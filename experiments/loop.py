@@ -18,13 +18,17 @@ consumer (:func:`run_generator`), so a run's numbers do not depend on the batch 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
-from control import ParameterSchedule, kanayama_command, robot_step
+from control import kanayama_command, robot_step
+from control.dynamic import IDEAL
+from control.encoders import velocity_from_counts, wheel_counts
 from control.kinematic import filtered_difference, posture_error
+from experiments.errors import ScenarioError
+from experiments.links import IDEAL_RADIO, RadioLink
 from experiments.scenario import Scenario
 from experiments.sensing import make_sensing
 
@@ -123,13 +127,71 @@ class SimResult:
     acc: Accumulator
     final_c: np.ndarray
     wall_time: float
+    host: HostLog | None = None
+    sensing: dict | None = None  # the sensing stage's report (frames, detections, latency)
 
     def column(self, name: str) -> np.ndarray:
         """One column of every run, shape (N, T)."""
         return self.records[:, :, COLUMNS.index(name)]
 
 
-def simulate(scenario: Scenario, seeds, record: bool = True, progress=None) -> SimResult:
+@dataclass
+class Command:
+    """A kinematic command as sent by the host at ``t_sent`` (s): nu_c, its rate, (N, 2)."""
+
+    t_sent: float
+    nu_c: np.ndarray
+    dnu_c: np.ndarray
+    stop: bool = False
+
+
+@dataclass
+class HostLog:
+    """What the host did, one entry per command sent (times in s)."""
+
+    t_sent: list = field(default_factory=list)
+    t_arrival: list = field(default_factory=list)  # nan when the packet was lost
+    stop: list = field(default_factory=list)
+
+
+class Radio:
+    """Commands in flight from host to robot; the robot keeps the newest one received."""
+
+    def __init__(self, link: RadioLink, rng: np.random.Generator | None):
+        self.link = link
+        self.rng = rng
+        self.ideal = link == IDEAL_RADIO
+        self._in_flight: list[tuple[float, Command]] = []
+
+    def send(self, cmd: Command, log: HostLog) -> Command | None:
+        """Send; with an ideal link the command is returned for immediate delivery."""
+        log.t_sent.append(cmd.t_sent)
+        log.stop.append(cmd.stop)
+        if self.ideal:
+            log.t_arrival.append(cmd.t_sent)
+            return cmd
+        arrival = self.link.arrival(self.rng, cmd.t_sent)
+        log.t_arrival.append(float("nan") if arrival is None else arrival)
+        if arrival is not None:
+            self._in_flight.append((arrival, cmd))
+        return None
+
+    def deliver(self, t: float, held: Command | None) -> Command | None:
+        """The command the robot holds at time t (newest by send time among those arrived)."""
+        if not self._in_flight:
+            return held
+        arrived = [c for a, c in self._in_flight if a <= t + 1e-12]
+        if not arrived:
+            return held
+        self._in_flight = [(a, c) for a, c in self._in_flight if a > t + 1e-12]
+        newest = max(arrived, key=lambda c: c.t_sent)
+        if held is None or newest.t_sent > held.t_sent:
+            return newest
+        return held
+
+
+def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
+             sensing=None, observers=()) -> SimResult:
     """Run the scenario once per seed, all runs advancing together.
 
     Parameters
@@ -140,27 +202,29 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None) -> S
         Keep the full time series (memory N x T x 26 floats).
     progress : callable(k_done, k_total) or None
         Called now and then with the number of steps done (for a progress bar).
+    sensing : sensing stage or None
+        Default: built from the scenario (:func:`experiments.sensing.make_sensing`).
+    observers : sequence
+        Passed to the sensing stage, which hands them its per-frame records as the run goes.
     """
     seeds = [int(s) for s in seeds]
     n = len(seeds)
     dt = scenario.timing.control_dt
     n_steps = int(round(scenario.duration / dt))
-    host_every = scenario.timing.host_every()
     n_sub = scenario.timing.plant_substeps
     t_grid = np.arange(n_steps) * dt
 
-    ref = scenario.make_trajectory().evaluate(t_grid)
+    trajectory = scenario.make_trajectory()
+    ref = trajectory.evaluate(t_grid)
     ref_table = np.ascontiguousarray(
         np.column_stack([ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.dv, ref.domega])
     )
     condition = scenario.selected_condition()
-    schedule = ParameterSchedule(scenario.robot, condition.parameter_changes)
     m_true = np.full(n_steps, scenario.robot.m)
     I_true = np.full(n_steps, scenario.robot.I)
     for ch in sorted(condition.parameter_changes, key=lambda c: c.t):
         m_true[t_grid >= ch.t] = ch.m
         I_true[t_grid >= ch.t] = ch.I
-    assert schedule.at(0.0).m == m_true[0]  # the two descriptions of the schedule agree
 
     dist = condition.disturbance
     zeros2 = np.zeros((n, 2))
@@ -181,32 +245,78 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None) -> S
     kg = scenario.kinematic
     nom = scenario.robot
     tau_max, w_max = nom.limits()
-    sensing = make_sensing(scenario.sensing)
+    if sensing is None:
+        sensing = make_sensing(scenario, seeds, observers)
+    radio = Radio(scenario.radio if sensing.name != "ideal" else IDEAL_RADIO,
+                  run_generator(seeds[0], "radio") if n == 1 else None)
+    if not radio.ideal and n != 1:
+        raise ScenarioError("a lossy or delayed radio link is simulated one seed at a time")
+    enc = scenario.encoders
     rate_mode = scenario.command_rate
     rate_tc = scenario.command_rate_time_constant
+    analytic = rate_mode == "analytic"
+    compensate = scenario.latency_compensation and sensing.name != "ideal"
+    t_lead = scenario.radio.latency if compensate else 0.0
 
     x = np.zeros((n, 5))
     x[:, :3] = scenario.start
+    history = np.zeros((n_steps + 1, n, 5)) if sensing.needs_history else None
     state = controller.initial_state(n)
     integral, c = state.integral, state.c
     rec = np.zeros((n, n_steps if record else 0, len(COLUMNS)))
-    nu_c = np.zeros((n, 2))
+    held: Command | None = None
+    stopped = Command(0.0, np.zeros((n, 2)), np.zeros((n, 2)), stop=True)
     dnu_c = np.zeros((n, 2))
     prev_nu_c = None
     rate = np.zeros((n, 2))
+    host_log = HostLog()
+    arc = np.zeros(n)  # travelled arc length, m (for the encoders)
+    counts_log = None
+    if not enc.ideal:
+        counts_log = [wheel_counts(arc, x[:, 2], enc, nom)] * (enc.window + 1)
+
+    def reference_at(k: int, t: float) -> np.ndarray:
+        if t == k * dt:
+            return ref_table[k]
+        r = trajectory.evaluate(np.array([t]))
+        return np.array([r.x[0], r.y[0], r.theta[0], r.v[0], r.omega[0], r.dv[0], r.domega[0]])
 
     wall0 = time.perf_counter()
     report_every = max(n_steps // 100, 1)
     for k in range(n_steps):
         t = k * dt
-        nu_meas = x[:, 3:5].copy()  # ideal wheel encoders
-        if k % host_every == 0:
-            q_meas = sensing.measure(t, x)
-            _, nu_c, dnu_analytic = kanayama_command(
-                q_meas, nu_meas, ref_table[k], kg.k1, kg.k2, kg.k3, rate_mode == "analytic"
-            )
+        if history is not None:
+            history[k] = x
+        # Robot: wheel-encoder velocity at t_k.
+        if enc.ideal:
+            nu_meas = x[:, 3:5].copy()
+        else:
+            counts_log.append(wheel_counts(arc, x[:, 2], enc, nom))
+            del counts_log[0]
+            nu_meas = velocity_from_counts(counts_log[-1], counts_log[0], enc.window * dt,
+                                           enc, nom)
+        # Host: each observation that has reached it produces one command.
+        for obs in sensing.poll(k, t, x, history):
+            if obs.lost:
+                cmd = Command(t, stopped.nu_c, stopped.dnu_c, stop=True)
+            else:
+                # With compensation the pose is predicted to when the command will apply and
+                # compared with the reference of that instant.
+                q = obs.pose_at(t + t_lead)
+                nu_host = obs.nu if obs.nu is not None else nu_meas
+                _, nu_c_new, dnu_new = kanayama_command(
+                    q, nu_host, reference_at(k, t + t_lead), kg.k1, kg.k2, kg.k3, analytic
+                )
+                cmd = Command(t, nu_c_new, dnu_new)
+            now = radio.send(cmd, host_log)
+            if now is not None:
+                held = now
+        held = radio.deliver(t, held)
+        # Robot: held command, dynamic controller, plant.
+        cmd = held if held is not None else stopped
+        nu_c = cmd.nu_c
         if rate_mode == "analytic":
-            dnu_c = dnu_analytic
+            dnu_c = cmd.dnu_c
         elif rate_mode == "filtered-difference":
             if prev_nu_c is not None:
                 rate = filtered_difference(nu_c, prev_nu_c, rate, dt, rate_tc)
@@ -220,8 +330,16 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None) -> S
         _record_step(rec, k, t, x, ref_table[k], nu_c, dnu_c, tau, c, S, d, m_true[k],
                      I_true[k], acc.count, acc.pos_sq, acc.pos_max, acc.head_sq,
                      acc.head_max, acc.tau_peak, window[k])
+        if counts_log is not None:
+            # Velocity over the step: the command for ``ideal``, else linear (trapezoid).
+            v_step = nu_c[:, 0] if controller.kind == IDEAL else 0.5 * (x[:, 3] + x_new[:, 3])
+            arc = arc + v_step * dt
         x = x_new
         if progress is not None and (k + 1) % report_every == 0:
             progress(k + 1, n_steps)
+    if history is not None:
+        history[n_steps] = x
+    sensing.finish(history)
     wall = time.perf_counter() - wall0
-    return SimResult(scenario, seeds, rec if record else None, acc, c, wall)
+    return SimResult(scenario, seeds, rec if record else None, acc, c, wall, host_log,
+                     sensing.report())

@@ -28,8 +28,10 @@ from control import (
     make_trajectory,
 )
 from control.dynamic import DynamicController
+from control.encoders import EncoderSpec
 from control.trajectories import Trajectory
 from experiments.errors import ScenarioError
+from experiments.links import LatencyModel, RadioLink
 
 SENSING_MODES = ("ideal",)
 
@@ -88,6 +90,10 @@ class Scenario:
     controllers: dict = field(default_factory=dict)
     conditions: dict = field(default_factory=lambda: {"nominal": Condition()})
     timing: Timing = field(default_factory=Timing)
+    encoders: EncoderSpec = field(default_factory=lambda: EncoderSpec(counts_per_rev=0))
+    radio: RadioLink = field(default_factory=RadioLink)
+    processing: LatencyModel = field(default_factory=LatencyModel)
+    latency_compensation: bool = True
 
     # -- derived objects -------------------------------------------------------------------
     def make_trajectory(self) -> Trajectory:
@@ -136,6 +142,10 @@ class Scenario:
         }
         out["kinematic"] = _dataclass_dict(self.kinematic)
         out["timing"] = _dataclass_dict(self.timing)
+        out["encoders"] = _dataclass_dict(self.encoders)
+        out["radio"] = _dataclass_dict(self.radio)
+        out["processing"] = _dataclass_dict(self.processing)
+        out["latency_compensation"] = self.latency_compensation
         # Every registered controller with its gains, so switching --controller on a rerun
         # of this file stays reproducible too.
         out["controllers"] = {
@@ -252,8 +262,17 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
     if "kinematic" in data:
         kw["kinematic"] = _build(KanayamaGains, _table(data["kinematic"], "kinematic"),
                                  "kinematic")
-    if "timing" in data:
-        kw["timing"] = _build(Timing, _table(data["timing"], "timing"), "timing")
+    for key, cls in (("timing", Timing), ("encoders", EncoderSpec), ("radio", RadioLink),
+                     ("processing", LatencyModel)):
+        if key in data:
+            kw[key] = _build(cls, _table(data[key], key), key)
+    if "latency_compensation" in data:
+        if not isinstance(data["latency_compensation"], bool):
+            raise ScenarioError(
+                f"latency_compensation = {data['latency_compensation']!r} is invalid, "
+                "expected true or false"
+            )
+        kw["latency_compensation"] = data["latency_compensation"]
     if "controllers" in data:
         ctrls = dict(base.controllers) if base else {}
         for name, gains in _table(data["controllers"], "controllers").items():
