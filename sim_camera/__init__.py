@@ -1,0 +1,51 @@
+"""A simulated overhead camera: renders the true scene and returns ground truth with it.
+
+Builds on :mod:`vision`'s camera model and marker definitions (one source of truth for
+projection, distortion, the camera file and the marker frame). Computation only: nothing here
+reads or writes files.
+"""
+
+from sim_camera.calibration_views import (
+    CalibrationViews,
+    CharucoSpec,
+    calibration_views,
+    random_board_poses,
+)
+from sim_camera.errors import SceneError
+from sim_camera.motion import PoseAt, constant_twist, static_poses
+from sim_camera.render import Frame, Renderer, RenderQuality, RobotTruth
+from sim_camera.scene import (
+    FieldSpec,
+    FloorMarker,
+    RobotAppearance,
+    RobotSpec,
+    Scene,
+    check_field_in_view,
+    default_floor_markers,
+    default_scene,
+)
+from sim_camera.sensor import SensorSpec
+
+__all__ = [
+    "CalibrationViews",
+    "CharucoSpec",
+    "FieldSpec",
+    "FloorMarker",
+    "Frame",
+    "PoseAt",
+    "RenderQuality",
+    "Renderer",
+    "RobotAppearance",
+    "RobotSpec",
+    "RobotTruth",
+    "Scene",
+    "SceneError",
+    "SensorSpec",
+    "calibration_views",
+    "check_field_in_view",
+    "constant_twist",
+    "default_floor_markers",
+    "default_scene",
+    "random_board_poses",
+    "static_poses",
+]

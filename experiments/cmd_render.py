@@ -1,0 +1,254 @@
+"""``wmrlab render``: one synthetic camera frame of a robot, with its ground truth.
+
+    wmrlab render [SCENARIO] --pose X,Y,THETA [--speed V] [--omega W] [--seed N] --out DIR
+                  [--time T] [--degrees] [--camera CAMERA.toml | --width W --height H]
+                  [--fps F] [--exposure S] [--read-noise DN] [--shot-noise-gain G] [--no-noise]
+                  [--vignetting V] [--jpeg Q] [--interlaced] [--bgr]
+                  [--marker-dict NAME] [--marker-id N] [--marker-size M] [--marker-height H]
+
+Renders the default field (3 m x 2.5 m, four floor markers) with one robot whose axle midpoint
+is at ``--pose`` (metres, metres, radians; ``--degrees`` for THETA in degrees) at the frame's
+exposure mid-time ``--time``, driving at constant ``--speed`` (m/s) and ``--omega`` (rad/s)
+through the exposure (motion blur). Writes into DIR:
+
+- ``frame.png``: the 8-bit image (grey, or BGR with ``--bgr``);
+- ``truth.json``: ``{"t": ..., "robots": [{"id", "x", "y", "theta", "marker": {"dictionary",
+  "id", "size", "height"}, "corners_px": [[u, v] x 4], "visible"}], ...}`` (pixels in the
+  OpenCV convention, marker corners in ArUco order);
+- ``camera.toml``: the camera description used.
+
+SCENARIO may be omitted or ``default``: the frame uses the default camera
+(:func:`vision.camera.default_camera`) or ``--camera``, and the default scene. Scenario-specific
+cameras and scenes come with the closed-loop experiment. A negative first pose value needs the
+``--pose=-1,0.5,0`` form (argparse would read ``-1,...`` as an option).
+
+Everything is rendered and checked before anything is written; each file is written to a
+temporary name and renamed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from experiments.errors import ScenarioError
+from sim_camera.motion import constant_twist
+from sim_camera.render import Frame, Renderer
+from sim_camera.scene import RobotSpec, Scene
+from sim_camera.sensor import SensorSpec
+from vision.camera import Camera, camera_from_toml, camera_to_toml, default_camera
+from vision.markers import MarkerSpec
+
+SCENARIOS = ("", "default")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("render", help="render one synthetic camera frame with ground truth")
+    p.add_argument(
+        "scenario",
+        nargs="?",
+        default="",
+        metavar="SCENARIO",
+        help="scenario name; only 'default' for now",
+    )
+    p.add_argument(
+        "--pose",
+        required=True,
+        metavar="X,Y,THETA",
+        help="robot pose at the frame time: metres, metres, radians",
+    )
+    p.add_argument("--degrees", action="store_true", help="THETA of --pose is in degrees")
+    p.add_argument("--speed", type=float, default=0.0, help="linear velocity, m/s (default 0)")
+    p.add_argument("--omega", type=float, default=0.0, help="angular velocity, rad/s (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the noise (default 0)")
+    p.add_argument("--time", type=float, default=0.0, help="exposure mid-time, s (default 0)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--camera", type=Path, help="camera description file (TOML)")
+    p.add_argument("--width", type=int, help="image width for the default camera (720)")
+    p.add_argument("--height", type=int, help="image height for the default camera (480)")
+    p.add_argument("--fps", type=float, help="frame rate for the default camera (29.97)")
+    s = SensorSpec()
+    p.add_argument(
+        "--exposure",
+        type=float,
+        default=s.exposure,
+        help=f"exposure time, s (default {s.exposure:.6f})",
+    )
+    p.add_argument(
+        "--read-noise",
+        type=float,
+        default=s.read_noise,
+        help=f"read-noise sigma, DN (default {s.read_noise})",
+    )
+    p.add_argument(
+        "--shot-noise-gain",
+        type=float,
+        default=s.shot_noise_gain,
+        help=f"shot-noise variance per DN (default {s.shot_noise_gain})",
+    )
+    p.add_argument("--no-noise", action="store_true", help="no sensor noise")
+    p.add_argument(
+        "--vignetting",
+        type=float,
+        default=0.0,
+        help="light lost at the image corners, fraction (default 0)",
+    )
+    p.add_argument("--jpeg", type=int, metavar="QUALITY", help="JPEG-compress at this quality")
+    p.add_argument("--interlaced", action="store_true", help="two fields, DV-like")
+    p.add_argument("--bgr", action="store_true", help="colour (BGR) instead of grey")
+    m = MarkerSpec()
+    p.add_argument("--marker-dict", default=m.dictionary, help=f"default {m.dictionary}")
+    p.add_argument("--marker-id", type=int, default=m.id, help=f"default {m.id}")
+    p.add_argument(
+        "--marker-size",
+        type=float,
+        default=m.size,
+        help=f"black square side, metres (default {m.size})",
+    )
+    p.add_argument(
+        "--marker-height",
+        type=float,
+        default=m.height,
+        help=f"marker plane above the floor, metres (default {m.height})",
+    )
+    p.set_defaults(func=run)
+
+
+def parse_pose(text: str, degrees: bool = False) -> np.ndarray:
+    """``"X,Y,THETA"`` -> ndarray (3,) in metres, metres, radians.
+
+    Raises
+    ------
+    ScenarioError
+        Unless the text is three finite comma-separated numbers.
+    """
+    parts = str(text).split(",")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise ScenarioError(
+            f"--pose {text!r}: expected X,Y,THETA, three numbers (metres, metres, "
+            f"{'degrees' if degrees else 'radians'}), e.g. 0.5,-0.2,1.57"
+        )
+    if degrees:
+        values[2] = math.radians(values[2])
+    return np.array(values)
+
+
+def _camera(args) -> Camera:
+    if args.camera is not None:
+        if args.width is not None or args.height is not None or args.fps is not None:
+            raise ScenarioError("--camera cannot be combined with --width, --height or --fps")
+        return camera_from_toml(Path(args.camera).read_text(encoding="utf-8"))
+    width = 720 if args.width is None else args.width
+    height = 480 if args.height is None else args.height
+    if (args.width is None) != (args.height is None):
+        raise ScenarioError("--width and --height go together")
+    fps = 29.97 if args.fps is None else args.fps
+    return default_camera(width, height, fps)
+
+
+def truth_dict(frame: Frame, camera: Camera) -> dict:
+    """The ``truth.json`` content of a frame."""
+    robots = []
+    for tr in frame.truth:
+        m = tr.marker
+        entry = {
+            "id": int(tr.id),
+            "x": float(tr.pose[0]),
+            "y": float(tr.pose[1]),
+            "theta": float(tr.pose[2]),
+            "marker": {
+                "dictionary": m.dictionary,
+                "id": int(m.id),
+                "size": float(m.size),
+                "height": float(m.height),
+                "offset": [float(m.offset[0]), float(m.offset[1])],
+            },
+            "corners_px": [[float(u), float(v)] for u, v in tr.corners_px],
+            "visible": bool(tr.visible),
+        }
+        if tr.field_corners_px is not None:
+            entry["field_corners_px"] = [
+                [[float(u), float(v)] for u, v in c] for c in tr.field_corners_px
+            ]
+        robots.append(entry)
+    out = {
+        "t": float(frame.t),
+        "robots": robots,
+        "exposure": float(frame.exposure),
+        "image": "frame.png",
+        "width": int(camera.width),
+        "height": int(camera.height),
+        "pixel_convention": "OpenCV: integer coordinates at pixel centres",
+        "units": "metres, radians, seconds, pixels",
+    }
+    if frame.field_times is not None:
+        out["field_times"] = {"even_rows": frame.field_times[0], "odd_rows": frame.field_times[1]}
+    return out
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def run(args) -> int:
+    if args.scenario not in SCENARIOS:
+        raise ScenarioError(
+            f"unknown render scenario {args.scenario!r}: only 'default' is available for "
+            "rendering (scenario cameras come with the closed-loop experiment)"
+        )
+    pose = parse_pose(args.pose, args.degrees)
+    for name in ("speed", "omega", "time"):
+        if not math.isfinite(getattr(args, name)):
+            raise ScenarioError(f"--{name} {getattr(args, name)!r} must be a finite number")
+    camera = _camera(args)
+    marker = MarkerSpec(args.marker_dict, args.marker_id, args.marker_size, args.marker_height)
+    scene = Scene(robots=(RobotSpec(id=0, marker=marker),))
+    scene.check_poses(pose[None, :])
+    noise = not args.no_noise
+    sensor = SensorSpec(
+        exposure=args.exposure,
+        read_noise=args.read_noise if noise else 0.0,
+        shot_noise_gain=args.shot_noise_gain if noise else 0.0,
+        vignetting=args.vignetting,
+        jpeg_quality=args.jpeg,
+        interlaced=args.interlaced,
+        output="bgr" if args.bgr else "gray",
+    )
+    renderer = Renderer(camera, scene, sensor)
+    rng = np.random.default_rng(args.seed)
+    frame = renderer.render(args.time, constant_twist(pose, args.speed, args.omega, args.time), rng)
+    ok, png = cv2.imencode(".png", frame.image)
+    if not ok:  # pragma: no cover - PNG encoding of uint8 images does not fail
+        raise OSError("PNG encoding failed")
+    truth = json.dumps(truth_dict(frame, camera), indent=2) + "\n"
+    toml = camera_to_toml(camera)
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_atomic(out / "frame.png", png.tobytes())
+    _write_atomic(out / "truth.json", truth.encode("utf-8"))
+    _write_atomic(out / "camera.toml", toml.encode("utf-8"))
+    tr = frame.truth[0]
+    print(
+        f"wrote {out / 'frame.png'} ({camera.width}x{camera.height}), truth.json, camera.toml; "
+        f"marker {'visible' if tr.visible else 'NOT fully visible'}"
+    )
+    return 0

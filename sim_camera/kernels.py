@@ -1,0 +1,518 @@
+"""Compiled per-pixel kernels of the renderer (numba).
+
+Geometry convention shared by the kernels: for every pixel *corner* ``(i, j)`` of the image
+(pixel coordinates ``u = j - 0.5, v = i - 0.5``) the renderer precomputes the viewing ray as
+
+    P(z) = A[i, j] + G[i, j] * z        (field frame, metres; xy only)
+
+where ``A`` is the ray's floor intersection (``z = 0``) and ``G = d(xy)/dz`` its slope. Both come
+from the exact camera model (undistortion by Newton's method, ray-plane intersection). Inside a
+pixel the kernels interpolate ``A`` and ``G`` bilinearly between the four corners; the
+interpolation error of the lens model over one pixel is below 1e-3 px for the default camera.
+
+Materials returned by :func:`robot_material`: 0 background (floor), 1 marker ink, 2 marker paper,
+3 chassis top (plate), 4 chassis side walls, 5 / 6 left wheel top / side, 7 / 8 right wheel top /
+side.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = [
+    "floor_material",
+    "quantize_with_noise",
+    "render_floor",
+    "render_robot_patch",
+    "robot_material",
+]
+
+_JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
+# The per-sample sensor kernels only: lets LLVM vectorise; results are still deterministic for
+# one build.
+_JIT_FAST = {**_JIT, "fastmath": True}
+
+
+@numba.njit(**_JIT)
+def _texture(tex, tparams, x, y):
+    """Bilinear, periodically tiled lookup of the multiplicative floor texture."""
+    nx = tex.shape[1]
+    ny = tex.shape[0]
+    fx = x * tparams[0]
+    fy = y * tparams[0]
+    ix = math.floor(fx)
+    iy = math.floor(fy)
+    ax = fx - ix
+    ay = fy - iy
+    i0 = int(iy) % ny
+    j0 = int(ix) % nx
+    i1 = (i0 + 1) % ny
+    j1 = (j0 + 1) % nx
+    top = tex[i0, j0] * (1.0 - ax) + tex[i0, j1] * ax
+    bot = tex[i1, j0] * (1.0 - ax) + tex[i1, j1] * ax
+    return top * (1.0 - ay) + bot * ay
+
+
+@numba.njit(**_JIT)
+def floor_material(x, y, fparams, fm, fm_cells, fm_n):
+    """Surface of the floor at field point ``(x, y)``.
+
+    Returns 0 field floor, 1 painted line, 2 boundary band, 3 surround, 4 marker paper,
+    5 marker ink.
+
+    fparams: half length, half width, line width, centre-circle radius, boundary width.
+    fm rows (floor markers): x, y, cos(yaw), sin(yaw), size, paper half size.
+    """
+    # Floor markers lie on top of everything else.
+    for m in range(fm.shape[0]):
+        dx = x - fm[m, 0]
+        dy = y - fm[m, 1]
+        half_paper = fm[m, 5]
+        if abs(dx) > 1.5 * half_paper or abs(dy) > 1.5 * half_paper:
+            continue
+        # Marker frame: x at yaw from field +x, y to its left.
+        mx = fm[m, 2] * dx + fm[m, 3] * dy
+        my = -fm[m, 3] * dx + fm[m, 2] * dy
+        if abs(mx) <= half_paper and abs(my) <= half_paper:
+            s = fm[m, 4]
+            half = 0.5 * s
+            if abs(mx) < half and abs(my) < half:
+                n = fm_n[m]
+                col = int((mx + half) / s * n)
+                row = int((half - my) / s * n)
+                col = min(max(col, 0), n - 1)
+                row = min(max(row, 0), n - 1)
+                return 4 if fm_cells[m, row, col] else 5
+            return 4
+    hx = fparams[0]
+    hy = fparams[1]
+    lw = fparams[2]
+    rc = fparams[3]
+    bw = fparams[4]
+    ax = abs(x)
+    ay = abs(y)
+    if ax <= hx and ay <= hy:
+        if ax >= hx - lw or ay >= hy - lw or ax <= 0.5 * lw:
+            return 1
+        if rc > 0.0 and abs(math.sqrt(x * x + y * y) - rc) <= 0.5 * lw:
+            return 1
+        return 0
+    if ax <= hx + bw and ay <= hy + bw:
+        return 2
+    return 3
+
+
+@numba.njit(**_JIT)
+def render_floor(A, ss_w, fparams, colours, tex, tparams, fm, fm_cells, fm_n, img):
+    """Supersampled static floor into ``img`` (H, W, C) float32.
+
+    Parameters
+    ----------
+    A : (H + 1, W + 1, 2) float64
+        Ray floor points at the pixel corners.
+    ss_w : (S, 4) float64
+        Bilinear weights of the S subsample positions of a pixel with respect to its corners
+        (top-left, top-right, bottom-left, bottom-right).
+    fparams, fm, fm_cells, fm_n : see :func:`floor_material`.
+    colours : (6, C) float64
+        Colour of each floor material; materials 0..3 are modulated by the texture.
+    tex : (n, n) float32
+        Periodic multiplicative texture; ``tparams[0]`` texels per metre.
+    img : (H, W, C) float32
+        Output.
+
+    Notes
+    -----
+    A pixel whose four corners see the same material takes its colour times the texture at the
+    pixel centre (the texture is smooth at the pixel scale); the others average S subsamples.
+    """
+    H = img.shape[0]
+    W = img.shape[1]
+    C = img.shape[2]
+    S = ss_w.shape[0]
+    mat = np.empty((2, W + 1), np.int8)
+    for j in range(W + 1):
+        mat[0, j] = floor_material(A[0, j, 0], A[0, j, 1], fparams, fm, fm_cells, fm_n)
+    for r in range(H):
+        cur = r & 1
+        nxt = 1 - cur
+        for j in range(W + 1):
+            mat[nxt, j] = floor_material(
+                A[r + 1, j, 0], A[r + 1, j, 1], fparams, fm, fm_cells, fm_n
+            )
+        for c in range(W):
+            m = mat[cur, c]
+            if m == mat[cur, c + 1] and m == mat[nxt, c] and m == mat[nxt, c + 1]:
+                t = 1.0
+                if m <= 3:
+                    x = 0.25 * (A[r, c, 0] + A[r, c + 1, 0] + A[r + 1, c, 0] + A[r + 1, c + 1, 0])
+                    y = 0.25 * (A[r, c, 1] + A[r, c + 1, 1] + A[r + 1, c, 1] + A[r + 1, c + 1, 1])
+                    t = _texture(tex, tparams, x, y)
+                for k in range(C):
+                    img[r, c, k] = colours[m, k] * t
+                continue
+            for k in range(C):
+                img[r, c, k] = 0.0
+            for q in range(S):
+                w00 = ss_w[q, 0]
+                w01 = ss_w[q, 1]
+                w10 = ss_w[q, 2]
+                w11 = ss_w[q, 3]
+                x = w00 * A[r, c, 0] + w01 * A[r, c + 1, 0] + w10 * A[r + 1, c, 0]
+                x += w11 * A[r + 1, c + 1, 0]
+                y = w00 * A[r, c, 1] + w01 * A[r, c + 1, 1] + w10 * A[r + 1, c, 1]
+                y += w11 * A[r + 1, c + 1, 1]
+                mm = floor_material(x, y, fparams, fm, fm_cells, fm_n)
+                t = _texture(tex, tparams, x, y) if mm <= 3 else 1.0
+                for k in range(C):
+                    img[r, c, k] += colours[mm, k] * t / S
+
+
+@numba.njit(**_JIT)
+def _cell_is_white(mlo, mhi, k):
+    """Bit ``k`` of the 128-bit cell mask (two uint64 words)."""
+    if k < 64:
+        return ((mlo >> np.uint64(k)) & np.uint64(1)) != np.uint64(0)
+    return ((mhi >> np.uint64(k - 64)) & np.uint64(1)) != np.uint64(0)
+
+
+@numba.njit(**_JIT)
+def _box_entry(rx, ry, hx, hy, inv_x, inv_y, x0, x1, y0, y1, ztop):
+    """Greatest height in ``[0, ztop]`` at which the ray is inside the footprint, or -1."""
+    lo = 0.0
+    hi = ztop
+    if hx == 0.0:
+        if rx < x0 or rx > x1:
+            return -1.0
+    else:
+        z1 = (x0 - rx) * inv_x
+        z2 = (x1 - rx) * inv_x
+        if z1 > z2:
+            z1, z2 = z2, z1
+        lo = max(lo, z1)
+        hi = min(hi, z2)
+        if lo > hi:
+            return -1.0
+    if hy == 0.0:
+        if ry < y0 or ry > y1:
+            return -1.0
+    else:
+        z1 = (y0 - ry) * inv_y
+        z2 = (y1 - ry) * inv_y
+        if z1 > z2:
+            z1, z2 = z2, z1
+        lo = max(lo, z1)
+        hi = min(hi, z2)
+        if lo > hi:
+            return -1.0
+    return hi
+
+
+@numba.njit(**_JIT)
+def robot_material(ax, ay, gx, gy, px, py, cs, sn, geo, mlo, mhi, ncell):
+    """Material seen along one viewing ray for a robot at ``(px, py)``, heading ``(cs, sn)``.
+
+    The ray is ``P(z) = (ax, ay) + (gx, gy) z`` in the field frame. ``geo`` is a tuple of 24
+    floats, robot frame, metres: three boxes standing on the floor ``(x_min, x_max, y_min,
+    y_max, z_top)`` (chassis, left wheel, right wheel), their bounding box (same layout, used
+    only to reject rays early), and the marker on the chassis top ``(offset forward, offset
+    left, size, paper half size)``. A box is hit where the ray is inside its footprint at the
+    greatest height in ``[0, z_top]``; the highest hit wins. ``mlo, mhi`` hold the marker cells
+    as a bit mask (bit ``row * ncell + col``, 1 = white). Scalars and a tuple only: numba
+    passes them without reference counting, which keeps this call cheap.
+    """
+    dx = ax - px
+    dy = ay - py
+    # Robot frame ("robot from field"): rotate by -theta.
+    rx = cs * dx + sn * dy
+    ry = -sn * dx + cs * dy
+    hx = cs * gx + sn * gy
+    hy = -sn * gx + cs * gy
+    # Quick reject: the ray's footprint over [0, z_max] misses the robot's bounding box.
+    zb = geo[19]
+    ex = rx + hx * zb
+    ey = ry + hy * zb
+    if (rx < geo[15] and ex < geo[15]) or (rx > geo[16] and ex > geo[16]):
+        return 0
+    if (ry < geo[17] and ey < geo[17]) or (ry > geo[18] and ey > geo[18]):
+        return 0
+    # The chassis top is the highest surface: a ray through it stops there.
+    z0 = geo[4]
+    qx = rx + hx * z0
+    qy = ry + hy * z0
+    if geo[0] <= qx <= geo[1] and geo[2] <= qy <= geo[3]:
+        mx = qx - geo[20]
+        my = qy - geo[21]
+        if abs(mx) <= geo[23] and abs(my) <= geo[23]:
+            s = geo[22]
+            half = 0.5 * s
+            if abs(mx) < half and abs(my) < half:
+                # Marker frame (x forward, y left) -> printed image (column right, row down).
+                col = min(max(int((mx + half) / s * ncell), 0), ncell - 1)
+                row = min(max(int((half - my) / s * ncell), 0), ncell - 1)
+                return 2 if _cell_is_white(mlo, mhi, row * ncell + col) else 1
+            return 2
+        return 3
+    # Otherwise: the chassis side walls, or a wheel (top or side).
+    inv_x = 1.0 / hx if hx != 0.0 else 0.0
+    inv_y = 1.0 / hy if hy != 0.0 else 0.0
+    best_z = -1.0
+    best_m = 0
+    z = _box_entry(rx, ry, hx, hy, inv_x, inv_y, geo[0], geo[1], geo[2], geo[3], geo[4])
+    if z >= 0.0:
+        best_z = z
+        best_m = 4  # below the top: a side wall
+    z = _box_entry(rx, ry, hx, hy, inv_x, inv_y, geo[5], geo[6], geo[7], geo[8], geo[9])
+    if z > best_z:
+        best_z = z
+        best_m = 5 if z >= geo[9] else 6
+    z = _box_entry(rx, ry, hx, hy, inv_x, inv_y, geo[10], geo[11], geo[12], geo[13], geo[14])
+    if z > best_z:
+        best_z = z
+        best_m = 7 if z >= geo[14] else 8
+    return best_m
+
+
+@numba.njit(**_JIT)
+def render_robot_patch(
+    A,
+    G,
+    r0,
+    r1,
+    c0,
+    c1,
+    row_parity,
+    poses,
+    geo,
+    mlo,
+    mhi,
+    ncell,
+    colours,
+    ss_w,
+    per_t,
+    gain,
+    img,
+):
+    """Render one robot, motion-blurred, over ``img[r0:r1, c0:c1]`` (in place).
+
+    Parameters
+    ----------
+    A, G : (H + 1, W + 1, 2) float64
+        Ray floor points and slopes at the pixel corners.
+    r0, r1, c0, c1 : int
+        Pixel rows ``r0 <= r < r1`` and columns ``c0 <= c < c1`` to render.
+    row_parity : int
+        -1 for every row, 0 or 1 to render only rows with ``r % 2 == row_parity`` (one field of
+        an interlaced frame).
+    poses : (T, 4) float64
+        ``x, y, cos(theta), sin(theta)`` at the T time samples of the exposure.
+    geo, mlo, mhi, ncell : see :func:`robot_material`.
+    colours : (9, C) float32
+        Colour of each material before lighting (row 0 unused: the background comes from
+        ``img``).
+    ss_w : (S, 4) float64
+        Bilinear corner weights of the S subsample positions of a pixel, in the order they are
+        handed out to time samples (symmetric pairs, spread out).
+    per_t : int
+        Subsamples per edge pixel and time sample: time sample ``t`` uses positions
+        ``(t * per_t + i) % S``, ``i < per_t`` (interleaved space-time sampling; ``per_t = S``
+        for a single time sample).
+    gain : (H, W) float32
+        Lighting gain applied to the robot's colours (``img`` is already lit).
+    img : (H, W, C) float32
+        Lit image holding the background; overwritten with the exposure-averaged result.
+
+    Notes
+    -----
+    Per time sample, the material is evaluated at the pixel corners; a pixel whose four corners
+    agree gets that material's colour (one flat colour, or the pixel's background), the others
+    are supersampled. Time samples are averaged with equal weights (box shutter).
+    """
+    h = r1 - r0
+    w = c1 - c0
+    C = img.shape[2]
+    S = ss_w.shape[0]
+    T = poses.shape[0]
+    acc = np.zeros((h, w, C), np.float32)
+    mat = np.empty((h + 1, w + 1), np.int8)
+    tmp = np.empty(C, np.float32)
+    for t in range(T):
+        px = poses[t, 0]
+        py = poses[t, 1]
+        cs = poses[t, 2]
+        sn = poses[t, 3]
+        for i in range(h + 1):
+            for j in range(w + 1):
+                mat[i, j] = robot_material(
+                    A[r0 + i, c0 + j, 0],
+                    A[r0 + i, c0 + j, 1],
+                    G[r0 + i, c0 + j, 0],
+                    G[r0 + i, c0 + j, 1],
+                    px,
+                    py,
+                    cs,
+                    sn,
+                    geo,
+                    mlo,
+                    mhi,
+                    ncell,
+                )
+        q0 = (t * per_t) % S
+        for i in range(h):
+            r = r0 + i
+            if row_parity >= 0 and (r & 1) != row_parity:
+                continue
+            for j in range(w):
+                c = c0 + j
+                m = mat[i, j]
+                if m == mat[i, j + 1] and m == mat[i + 1, j] and m == mat[i + 1, j + 1]:
+                    if m == 0:
+                        for k in range(C):
+                            acc[i, j, k] += img[r, c, k]
+                    else:
+                        g = gain[r, c]
+                        for k in range(C):
+                            acc[i, j, k] += colours[m, k] * g
+                    continue
+                n_bg = 0
+                for k in range(C):
+                    tmp[k] = 0.0
+                for qi in range(per_t):
+                    q = (q0 + qi) % S
+                    w00 = ss_w[q, 0]
+                    w01 = ss_w[q, 1]
+                    w10 = ss_w[q, 2]
+                    w11 = ss_w[q, 3]
+                    ax = w00 * A[r, c, 0] + w01 * A[r, c + 1, 0]
+                    ax += w10 * A[r + 1, c, 0] + w11 * A[r + 1, c + 1, 0]
+                    ay = w00 * A[r, c, 1] + w01 * A[r, c + 1, 1]
+                    ay += w10 * A[r + 1, c, 1] + w11 * A[r + 1, c + 1, 1]
+                    gx = w00 * G[r, c, 0] + w01 * G[r, c + 1, 0]
+                    gx += w10 * G[r + 1, c, 0] + w11 * G[r + 1, c + 1, 0]
+                    gy = w00 * G[r, c, 1] + w01 * G[r, c + 1, 1]
+                    gy += w10 * G[r + 1, c, 1] + w11 * G[r + 1, c + 1, 1]
+                    mm = robot_material(ax, ay, gx, gy, px, py, cs, sn, geo, mlo, mhi, ncell)
+                    if mm == 0:
+                        n_bg += 1
+                    else:
+                        for k in range(C):
+                            tmp[k] += colours[mm, k]
+                g = gain[r, c]
+                for k in range(C):
+                    acc[i, j, k] += (tmp[k] * g + n_bg * img[r, c, k]) / per_t
+    for i in range(h):
+        r = r0 + i
+        if row_parity >= 0 and (r & 1) != row_parity:
+            continue
+        for j in range(w):
+            for k in range(C):
+                img[r, c0 + j, k] = acc[i, j, k] / T
+
+
+@numba.njit(**_JIT_FAST)
+def quantize_with_noise(signal, rand, lut, read_var, shot_gain, out):
+    """Add shot and read noise, round and clip to 8 bits.
+
+    Parameters
+    ----------
+    signal : (H, W, C) float32, C-contiguous
+        Noise-free lit image, digital numbers (DN).
+    rand : (H * W * C,) uint16
+        Uniform random integers, one per sample.
+    lut : (65536,) float32
+        Standard-normal quantiles indexed by ``rand``.
+    read_var : float
+        Read-noise variance, DN^2.
+    shot_gain : float
+        Shot-noise variance per DN of signal, DN.
+    out : (H, W, C) uint8, C-contiguous
+    """
+    s_ = signal.ravel()
+    o_ = out.ravel()
+    rv = np.float32(read_var)
+    sg = np.float32(shot_gain)
+    zero = np.float32(0.0)
+    for i in range(s_.size):
+        s = s_[i]
+        var = rv + sg * max(s, zero)
+        v = s + np.sqrt(var) * lut[rand[i]] + np.float32(0.5)
+        v = min(max(v, zero), np.float32(255.0))
+        o_[i] = np.uint8(np.int32(v))  # truncation of v >= 0: floor, i.e. round(s + noise)
+
+
+@numba.njit(**_JIT_FAST)
+def quantize(signal, out):
+    """Noise-free version of :func:`quantize_with_noise`."""
+    s_ = signal.ravel()
+    o_ = out.ravel()
+    zero = np.float32(0.0)
+    for i in range(s_.size):
+        v = min(max(s_[i] + np.float32(0.5), zero), np.float32(255.0))
+        o_[i] = np.uint8(np.int32(v))
+
+
+@numba.njit(**_JIT)
+def render_board(N, ss_w, R_bc, t_bc, tex, texels_per_m, size_x, size_y, margin, levels, img):
+    """Render a textured plane (a calibration board) into ``img`` (H, W) float32.
+
+    Parameters
+    ----------
+    N : (H + 1, W + 1, 2) float64
+        Undistorted normalised camera coordinates ``(X/Z, Y/Z)`` of the pixel corners.
+    ss_w : (S, 4) float64
+        Bilinear corner weights of the subsample positions.
+    R_bc : (3, 3) float64
+        Rotation "board from camera".
+    t_bc : (3,) float64
+        Translation "board from camera", metres.
+    tex : (ny, nx) uint8
+        Board pattern (0 black, 255 white), texel ``(row, col)`` covering board points
+        ``x in [col, col + 1) / texels_per_m``, ``y in [row, row + 1) / texels_per_m``.
+    size_x, size_y : float
+        Printed pattern size, metres (board frame: origin top-left, x right, y down, z into
+        the board).
+    margin : float
+        White margin around the pattern, metres.
+    levels : (3,) float64
+        Grey levels of black ink, white paper and the background behind the board.
+    img : (H, W) float32
+    """
+    H = img.shape[0]
+    W = img.shape[1]
+    S = ss_w.shape[0]
+    # Board plane in the camera frame: n . X = d0 with n the board z-axis.
+    nx_ = R_bc[2, 0]
+    ny_ = R_bc[2, 1]
+    nz_ = R_bc[2, 2]
+    # Camera centre in the board frame is t_bc; the plane is z_b = 0.
+    for r in range(H):
+        for c in range(W):
+            acc = 0.0
+            for q in range(S):
+                w00 = ss_w[q, 0]
+                w01 = ss_w[q, 1]
+                w10 = ss_w[q, 2]
+                w11 = ss_w[q, 3]
+                x = w00 * N[r, c, 0] + w01 * N[r, c + 1, 0] + w10 * N[r + 1, c, 0]
+                x += w11 * N[r + 1, c + 1, 0]
+                y = w00 * N[r, c, 1] + w01 * N[r, c + 1, 1] + w10 * N[r + 1, c, 1]
+                y += w11 * N[r + 1, c + 1, 1]
+                # Ray (x, y, 1) in the board frame: origin t_bc, direction R_bc (x, y, 1).
+                dz = nx_ * x + ny_ * y + nz_
+                level = levels[2]
+                if dz != 0.0:
+                    lam = -t_bc[2] / dz
+                    if lam > 0.0:
+                        bx = t_bc[0] + lam * (R_bc[0, 0] * x + R_bc[0, 1] * y + R_bc[0, 2])
+                        by = t_bc[1] + lam * (R_bc[1, 0] * x + R_bc[1, 1] * y + R_bc[1, 2])
+                        if 0.0 <= bx < size_x and 0.0 <= by < size_y:
+                            col = min(int(bx * texels_per_m), tex.shape[1] - 1)
+                            row = min(int(by * texels_per_m), tex.shape[0] - 1)
+                            level = levels[1] if tex[row, col] > 127 else levels[0]
+                        elif -margin <= bx < size_x + margin and -margin <= by < size_y + margin:
+                            level = levels[1]
+                acc += level
+            img[r, c] = acc / S
