@@ -33,6 +33,9 @@ COMMAND_MODULES = [
     "experiments.cmd_scenarios",
     "experiments.cmd_run",
     "experiments.cmd_render",
+    "experiments.cmd_locate",
+    "experiments.cmd_calibrate",
+    "experiments.cmd_tune_vision",
 ]
 
 

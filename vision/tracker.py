@@ -1,0 +1,609 @@
+"""Pose tracking: an extended Kalman filter on a unicycle model, with latency compensation.
+
+Every measurement carries the time it belongs to: a camera pose the exposure mid-time of its
+image, an odometry sample the time of its encoder reading. The filter state is explicit:
+
+- :class:`FilterState` (frozen): time, mean ``(x, y, theta, v, omega)``, covariance, time of the
+  last accepted pose, consecutive gated poses. Pure functions :func:`predict`,
+  :func:`update_pose`, :func:`update_odometry` and :func:`initialise` map states to states.
+- :class:`PoseTracker` keeps a short, visible log of measurements and the state after each, so
+  a measurement that arrives late (a camera pose after odometry of later times) is inserted in
+  time order and the later ones are replayed; :meth:`PoseTracker.pose_at` answers the pose at any
+  requested time (prediction forward from the last state before it), e.g. "now" on the host to
+  compensate the processing and radio latency.
+- :class:`VisionTracker` ties the marker locator (ROI search around each robot's predicted pose)
+  to one :class:`PoseTracker` per marker id: feed it images with their exposure times and ask it
+  for poses at any time.
+
+The tracker coasts on the motion model (and odometry) through missed detections; once the last
+accepted pose is more than ``coast_time`` old it reports ``"lost"`` and the next detection
+re-initialises it.
+
+Units: metres, radians, seconds; field frame; theta from +x towards +y.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vision.camera import Camera
+from vision.errors import VisionError
+from vision.locate import FrameResult, MarkerLocator
+from vision.markers import MarkerSpec
+from vision.params import DetectorParams
+from vision.pose import wrap_angle
+
+#: Tracker status values, see :class:`PoseEstimate`.
+STATUSES = ("uninitialised", "tracking", "coasting", "lost")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Noise model and bookkeeping of the pose filter.
+
+    Parameters
+    ----------
+    accel_psd : float
+        Spectral density of the white along-track acceleration, m^2/s^3.
+    alpha_psd : float
+        Spectral density of the white angular acceleration, rad^2/s^3.
+    lateral_psd : float
+        Spectral density of sideways position noise (slip), m^2/s.
+    position_sigma : float
+        Default standard deviation of a camera position measurement, metres.
+    heading_sigma : float
+        Default standard deviation of a camera heading measurement, radians.
+    speed_sigma : float
+        Standard deviation of an odometry forward speed, m/s.
+    turn_rate_sigma : float
+        Standard deviation of an odometry turn rate, rad/s.
+    initial_speed_sigma, initial_turn_rate_sigma : float
+        Prior standard deviations of the velocities at initialisation, m/s and rad/s.
+    fresh_time : float
+        A pose is ``"tracking"`` while the last accepted camera pose is at most this old, s.
+    coast_time : float
+        Beyond ``fresh_time`` and up to this age the tracker is ``"coasting"``; older is
+        ``"lost"``, s.
+    gate : float
+        Mahalanobis distance beyond which a camera pose is rejected as an outlier.
+    reinit_after : int
+        After this many consecutive rejected poses the filter re-initialises on the next one.
+    history : float
+        How far back (s) late measurements may be inserted and past poses answered.
+    max_step : float
+        Longest prediction sub-step, s.
+    """
+
+    accel_psd: float = 1.0
+    alpha_psd: float = 10.0
+    lateral_psd: float = 1e-6
+    position_sigma: float = 0.001
+    heading_sigma: float = 0.005
+    speed_sigma: float = 0.01
+    turn_rate_sigma: float = 0.05
+    initial_speed_sigma: float = 1.0
+    initial_turn_rate_sigma: float = 4.0
+    fresh_time: float = 0.05
+    coast_time: float = 0.5
+    gate: float = 6.0
+    reinit_after: int = 3
+    history: float = 1.0
+    max_step: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in (
+            "accel_psd", "alpha_psd", "lateral_psd", "position_sigma", "heading_sigma",
+            "speed_sigma", "turn_rate_sigma", "initial_speed_sigma", "initial_turn_rate_sigma",
+            "fresh_time", "coast_time", "gate", "history", "max_step",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise VisionError(f"tracker {name} ({value!r}) must be a number")
+            if not math.isfinite(value) or value < 0:
+                raise VisionError(f"tracker {name} ({value!r}) must be finite and >= 0")
+        for name in ("position_sigma", "heading_sigma", "speed_sigma", "turn_rate_sigma",
+                     "max_step", "gate"):
+            if getattr(self, name) <= 0:
+                raise VisionError(f"tracker {name} ({getattr(self, name)!r}) must be > 0")
+        if self.coast_time < self.fresh_time:
+            raise VisionError(
+                f"tracker coast_time ({self.coast_time}) must be >= fresh_time ({self.fresh_time})"
+            )
+        if isinstance(self.reinit_after, bool) or not isinstance(self.reinit_after, int) or (
+            self.reinit_after < 1
+        ):
+            raise VisionError(f"tracker reinit_after ({self.reinit_after!r}) must be an int >= 1")
+
+
+@dataclass(frozen=True)
+class FilterState:
+    """The filter's complete state at time ``t``.
+
+    Attributes
+    ----------
+    t : float
+        Time of the estimate, seconds.
+    mean : ndarray of shape (5,) or None
+        ``(x, y, theta, v, omega)``: m, m, rad (not wrapped), m/s, rad/s; None before the first
+        pose.
+    cov : ndarray of shape (5, 5) or None
+        Covariance of ``mean``.
+    last_pose_t : float or None
+        Time of the last accepted camera pose, seconds.
+    n_gated : int
+        Consecutive camera poses rejected by the gate.
+    """
+
+    t: float
+    mean: np.ndarray | None = None
+    cov: np.ndarray | None = None
+    last_pose_t: float | None = None
+    n_gated: int = 0
+
+    @property
+    def initialised(self) -> bool:
+        return self.mean is not None
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """The tracker's answer for one robot at one time.
+
+    Attributes
+    ----------
+    t : float
+        The time asked for, seconds.
+    x, y, theta : float
+        Pose (m, m, rad in ``(-pi, pi]``); NaN while ``"uninitialised"``.
+    v, omega : float
+        Forward speed (m/s) and turn rate (rad/s).
+    cov : ndarray of shape (3, 3)
+        Covariance of ``(x, y, theta)``.
+    status : str
+        ``"uninitialised"`` (never seen), ``"tracking"`` (a camera pose at most
+        ``fresh_time`` old), ``"coasting"`` (predicting through missed detections) or
+        ``"lost"`` (no camera pose for more than ``coast_time``).
+    age : float
+        Time since the last accepted camera pose, seconds (inf if none).
+    """
+
+    t: float
+    x: float
+    y: float
+    theta: float
+    v: float
+    omega: float
+    cov: np.ndarray
+    status: str
+    age: float
+
+    @property
+    def pose(self) -> np.ndarray:
+        """``(x, y, theta)``, ndarray of shape (3,)."""
+        return np.array([self.x, self.y, self.theta])
+
+    @property
+    def valid(self) -> bool:
+        """True while tracking or coasting."""
+        return self.status in ("tracking", "coasting")
+
+
+# --------------------------------------------------------------------------------------------
+# Pure filter steps
+# --------------------------------------------------------------------------------------------
+
+
+def _predict_step(mean: np.ndarray, cov: np.ndarray, h: float, cfg: TrackerConfig):
+    x, y, th, v, w = mean
+    thm = th + 0.5 * w * h
+    c, s = math.cos(thm), math.sin(thm)
+    new = np.array([x + v * h * c, y + v * h * s, th + w * h, v, w])
+    F = np.eye(5)
+    F[0, 2] = -v * h * s
+    F[0, 3] = h * c
+    F[0, 4] = -0.5 * v * h * h * s
+    F[1, 2] = v * h * c
+    F[1, 3] = h * s
+    F[1, 4] = 0.5 * v * h * h * c
+    F[2, 4] = h
+    Q = np.zeros((5, 5))
+    qa, qw, ql = cfg.accel_psd, cfg.alpha_psd, cfg.lateral_psd
+    along = np.array([c, s])
+    side = np.array([-s, c])
+    Q[:2, :2] = qa * h**3 / 3.0 * np.outer(along, along) + ql * h * np.outer(side, side)
+    Q[:2, 3] = Q[3, :2] = qa * h**2 / 2.0 * along
+    Q[3, 3] = qa * h
+    Q[2, 2] = qw * h**3 / 3.0
+    Q[2, 4] = Q[4, 2] = qw * h**2 / 2.0
+    Q[4, 4] = qw * h
+    return new, F @ cov @ F.T + Q
+
+
+def predict(state: FilterState, t: float, cfg: TrackerConfig) -> FilterState:
+    """The state predicted (or held, before initialisation) to time ``t``.
+
+    Parameters
+    ----------
+    state : FilterState
+    t : float
+        Target time, seconds; earlier than ``state.t`` is an error.
+    cfg : TrackerConfig
+
+    Returns
+    -------
+    FilterState
+        At time ``t``.
+    """
+    dt = float(t) - state.t
+    if dt < -1e-12:
+        raise VisionError(f"cannot predict backwards from t = {state.t} s to {t} s")
+    if not state.initialised or dt <= 0:
+        return FilterState(float(t), state.mean, state.cov, state.last_pose_t, state.n_gated)
+    n = max(1, int(math.ceil(dt / cfg.max_step)))
+    h = dt / n
+    mean, cov = state.mean, state.cov
+    for _ in range(n):
+        mean, cov = _predict_step(mean, cov, h, cfg)
+    return FilterState(float(t), mean, cov, state.last_pose_t, state.n_gated)
+
+
+def initialise(
+    t: float, pose: np.ndarray, sigma: np.ndarray, cfg: TrackerConfig,
+    velocity: np.ndarray | None = None,
+) -> FilterState:
+    """A state from a first camera pose.
+
+    Parameters
+    ----------
+    t : float
+        Time of the pose, seconds.
+    pose : ndarray of shape (3,)
+        ``(x, y, theta)``: m, m, rad.
+    sigma : ndarray of shape (3,)
+        Standard deviations of the pose (m, m, rad).
+    cfg : TrackerConfig
+    velocity : ndarray of shape (2,), optional
+        Known ``(v, omega)`` (e.g. from the previous estimate), else zero with the prior
+        uncertainty.
+    """
+    vel = np.zeros(2) if velocity is None else np.asarray(velocity, dtype=np.float64)
+    mean = np.concatenate([np.asarray(pose, dtype=np.float64), vel])
+    cov = np.diag(
+        np.concatenate(
+            [np.asarray(sigma, dtype=np.float64) ** 2,
+             [cfg.initial_speed_sigma**2, cfg.initial_turn_rate_sigma**2]]
+        )
+    )
+    return FilterState(float(t), mean, cov, float(t), 0)
+
+
+def _kalman(mean, cov, H, innovation, R):
+    S = H @ cov @ H.T + R
+    K = np.linalg.solve(S, H @ cov).T  # cov H^T S^-1 (S, cov symmetric)
+    I_KH = np.eye(len(mean)) - K @ H
+    new_cov = I_KH @ cov @ I_KH.T + K @ R @ K.T  # Joseph form: stays symmetric positive
+    return mean + K @ innovation, new_cov, S
+
+
+def update_pose(
+    state: FilterState, t: float, pose: np.ndarray, sigma: np.ndarray, cfg: TrackerConfig
+) -> tuple[FilterState, bool]:
+    """Fuse a camera pose taken at time ``t``.
+
+    Parameters
+    ----------
+    state : FilterState
+        At or before ``t``.
+    t : float
+        Exposure mid-time of the image, seconds.
+    pose : ndarray of shape (3,)
+        Measured ``(x, y, theta)``: m, m, rad.
+    sigma : ndarray of shape (3,)
+        Its standard deviations.
+    cfg : TrackerConfig
+
+    Returns
+    -------
+    state : FilterState
+        At time ``t``.
+    accepted : bool
+        False if the pose failed the gate (the state is then only predicted).
+    """
+    pose = np.asarray(pose, dtype=np.float64)
+    sigma = np.asarray(sigma, dtype=np.float64)
+    prior = predict(state, t, cfg)
+    lost = prior.last_pose_t is None or t - prior.last_pose_t > cfg.coast_time
+    if not prior.initialised or lost or prior.n_gated >= cfg.reinit_after:
+        vel = None if not prior.initialised or lost else prior.mean[3:]
+        return initialise(t, pose, sigma, cfg, vel), True
+    H = np.zeros((3, 5))
+    H[0, 0] = H[1, 1] = H[2, 2] = 1.0
+    innov = pose - prior.mean[:3]
+    innov[2] = float(wrap_angle(innov[2]))
+    R = np.diag(sigma**2)
+    S = H @ prior.cov @ H.T + R
+    d2 = float(innov @ np.linalg.solve(S, innov))
+    if d2 > cfg.gate**2:
+        return FilterState(prior.t, prior.mean, prior.cov, prior.last_pose_t,
+                           prior.n_gated + 1), False
+    mean, cov, _ = _kalman(prior.mean, prior.cov, H, innov, R)
+    return FilterState(float(t), mean, cov, float(t), 0), True
+
+
+def update_odometry(
+    state: FilterState, t: float, v: float, omega: float, cfg: TrackerConfig
+) -> FilterState:
+    """Fuse a wheel-odometry velocity ``(v, omega)`` measured at time ``t``.
+
+    Before the first camera pose there is nothing to correct and the state is only moved
+    to ``t``.
+    """
+    prior = predict(state, t, cfg)
+    if not prior.initialised:
+        return prior
+    H = np.zeros((2, 5))
+    H[0, 3] = H[1, 4] = 1.0
+    innov = np.array([float(v), float(omega)]) - prior.mean[3:]
+    R = np.diag([cfg.speed_sigma**2, cfg.turn_rate_sigma**2])
+    mean, cov, _ = _kalman(prior.mean, prior.cov, H, innov, R)
+    return FilterState(prior.t, mean, cov, prior.last_pose_t, prior.n_gated)
+
+
+def estimate_from_state(state: FilterState, cfg: TrackerConfig) -> PoseEstimate:
+    """The :class:`PoseEstimate` of a state (its time, pose, covariance and status)."""
+    if not state.initialised:
+        return PoseEstimate(state.t, math.nan, math.nan, math.nan, math.nan, math.nan,
+                            np.full((3, 3), np.nan), "uninitialised", math.inf)
+    age = math.inf if state.last_pose_t is None else state.t - state.last_pose_t
+    if age <= cfg.fresh_time:
+        status = "tracking"
+    elif age <= cfg.coast_time:
+        status = "coasting"
+    else:
+        status = "lost"
+    m = state.mean
+    return PoseEstimate(state.t, float(m[0]), float(m[1]), float(wrap_angle(m[2])),
+                        float(m[3]), float(m[4]), state.cov[:3, :3].copy(), status, age)
+
+
+# --------------------------------------------------------------------------------------------
+# One robot: measurement log with late insertion
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LoggedMeasurement:
+    """One measurement in the tracker's log.
+
+    Attributes
+    ----------
+    t : float
+        Time it belongs to, seconds.
+    kind : str
+        ``"pose"`` (``values`` = x, y, theta, sigma_x, sigma_y, sigma_theta) or
+        ``"odometry"`` (``values`` = v, omega).
+    values : tuple of float
+    """
+
+    t: float
+    kind: str
+    values: tuple[float, ...]
+
+
+@dataclass
+class PoseTracker:
+    """Filter for one robot, taking measurements in any time order within ``history``.
+
+    Attributes (all visible, nothing hidden)
+    ----------------------------------------
+    config : TrackerConfig
+    base : FilterState
+        State before the first logged measurement.
+    log : list of LoggedMeasurement
+        Measurements of the last ``history`` seconds, in time order.
+    states : list of FilterState
+        ``states[i]`` is the state right after ``log[i]``.
+    accepted : list of bool
+        ``accepted[i]`` tells whether ``log[i]`` (a pose) passed the gate.
+    """
+
+    config: TrackerConfig = field(default_factory=TrackerConfig)
+    base: FilterState = field(default_factory=lambda: FilterState(-math.inf))
+    log: list[LoggedMeasurement] = field(default_factory=list)
+    states: list[FilterState] = field(default_factory=list)
+    accepted: list[bool] = field(default_factory=list)
+
+    @property
+    def state(self) -> FilterState:
+        """The state after the latest measurement."""
+        return self.states[-1] if self.states else self.base
+
+    def add_pose(
+        self, t: float, pose: np.ndarray, sigma: np.ndarray | None = None
+    ) -> bool:
+        """Add a camera pose measured at time ``t`` (exposure mid-time).
+
+        Parameters
+        ----------
+        t : float
+            Seconds.
+        pose : ndarray of shape (3,)
+            ``(x, y, theta)``: m, m, rad.
+        sigma : ndarray of shape (3,), optional
+            Standard deviations; the configured defaults if omitted.
+
+        Returns
+        -------
+        bool
+            True if the pose was fused, False if it was gated out or older than the history.
+        """
+        cfg = self.config
+        if sigma is None:
+            sigma = (cfg.position_sigma, cfg.position_sigma, cfg.heading_sigma)
+        values = tuple(float(v) for v in np.concatenate([np.ravel(pose), np.ravel(sigma)]))
+        if len(values) != 6 or not all(math.isfinite(v) for v in values):
+            raise VisionError(f"pose and sigma must be 3 finite numbers each, got {values}")
+        index = self._insert(LoggedMeasurement(_time(t), "pose", values))
+        return index is not None and self.accepted[index]
+
+    def add_odometry(self, t: float, v: float, omega: float) -> bool:
+        """Add a wheel-odometry velocity (m/s, rad/s) measured at time ``t`` (s).
+
+        Returns
+        -------
+        bool
+            False if older than the history (dropped).
+        """
+        values = (float(v), float(omega))
+        if not all(math.isfinite(x) for x in values):
+            raise VisionError(f"odometry (v, omega) must be finite, got {values}")
+        return self._insert(LoggedMeasurement(_time(t), "odometry", values)) is not None
+
+    def pose_at(self, t: float) -> PoseEstimate:
+        """The pose at time ``t`` (s): filtered up to ``t`` and predicted to it.
+
+        Measurements later than ``t`` are not used. Times before the history window are
+        answered from the oldest state kept.
+        """
+        t = _time(t)
+        i = bisect.bisect_right([m.t for m in self.log], t)
+        state = self.states[i - 1] if i > 0 else self.base
+        if t < state.t:  # before everything kept
+            return estimate_from_state(state, self.config)
+        return estimate_from_state(predict(state, t, self.config), self.config)
+
+    def _insert(self, item: LoggedMeasurement) -> int | None:
+        times = [m.t for m in self.log]
+        if item.t < self.base.t:
+            return None
+        i = bisect.bisect_right(times, item.t)
+        self.log.insert(i, item)
+        del self.states[i:]
+        del self.accepted[i:]
+        state = self.states[i - 1] if i > 0 else self.base
+        for m in self.log[i:]:
+            state, ok = self._apply(state, m)
+            self.states.append(state)
+            self.accepted.append(ok)
+        dropped = self._trim()
+        return i - dropped if i >= dropped else None
+
+    def _apply(self, state: FilterState, m: LoggedMeasurement) -> tuple[FilterState, bool]:
+        if m.kind == "pose":
+            return update_pose(state, m.t, np.array(m.values[:3]), np.array(m.values[3:]),
+                               self.config)
+        return update_odometry(state, m.t, m.values[0], m.values[1], self.config), True
+
+    def _trim(self) -> int:
+        """Drop measurements older than the history; returns how many."""
+        horizon = self.log[-1].t - self.config.history
+        k = bisect.bisect_left([m.t for m in self.log], horizon)
+        if k > 0:
+            self.base = self.states[k - 1]
+            del self.log[:k], self.states[:k], self.accepted[:k]
+        return k
+
+
+def _time(t: float) -> float:
+    if isinstance(t, bool) or not isinstance(t, int | float | np.floating | np.integer):
+        raise VisionError(f"time must be a number of seconds, got {t!r}")
+    t = float(t)
+    if not math.isfinite(t):
+        raise VisionError(f"time must be finite, got {t}")
+    return t
+
+
+# --------------------------------------------------------------------------------------------
+# Camera + filters: the closed-loop vision stage
+# --------------------------------------------------------------------------------------------
+
+
+class VisionTracker:
+    """Locate markers in each frame (ROI around the prediction first) and track each robot.
+
+    Parameters
+    ----------
+    camera : Camera
+        Calibrated camera.
+    markers : iterable of MarkerSpec
+        One marker per robot (distinct ids).
+    params : DetectorParams, optional
+        Detector settings.
+    config : TrackerConfig, optional
+        Filter settings.
+
+    Examples
+    --------
+    In the closed loop, per camera frame exposed at ``t_exp`` (processing done at a later
+    host time ``t_host``)::
+
+        tracker.process(frame.image, t_exp)      # detect, fuse, stamped with t_exp
+        est = tracker.pose_at(marker_id, t_host)  # predicted to "now": latency compensated
+        if est.valid: ...
+    """
+
+    def __init__(
+        self,
+        camera: Camera,
+        markers: Iterable[MarkerSpec],
+        params: DetectorParams | None = None,
+        config: TrackerConfig | None = None,
+    ):
+        self.locator = MarkerLocator(camera, markers, params)
+        self.config = config if config is not None else TrackerConfig()
+        self.trackers: dict[int, PoseTracker] = {
+            m.id: PoseTracker(self.config) for m in self.locator.markers
+        }
+
+    def predictions(self, t: float) -> dict[int, np.ndarray]:
+        """Predicted poses at ``t`` of the robots currently tracked or coasting."""
+        out = {}
+        for marker_id, tracker in self.trackers.items():
+            est = tracker.pose_at(t)
+            if est.valid:
+                out[marker_id] = est.pose
+        return out
+
+    def process(self, image: np.ndarray, t: float) -> FrameResult:
+        """Locate the markers in an image exposed at ``t`` (s) and fuse the accepted poses.
+
+        Returns
+        -------
+        FrameResult
+            The frame's raw measurements (see :class:`vision.locate.FrameResult`), including
+            any the filter then rejects as outliers.
+        """
+        t = _time(t)
+        result = self.locator.locate(image, t, self.predictions(t))
+        for marker_id, meas in result.measurements.items():
+            self.trackers[marker_id].add_pose(t, meas.pose, self.measurement_sigma(meas))
+        return result
+
+    def add_odometry(self, marker_id: int, t: float, v: float, omega: float) -> bool:
+        """Fuse wheel odometry of one robot: forward speed (m/s), turn rate (rad/s) at ``t``."""
+        return self._tracker(marker_id).add_odometry(t, v, omega)
+
+    def pose_at(self, marker_id: int, t: float) -> PoseEstimate:
+        """Pose of robot ``marker_id`` at time ``t`` (s), see :meth:`PoseTracker.pose_at`."""
+        return self._tracker(marker_id).pose_at(t)
+
+    def measurement_sigma(self, meas) -> np.ndarray:
+        """Standard deviations given to a camera pose: the configured ones, inflated when the
+        reprojection residual exceeds 0.3 px."""
+        k = max(1.0, meas.residual_px / 0.3)
+        cfg = self.config
+        return np.array([cfg.position_sigma, cfg.position_sigma, cfg.heading_sigma]) * k
+
+    def _tracker(self, marker_id: int) -> PoseTracker:
+        try:
+            return self.trackers[int(marker_id)]
+        except (KeyError, TypeError, ValueError):
+            raise VisionError(
+                f"marker id {marker_id!r} is not tracked; expected one of "
+                f"{sorted(self.trackers)}"
+            ) from None
