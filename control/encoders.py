@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from control.errors import ControlConfigError
 from control.params import RobotParams
@@ -58,3 +59,29 @@ def velocity_from_counts(counts_now: np.ndarray, counts_then: np.ndarray, span: 
     wr, wl = wheel[:, 0], wheel[:, 1]
     return np.stack([params.r * (wr + wl) / 2.0, params.r * (wr - wl) / (2.0 * params.R)],
                     axis=-1)
+
+
+@njit(cache=True)
+def encoder_velocity(ring, slot, s, theta, counts_per_rev, R, r, span):
+    """Read the encoders at this period and estimate nu (compiled per-period kernel).
+
+    ``ring`` (W + 1, N, 2) holds the counts of the last W + 1 periods; ``slot`` is where this
+    period's counts go (the oldest entry, W periods back, is overwritten after being read).
+    Returns nu, shape (N, 2), from the count difference over ``span`` = W periods.
+    """
+    n = s.shape[0]
+    w1 = ring.shape[0]
+    old = (slot + 1) % w1
+    nu = np.empty((n, 2))
+    scale = counts_per_rev / (2.0 * math.pi * r)
+    to_rad = 2.0 * math.pi / counts_per_rev / span
+    for i in range(n):
+        cr = math.floor((s[i] + R * theta[i]) * scale)
+        cl = math.floor((s[i] - R * theta[i]) * scale)
+        ring[slot, i, 0] = cr
+        ring[slot, i, 1] = cl
+        wr = (cr - ring[old, i, 0]) * to_rad
+        wl = (cl - ring[old, i, 1]) * to_rad
+        nu[i, 0] = r * (wr + wl) / 2.0
+        nu[i, 1] = r * (wr - wl) / (2.0 * R)
+    return nu

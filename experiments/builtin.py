@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 
 from control import ParameterChange, RandomDisturbance
+from control.encoders import EncoderSpec
+from experiments.links import LatencyModel, RadioLink
 from experiments.scenario import Condition, Scenario, register
 
 
@@ -67,4 +69,53 @@ def field_round_rectangle_ideal() -> Scenario:
         start=(-0.3, -1.05, 0.1),
         duration=60.0,
         conditions=paper_conditions(6.0),
+    )
+
+
+def _vision_experiment(name: str, trajectory: str, start, description: str,
+                       params: dict | None = None) -> Scenario:
+    """The overhead-camera experiment (SPEC section 6) on a field trajectory.
+
+    Realistic defaults: 720x480 at 29.97 frames per second, 1/60 s exposure with sensor noise;
+    vision processing 30 ms +- 5 ms after the exposure ends; radio 10 ms +- 2 ms with 1 %
+    packet loss; wheel encoders of 40000 counts per wheel revolution differenced over 5 ms;
+    latency compensation on (the tracker predicts the pose to when the command will apply).
+    """
+    return Scenario(
+        name=name,
+        description=description,
+        trajectory=trajectory,
+        trajectory_params=params or {},
+        start=start,
+        duration=60.0,
+        sensing="camera",
+        encoders=EncoderSpec(counts_per_rev=40000, window=5),
+        radio=RadioLink(latency=0.01, jitter=0.002, loss=0.01),
+        processing=LatencyModel(mode="jitter", mean=0.03, jitter=0.005),
+        conditions=paper_conditions(6.0),
+    )
+
+
+@register("field-round-rectangle")
+def field_round_rectangle() -> Scenario:
+    return _vision_experiment(
+        "field-round-rectangle", "field-round-rectangle", (-0.3, -1.05, 0.1),
+        "Vision in the loop: round rectangle 2.4 m x 1.9 m at 0.3 m/s in the 3 m x 2.5 m field, "
+        "overhead camera 720x480 at 29.97 fps, ASMDC.",
+    )
+
+
+@register("field-circle")
+def field_circle() -> Scenario:
+    return _vision_experiment(
+        "field-circle", "circle", (0.1, -1.0, 0.0),
+        "Vision in the loop: circle of radius 0.9 m at 0.3 m/s.",
+    )
+
+
+@register("field-figure-eight")
+def field_figure_eight() -> Scenario:
+    return _vision_experiment(
+        "field-figure-eight", "figure-eight", (0.0, -0.1, 0.9),
+        "Vision in the loop: figure-eight 2.2 m x 1.6 m, period 30 s.",
     )

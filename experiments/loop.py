@@ -25,7 +25,7 @@ from numba import njit
 
 from control import kanayama_command, robot_step
 from control.dynamic import IDEAL
-from control.encoders import velocity_from_counts, wheel_counts
+from control.encoders import encoder_velocity, wheel_counts
 from control.kinematic import filtered_difference, posture_error
 from experiments.errors import ScenarioError
 from experiments.links import IDEAL_RADIO, RadioLink
@@ -205,7 +205,9 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
     sensing : sensing stage or None
         Default: built from the scenario (:func:`experiments.sensing.make_sensing`).
     observers : sequence
-        Passed to the sensing stage, which hands them its per-frame records as the run goes.
+        Objects with ``on_frame(frame_record, series_so_far)``, called as each camera frame
+        is processed (the outputs: video, recording); the computation never calls an output
+        otherwise.
     """
     seeds = [int(s) for s in seeds]
     n = len(seeds)
@@ -246,7 +248,7 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
     nom = scenario.robot
     tau_max, w_max = nom.limits()
     if sensing is None:
-        sensing = make_sensing(scenario, seeds, observers)
+        sensing = make_sensing(scenario, seeds, run_generator)
     radio = Radio(scenario.radio if sensing.name != "ideal" else IDEAL_RADIO,
                   run_generator(seeds[0], "radio") if n == 1 else None)
     if not radio.ideal and n != 1:
@@ -271,9 +273,10 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
     rate = np.zeros((n, 2))
     host_log = HostLog()
     arc = np.zeros(n)  # travelled arc length, m (for the encoders)
-    counts_log = None
+    counts_ring = None
     if not enc.ideal:
-        counts_log = [wheel_counts(arc, x[:, 2], enc, nom)] * (enc.window + 1)
+        counts_ring = np.repeat(wheel_counts(arc, x[:, 2], enc, nom)[None], enc.window + 1,
+                                axis=0)
 
     def reference_at(k: int, t: float) -> np.ndarray:
         if t == k * dt:
@@ -291,10 +294,9 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
         if enc.ideal:
             nu_meas = x[:, 3:5].copy()
         else:
-            counts_log.append(wheel_counts(arc, x[:, 2], enc, nom))
-            del counts_log[0]
-            nu_meas = velocity_from_counts(counts_log[-1], counts_log[0], enc.window * dt,
-                                           enc, nom)
+            nu_meas = encoder_velocity(counts_ring, k % (enc.window + 1), arc, x[:, 2],
+                                       float(enc.counts_per_rev), nom.R, nom.r,
+                                       enc.window * dt)
         # Host: each observation that has reached it produces one command.
         for obs in sensing.poll(k, t, x, history):
             if obs.lost:
@@ -312,6 +314,9 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
             if now is not None:
                 held = now
         held = radio.deliver(t, held)
+        for frame in sensing.take_new_frames():
+            for observer in observers:
+                observer.on_frame(frame, rec[0, :k])
         # Robot: held command, dynamic controller, plant.
         cmd = held if held is not None else stopped
         nu_c = cmd.nu_c
@@ -330,7 +335,7 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
         _record_step(rec, k, t, x, ref_table[k], nu_c, dnu_c, tau, c, S, d, m_true[k],
                      I_true[k], acc.count, acc.pos_sq, acc.pos_max, acc.head_sq,
                      acc.head_max, acc.tau_peak, window[k])
-        if counts_log is not None:
+        if counts_ring is not None:
             # Velocity over the step: the command for ``ideal``, else linear (trapezoid).
             v_step = nu_c[:, 0] if controller.kind == IDEAL else 0.5 * (x[:, 3] + x_new[:, 3])
             arc = arc + v_step * dt

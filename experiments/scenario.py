@@ -30,10 +30,11 @@ from control import (
 from control.dynamic import DynamicController
 from control.encoders import EncoderSpec
 from control.trajectories import Trajectory
+from experiments import vision_setup
 from experiments.errors import ScenarioError
 from experiments.links import LatencyModel, RadioLink
 
-SENSING_MODES = ("ideal",)
+SENSING_MODES = ("ideal", "camera")
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,11 @@ class Scenario:
     radio: RadioLink = field(default_factory=RadioLink)
     processing: LatencyModel = field(default_factory=LatencyModel)
     latency_compensation: bool = True
+    camera: dict = field(default_factory=dict)
+    sensor: dict = field(default_factory=dict)
+    marker: dict = field(default_factory=dict)
+    tracker: dict = field(default_factory=dict)
+    vision_params: str = ""
 
     # -- derived objects -------------------------------------------------------------------
     def make_trajectory(self) -> Trajectory:
@@ -146,6 +152,9 @@ class Scenario:
         out["radio"] = _dataclass_dict(self.radio)
         out["processing"] = _dataclass_dict(self.processing)
         out["latency_compensation"] = self.latency_compensation
+        if self.sensing == "camera":
+            out["vision_params"] = self.vision_params
+            out.update(vision_setup.resolved(self))
         # Every registered controller with its gains, so switching --controller on a rerun
         # of this file stays reproducible too.
         out["controllers"] = {
@@ -266,6 +275,15 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
                      ("processing", LatencyModel)):
         if key in data:
             kw[key] = _build(cls, _table(data[key], key), key)
+    for key in ("camera", "sensor", "marker", "tracker"):
+        if key in data:
+            kw[key] = dict(_table(data[key], key))
+    if "vision_params" in data:
+        if not isinstance(data["vision_params"], str):
+            raise ScenarioError(
+                f"vision_params = {data['vision_params']!r} is invalid, expected a file path"
+            )
+        kw["vision_params"] = data["vision_params"]
     if "latency_compensation" in data:
         if not isinstance(data["latency_compensation"], bool):
             raise ScenarioError(
@@ -343,6 +361,8 @@ def validate(s: Scenario) -> Scenario:
             )
     if s.duration / t.control_dt > 5e7:
         raise ScenarioError(f"duration = {s.duration!r} s is too long for control_dt")
+    if s.sensing == "camera":
+        vision_setup.check(s)
     try:
         s.make_trajectory()
         for name, gains in s.controllers.items():
@@ -359,6 +379,15 @@ def load_scenario_file(path: str | Path) -> Scenario:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    # Files named in the scenario are relative to the scenario file's folder.
+    base_dir = path.resolve().parent
+    camera = data.get("camera")
+    if isinstance(camera, dict):
+        for key in ("file", "vision_file"):
+            if isinstance(camera.get(key), str) and camera[key]:
+                camera[key] = str(base_dir / camera[key])
+    if isinstance(data.get("vision_params"), str) and data["vision_params"]:
+        data["vision_params"] = str(base_dir / data["vision_params"])
     try:
         return scenario_from_dict(data)
     except ScenarioError as exc:

@@ -15,10 +15,13 @@ period with no delay. The camera + vision stage plugs in with the same interface
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
+from vision.tracker import estimate_from_state, predict
 
 
 @dataclass
@@ -69,6 +72,9 @@ class IdealSensing:
             return []
         return [Observation(t, t, x[:, :3].copy(), x[:, 3:5].copy())]
 
+    def take_new_frames(self) -> list:
+        return []
+
     def finish(self, history) -> None:
         pass
 
@@ -76,8 +82,198 @@ class IdealSensing:
         return {"kind": self.name}
 
 
-def make_sensing(scenario, seeds, observers=()):
-    """The sensing stage a scenario asks for (validated by the scenario already)."""
+
+
+@dataclass
+class FrameRecord:
+    """One camera frame as the loop saw it (what ``frames.csv`` and the outputs read).
+
+    Attributes
+    ----------
+    index : int
+        Frame number.
+    t : float
+        Exposure mid-time, s.
+    image : ndarray or None
+        The camera image (uint8); handed to observers once, then dropped. None if dropped.
+    truth : ndarray of shape (3,)
+        True posture at ``t`` (x, y, theta), m and rad.
+    found : bool
+        The vision step measured the robot's pose in this frame.
+    estimate : ndarray of shape (3,) or None
+        That measurement (x, y, theta) for the instant ``t``.
+    corners_px : ndarray of shape (4, 2) or None
+        Detected marker corners, pixels.
+    t_available : float
+        When the result reached the host (exposure end + processing latency), s.
+    status : str
+        Tracker status after this frame ("tracking", "coasting", "lost", ...).
+    compute_time : float
+        Wall time of the vision step (detection, pose, tracking), s.
+    dropped : bool
+        The frame never reached the host's vision step.
+    search : str
+        How the marker was searched ("roi", "full", or "" when dropped).
+    """
+
+    index: int
+    t: float
+    image: np.ndarray | None
+    truth: np.ndarray
+    found: bool
+    estimate: np.ndarray | None
+    corners_px: np.ndarray | None
+    t_available: float
+    status: str
+    compute_time: float
+    dropped: bool
+    search: str = ""
+
+
+class CameraSensing:
+    """The overhead camera and the host's vision pipeline in the loop.
+
+    Frame i is exposed around t_i = t0 + i / fps (t0 = exposure / 2, so the first exposure
+    starts at 0). Once the simulation has passed the end of its exposure, the frame is rendered
+    from the true trajectory (motion blur over the exposure), the vision tracker processes it
+    (stamped with t_i), and the result reaches the host after the processing latency. Each
+    frame yields one observation, also a dropped or failed one: the host then learns the
+    tracker's coasting estimate, or that the robot is lost (and commands a stop).
+
+    Parameters
+    ----------
+    renderer : sim_camera.Renderer
+        Renders from the TRUE state with the TRUE camera.
+    tracker : vision.tracker.VisionTracker
+        Built on the camera description vision is given (true or calibrated).
+    marker_id : int
+        The robot's marker id.
+    latency : LatencyModel
+    rng_camera, rng_vision : numpy.random.Generator
+        Camera noise and drops; processing-latency jitter.
+    dt : float
+        Controller period of the loop's history, s.
+    blackouts : sequence of (t0, t1)
+        Intervals (s) in which frames are lost on the way to the host (rendered, then
+        discarded, so the camera's random stream does not depend on them).
+    """
+
+    name = "camera"
+    needs_history = True
+
+    def __init__(self, renderer, tracker, marker_id: int, latency, rng_camera, rng_vision,
+                 dt: float, blackouts=()):
+        self.blackouts = tuple(blackouts)
+        self.renderer = renderer
+        self.tracker = tracker
+        self.marker_id = marker_id
+        self.latency = latency
+        self.rng_camera = rng_camera
+        self.rng_vision = rng_vision
+        self.dt = dt
+        cam = renderer.camera
+        sensor = renderer.sensor
+        self.period = 1.0 / cam.fps
+        self.t0 = sensor.exposure / 2.0
+        offsets = sensor.field_offsets(cam.fps)
+        # The image is complete when the later field's exposure has ended.
+        self.ready_after = max(offsets) + sensor.exposure / 2.0
+        self.next_index = 0
+        self.frames: list[FrameRecord] = []
+        self._new: list[FrameRecord] = []
+        self._pending: list[Observation] = []
+
+    def _pose_at(self, history, k: int):
+        """Interpolant of the true trajectory over history[0..k] (periods of length dt)."""
+        dt = self.dt
+
+        def pose_at(times):
+            s = np.clip(np.asarray(times, dtype=float) / dt, 0.0, k)
+            i0 = np.minimum(np.floor(s).astype(int), max(k - 1, 0))
+            w = (s - i0)[:, None]
+            q0 = history[i0, 0, :3]
+            q1 = history[np.minimum(i0 + 1, k), 0, :3]
+            return (q0 + w * (q1 - q0))[:, None, :]
+
+        return pose_at
+
+    def poll(self, k: int, t: float, x: np.ndarray, history) -> list[Observation]:
+        while self.next_index * self.period + self.t0 + self.ready_after <= t + 1e-12:
+            self._process_frame(k, t, history)
+        ready = [o for o in self._pending if o.t_avail <= t + 1e-12]
+        if ready:
+            self._pending = [o for o in self._pending if o.t_avail > t + 1e-12]
+        return ready
+
+    def _process_frame(self, k: int, t: float, history) -> None:
+        i = self.next_index
+        self.next_index += 1
+        t_f = i * self.period + self.t0
+        frame = self.renderer.render(t_f, self._pose_at(history, k), self.rng_camera)
+        truth = frame.truth[0].pose.copy()
+        measurement, search, compute = None, "", 0.0
+        dropped = frame.dropped or any(a <= t_f < b for a, b in self.blackouts)
+        if not dropped:
+            wall0 = time.perf_counter()
+            result = self.tracker.process(frame.image, t_f)
+            compute = time.perf_counter() - wall0
+            measurement = result.measurements.get(self.marker_id)
+            search = result.searches.get(self.marker_id, "")
+        t_ready = t_f + self.ready_after
+        t_avail = t_ready + self.latency.draw(self.rng_vision, compute)
+        tracker = self.tracker.trackers[self.marker_id]
+        state = tracker.state
+        est = estimate_from_state(predict(state, max(t_f, state.t), tracker.config),
+                                  tracker.config)
+        found = measurement is not None
+        record = FrameRecord(
+            index=i, t=t_f, image=None if dropped else frame.image, truth=truth, found=found,
+            estimate=None if not found else np.array([measurement.x, measurement.y,
+                                                      measurement.theta]),
+            corners_px=None if not found else measurement.corners_px.copy(),
+            t_available=t_avail, status=est.status, compute_time=compute,
+            dropped=dropped, search=search,
+        )
+        self.frames.append(record)
+        self._new.append(record)
+        if not est.valid:
+            self._pending.append(Observation(t_f, t_avail, None))
+            return
+        cfg = tracker.config
+
+        def predict_to(t_query, state=state, cfg=cfg):
+            e = estimate_from_state(predict(state, max(t_query, state.t), cfg), cfg)
+            return e.pose[None, :]
+
+        self._pending.append(Observation(t_f, t_avail, est.pose[None, :],
+                                         np.array([[est.v, est.omega]]), predict_to))
+
+    def take_new_frames(self) -> list[FrameRecord]:
+        """Frames produced since the last call (with their images), for the outputs."""
+        new, self._new = self._new, []
+        return new
+
+    def finish(self, history) -> None:
+        for fr in self.frames:
+            fr.image = None
+
+    def report(self) -> dict:
+        n = len(self.frames)
+        found = sum(f.found for f in self.frames)
+        return {"kind": self.name, "frames": n, "found": found, "frame_records": self.frames}
+
+
+def make_sensing(scenario, seeds, rng_for):
+    """The sensing stage a scenario asks for (the scenario is validated already).
+
+    ``rng_for(seed, stream)`` gives a run's generator of a named stream.
+    """
     if scenario.sensing == "ideal":
         return IdealSensing(scenario.timing.host_every())
-    raise ValueError(f"unknown sensing {scenario.sensing!r}")
+    if len(seeds) != 1:
+        from experiments.errors import ScenarioError
+
+        raise ScenarioError("camera sensing runs one seed at a time")
+    from experiments.vision_setup import build
+
+    return build(scenario, rng_for(seeds[0], "camera"), rng_for(seeds[0], "vision"))

@@ -72,3 +72,73 @@ def write_metrics(path: Path, data: dict) -> None:
 
 def write_config(path: Path, config: dict) -> None:
     path.write_text(tomli_w.dumps(config))
+
+
+FRAME_COLUMNS = ("t", "x", "y", "theta", "x_est", "y_est", "theta_est", "found",
+                 "t_available", "status", "dropped", "search", "compute_ms")
+
+
+def write_frames(path: Path, frames) -> None:
+    """``frames.csv``: one row per camera frame (see :data:`FRAME_COLUMNS`).
+
+    ``t`` exposure mid-time, ``x, y, theta`` the truth then, ``x_est, y_est, theta_est`` the
+    vision measurement of that instant (empty when not found), ``found`` 0/1, ``t_available``
+    when the result reached the host, s; ``status`` of the tracker, ``dropped`` 0/1,
+    ``search`` "roi" or "full", ``compute_ms`` wall time of the vision step.
+    """
+    lines = [",".join(FRAME_COLUMNS)]
+    for f in frames:
+        est = ["", "", ""] if f.estimate is None else [f"{v:.10g}" for v in f.estimate]
+        lines.append(",".join([
+            f"{f.t:.10g}", *(f"{v:.10g}" for v in f.truth), *est, str(int(f.found)),
+            f"{f.t_available:.10g}", f.status, str(int(f.dropped)), f.search,
+            f"{f.compute_time * 1000:.4f}",
+        ]))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def vision_metrics(result, frames) -> dict:
+    """Vision accuracy, detection rate, latencies and fail-safe events of a camera run."""
+    n = len(frames)
+    dropped = sum(f.dropped for f in frames)
+    found = [f for f in frames if f.found]
+    out: dict = {
+        "frames": n,
+        "dropped": dropped,
+        "found": len(found),
+        "detection_rate": len(found) / max(n - dropped, 1),
+    }
+    if found:
+        d = np.array([f.estimate - f.truth for f in found])
+        pos = np.hypot(d[:, 0], d[:, 1])
+        head = np.angle(np.exp(1j * d[:, 2]))
+        out["position_rmse"] = float(np.sqrt(np.mean(pos**2)))
+        out["position_max"] = float(pos.max())
+        out["heading_rmse"] = float(np.sqrt(np.mean(head**2)))
+        out["heading_rmse_deg"] = math.degrees(out["heading_rmse"])
+        out["heading_max_deg"] = math.degrees(float(np.abs(head).max()))
+    lat = np.array([f.t_available - f.t for f in frames])
+    comp = np.array([f.compute_time for f in frames if not f.dropped])
+    host = result.host
+    sent = np.array(host.t_sent)
+    arrival = np.array(host.t_arrival)
+    ok = np.isfinite(arrival)
+    stops = np.array(host.stop, dtype=bool)
+    out["latency"] = {
+        "exposure_to_host_mean": float(lat.mean()) if n else float("nan"),
+        "exposure_to_host_p95": float(np.percentile(lat, 95)) if n else float("nan"),
+        "exposure_to_host_max": float(lat.max()) if n else float("nan"),
+        "vision_compute_median_ms": float(np.median(comp) * 1000) if len(comp) else float("nan"),
+        "vision_compute_p95_ms": float(np.percentile(comp, 95) * 1000) if len(comp) else float(
+            "nan"),
+        "radio_mean": float(np.mean(arrival[ok] - sent[ok])) if ok.any() else float("nan"),
+        "commands_sent": int(len(sent)),
+        "commands_lost": int((~ok).sum()),
+    }
+    out["failsafe"] = {
+        "stop_commands": int(stops.sum()),
+        "first_stop_t": float(sent[stops][0]) if stops.any() else None,
+    }
+    if out["failsafe"]["first_stop_t"] is None:
+        del out["failsafe"]["first_stop_t"]
+    return out
