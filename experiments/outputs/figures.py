@@ -12,6 +12,10 @@ import numpy as np  # noqa: E402
 
 from experiments.loop import COLUMNS, SimResult  # noqa: E402
 
+#: At most this many samples per curve: the figure is about 500 px wide per panel, and
+#: drawing every 1 kHz sample of a long run costs seconds for nothing visible.
+MAX_POINTS = 4000
+
 
 def plot_run(path: Path, result: SimResult, run: int = 0) -> None:
     """Write the eight-panel figure of one run to ``path`` (PNG)."""
@@ -25,15 +29,16 @@ def plot_run(path: Path, result: SimResult, run: int = 0) -> None:
     fig.suptitle(f"{s.name}: controller {s.controller}, condition {s.condition}, seed "
                  f"{result.seeds[run]}", fontsize=13)
     ax = axes[0, 0]
-    ax.plot(col["x_r"], col["y_r"], "k--", lw=1.2, label="reference")
-    ax.plot(col["x"], col["y"], "C0", lw=1.2, label="robot")
+    stride = max(len(t) // MAX_POINTS, 1)
+    ax.plot(col["x_r"][::stride], col["y_r"][::stride], "k--", lw=1.2, label="reference")
+    ax.plot(col["x"][::stride], col["y"][::stride], "C0", lw=1.2, label="robot")
     ax.plot(col["x"][0], col["y"][0], "o", color="C0", ms=5, label="robot start")
     ax.set(title="(a) trajectory", xlabel="x (m)", ylabel="y (m)", aspect="equal")
     ax.legend(loc="best", fontsize=8)
 
     def series(ax, title, ylabel, curves):
         for y, label, style in curves:
-            ax.plot(t, y, style, lw=1.0, label=label)
+            ax.plot(*min_max_decimate(t, y, MAX_POINTS // 2), style, lw=1.0, label=label)
         for te in events:
             ax.axvline(te, color="grey", lw=0.8, ls=":")
         ax.set(title=title, xlabel="t (s)", ylabel=ylabel)
@@ -55,3 +60,20 @@ def plot_run(path: Path, result: SimResult, run: int = 0) -> None:
            [(col["tau_r"], "tau right", "C0"), (col["tau_l"], "tau left", "C1")])
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def min_max_decimate(t: np.ndarray, y: np.ndarray, blocks: int):
+    """A curve reduced to at most 2 * blocks points keeping each block's minimum and maximum
+    (in time order), so short peaks such as torque spikes stay visible. Returns (t, y)."""
+    n = len(t)
+    size = int(np.ceil(n / blocks))
+    if size <= 2:
+        return t, y
+    m = (n // size) * size
+    tb, yb = t[:m].reshape(-1, size), y[:m].reshape(-1, size)
+    i_lo, i_hi = yb.argmin(axis=1), yb.argmax(axis=1)
+    first, second = np.minimum(i_lo, i_hi), np.maximum(i_lo, i_hi)
+    rows = np.arange(len(tb))
+    t2 = np.column_stack([tb[rows, first], tb[rows, second]]).ravel()
+    y2 = np.column_stack([yb[rows, first], yb[rows, second]]).ravel()
+    return np.concatenate([t2, t[m:]]), np.concatenate([y2, y[m:]])
