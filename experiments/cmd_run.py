@@ -146,14 +146,14 @@ def _run_into(scenario, staging: Path, args) -> int:
         bar.refresh()
 
     observers = _observers(scenario, staging, not args.no_video, not args.no_rerun)
-    worker = BackgroundObservers(observers) if observers else None
+    # One worker thread per output: the video and the recording encode in parallel.
+    workers = [BackgroundObservers([ob]) for ob in observers]
     wall0 = time.perf_counter()
     try:
-        result = simulate(scenario, [scenario.seed], record=True,
-                          observers=[worker] if worker else [],
+        result = simulate(scenario, [scenario.seed], record=True, observers=workers,
                           progress=None if bar is None else progress)
     finally:
-        if worker is not None:
+        for worker in workers:
             worker.close()
     for ob in observers:
         if hasattr(ob, "finish"):

@@ -162,6 +162,7 @@ class Radio:
         self.rng = rng
         self.ideal = link == IDEAL_RADIO
         self._in_flight: list[tuple[float, Command]] = []
+        self._next_arrival = float("inf")
 
     def send(self, cmd: Command, log: HostLog) -> Command | None:
         """Send; with an ideal link the command is returned for immediate delivery."""
@@ -174,16 +175,18 @@ class Radio:
         log.t_arrival.append(float("nan") if arrival is None else arrival)
         if arrival is not None:
             self._in_flight.append((arrival, cmd))
+            self._next_arrival = min(self._next_arrival, arrival)
         return None
 
     def deliver(self, t: float, held: Command | None) -> Command | None:
         """The command the robot holds at time t (newest by send time among those arrived)."""
-        if not self._in_flight:
+        if not self._in_flight or t + 1e-12 < self._next_arrival:
             return held
         arrived = [c for a, c in self._in_flight if a <= t + 1e-12]
         if not arrived:
             return held
         self._in_flight = [(a, c) for a, c in self._in_flight if a > t + 1e-12]
+        self._next_arrival = min((a for a, _ in self._in_flight), default=float("inf"))
         newest = max(arrived, key=lambda c: c.t_sent)
         if held is None or newest.t_sent > held.t_sent:
             return newest

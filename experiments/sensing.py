@@ -182,6 +182,7 @@ class CameraSensing:
         self.frames: list[FrameRecord] = []
         self._new: list[FrameRecord] = []
         self._pending: list[Observation] = []
+        self._next_due = 0.0  # earliest time poll has anything to do, s
 
     def _pose_at(self, history, k: int):
         """Interpolant of the true trajectory over history[0..k] (periods of length dt)."""
@@ -197,12 +198,20 @@ class CameraSensing:
 
         return pose_at
 
+    def _ready_time(self, i: int) -> float:
+        return i * self.period + self.t0 + self.ready_after
+
     def poll(self, k: int, t: float, x: np.ndarray, history) -> list[Observation]:
-        while self.next_index * self.period + self.t0 + self.ready_after <= t + 1e-12:
+        # Called every controller period: the common case (nothing due) returns at once.
+        if t + 1e-12 < self._next_due:
+            return []
+        while self._ready_time(self.next_index) <= t + 1e-12:
             self._process_frame(k, t, history)
         ready = [o for o in self._pending if o.t_avail <= t + 1e-12]
         if ready:
             self._pending = [o for o in self._pending if o.t_avail > t + 1e-12]
+        self._next_due = min([self._ready_time(self.next_index)]
+                             + [o.t_avail for o in self._pending])
         return ready
 
     def _process_frame(self, k: int, t: float, history) -> None:

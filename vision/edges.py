@@ -28,7 +28,7 @@ from vision.errors import VisionError
 PROFILE_STEP_PX = 0.25
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bilinear(img, u, v):
     h, w = img.shape
     u = min(max(u, 0.0), w - 1.0)
@@ -44,7 +44,7 @@ def _bilinear(img, u, v):
     return top * (1.0 - fv) + bottom * fv
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sample_edges(gray, corners, n_samples, margin, half_width, min_contrast, step):
     out = np.full((4, n_samples, 2), np.nan)
     cx = 0.25 * (corners[0, 0] + corners[1, 0] + corners[2, 0] + corners[3, 0])
@@ -94,7 +94,7 @@ def _sample_edges(gray, corners, n_samples, margin, half_width, min_contrast, st
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _tls(pts, keep):
     n = 0
     mx = 0.0
@@ -124,7 +124,7 @@ def _tls(pts, keep):
     return a, b, a * mx + b * my
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _fit_lines(points, reject_sigma):
     n_lines, n_pts = points.shape[0], points.shape[1]
     lines = np.full((n_lines, 3), np.nan)
