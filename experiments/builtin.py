@@ -88,6 +88,7 @@ def _vision_experiment(name: str, trajectory: str, start, description: str,
         trajectory_params=params or {},
         start=start,
         duration=60.0,
+        windows=(5.0, 15.0, 25.0),  # start transient, then the disturbed condition's events
         sensing="camera",
         encoders=EncoderSpec(counts_per_rev=40000, window=5),
         radio=RadioLink(latency=0.01, jitter=0.002, loss=0.01),
