@@ -193,6 +193,14 @@ class Radio:
         return held
 
 
+def _hand_over(sensing, observers, rec, k: int) -> None:
+    """Give the frames the sensing stage produced to the outputs, then drop their images."""
+    for frame in sensing.take_new_frames():
+        for observer in observers:
+            observer.on_frame(frame, rec[0, :k])
+        frame.image = None
+
+
 def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
              sensing=None, observers=()) -> SimResult:
     """Run the scenario once per seed, all runs advancing together.
@@ -317,9 +325,7 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
             if now is not None:
                 held = now
         held = radio.deliver(t, held)
-        for frame in sensing.take_new_frames():
-            for observer in observers:
-                observer.on_frame(frame, rec[0, :k])
+        _hand_over(sensing, observers, rec, k)
         # Robot: held command, dynamic controller, plant.
         cmd = held if held is not None else stopped
         nu_c = cmd.nu_c
@@ -348,6 +354,7 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
     if history is not None:
         history[n_steps] = x
     sensing.finish(history)
+    _hand_over(sensing, observers, rec, n_steps)
     wall = time.perf_counter() - wall0
     return SimResult(scenario, seeds, rec if record else None, acc, c, wall, host_log,
                      sensing.report())

@@ -15,8 +15,10 @@ period with no delay. The camera + vision stage plugs in with the same interface
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -138,7 +140,8 @@ class CameraSensing:
     from the true trajectory (motion blur over the exposure), the vision tracker processes it
     (stamped with t_i), and the result reaches the host after the processing latency. Each
     frame yields one observation, also a dropped or failed one: the host then learns the
-    tracker's coasting estimate, or that the robot is lost (and commands a stop).
+    tracker's coasting estimate, or that the robot is lost (and commands a stop). Rendering
+    and vision run on a worker thread while the loop simulates the processing latency.
 
     Parameters
     ----------
@@ -183,6 +186,9 @@ class CameraSensing:
         self._new: list[FrameRecord] = []
         self._pending: list[Observation] = []
         self._next_due = 0.0  # earliest time poll has anything to do, s
+        # Frames being rendered and processed: (index, t_available, future), in frame order.
+        self._jobs: list = []
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="wmrlab-vision")
 
     def _pose_at(self, history, k: int):
         """Interpolant of the true trajectory over history[0..k] (periods of length dt)."""
@@ -206,19 +212,51 @@ class CameraSensing:
         if t + 1e-12 < self._next_due:
             return []
         while self._ready_time(self.next_index) <= t + 1e-12:
-            self._process_frame(k, t, history)
+            self._submit_frame(k, history)
+        # Collect, in frame order, every frame whose result is due by now.
+        due = [j for j, (_, t_avail, _) in enumerate(self._jobs) if t_avail <= t + 1e-12]
+        if due:
+            self._collect(due[-1] + 1)
         ready = [o for o in self._pending if o.t_avail <= t + 1e-12]
         if ready:
             self._pending = [o for o in self._pending if o.t_avail > t + 1e-12]
         self._next_due = min([self._ready_time(self.next_index)]
+                             + [t_avail for _, t_avail, _ in self._jobs]
                              + [o.t_avail for o in self._pending])
         return ready
 
-    def _process_frame(self, k: int, t: float, history) -> None:
+    def _submit_frame(self, k: int, history) -> None:
+        """Start rendering and processing frame ``next_index`` (complete at step k).
+
+        The work runs on one worker thread, in frame order, while the loop simulates on: its
+        result is only needed when it reaches the host, a processing latency later. It only
+        reads history rows <= k, which the loop no longer writes. Randomness stays in frame
+        order (camera noise in the worker, latency draws here), so runs are repeatable.
+        (Splitting rendering and vision over two workers gained nothing measurable: the
+        Python parts of both contend for the GIL.)
+        """
         i = self.next_index
         self.next_index += 1
         t_f = i * self.period + self.t0
-        frame = self.renderer.render(t_f, self._pose_at(history, k), self.rng_camera)
+        job = self._executor.submit(self._process_frame, i, t_f, self._pose_at(history, k))
+        compute = job.result()[0].compute_time if self.latency.mode == "measured" else 0.0
+        t_avail = t_f + self.ready_after + self.latency.draw(self.rng_vision, compute)
+        self._jobs.append((i, t_avail, job))
+
+    def _collect(self, n: int) -> None:
+        """Take the results of the first n outstanding frames (waiting for them if needed)."""
+        for _, t_avail, job in self._jobs[:n]:
+            record, observation = job.result()
+            record.t_available = t_avail
+            observation.t_avail = t_avail
+            self.frames.append(record)
+            self._new.append(record)
+            self._pending.append(observation)
+        del self._jobs[:n]
+
+    def _process_frame(self, i: int, t_f: float, pose_at) -> tuple[FrameRecord, Observation]:
+        """Render frame i and run the vision tracker on it (on the worker thread)."""
+        frame = self.renderer.render(t_f, pose_at, self.rng_camera)
         truth = frame.truth[0].pose.copy()
         measurement, search, compute = None, "", 0.0
         dropped = frame.dropped or any(a <= t_f < b for a, b in self.blackouts)
@@ -228,43 +266,37 @@ class CameraSensing:
             compute = time.perf_counter() - wall0
             measurement = result.measurements.get(self.marker_id)
             search = result.searches.get(self.marker_id, "")
-        t_ready = t_f + self.ready_after
-        t_avail = t_ready + self.latency.draw(self.rng_vision, compute)
         tracker = self.tracker.trackers[self.marker_id]
-        state = tracker.state
-        est = estimate_from_state(predict(state, max(t_f, state.t), tracker.config),
-                                  tracker.config)
+        state, cfg = tracker.state, tracker.config  # a snapshot: FilterState is immutable
+        est = estimate_from_state(predict(state, max(t_f, state.t), cfg), cfg)
         found = measurement is not None
         record = FrameRecord(
             index=i, t=t_f, image=None if dropped else frame.image, truth=truth, found=found,
             estimate=None if not found else np.array([measurement.x, measurement.y,
                                                       measurement.theta]),
             corners_px=None if not found else measurement.corners_px.copy(),
-            t_available=t_avail, status=est.status, compute_time=compute,
+            t_available=math.nan, status=est.status, compute_time=compute,
             dropped=dropped, search=search,
         )
-        self.frames.append(record)
-        self._new.append(record)
         if not est.valid:
-            self._pending.append(Observation(t_f, t_avail, None))
-            return
-        cfg = tracker.config
+            return record, Observation(t_f, math.nan, None)
 
         def predict_to(t_query, state=state, cfg=cfg):
             e = estimate_from_state(predict(state, max(t_query, state.t), cfg), cfg)
             return e.pose[None, :]
 
-        self._pending.append(Observation(t_f, t_avail, est.pose[None, :],
-                                         np.array([[est.v, est.omega]]), predict_to))
+        return record, Observation(t_f, math.nan, est.pose[None, :],
+                                   np.array([[est.v, est.omega]]), predict_to)
 
     def take_new_frames(self) -> list[FrameRecord]:
-        """Frames produced since the last call (with their images), for the outputs."""
+        """Frames collected since the last call (with their images), for the outputs."""
         new, self._new = self._new, []
         return new
 
     def finish(self, history) -> None:
-        for fr in self.frames:
-            fr.image = None
+        """Collect the frames still in flight at the end of the run and stop the worker."""
+        self._collect(len(self._jobs))
+        self._executor.shutdown()
 
     def report(self) -> dict:
         n = len(self.frames)
