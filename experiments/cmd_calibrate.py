@@ -15,11 +15,10 @@ whole (temporary file, then rename) and an existing file is only replaced with `
 from __future__ import annotations
 
 import glob
-import os
-import tempfile
 from pathlib import Path
 
 from experiments.cmd_locate import read_image, read_params
+from experiments.files import write_atomic
 from vision.calibration import (
     BoardSpec,
     calibrate_camera,
@@ -99,15 +98,7 @@ def write_text_atomic(path: Path, text: str, force: bool) -> None:
         raise OSError(f"{path} exists; use --force to replace it")
     if not path.parent.exists():
         raise OSError(f"folder {path.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, text.encode("utf-8"))
 
 
 def run(args) -> int:

@@ -30,14 +30,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from experiments.errors import ScenarioError
+from experiments.files import write_atomic
 from sim_camera.motion import constant_twist
 from sim_camera.render import Frame, Renderer
 from sim_camera.scene import RobotSpec, Scene
@@ -196,18 +195,6 @@ def truth_dict(frame: Frame, camera: Camera) -> dict:
     return out
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def run(args) -> int:
     if args.scenario not in SCENARIOS:
         raise ScenarioError(
@@ -243,9 +230,9 @@ def run(args) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    _write_atomic(out / "frame.png", png.tobytes())
-    _write_atomic(out / "truth.json", truth.encode("utf-8"))
-    _write_atomic(out / "camera.toml", toml.encode("utf-8"))
+    write_atomic(out / "frame.png", png.tobytes())
+    write_atomic(out / "truth.json", truth.encode("utf-8"))
+    write_atomic(out / "camera.toml", toml.encode("utf-8"))
     tr = frame.truth[0]
     print(
         f"wrote {out / 'frame.png'} ({camera.width}x{camera.height}), truth.json, camera.toml; "

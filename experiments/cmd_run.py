@@ -22,6 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
+from experiments.argtypes import nonneg_int, positive_seconds
 from experiments.errors import ScenarioError
 from experiments.loop import simulate
 from experiments.outputs.background import BackgroundObservers
@@ -46,8 +47,8 @@ def register(sub) -> None:
                    f"(default {DEFAULT_SCENARIO})")
     p.add_argument("--controller", help="dynamic controller (see `wmrlab scenarios`)")
     p.add_argument("--condition", help="plant condition, e.g. nominal or disturbed")
-    p.add_argument("--seed", type=_nonneg_int, help="random seed (integer >= 0)")
-    p.add_argument("--duration", type=_positive_float, help="simulated seconds")
+    p.add_argument("--seed", type=nonneg_int, help="random seed (integer >= 0)")
+    p.add_argument("--duration", type=positive_seconds, help="simulated seconds")
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
     p.add_argument("--params", type=Path,
                    help="detector settings file (from `wmrlab tune-vision`) for the vision step")
@@ -55,30 +56,6 @@ def register(sub) -> None:
     p.add_argument("--no-rerun", action="store_true", help="do not write recording.rrd")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        import argparse
-
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer >= 0")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not value > 0 or value == float("inf"):
-        import argparse
-
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds > 0")
-    return value
 
 
 def default_out_dir(scenario) -> Path:

@@ -35,6 +35,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from experiments.argtypes import positive_int
 from experiments.cmd_locate import add_marker_arguments, marker_from_args, read_camera
 from experiments.errors import ScenarioError
 from vision.camera import default_camera
@@ -44,9 +45,9 @@ from vision.params import params_to_toml
 
 def register(sub) -> None:
     p = sub.add_parser("tune-vision", help="tune the detector settings on rendered frames")
-    p.add_argument("--frames", type=_positive_int, default=120,
+    p.add_argument("--frames", type=positive_int, default=120,
                    help="validation frames to render (default 120)")
-    p.add_argument("--candidates", type=_positive_int, default=48,
+    p.add_argument("--candidates", type=positive_int, default=48,
                    help="detector settings to evaluate (default 48)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--camera", type=Path,
@@ -61,18 +62,6 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --out folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
-
-
-def _positive_int(text: str) -> int:
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer >= 1")
-    return value
 
 
 def run(args) -> int:

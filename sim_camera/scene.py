@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_camera.errors import SceneError
+from vision.calibration import default_floor_layout
 from vision.camera import Camera
 from vision.errors import VisionError
 from vision.markers import MarkerSpec, marker_cells
@@ -197,18 +198,16 @@ class FloorMarker:
 
 
 def default_floor_markers(field_spec: FieldSpec | None = None) -> tuple[FloorMarker, ...]:
-    """Four 0.12 m DICT_4X4_50 markers (ids 40..43) 0.18 m inside each field corner.
+    """The documented default floor layout (:func:`vision.calibration.default_floor_layout`,
+    the one source of it): four 0.12 m DICT_4X4_50 markers (ids 40..43) 0.18 m inside each
+    field corner.
 
     Order: id 40 at (-x, -y), 41 at (+x, -y), 42 at (+x, +y), 43 at (-x, +y).
     """
     f = field_spec or FieldSpec()
-    dx = f.length / 2 - 0.18
-    dy = f.width / 2 - 0.18
-    return (
-        FloorMarker(40, -dx, -dy),
-        FloorMarker(41, dx, -dy),
-        FloorMarker(42, dx, dy),
-        FloorMarker(43, -dx, dy),
+    return tuple(
+        FloorMarker(m.id, m.x, m.y, yaw=m.yaw, size=m.size, dictionary=m.dictionary)
+        for m in default_floor_layout(f.length, f.width)
     )
 
 

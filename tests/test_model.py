@@ -82,3 +82,27 @@ def test_wheel_speed_limit_clips_wheels():
 def test_bad_parameters_are_rejected(field, value):
     with pytest.raises(ControlConfigError, match=field):
         RobotParams(**{field: value})
+
+
+def test_encoder_velocity_kernel_matches_counts_and_quantises():
+    from control.encoders import EncoderSpec, encoder_velocity, velocity_from_counts, wheel_counts
+
+    p = RobotParams()
+    spec = EncoderSpec(counts_per_rev=4000, window=5)
+    dt = 0.001
+    v, w = 0.3, 0.4  # constant motion: s = v t, theta = w t
+    ring = np.repeat(wheel_counts(np.zeros(1), np.zeros(1), spec, p)[None], spec.window + 1, 0)
+    history = []
+    for k in range(200):
+        t = k * dt
+        s, th = np.array([v * t]), np.array([w * t])
+        nu = encoder_velocity(ring, k % (spec.window + 1), s, th, 4000.0, p.R, p.r,
+                              spec.window * dt)
+        history.append(wheel_counts(s, th, spec, p))
+        if k >= spec.window:
+            ref = velocity_from_counts(history[-1], history[-1 - spec.window],
+                                       spec.window * dt, spec, p)
+            np.testing.assert_allclose(nu, ref, atol=1e-12)
+    # Averaged over many windows, the quantised estimate is unbiased: one count over 5 ms is
+    # 2 pi / 4000 / 0.005 = 0.314 rad/s of wheel speed, i.e. 9.4 mm/s resolution on v.
+    assert abs(nu[0, 0] - v) < 0.0095 and abs(nu[0, 1] - w) < 0.0095 / p.R

@@ -1,0 +1,37 @@
+"""argparse value types shared by the sub-commands: a bad value is a usage error (exit 2)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def _integer(text: str, low: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = low - 1
+    if value < low:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer >= {low}")
+    return value
+
+
+def nonneg_int(text: str) -> int:
+    """An integer >= 0 (seeds)."""
+    return _integer(text, 0)
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1 (counts)."""
+    return _integer(text, 1)
+
+
+def positive_seconds(text: str) -> float:
+    """A finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds > 0")
+    return value
