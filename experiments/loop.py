@@ -17,6 +17,7 @@ consumer (:func:`run_generator`), so a run's numbers do not depend on the batch 
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -113,6 +114,64 @@ def _record_step(rec, k, t, x, ref, nu_c, dnu_c, tau, c, S, d, m, I, acc_count, 
             r[24], r[25] = m, I
 
 
+@njit(cache=True, nogil=True)
+def _advance(k0, k1, dt, kind, g, nu_c, dnu_held, rate_mode, rate, prev_nu_c, has_prev,
+             rate_tc, x, integral, c, arc, counts_ring, counts_per_rev, enc_window, nom_m,
+             nom_I, R, r, m_true, I_true, tau_max, w_max, n_sub, tables, d_index, ref_table,
+             rec, acc_count, pos_sq, pos_max, head_sq, head_max, tau_peak, window, history):
+    """Periods k0..k1-1 in which neither the host nor the radio acts: the robot holds its
+    command; encoders, dynamic controller, plant and recording as in the loop's own step,
+    compiled in one call (and without the GIL, so the camera worker runs meanwhile).
+
+    ``rate_mode``: 0 the command's own rate (analytic), 1 filtered difference, 2 zero.
+    Returns the state carried to the next period.
+    """
+    n = x.shape[0]
+    zeros = np.zeros((n, 2))
+    dnu_c = dnu_held if rate_mode == 0 else zeros
+    for k in range(k0, k1):
+        t = k * dt
+        if history.shape[0] > 0:
+            history[k] = x
+        if counts_per_rev > 0:
+            nu_meas = encoder_velocity(counts_ring, k % (enc_window + 1), arc, x[:, 2],
+                                       counts_per_rev, R, r, enc_window * dt)
+        else:
+            nu_meas = x[:, 3:5].copy()
+        if rate_mode == 1:
+            if has_prev:
+                rate = filtered_difference(nu_c, prev_nu_c, rate, dt, rate_tc)
+            prev_nu_c = nu_c
+            has_prev = True
+            dnu_c = rate
+        d = tables[:, d_index[k]].copy() if d_index[k] >= 0 else zeros
+        x_new, tau, integral, c, S = robot_step(
+            kind, g, nu_c, dnu_c, nu_meas, x, integral, c, d, dt,
+            nom_m, nom_I, R, r, m_true[k], I_true[k], tau_max, w_max, n_sub,
+        )
+        _record_step(rec, k, t, x, ref_table[k], nu_c, dnu_c, tau, c, S, d, m_true[k],
+                     I_true[k], acc_count, pos_sq, pos_max, head_sq, head_max, tau_peak,
+                     window[k])
+        if counts_per_rev > 0:
+            for i in range(n):
+                v_step = nu_c[i, 0] if kind == IDEAL else 0.5 * (x[i, 3] + x_new[i, 3])
+                arc[i] = arc[i] + v_step * dt
+        x = x_new
+    return x, integral, c, arc, rate, prev_nu_c, has_prev
+
+
+def _first_due_step(due: float, dt: float) -> int:
+    """The first period k with k dt + 1e-12 >= due (the loop's test for "due")."""
+    if due == float("inf"):
+        return 1 << 62
+    k = max(int(math.ceil((due - 1e-12) / dt)), 0)
+    while k > 0 and (k - 1) * dt + 1e-12 >= due:
+        k -= 1
+    while k * dt + 1e-12 < due:
+        k += 1
+    return k
+
+
 @dataclass
 class SimResult:
     """Output of :func:`simulate` for N runs.
@@ -177,6 +236,10 @@ class Radio:
             self._in_flight.append((arrival, cmd))
             self._next_arrival = min(self._next_arrival, arrival)
         return None
+
+    def next_arrival(self) -> float:
+        """Earliest arrival time of a command in flight (inf when none), s."""
+        return self._next_arrival
 
     def deliver(self, t: float, held: Command | None) -> Command | None:
         """The command the robot holds at time t (newest by send time among those arrived)."""
@@ -295,9 +358,39 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
         r = trajectory.evaluate(np.array([t]))
         return np.array([r.x[0], r.y[0], r.theta[0], r.v[0], r.omega[0], r.dv[0], r.domega[0]])
 
+    # Periods in which nothing reaches the host or the robot run in compiled chunks.
+    chunked = hasattr(sensing, "next_due")
+    rate_code = {"analytic": 0, "filtered-difference": 1, "zero": 2}[rate_mode]
+    no_history = np.zeros((0, n, 5))
     wall0 = time.perf_counter()
     report_every = max(n_steps // 100, 1)
-    for k in range(n_steps):
+    next_report = report_every
+    k = 0
+    while k < n_steps:
+        if chunked:
+            k_end = min(_first_due_step(min(sensing.next_due(), radio.next_arrival()), dt),
+                        n_steps)
+            if k_end > k:
+                cmd = held if held is not None else stopped
+                if counts_ring is None:
+                    ring, cpr = np.zeros((1, n, 2)), 0.0
+                else:
+                    ring, cpr = counts_ring, float(enc.counts_per_rev)
+                x, integral, c, arc, rate, prev, has_prev = _advance(
+                    k, k_end, dt, controller.kind, gains, cmd.nu_c, cmd.dnu_c, rate_code, rate,
+                    prev_nu_c if prev_nu_c is not None else cmd.nu_c, prev_nu_c is not None,
+                    rate_tc, x, integral, c, arc, ring, cpr, enc.window, nom.m, nom.I, nom.R,
+                    nom.r, m_true, I_true, tau_max, w_max, n_sub, tables, d_index, ref_table,
+                    rec, acc.count, acc.pos_sq, acc.pos_max, acc.head_sq, acc.head_max,
+                    acc.tau_peak, window, history if history is not None else no_history,
+                )
+                if has_prev:
+                    prev_nu_c = prev
+                k = k_end
+                if progress is not None and k >= next_report:
+                    progress(k, n_steps)
+                    next_report = (k // report_every + 1) * report_every
+                continue
         t = k * dt
         if history is not None:
             history[k] = x
@@ -349,8 +442,10 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
             v_step = nu_c[:, 0] if controller.kind == IDEAL else 0.5 * (x[:, 3] + x_new[:, 3])
             arc = arc + v_step * dt
         x = x_new
-        if progress is not None and (k + 1) % report_every == 0:
-            progress(k + 1, n_steps)
+        k += 1
+        if progress is not None and k >= next_report:
+            progress(k, n_steps)
+            next_report = (k // report_every + 1) * report_every
     if history is not None:
         history[n_steps] = x
     sensing.finish(history)

@@ -204,6 +204,10 @@ class CameraSensing:
 
         return pose_at
 
+    def next_due(self) -> float:
+        """Earliest time (s) at which :meth:`poll` has anything to do."""
+        return self._next_due
+
     def _ready_time(self, i: int) -> float:
         return i * self.period + self.t0 + self.ready_after
 

@@ -12,7 +12,8 @@ Timeline ``sim_time`` (simulated seconds). Entities:
 - ``errors/...``, ``velocity/...``, ``torque/...``, ``gains/...``: the controller's time series
   (decimated to ``series_rate`` Hz); ``vision/...``: per-frame vision error against the truth.
 
-The recording is written to the file as it goes and closed (footer written) by :meth:`close`.
+Frames are encoded as they come; all per-frame entities are sent as columns when the run ends,
+then the file is closed (footer written) by :meth:`close`.
 """
 
 from __future__ import annotations
@@ -99,8 +100,12 @@ class RerunRecorder:
         self.rec = rr.RecordingStream(application_id)
         self.rec.save(str(path), default_blueprint=blueprint())
         self._enc = _Av1Encoder(camera.width, camera.height, camera.fps)
-        self._frame_times: list[float] = []
-        self._vision: list[tuple[float, float, float]] = []
+        # Per frame, kept for columnar sending at the end.
+        self._samples: list[tuple[float, bytes]] = []
+        self._t: list[float] = []
+        self._truth: list[np.ndarray] = []
+        self._estimate: list[np.ndarray | None] = []
+        self._corners: list[np.ndarray | None] = []
         self.frames_logged = 0
         rec = self.rec
         rec.log("camera/image", rr.VideoStream(codec=rr.VideoCodec.AV1), static=True)
@@ -118,38 +123,64 @@ class RerunRecorder:
         return self.camera.project(np.column_stack([xy, np.full(len(xy), self.height_z)]))
 
     def on_frame(self, fr, series: np.ndarray) -> None:
-        rec = self.rec
-        rec.set_time("sim_time", duration=fr.t)
+        """Encode the frame and keep its overlays; everything is sent in columns at the end
+        (one ``send_columns`` per entity costs far less than a ``log`` per frame)."""
         if fr.image is not None:
-            for sample in self._enc.encode(fr.image):
-                rec.log("camera/image", rr.VideoStream.from_fields(sample=sample))
+            self._samples.extend((fr.t, sample) for sample in self._enc.encode(fr.image))
             self.frames_logged += 1
-        head = 0.12 * np.array([np.cos(fr.truth[2]), np.sin(fr.truth[2])])
-        true_px = self._to_px(np.array([fr.truth[:2], fr.truth[:2] + head]))
-        rec.log("camera/truth", rr.Arrows2D(origins=[true_px[0]], vectors=[true_px[1] - true_px[0]],
-                                            colors=[(60, 200, 60)]))
-        rec.log("field/truth", rr.Arrows2D(origins=[fr.truth[:2]], vectors=[head],
-                                           colors=[(60, 200, 60)]))
-        if fr.found:
-            e = fr.estimate
-            head_e = 0.12 * np.array([np.cos(e[2]), np.sin(e[2])])
-            est_px = self._to_px(np.array([e[:2], e[:2] + head_e]))
-            rec.log("camera/estimate", rr.Arrows2D(origins=[est_px[0]],
-                                                   vectors=[est_px[1] - est_px[0]],
-                                                   colors=[(230, 60, 60)]))
-            rec.log("field/estimate", rr.Points2D([e[:2]], colors=[(230, 60, 60)], radii=0.02))
-            dpos = float(np.hypot(*(e[:2] - fr.truth[:2])))
-            dth = float(np.angle(np.exp(1j * (e[2] - fr.truth[2]))))
-            self._vision.append((fr.t, dpos, dth))
-        else:
-            rec.log("camera/estimate", rr.Clear(recursive=False))
-            rec.log("field/estimate", rr.Clear(recursive=False))
-        if fr.corners_px is not None:
-            rec.log("camera/marker", rr.LineStrips2D([np.vstack([fr.corners_px,
-                                                                 fr.corners_px[:1]])],
-                                                     colors=[(255, 220, 0)]))
-        else:
-            rec.log("camera/marker", rr.Clear(recursive=False))
+        self._t.append(fr.t)
+        self._truth.append(fr.truth)
+        self._estimate.append(fr.estimate if fr.found else None)
+        self._corners.append(fr.corners_px)
+
+    def _send_frames(self) -> None:
+        """The per-frame entities, as columns on ``sim_time``."""
+        rec = self.rec
+        for sample in self._enc.flush():
+            self._samples.append((self._samples[-1][0] if self._samples else 0.0, sample))
+        if self._samples:
+            ts = np.array([t for t, _ in self._samples])
+            rec.send_columns("camera/image", indexes=[rr.TimeColumn("sim_time", duration=ts)],
+                             columns=rr.VideoStream.columns(
+                                 sample=[np.frombuffer(b, np.uint8) for _, b in self._samples]))
+        if not self._t:
+            return
+        t = np.array(self._t)
+        index = [rr.TimeColumn("sim_time", duration=t)]
+        truth = np.array(self._truth)
+        head = 0.12 * np.column_stack([np.cos(truth[:, 2]), np.sin(truth[:, 2])])
+        origin_px = self._to_px(truth[:, :2])
+        tip_px = self._to_px(truth[:, :2] + head)
+        green, red, yellow = (60, 200, 60), (230, 60, 60), (255, 220, 0)
+        rec.send_columns("camera/truth", indexes=index, columns=rr.Arrows2D.columns(
+            origins=origin_px, vectors=tip_px - origin_px, colors=[green] * len(t)))
+        rec.send_columns("field/truth", indexes=index, columns=rr.Arrows2D.columns(
+            origins=truth[:, :2], vectors=head, colors=[green] * len(t)))
+        found = np.array([e is not None for e in self._estimate])
+        lengths = found.astype(int)  # an empty batch at a time shows nothing then
+        if found.any():
+            est = np.array([e for e in self._estimate if e is not None])
+            head_e = 0.12 * np.column_stack([np.cos(est[:, 2]), np.sin(est[:, 2])])
+            o_px, tip = self._to_px(est[:, :2]), self._to_px(est[:, :2] + head_e)
+            rec.send_columns("camera/estimate", indexes=index, columns=rr.Arrows2D.columns(
+                origins=o_px, vectors=tip - o_px, colors=[red] * len(est)).partition(lengths))
+            rec.send_columns("field/estimate", indexes=index, columns=rr.Points2D.columns(
+                positions=est[:, :2], colors=[red] * len(est),
+                radii=[0.02] * len(est)).partition(lengths))
+            d = est - truth[found]
+            tf = t[found]
+            vision_index = [rr.TimeColumn("sim_time", duration=tf)]
+            rec.send_columns("vision/position_error", indexes=vision_index,
+                             columns=rr.Scalars.columns(scalars=np.hypot(d[:, 0], d[:, 1])))
+            rec.send_columns("vision/heading_error", indexes=vision_index,
+                             columns=rr.Scalars.columns(
+                                 scalars=np.angle(np.exp(1j * d[:, 2]))))
+        has_corners = np.array([c is not None for c in self._corners])
+        if has_corners.any():
+            strips = [np.vstack([c, c[:1]]) for c in self._corners if c is not None]
+            rec.send_columns("camera/marker", indexes=index, columns=rr.LineStrips2D.columns(
+                strips=strips, colors=[yellow] * len(strips)).partition(
+                    has_corners.astype(int)))
 
     def finish(self, result) -> None:
         """Log the time series of run 0 of ``result`` and close the file."""
@@ -176,16 +207,9 @@ class RerunRecorder:
         for entity, values in series.items():
             self.rec.send_columns(entity, indexes=[rr.TimeColumn("sim_time", duration=t)],
                                   columns=rr.Scalars.columns(scalars=values))
-        if self._vision:
-            v = np.array(self._vision)
-            for entity, values in (("vision/position_error", v[:, 1]),
-                                   ("vision/heading_error", v[:, 2])):
-                self.rec.send_columns(entity, indexes=[rr.TimeColumn("sim_time",
-                                                                     duration=v[:, 0])],
-                                      columns=rr.Scalars.columns(scalars=values))
         self.close()
 
     def close(self) -> None:
-        for sample in self._enc.flush():
-            self.rec.log("camera/image", rr.VideoStream.from_fields(sample=sample))
+        """Send the frames' columns and write the file's footer."""
+        self._send_frames()
         self.rec.disconnect()

@@ -67,8 +67,8 @@ class OverlayVideo:
         _polyline(layer, self._to_px(reference_xy), REFERENCE, dashed=True)
         self._ref_mask = layer.any(axis=2)
         self._ref_pixels = layer[self._ref_mask]
-        self._true_trail: list[np.ndarray] = []
-        self._est_trail: list[np.ndarray] = []
+        self._true_trail = _Trail()
+        self._est_trail = _Trail()
         self.frames_written = 0
 
     def _to_px(self, xy: np.ndarray) -> np.ndarray:
@@ -88,11 +88,10 @@ class OverlayVideo:
                                                                        cv2.COLOR_GRAY2BGR)
         img[self._ref_mask] = self._ref_pixels
         self._true_trail.append(self._to_px(fr.truth[None, :2])[0])
-        _polyline(img, np.array(self._true_trail), GREEN)
+        self._true_trail.draw(img, GREEN)
         if fr.found:
             self._est_trail.append(self._to_px(fr.estimate[None, :2])[0])
-        if len(self._est_trail) > 1:
-            _polyline(img, np.array(self._est_trail), RED)
+        self._est_trail.draw(img, RED)
         if fr.corners_px is not None:
             cv2.polylines(img, [np.round(fr.corners_px * 16).astype(np.int32)], True, YELLOW, 1,
                           cv2.LINE_AA, shift=4)
@@ -129,6 +128,24 @@ class OverlayVideo:
 
 def _pt(p) -> tuple[int, int]:
     return int(round(p[0])), int(round(p[1]))
+
+
+class _Trail:
+    """A growing polyline kept in OpenCV's fixed-point pixels (4 fractional bits)."""
+
+    def __init__(self):
+        self._pts = np.empty((1024, 2), np.int32)
+        self._n = 0
+
+    def append(self, px: np.ndarray) -> None:
+        if self._n == len(self._pts):
+            self._pts = np.concatenate([self._pts, np.empty_like(self._pts)])
+        self._pts[self._n] = np.round(px * 16)
+        self._n += 1
+
+    def draw(self, img, colour) -> None:
+        if self._n > 1:
+            cv2.polylines(img, [self._pts[: self._n]], False, colour, 1, cv2.LINE_AA, shift=4)
 
 
 def _polyline(img, px: np.ndarray, colour, dashed: bool = False) -> None:
