@@ -108,11 +108,14 @@ class OverlayVideo:
                          f"{row[_COL['v_c']]:.2f} m/s")
         status = "found" if fr.found else "NOT FOUND"
         lines.append(f"vision: {status}, tracker {fr.status}")
+        # HUD on a darkened panel, top left.
+        width = max(cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)[0][0]
+                    for text in lines) + 12
+        panel = img[: 10 + 18 * len(lines), :width]
+        panel //= 3
         for i, text in enumerate(lines):
-            org = (8, 18 + 18 * i)
-            cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3,
+            cv2.putText(img, text, (6, 18 + 18 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, WHITE, 1,
                         cv2.LINE_AA)
-            cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.45, WHITE, 1, cv2.LINE_AA)
         # I420 conversion by OpenCV is several times faster than PyAV's software scaler.
         frame = av.VideoFrame.from_ndarray(cv2.cvtColor(img, cv2.COLOR_BGR2YUV_I420),
                                            format="yuv420p")
