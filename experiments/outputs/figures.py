@@ -4,13 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")  # headless: never a window
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from experiments.loop import COLUMNS, SimResult  # noqa: E402
+from experiments.loop import COLUMNS, SimResult
 
 #: At most this many samples per curve: the figure is about 500 px wide per panel, and
 #: drawing every 1 kHz sample of a long run costs seconds for nothing visible.
@@ -25,7 +23,12 @@ def plot_run(path: Path, result: SimResult, run: int = 0) -> None:
     t = col["t"]
     events = s.selected_condition().event_times()
 
-    fig, axes = plt.subplots(4, 2, figsize=(12, 13), constrained_layout=True)
+    # Headless: a bare Agg figure, no pyplot state, no window. A fixed grid layout (the panels
+    # never change) instead of constrained layout, which costs more than the drawing.
+    fig = Figure(figsize=(12, 13))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(4, 2)
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.04, top=0.935, hspace=0.42, wspace=0.22)
     fig.suptitle(f"{s.name}: controller {s.controller}, condition {s.condition}, seed "
                  f"{result.seeds[run]}", fontsize=13)
     ax = axes[0, 0]
@@ -59,7 +62,6 @@ def plot_run(path: Path, result: SimResult, run: int = 0) -> None:
     series(axes[3, 1], "(h) control torques", "tau (N m)",
            [(col["tau_r"], "tau right", "C0"), (col["tau_l"], "tau left", "C1")])
     fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def min_max_decimate(t: np.ndarray, y: np.ndarray, blocks: int):

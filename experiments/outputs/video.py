@@ -62,6 +62,8 @@ class OverlayVideo:
         self._stream.width, self._stream.height = camera.width, camera.height
         self._stream.pix_fmt = "yuv420p"
         self._stream.options = {"crf": str(crf), "preset": "ultrafast"}
+        # One encoder thread: the loop and the other output already keep both cores busy.
+        self._stream.codec_context.thread_count = 1
         # The reference path never changes: draw it once into a layer, paste it per frame.
         layer = np.zeros((camera.height, camera.width, 3), np.uint8)
         _polyline(layer, self._to_px(reference_xy), REFERENCE, dashed=True)
