@@ -64,7 +64,8 @@ def field_round_rectangle_ideal() -> Scenario:
     return Scenario(
         name="field-round-rectangle-ideal",
         description="Round rectangle 2.4 m x 1.9 m (corner radius 0.4 m, 0.3 m/s) inside the "
-        "3 m x 2.5 m field; robot starts 10 cm off the path; ideal sensing.",
+        "3 m x 2.5 m field; robot starts 0.3 m behind the reference and 10 cm off the path; "
+        "ideal sensing.",
         trajectory="field-round-rectangle",
         start=(-0.3, -1.05, 0.1),
         duration=60.0,

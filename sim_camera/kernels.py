@@ -180,34 +180,29 @@ def _cell_is_white(mlo, mhi, k):
 
 
 @numba.njit(**_JIT)
+def _slab(lo, hi, r, h, inv, a0, a1):
+    """Clip the height interval [lo, hi] to where the ray's coordinate (``r`` at z = 0,
+    slope ``h``, ``inv`` = 1/h) lies in [a0, a1]; an empty result has lo > hi."""
+    if h == 0.0:
+        if r < a0 or r > a1:
+            return 1.0, 0.0
+        return lo, hi
+    z1 = (a0 - r) * inv
+    z2 = (a1 - r) * inv
+    if z1 > z2:
+        z1, z2 = z2, z1
+    return max(lo, z1), min(hi, z2)
+
+
+@numba.njit(**_JIT)
 def _box_entry(rx, ry, hx, hy, inv_x, inv_y, x0, x1, y0, y1, ztop):
     """Greatest height in ``[0, ztop]`` at which the ray is inside the footprint, or -1."""
-    lo = 0.0
-    hi = ztop
-    if hx == 0.0:
-        if rx < x0 or rx > x1:
-            return -1.0
-    else:
-        z1 = (x0 - rx) * inv_x
-        z2 = (x1 - rx) * inv_x
-        if z1 > z2:
-            z1, z2 = z2, z1
-        lo = max(lo, z1)
-        hi = min(hi, z2)
-        if lo > hi:
-            return -1.0
-    if hy == 0.0:
-        if ry < y0 or ry > y1:
-            return -1.0
-    else:
-        z1 = (y0 - ry) * inv_y
-        z2 = (y1 - ry) * inv_y
-        if z1 > z2:
-            z1, z2 = z2, z1
-        lo = max(lo, z1)
-        hi = min(hi, z2)
-        if lo > hi:
-            return -1.0
+    lo, hi = _slab(0.0, ztop, rx, hx, inv_x, x0, x1)
+    if lo > hi:
+        return -1.0
+    lo, hi = _slab(lo, hi, ry, hy, inv_y, y0, y1)
+    if lo > hi:
+        return -1.0
     return hi
 
 
