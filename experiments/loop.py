@@ -256,11 +256,13 @@ class Radio:
         return held
 
 
-def _hand_over(sensing, observers, rec, k: int) -> None:
-    """Give the frames the sensing stage produced to the outputs, then drop their images."""
+def _hand_over(sensing, observers, rec, k: int, dt: float) -> None:
+    """Give the frames the sensing stage produced to the outputs, with the time series up to
+    each frame's exposure time, then drop their images."""
     for frame in sensing.take_new_frames():
+        k_frame = min(k, int(frame.t / dt) + 1)
         for observer in observers:
-            observer.on_frame(frame, rec[0, :k])
+            observer.on_frame(frame, rec[0, :k_frame])
         frame.image = None
 
 
@@ -418,7 +420,7 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
             if now is not None:
                 held = now
         held = radio.deliver(t, held)
-        _hand_over(sensing, observers, rec, k)
+        _hand_over(sensing, observers, rec, k, dt)
         # Robot: held command, dynamic controller, plant.
         cmd = held if held is not None else stopped
         nu_c = cmd.nu_c
@@ -449,7 +451,7 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
     if history is not None:
         history[n_steps] = x
     sensing.finish(history)
-    _hand_over(sensing, observers, rec, n_steps)
+    _hand_over(sensing, observers, rec, n_steps, dt)
     wall = time.perf_counter() - wall0
     return SimResult(scenario, seeds, rec if record else None, acc, c, wall, host_log,
                      sensing.report())
