@@ -178,3 +178,34 @@ def test_bad_camera_file_contents_exit_2(tmp_path, capsys):
     code, _ = _run(tmp_path, scenario)
     err = capsys.readouterr().err.strip()
     assert code == 2 and "K" in err and len(err.splitlines()) == 1
+
+
+def test_run_accepts_a_params_file_and_rejects_a_bad_one(tmp_path, capsys):
+    from vision.params import DetectorParams, params_to_toml
+
+    good = tmp_path / "params.toml"
+    good.write_text(params_to_toml(DetectorParams()))
+    scenario = _write(tmp_path, ON_PATH + "duration = 1.0\n")
+    code, out = _run(tmp_path, scenario, "--no-video", "--no-rerun", "--params", str(good))
+    assert code == 0
+    cfg = tomllib.loads((out / "config.toml").read_text())
+    assert cfg["vision_params"] == str(good.resolve())
+    assert json.loads((out / "metrics.json").read_text())["vision"]["detection_rate"] >= 0.99
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[detector]\nadaptive_window_minn = 3\n")
+    capsys.readouterr()
+    code, out2 = _run(tmp_path, scenario, "--params", str(bad), out="out2")
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "adaptive_window_minn" in err and len(err.splitlines()) == 1
+    assert not out2.exists()
+
+
+def test_interlaced_jpeg_camera_in_the_loop(tmp_path):
+    # A DV-like camera: interlaced fields, JPEG artefacts; the loop still runs and tracks.
+    scenario = _write(tmp_path, ON_PATH + "duration = 2.0\n[sensor]\ninterlaced = true\n"
+                      "exposure = 0.008\njpeg_quality = 80\n")
+    code, out = _run(tmp_path, scenario, "--no-video", "--no-rerun")
+    assert code == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["vision"]["detection_rate"] > 0.8
+    assert m["overall"]["position_rms"] < 0.02
