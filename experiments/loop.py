@@ -305,7 +305,6 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
         I_true[t_grid >= ch.t] = ch.I
 
     dist = condition.disturbance
-    zeros2 = np.zeros((n, 2))
     if dist is not None:
         tables = np.stack([dist.sample(run_generator(s, "disturbance"), scenario.duration)
                            for s in seeds])
@@ -344,7 +343,6 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
     rec = np.zeros((n, n_steps if record else 0, len(COLUMNS)))
     held: Command | None = None
     stopped = Command(0.0, np.zeros((n, 2)), np.zeros((n, 2)), stop=True)
-    dnu_c = np.zeros((n, 2))
     prev_nu_c = None
     rate = np.zeros((n, 2))
     host_log = HostLog()
@@ -360,49 +358,21 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
         r = trajectory.evaluate(np.array([t]))
         return np.array([r.x[0], r.y[0], r.theta[0], r.v[0], r.omega[0], r.dv[0], r.domega[0]])
 
-    # Periods in which nothing reaches the host or the robot run in compiled chunks.
+    # At each period where something is due, the host and the radio act; then the robot runs
+    # until the next such period in one compiled call (every period with ideal sensing).
     chunked = hasattr(sensing, "next_due")
     rate_code = {"analytic": 0, "filtered-difference": 1, "zero": 2}[rate_mode]
-    no_history = np.zeros((0, n, 5))
+    history_arg = history if history is not None else np.zeros((0, n, 5))
+    ring, cpr = ((np.zeros((1, n, 2)), 0.0) if counts_ring is None
+                 else (counts_ring, float(enc.counts_per_rev)))
     wall0 = time.perf_counter()
     report_every = max(n_steps // 100, 1)
     next_report = report_every
     k = 0
     while k < n_steps:
-        if chunked:
-            k_end = min(_first_due_step(min(sensing.next_due(), radio.next_arrival()), dt),
-                        n_steps)
-            if k_end > k:
-                cmd = held if held is not None else stopped
-                if counts_ring is None:
-                    ring, cpr = np.zeros((1, n, 2)), 0.0
-                else:
-                    ring, cpr = counts_ring, float(enc.counts_per_rev)
-                x, integral, c, arc, rate, prev, has_prev = _advance(
-                    k, k_end, dt, controller.kind, gains, cmd.nu_c, cmd.dnu_c, rate_code, rate,
-                    prev_nu_c if prev_nu_c is not None else cmd.nu_c, prev_nu_c is not None,
-                    rate_tc, x, integral, c, arc, ring, cpr, enc.window, nom.m, nom.I, nom.R,
-                    nom.r, m_true, I_true, tau_max, w_max, n_sub, tables, d_index, ref_table,
-                    rec, acc.count, acc.pos_sq, acc.pos_max, acc.head_sq, acc.head_max,
-                    acc.tau_peak, window, history if history is not None else no_history,
-                )
-                if has_prev:
-                    prev_nu_c = prev
-                k = k_end
-                if progress is not None and k >= next_report:
-                    progress(k, n_steps)
-                    next_report = (k // report_every + 1) * report_every
-                continue
         t = k * dt
         if history is not None:
-            history[k] = x
-        # Robot: wheel-encoder velocity at t_k.
-        if enc.ideal:
-            nu_meas = x[:, 3:5].copy()
-        else:
-            nu_meas = encoder_velocity(counts_ring, k % (enc.window + 1), arc, x[:, 2],
-                                       float(enc.counts_per_rev), nom.R, nom.r,
-                                       enc.window * dt)
+            history[k] = x  # the camera renders from the truth up to now
         # Host: each observation that has reached it produces one command.
         for obs in sensing.poll(k, t, x, history):
             if obs.lost:
@@ -410,10 +380,9 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
             else:
                 # With compensation the pose is predicted to when the command will apply and
                 # compared with the reference of that instant.
-                q = obs.pose_at(t + t_lead)
-                nu_host = obs.nu if obs.nu is not None else nu_meas
                 _, nu_c_new, dnu_new = kanayama_command(
-                    q, nu_host, reference_at(k, t + t_lead), kg.k1, kg.k2, kg.k3, analytic
+                    obs.pose_at(t + t_lead), obs.nu, reference_at(k, t + t_lead),
+                    kg.k1, kg.k2, kg.k3, analytic,
                 )
                 cmd = Command(t, nu_c_new, dnu_new)
             now = radio.send(cmd, host_log)
@@ -421,30 +390,23 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
                 held = now
         held = radio.deliver(t, held)
         _hand_over(sensing, observers, rec, k, dt)
-        # Robot: held command, dynamic controller, plant.
+        # Robot: the held command until something is due again.
+        k_end = k + 1
+        if chunked:
+            due = min(sensing.next_due(), radio.next_arrival())
+            k_end = min(max(_first_due_step(due, dt), k + 1), n_steps)
         cmd = held if held is not None else stopped
-        nu_c = cmd.nu_c
-        if rate_mode == "analytic":
-            dnu_c = cmd.dnu_c
-        elif rate_mode == "filtered-difference":
-            if prev_nu_c is not None:
-                rate = filtered_difference(nu_c, prev_nu_c, rate, dt, rate_tc)
-            prev_nu_c = nu_c
-            dnu_c = rate
-        d = tables[:, d_index[k]] if d_index[k] >= 0 else zeros2
-        x_new, tau, integral, c, S = robot_step(
-            controller.kind, gains, nu_c, dnu_c, nu_meas, x, integral, c, d, dt,
-            nom.m, nom.I, nom.R, nom.r, m_true[k], I_true[k], tau_max, w_max, n_sub,
+        x, integral, c, arc, rate, prev, has_prev = _advance(
+            k, k_end, dt, controller.kind, gains, cmd.nu_c, cmd.dnu_c, rate_code, rate,
+            prev_nu_c if prev_nu_c is not None else cmd.nu_c, prev_nu_c is not None,
+            rate_tc, x, integral, c, arc, ring, cpr, enc.window, nom.m, nom.I, nom.R,
+            nom.r, m_true, I_true, tau_max, w_max, n_sub, tables, d_index, ref_table,
+            rec, acc.count, acc.pos_sq, acc.pos_max, acc.head_sq, acc.head_max,
+            acc.tau_peak, window, history_arg,
         )
-        _record_step(rec, k, t, x, ref_table[k], nu_c, dnu_c, tau, c, S, d, m_true[k],
-                     I_true[k], acc.count, acc.pos_sq, acc.pos_max, acc.head_sq,
-                     acc.head_max, acc.tau_peak, window[k])
-        if counts_ring is not None:
-            # Velocity over the step: the command for ``ideal``, else linear (trapezoid).
-            v_step = nu_c[:, 0] if controller.kind == IDEAL else 0.5 * (x[:, 3] + x_new[:, 3])
-            arc = arc + v_step * dt
-        x = x_new
-        k += 1
+        if has_prev:
+            prev_nu_c = prev
+        k = k_end
         if progress is not None and k >= next_report:
             progress(k, n_steps)
             next_report = (k // report_every + 1) * report_every

@@ -39,7 +39,8 @@ class Observation:
     pose : ndarray of shape (N, 3) or None
         Estimated posture at ``t_meas``; None when the robot is lost.
     nu : ndarray of shape (N, 2) or None
-        Velocity estimate at ``t_meas`` if the stage has one.
+        Velocity estimate at ``t_meas`` (required unless lost: the host's analytic command
+        rate uses it).
     predict : callable(t) -> ndarray (N, 3), optional
         Posture predicted to time t; by default the pose itself (no motion model).
     """
