@@ -39,13 +39,15 @@ def register(sub) -> None:
 
 
 def add_marker_arguments(p) -> None:
-    """The marker options shared by locate and tune-vision."""
-    p.add_argument("--marker-dict", default="DICT_4X4_50", help="ArUco dictionary")
-    p.add_argument("--marker-id", type=int, default=0, help="marker id (default 0)")
-    p.add_argument("--marker-size", type=float, default=0.15,
-                   help="black square side, metres (default 0.15)")
-    p.add_argument("--marker-height", type=float, default=0.12,
-                   help="marker plane above the floor, metres (default 0.12)")
+    """The marker options shared by locate, render and tune-vision (defaults: MarkerSpec's)."""
+    m = MarkerSpec()
+    p.add_argument("--marker-dict", default=m.dictionary,
+                   help=f"ArUco dictionary (default {m.dictionary})")
+    p.add_argument("--marker-id", type=int, default=m.id, help=f"marker id (default {m.id})")
+    p.add_argument("--marker-size", type=float, default=m.size,
+                   help=f"black square side, metres (default {m.size})")
+    p.add_argument("--marker-height", type=float, default=m.height,
+                   help=f"marker plane above the floor, metres (default {m.height})")
     p.add_argument("--marker-offset", type=float, nargs=2, default=(0.0, 0.0),
                    metavar=("FWD", "LEFT"),
                    help="marker centre from the axle midpoint, robot frame, metres")

@@ -35,6 +35,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from experiments.cmd_locate import add_marker_arguments, marker_from_args
 from experiments.errors import ScenarioError
 from experiments.files import write_atomic
 from sim_camera.motion import constant_twist
@@ -42,7 +43,6 @@ from sim_camera.render import Frame, Renderer
 from sim_camera.scene import RobotSpec, Scene
 from sim_camera.sensor import SensorSpec
 from vision.camera import Camera, camera_from_toml, camera_to_toml, default_camera
-from vision.markers import MarkerSpec
 
 SCENARIOS = ("", "default")
 
@@ -101,21 +101,7 @@ def register(sub) -> None:
     p.add_argument("--jpeg", type=int, metavar="QUALITY", help="JPEG-compress at this quality")
     p.add_argument("--interlaced", action="store_true", help="two fields, DV-like")
     p.add_argument("--bgr", action="store_true", help="colour (BGR) instead of grey")
-    m = MarkerSpec()
-    p.add_argument("--marker-dict", default=m.dictionary, help=f"default {m.dictionary}")
-    p.add_argument("--marker-id", type=int, default=m.id, help=f"default {m.id}")
-    p.add_argument(
-        "--marker-size",
-        type=float,
-        default=m.size,
-        help=f"black square side, metres (default {m.size})",
-    )
-    p.add_argument(
-        "--marker-height",
-        type=float,
-        default=m.height,
-        help=f"marker plane above the floor, metres (default {m.height})",
-    )
+    add_marker_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -206,7 +192,7 @@ def run(args) -> int:
         if not math.isfinite(getattr(args, name)):
             raise ScenarioError(f"--{name} {getattr(args, name)!r} must be a finite number")
     camera = _camera(args)
-    marker = MarkerSpec(args.marker_dict, args.marker_id, args.marker_size, args.marker_height)
+    marker = marker_from_args(args)
     scene = Scene(robots=(RobotSpec(id=0, marker=marker),))
     scene.check_poses(pose[None, :])
     noise = not args.no_noise
