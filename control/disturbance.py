@@ -60,6 +60,16 @@ class ParameterSchedule:
     def times(self) -> list[float]:
         return sorted(ch.t for ch in self.changes)
 
+    def sample(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """True mass (kg) and inertia (kg m^2) at the times ``t`` (array, s), as :meth:`at`."""
+        t = np.asarray(t, dtype=float)
+        m = np.full(t.shape, float(self.initial.m))
+        inertia = np.full(t.shape, float(self.initial.I))
+        for ch in sorted(self.changes, key=lambda c: c.t):
+            m[t >= ch.t] = ch.m
+            inertia[t >= ch.t] = ch.I
+        return m, inertia
+
 
 @dataclass(frozen=True)
 class RandomDisturbance:

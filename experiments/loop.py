@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from control import kanayama_command, robot_step
+from control import ParameterSchedule, kanayama_command, robot_step
 from control.dynamic import IDEAL
 from control.encoders import encoder_velocity, wheel_counts
 from control.kinematic import filtered_difference, posture_error
@@ -298,11 +298,7 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
         np.column_stack([ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.dv, ref.domega])
     )
     condition = scenario.selected_condition()
-    m_true = np.full(n_steps, scenario.robot.m)
-    I_true = np.full(n_steps, scenario.robot.I)
-    for ch in sorted(condition.parameter_changes, key=lambda c: c.t):
-        m_true[t_grid >= ch.t] = ch.m
-        I_true[t_grid >= ch.t] = ch.I
+    m_true, I_true = ParameterSchedule(scenario.robot, condition.parameter_changes).sample(t_grid)
 
     dist = condition.disturbance
     if dist is not None:

@@ -106,3 +106,15 @@ def test_encoder_velocity_kernel_matches_counts_and_quantises():
     # Averaged over many windows, the quantised estimate is unbiased: one count over 5 ms is
     # 2 pi / 4000 / 0.005 = 0.314 rad/s of wheel speed, i.e. 9.4 mm/s resolution on v.
     assert abs(nu[0, 0] - v) < 0.0095 and abs(nu[0, 1] - w) < 0.0095 / p.R
+
+
+def test_parameter_schedule_sample_matches_at():
+    from control import ParameterChange, ParameterSchedule
+
+    sched = ParameterSchedule(RobotParams(), (ParameterChange(t=25.0, m=7.0, I=3.0),
+                                              ParameterChange(t=15.0, m=6.0, I=5.0)))
+    t = np.array([0.0, 14.999, 15.0, 20.0, 25.0, 40.0])
+    m, inertia = sched.sample(t)
+    np.testing.assert_array_equal(m, [sched.at(x).m for x in t])
+    np.testing.assert_array_equal(inertia, [sched.at(x).I for x in t])
+    np.testing.assert_array_equal(m, [4.0, 4.0, 6.0, 6.0, 7.0, 7.0])
