@@ -10,24 +10,13 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from experiments.errors import ScenarioError
+from experiments.errors import ScenarioError, check_number
 
 LATENCY_MODES = ("fixed", "jitter", "measured")
-
-
-def _check(owner: str, name: str, value, low=0.0, high=None) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ScenarioError(f"{owner}.{name} = {value!r} is invalid, expected a number")
-    if value < low or (high is not None and value > high):
-        raise ScenarioError(
-            f"{owner}.{name} = {value!r} is out of range, expected {low} to "
-            f"{'inf' if high is None else high}"
-        )
 
 
 @dataclass(frozen=True)
@@ -43,8 +32,8 @@ class LatencyModel:
             raise ScenarioError(
                 f"processing.mode = {self.mode!r}, expected one of {list(LATENCY_MODES)}"
             )
-        _check("processing", "mean", self.mean, 0.0, 2.0)
-        _check("processing", "jitter", self.jitter, 0.0, 1.0)
+        check_number(self.mean, "processing.mean", 0.0, 2.0)
+        check_number(self.jitter, "processing.jitter", 0.0, 1.0)
 
     def draw(self, rng: np.random.Generator, compute_time: float) -> float:
         if self.mode == "fixed":
@@ -63,9 +52,9 @@ class RadioLink:
     loss: float = 0.01
 
     def __post_init__(self) -> None:
-        _check("radio", "latency", self.latency, 0.0, 2.0)
-        _check("radio", "jitter", self.jitter, 0.0, 1.0)
-        _check("radio", "loss", self.loss, 0.0, 0.99)
+        check_number(self.latency, "radio.latency", 0.0, 2.0)
+        check_number(self.jitter, "radio.jitter", 0.0, 1.0)
+        check_number(self.loss, "radio.loss", 0.0, 0.99)
 
     def arrival(self, rng: np.random.Generator, t_sent: float) -> float | None:
         """Arrival time of a packet sent at ``t_sent``, or None if it is lost.

@@ -31,7 +31,7 @@ from control.dynamic import DynamicController
 from control.encoders import EncoderSpec
 from control.trajectories import Trajectory
 from experiments import vision_setup
-from experiments.errors import ScenarioError
+from experiments.errors import ScenarioError, check_number
 from experiments.links import LatencyModel, RadioLink
 
 SENSING_MODES = ("ideal", "camera")
@@ -194,20 +194,6 @@ def _check_keys(table: dict, allowed: set[str], where: str) -> None:
             )
 
 
-def _number(value, where: str, low=None, high=None, strict_low=False, integer=False) -> float:
-    kind = int if integer else (int, float)
-    if isinstance(value, bool) or not isinstance(value, kind) or not math.isfinite(value):
-        what = "an integer" if integer else "a finite number"
-        raise ScenarioError(f"{where} = {value!r} is invalid, expected {what}")
-    if low is not None and (value <= low if strict_low else value < low):
-        raise ScenarioError(
-            f"{where} = {value!r} is out of range, expected {'>' if strict_low else '>='} {low}"
-        )
-    if high is not None and value > high:
-        raise ScenarioError(f"{where} = {value!r} is out of range, expected <= {high}")
-    return value
-
-
 def _table(value, where: str) -> dict:
     if not isinstance(value, dict):
         raise ScenarioError(f"{where} = {value!r} is invalid, expected a table")
@@ -247,23 +233,23 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
                 raise ScenarioError(f"{key} = {data[key]!r} is invalid, expected a string")
             kw[key] = data[key]
     if "duration" in data:
-        kw["duration"] = float(_number(data["duration"], "duration", 0, strict_low=True))
+        kw["duration"] = float(check_number(data["duration"], "duration", 0, strict_low=True))
     if "seed" in data:
-        kw["seed"] = int(_number(data["seed"], "seed", 0, integer=True))
+        kw["seed"] = int(check_number(data["seed"], "seed", 0, integer=True))
     if "command_rate_time_constant" in data:
         kw["command_rate_time_constant"] = float(
-            _number(data["command_rate_time_constant"], "command_rate_time_constant", 0)
+            check_number(data["command_rate_time_constant"], "command_rate_time_constant", 0)
         )
     if "start" in data:
         s = data["start"]
         if not (isinstance(s, list | tuple) and len(s) == 3):
             raise ScenarioError(f"start = {s!r} is invalid, expected [x, y, theta] (m, m, rad)")
-        kw["start"] = tuple(float(_number(v, f"start[{i}]")) for i, v in enumerate(s))
+        kw["start"] = tuple(float(check_number(v, f"start[{i}]")) for i, v in enumerate(s))
     if "windows" in data:
         w = data["windows"]
         if not isinstance(w, list | tuple):
             raise ScenarioError(f"windows = {w!r} is invalid, expected a list of times (s)")
-        kw["windows"] = tuple(float(_number(v, f"windows[{i}]", 0)) for i, v in enumerate(w))
+        kw["windows"] = tuple(float(check_number(v, f"windows[{i}]", 0)) for i, v in enumerate(w))
     if "trajectory_params" in data:
         kw["trajectory_params"] = dict(_table(data["trajectory_params"], "trajectory_params"))
     if "robot" in data:
@@ -349,9 +335,9 @@ def validate(s: Scenario) -> Scenario:
             f"command_rate = {s.command_rate!r}, expected one of {list(COMMAND_RATE_MODES)}"
         )
     t = s.timing
-    _number(t.control_dt, "timing.control_dt", 0, strict_low=True, high=0.1)
-    _number(t.plant_substeps, "timing.plant_substeps", 1, integer=True, high=1000)
-    _number(t.host_period, "timing.host_period", 0, high=10.0)
+    check_number(t.control_dt, "timing.control_dt", 0, strict_low=True, high=0.1)
+    check_number(t.plant_substeps, "timing.plant_substeps", 1, integer=True, high=1000)
+    check_number(t.host_period, "timing.host_period", 0, high=10.0)
     if t.host_period > 0:
         ratio = t.host_period / t.control_dt
         if abs(ratio - round(ratio)) > 1e-6:
