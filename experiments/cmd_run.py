@@ -21,7 +21,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
+from experiments import (
+    builtin,  # noqa: F401  (registers the built-in scenarios)
+    render_worker,
+)
 from experiments.argtypes import nonneg_int, positive_seconds
 from experiments.errors import ScenarioError
 from experiments.loop import simulate
@@ -98,6 +101,9 @@ def run(args) -> int:
         duration=args.duration,
         vision_params=None if args.params is None else str(args.params.resolve()),
     )
+    if scenario.sensing == "camera":
+        # The render process starts (imports, loads its kernels) while we set up.
+        render_worker.start_server()
     out = args.out if args.out is not None else default_out_dir(scenario)
     if out.exists() and not out.is_dir():
         raise ScenarioError(f"--out {str(out)!r} exists and is not a folder")

@@ -196,12 +196,22 @@ class SimResult:
 
 @dataclass
 class Command:
-    """A kinematic command as sent by the host at ``t_sent`` (s): nu_c, its rate, (N, 2)."""
+    """A kinematic command as sent by the host at ``t_sent`` (s): nu_c, its rate, (N, 2).
+
+    A command made from a pending observation is sent at once (its radio draws happen in
+    send order) and gets its content when the loop first needs it (``source`` is then the
+    observation, ``k`` the period it was sent in, ``log_index`` its entry in the host log):
+    the content is a pure function of the observation, so when it is computed changes
+    nothing, and meanwhile the next frame is rendered.
+    """
 
     t_sent: float
-    nu_c: np.ndarray
-    dnu_c: np.ndarray
+    nu_c: np.ndarray | None
+    dnu_c: np.ndarray | None
     stop: bool = False
+    source: object = None
+    k: int = 0
+    log_index: int = -1
 
 
 @dataclass
@@ -354,6 +364,24 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
         r = trajectory.evaluate(np.array([t]))
         return np.array([r.x[0], r.y[0], r.theta[0], r.v[0], r.omega[0], r.dv[0], r.domega[0]])
 
+    commands: list[Command] = []
+
+    def resolve(cmd: Command) -> None:
+        """The content of a command: stop if the robot is lost, else the kinematic law."""
+        obs = cmd.source.result()
+        cmd.source = None
+        if obs.lost:
+            cmd.nu_c, cmd.dnu_c, cmd.stop = stopped.nu_c, stopped.dnu_c, True
+        else:
+            # With compensation the pose is predicted to when the command will apply and
+            # compared with the reference of that instant.
+            t_apply = cmd.t_sent + t_lead
+            _, cmd.nu_c, cmd.dnu_c = kanayama_command(
+                obs.pose_at(t_apply), obs.nu, reference_at(cmd.k, t_apply),
+                kg.k1, kg.k2, kg.k3, analytic,
+            )
+        host_log.stop[cmd.log_index] = cmd.stop
+
     # At each period where something is due, the host and the radio act; then the robot runs
     # until the next such period in one compiled call (every period with ideal sensing).
     chunked = hasattr(sensing, "next_due")
@@ -362,53 +390,54 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
     ring, cpr = ((np.zeros((1, n, 2)), 0.0) if counts_ring is None
                  else (counts_ring, float(enc.counts_per_rev)))
     wall0 = time.perf_counter()
-    report_every = max(n_steps // 100, 1)
-    next_report = report_every
-    k = 0
-    while k < n_steps:
-        t = k * dt
+    try:
+        report_every = max(n_steps // 100, 1)
+        next_report = report_every
+        k = 0
+        while k < n_steps:
+            t = k * dt
+            if history is not None:
+                history[k] = x  # the camera renders from the truth up to now
+            # Host: each observation that has reached it produces one command.
+            for obs in sensing.poll(k, t, x, history):
+                cmd = Command(t, None, None, source=obs, k=k, log_index=len(host_log.stop))
+                commands.append(cmd)
+                now = radio.send(cmd, host_log)
+                if now is not None:
+                    held = now
+            held = radio.deliver(t, held)
+            # Robot: the held command until something is due again.
+            k_end = k + 1
+            if chunked:
+                due = min(sensing.next_due(), radio.next_arrival())
+                k_end = min(max(_first_due_step(due, dt), k + 1), n_steps)
+            cmd = held if held is not None else stopped
+            if cmd.source is not None:
+                resolve(cmd)
+            _hand_over(sensing, observers, rec, k, dt)
+            x, integral, c, arc, rate, prev, has_prev = _advance(
+                k, k_end, dt, controller.kind, gains, cmd.nu_c, cmd.dnu_c, rate_code, rate,
+                prev_nu_c if prev_nu_c is not None else cmd.nu_c, prev_nu_c is not None,
+                rate_tc, x, integral, c, arc, ring, cpr, enc.window, nom.m, nom.I, nom.R,
+                nom.r, m_true, I_true, tau_max, w_max, n_sub, tables, d_index, ref_table,
+                rec, acc.count, acc.pos_sq, acc.pos_max, acc.head_sq, acc.head_max,
+                acc.tau_peak, window, history_arg,
+            )
+            if has_prev:
+                prev_nu_c = prev
+            k = k_end
+            if progress is not None and k >= next_report:
+                progress(k, n_steps)
+                next_report = (k // report_every + 1) * report_every
         if history is not None:
-            history[k] = x  # the camera renders from the truth up to now
-        # Host: each observation that has reached it produces one command.
-        for obs in sensing.poll(k, t, x, history):
-            if obs.lost:
-                cmd = Command(t, stopped.nu_c, stopped.dnu_c, stop=True)
-            else:
-                # With compensation the pose is predicted to when the command will apply and
-                # compared with the reference of that instant.
-                _, nu_c_new, dnu_new = kanayama_command(
-                    obs.pose_at(t + t_lead), obs.nu, reference_at(k, t + t_lead),
-                    kg.k1, kg.k2, kg.k3, analytic,
-                )
-                cmd = Command(t, nu_c_new, dnu_new)
-            now = radio.send(cmd, host_log)
-            if now is not None:
-                held = now
-        held = radio.deliver(t, held)
-        _hand_over(sensing, observers, rec, k, dt)
-        # Robot: the held command until something is due again.
-        k_end = k + 1
-        if chunked:
-            due = min(sensing.next_due(), radio.next_arrival())
-            k_end = min(max(_first_due_step(due, dt), k + 1), n_steps)
-        cmd = held if held is not None else stopped
-        x, integral, c, arc, rate, prev, has_prev = _advance(
-            k, k_end, dt, controller.kind, gains, cmd.nu_c, cmd.dnu_c, rate_code, rate,
-            prev_nu_c if prev_nu_c is not None else cmd.nu_c, prev_nu_c is not None,
-            rate_tc, x, integral, c, arc, ring, cpr, enc.window, nom.m, nom.I, nom.R,
-            nom.r, m_true, I_true, tau_max, w_max, n_sub, tables, d_index, ref_table,
-            rec, acc.count, acc.pos_sq, acc.pos_max, acc.head_sq, acc.head_max,
-            acc.tau_peak, window, history_arg,
-        )
-        if has_prev:
-            prev_nu_c = prev
-        k = k_end
-        if progress is not None and k >= next_report:
-            progress(k, n_steps)
-            next_report = (k // report_every + 1) * report_every
-    if history is not None:
-        history[n_steps] = x
-    sensing.finish(history)
+            history[n_steps] = x
+        sensing.finish(history)
+        for cmd in commands:  # those never delivered (lost, or sent at the end)
+            if cmd.source is not None:
+                resolve(cmd)
+    finally:
+        if hasattr(sensing, "close"):
+            sensing.close()
     _hand_over(sensing, observers, rec, n_steps, dt)
     wall = time.perf_counter() - wall0
     return SimResult(scenario, seeds, rec if record else None, acc, c, wall, host_log,

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from experiments import render_worker
 from vision.tracker import estimate_from_state, predict
 
 
@@ -54,6 +55,10 @@ class Observation:
     @property
     def lost(self) -> bool:
         return self.pose is None
+
+    def result(self) -> Observation:
+        """The observation itself (a camera's may be pending: see PendingObservation)."""
+        return self
 
     def pose_at(self, t: float) -> np.ndarray:
         if self.predict is None or t == self.t_meas:
@@ -133,6 +138,37 @@ class FrameRecord:
     search: str = ""
 
 
+class _Job:
+    """A camera frame on its way through rendering and vision to the host."""
+
+    __slots__ = ("index", "t", "t_avail", "future", "result", "polled")
+
+    def __init__(self, index: int, t: float, t_avail: float, future):
+        self.index = index
+        self.t = t
+        self.t_avail = t_avail
+        self.future = future
+        self.result = None  # (FrameRecord, Observation) once collected
+        self.polled = False  # handed to the host
+
+
+class PendingObservation:
+    """A camera frame's observation, due at the host at ``t_avail``: :meth:`result` gives
+    it, waiting for the vision step if it is still running."""
+
+    __slots__ = ("_sensing", "_job", "t_avail")
+
+    def __init__(self, sensing: CameraSensing, job: _Job):
+        self._sensing = sensing
+        self._job = job
+        self.t_avail = job.t_avail
+
+    def result(self) -> Observation:
+        if self._job.result is None:
+            self._sensing._collect_through(self._job)
+        return self._job.result[1]
+
+
 class CameraSensing:
     """The overhead camera and the host's vision pipeline in the loop.
 
@@ -141,8 +177,16 @@ class CameraSensing:
     from the true trajectory (motion blur over the exposure), the vision tracker processes it
     (stamped with t_i), and the result reaches the host after the processing latency. Each
     frame yields one observation, also a dropped or failed one: the host then learns the
-    tracker's coasting estimate, or that the robot is lost (and commands a stop). Rendering
-    and vision run on a worker thread while the loop simulates the processing latency.
+    tracker's coasting estimate, or that the robot is lost (and commands a stop).
+
+    Concurrency (none of it changes a number): frames are rendered in a render process
+    (:mod:`experiments.render_worker`, which owns the camera generator) and the vision step
+    runs on a worker thread, both in frame order, while the loop simulates on. :meth:`poll`
+    hands the host a :class:`PendingObservation` when a frame's result is due; the loop asks
+    for its content only when it needs it (when the command made from it reaches the robot),
+    so frame i + 1 is rendered while frame i's vision step runs. With
+    ``render_process=False`` (or where render processes are not available) the worker
+    thread renders too.
 
     Parameters
     ----------
@@ -160,13 +204,15 @@ class CameraSensing:
     blackouts : sequence of (t0, t1)
         Intervals (s) in which frames are lost on the way to the host (rendered, then
         discarded, so the camera's random stream does not depend on them).
+    render_process : bool
+        Render in a render process (default, where available).
     """
 
     name = "camera"
     needs_history = True
 
     def __init__(self, renderer, tracker, marker_id: int, latency, rng_camera, rng_vision,
-                 dt: float, blackouts=()):
+                 dt: float, blackouts=(), render_process: bool = True):
         self.blackouts = tuple(blackouts)
         self.renderer = renderer
         self.tracker = tracker
@@ -180,30 +226,19 @@ class CameraSensing:
         self.period = 1.0 / cam.fps
         self.t0 = sensor.exposure / 2.0
         offsets = sensor.field_offsets(cam.fps)
-        # The image is complete when the later field's exposure has ended.
+        # The image is complete when the later field's exposure has ended; the earliest
+        # instant it shows is the earlier field's exposure start.
         self.ready_after = max(offsets) + sensor.exposure / 2.0
+        self.shows_from = min(offsets) - sensor.exposure / 2.0
         self.next_index = 0
         self.frames: list[FrameRecord] = []
         self._new: list[FrameRecord] = []
-        self._pending: list[Observation] = []
         self._next_due = 0.0  # earliest time poll has anything to do, s
-        # Frames being rendered and processed: (index, t_available, future), in frame order.
-        self._jobs: list = []
+        self._jobs: list[_Job] = []  # in frame order, until collected and polled
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="wmrlab-vision")
-
-    def _pose_at(self, history, k: int):
-        """Interpolant of the true trajectory over history[0..k] (periods of length dt)."""
-        dt = self.dt
-
-        def pose_at(times):
-            s = np.clip(np.asarray(times, dtype=float) / dt, 0.0, k)
-            i0 = np.minimum(np.floor(s).astype(int), max(k - 1, 0))
-            w = (s - i0)[:, None]
-            q0 = history[i0, 0, :3]
-            q1 = history[np.minimum(i0 + 1, k), 0, :3]
-            return (q0 + w * (q1 - q0))[:, None, :]
-
-        return pose_at
+        self._render = None
+        if render_process and render_worker.available():
+            self._render = render_worker.RenderProcess(renderer, rng_camera)
 
     def next_due(self) -> float:
         """Earliest time (s) at which :meth:`poll` has anything to do."""
@@ -212,56 +247,67 @@ class CameraSensing:
     def _ready_time(self, i: int) -> float:
         return i * self.period + self.t0 + self.ready_after
 
-    def poll(self, k: int, t: float, x: np.ndarray, history) -> list[Observation]:
+    def poll(self, k: int, t: float, x: np.ndarray, history) -> list[PendingObservation]:
         # Called every controller period: the common case (nothing due) returns at once.
         if t + 1e-12 < self._next_due:
             return []
         while self._ready_time(self.next_index) <= t + 1e-12:
             self._submit_frame(k, history)
-        # Collect, in frame order, every frame whose result is due by now.
-        due = [j for j, (_, t_avail, _) in enumerate(self._jobs) if t_avail <= t + 1e-12]
-        if due:
-            self._collect(due[-1] + 1)
-        ready = [o for o in self._pending if o.t_avail <= t + 1e-12]
-        if ready:
-            self._pending = [o for o in self._pending if o.t_avail > t + 1e-12]
+        due = []
+        for job in self._jobs:
+            if not job.polled and job.t_avail <= t + 1e-12:
+                job.polled = True
+                due.append(PendingObservation(self, job))
+        self._drop_done()
         self._next_due = min([self._ready_time(self.next_index)]
-                             + [t_avail for _, t_avail, _ in self._jobs]
-                             + [o.t_avail for o in self._pending])
-        return ready
+                             + [j.t_avail for j in self._jobs if not j.polled])
+        return due
 
     def _submit_frame(self, k: int, history) -> None:
         """Start rendering and processing frame ``next_index`` (complete at step k).
 
-        The work runs on one worker thread, in frame order, while the loop simulates on: its
-        result is only needed when it reaches the host, a processing latency later. It only
-        reads history rows <= k, which the loop no longer writes. Randomness stays in frame
-        order (camera noise in the worker, latency draws here), so runs are repeatable.
-        (Splitting rendering and vision over two workers gained nothing measurable: the
-        Python parts of both contend for the GIL.)
+        Only history rows <= k are read (copied), which the loop no longer writes.
+        Randomness stays in frame order (camera noise where the frame is rendered, latency
+        draws here), so runs are repeatable.
         """
         i = self.next_index
         self.next_index += 1
         t_f = i * self.period + self.t0
-        job = self._executor.submit(self._process_frame, i, t_f, self._pose_at(history, k))
-        compute = job.result()[0].compute_time if self.latency.mode == "measured" else 0.0
+        pose_at = render_worker.TrueTrajectory.from_history(history, t_f + self.shows_from,
+                                                            k, self.dt)
+        if self._render is not None:
+            self._render.submit(t_f, pose_at)
+        future = self._executor.submit(self._process_frame, i, t_f, pose_at)
+        compute = future.result()[0].compute_time if self.latency.mode == "measured" else 0.0
         t_avail = t_f + self.ready_after + self.latency.draw(self.rng_vision, compute)
-        self._jobs.append((i, t_avail, job))
+        self._jobs.append(_Job(i, t_f, t_avail, future))
 
-    def _collect(self, n: int) -> None:
-        """Take the results of the first n outstanding frames (waiting for them if needed)."""
-        for _, t_avail, job in self._jobs[:n]:
-            record, observation = job.result()
-            record.t_available = t_avail
-            observation.t_avail = t_avail
-            self.frames.append(record)
-            self._new.append(record)
-            self._pending.append(observation)
+    def _collect_through(self, job: _Job) -> None:
+        """Take the results of every outstanding frame up to ``job`` (waiting if needed)."""
+        for j in self._jobs:
+            if j.result is None:
+                record, observation = j.future.result()
+                record.t_available = j.t_avail
+                observation.t_avail = j.t_avail
+                j.result = (record, observation)
+                self.frames.append(record)
+                self._new.append(record)
+            if j is job:
+                break
+
+    def _drop_done(self) -> None:
+        n = 0
+        while n < len(self._jobs) and self._jobs[n].polled and self._jobs[n].result is not None:
+            n += 1
         del self._jobs[:n]
 
     def _process_frame(self, i: int, t_f: float, pose_at) -> tuple[FrameRecord, Observation]:
-        """Render frame i and run the vision tracker on it (on the worker thread)."""
-        frame = self.renderer.render(t_f, pose_at, self.rng_camera)
+        """Render frame i (or take it from the render process) and run the vision tracker
+        on it (on the worker thread)."""
+        if self._render is not None:
+            frame = self._render.receive()
+        else:
+            frame = self.renderer.render(t_f, pose_at, self.rng_camera)
         truth = frame.truth[0].pose.copy()
         measurement, search, compute = None, "", 0.0
         dropped = frame.dropped or any(a <= t_f < b for a, b in self.blackouts)
@@ -299,9 +345,17 @@ class CameraSensing:
         return new
 
     def finish(self, history) -> None:
-        """Collect the frames still in flight at the end of the run and stop the worker."""
-        self._collect(len(self._jobs))
+        """Collect the frames still in flight at the end of the run and stop the workers."""
+        if self._jobs:
+            self._collect_through(self._jobs[-1])
+        self._jobs.clear()
+        self.close()
+
+    def close(self) -> None:
+        """Stop the worker thread and hand the render process back (idempotent)."""
         self._executor.shutdown()
+        if self._render is not None:
+            self._render.close()
 
     def report(self) -> dict:
         n = len(self.frames)

@@ -1,0 +1,226 @@
+"""Rendering camera frames in a separate process, beside the loop.
+
+The closed loop's two heavy per-frame stages are rendering a frame (:mod:`sim_camera`) and
+the vision step on it (:mod:`vision`). Both are partly Python, so in two threads of one
+process they contend for the GIL; in a render process, rendering runs on the second core
+while the loop's process runs vision and the control loop. The render process owns the
+camera's random generator and renders frames strictly in request order, so its images are
+byte-identical to rendering in the loop's process with the same generator
+(``tests/test_render_worker.py``).
+
+Render processes are plain interpreters (``python -m experiments.render_worker``) that
+import the rendering code, load its compiled kernels and then serve one run after another
+over a socket. They are kept in a small pool, so only a process's first run pays for the
+interpreter's start; ``wmrlab`` starts one as it starts (:func:`start_server`), while it is
+still importing and setting up. Nothing of the loop's process is forked (its threads and
+its ``__main__`` play no part) and a render process ends when its socket closes, that is
+when the loop's process exits. Where this is not available (no POSIX sockets) the loop
+renders in its own worker thread instead (:func:`available`).
+
+:class:`TrueTrajectory` is the picklable ``pose_at`` sent with each request: the true plant
+states of the periods around the frame's exposure, linearly interpolated.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import subprocess
+import sys
+import threading
+from multiprocessing.connection import Connection
+from pathlib import Path
+
+import numpy as np
+
+_POOL: list[_Server] = []  # idle render processes
+_POOL_LOCK = threading.Lock()
+
+
+def available() -> bool:
+    """Whether frames can be rendered in a render process on this platform."""
+    return os.name == "posix" and hasattr(socket, "socketpair")
+
+
+class TrueTrajectory:
+    """``pose_at(times) -> (T, 1, 3)``: the true posture between recorded controller periods.
+
+    The same interpolation as over the whole history: period ``floor(t / dt)`` to the next,
+    times clipped to [0, k dt].
+
+    Parameters
+    ----------
+    rows : ndarray of shape (k - j0 + 1, 3)
+        True (x, y, theta) of periods j0..k.
+    j0, k : int
+        First and last period held.
+    dt : float
+        Controller period, s.
+    """
+
+    def __init__(self, rows: np.ndarray, j0: int, k: int, dt: float):
+        self.rows = rows
+        self.j0 = j0
+        self.k = k
+        self.dt = dt
+
+    @classmethod
+    def from_history(cls, history: np.ndarray, t_first: float, k: int, dt: float):
+        """Periods of ``history`` (T + 1, N, 5; first run) from before ``t_first`` (s) to k."""
+        j0 = min(max(int(math.floor(t_first / dt)) - 1, 0), max(k - 1, 0))
+        return cls(history[j0:k + 1, 0, :3].copy(), j0, k, dt)
+
+    def __call__(self, times) -> np.ndarray:
+        k = self.k
+        s = np.clip(np.asarray(times, dtype=float) / self.dt, 0.0, k)
+        i0 = np.minimum(np.floor(s).astype(int), max(k - 1, 0))
+        if i0.size and int(i0.min()) < self.j0:
+            raise ValueError(f"pose asked for t = {float(np.min(times))} s, before the "
+                             f"periods held (from {self.j0 * self.dt} s)")
+        w = (s - i0)[:, None]
+        q0 = self.rows[i0 - self.j0]
+        q1 = self.rows[np.minimum(i0 + 1, k) - self.j0]
+        return (q0 + w * (q1 - q0))[:, None, :]
+
+
+class _Server:
+    """One render process and the loop's end of its socket."""
+
+    def __init__(self):
+        ours, theirs = socket.socketpair()
+        env = dict(os.environ)
+        # The render process imports this same code, installed or not.
+        root = str(Path(__file__).resolve().parent.parent)
+        env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "experiments.render_worker", str(theirs.fileno())],
+            pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL,
+            close_fds=True,
+        )
+        theirs.close()
+        self.conn = Connection(ours.detach())
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def kill(self) -> None:
+        self.conn.close()
+        if self.alive():
+            self.proc.kill()
+        self.proc.wait()
+
+
+def _acquire() -> _Server:
+    with _POOL_LOCK:
+        while _POOL:
+            server = _POOL.pop()
+            if server.alive():
+                return server
+            server.kill()
+    return _Server()
+
+
+def start_server() -> None:
+    """Have an idle render process starting in the background (no-op if one exists)."""
+    if not available():
+        return
+    with _POOL_LOCK:
+        if any(s.alive() for s in _POOL):
+            return
+    server = _Server()
+    with _POOL_LOCK:
+        _POOL.append(server)
+
+
+class RenderProcess:
+    """A renderer and its random generator, serving one run in a render process.
+
+    :meth:`submit` queues a frame (it does not wait); :meth:`receive` returns the frames in
+    the order submitted. The generator belongs to the render process from then on: do not
+    draw from it here. :meth:`close` hands the process back to the pool.
+    """
+
+    def __init__(self, renderer, rng: np.random.Generator):
+        self._server = _acquire()
+        self._outstanding = 0
+        try:
+            self._server.conn.send(("run", renderer, rng))
+        except OSError:  # the idle process died meanwhile: take a fresh one
+            self._server.kill()
+            self._server = _Server()
+            self._server.conn.send(("run", renderer, rng))
+
+    def submit(self, t_mid: float, pose_at: TrueTrajectory) -> None:
+        self._server.conn.send(("frame", t_mid, pose_at))
+        self._outstanding += 1
+
+    def receive(self):
+        """The next frame (a :class:`sim_camera.Frame`); re-raises the render errors."""
+        try:
+            kind, payload = self._server.conn.recv()
+        except (EOFError, OSError):
+            raise RuntimeError("the render process ended unexpectedly") from None
+        self._outstanding -= 1
+        if kind == "error":
+            raise payload
+        return payload
+
+    def close(self) -> None:
+        """End the run: the process goes back to the pool (or is stopped if the run broke
+        off with frames in flight). Idempotent."""
+        server, self._server = self._server, None
+        if server is None:
+            return
+        if self._outstanding or not server.alive():
+            server.kill()
+            return
+        try:
+            server.conn.send(("end",))
+        except OSError:
+            server.kill()
+            return
+        with _POOL_LOCK:
+            _POOL.append(server)
+
+
+def _warm_up() -> None:
+    """Load the compiled rendering kernels (numba's cache) before the first run arrives."""
+    from sim_camera import Renderer, RobotSpec, Scene, constant_twist
+    from vision.camera import default_camera
+
+    renderer = Renderer(default_camera(160, 120), Scene(robots=(RobotSpec(),)))
+    moving = constant_twist(np.array([[1.5, 1.25, 0.0]]), 0.5, 0.5)
+    renderer.render(0.0, moving, np.random.default_rng(0))
+
+
+def _serve(conn: Connection) -> None:
+    """The render process: runs one after another, until the socket closes."""
+    renderer = rng = None
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg[0] == "run":
+            _, renderer, rng = msg
+        elif msg[0] == "end":
+            renderer = rng = None
+        else:
+            _, t_mid, pose_at = msg
+            try:
+                frame = renderer.render(t_mid, pose_at, rng)
+            except Exception as exc:  # noqa: BLE001  (handed to the loop, which raises it)
+                conn.send(("error", exc))
+            else:
+                conn.send(("frame", frame))
+
+
+if __name__ == "__main__":
+    _fd = int(sys.argv[1])
+    _conn = Connection(_fd)
+    try:
+        _warm_up()
+    except Exception:  # noqa: BLE001  (a warm-up only; the first run compiles instead)
+        pass
+    _serve(_conn)

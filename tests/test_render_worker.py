@@ -1,0 +1,122 @@
+"""Rendering in a render process changes no number: same frames, same closed loop."""
+
+import numpy as np
+import pytest
+
+from experiments import (
+    builtin,  # noqa: F401  (registers the built-in scenarios)
+    render_worker,
+    vision_setup,
+)
+from experiments.loop import run_generator, simulate
+from experiments.render_worker import RenderProcess, TrueTrajectory
+from experiments.scenario import get_scenario
+from sim_camera import SceneError
+
+pytestmark = pytest.mark.skipif(not render_worker.available(),
+                                reason="no render processes on this platform")
+
+DT = 0.001
+
+
+def _history(n=3000):
+    """A true trajectory (n + 1 periods, one run): an arc across the field."""
+    t = np.arange(n + 1) * DT
+    h = np.zeros((n + 1, 1, 5))
+    h[:, 0, 0] = 0.8 + 0.5 * t
+    h[:, 0, 1] = 1.0 + 0.2 * np.sin(t)
+    h[:, 0, 2] = 0.4 * t
+    return h
+
+
+def _full_history_pose_at(history, k):
+    """The loop's interpolant over the whole history (the reference for TrueTrajectory)."""
+    def pose_at(times):
+        s = np.clip(np.asarray(times, dtype=float) / DT, 0.0, k)
+        i0 = np.minimum(np.floor(s).astype(int), max(k - 1, 0))
+        w = (s - i0)[:, None]
+        q0 = history[i0, 0, :3]
+        q1 = history[np.minimum(i0 + 1, k), 0, :3]
+        return (q0 + w * (q1 - q0))[:, None, :]
+    return pose_at
+
+
+def test_true_trajectory_equals_the_whole_history_interpolant():
+    h = _history()
+    k = 1234
+    window = TrueTrajectory.from_history(h, 1.2, k, DT)
+    times = np.linspace(1.2, 1.3, 57)
+    np.testing.assert_array_equal(window(times), _full_history_pose_at(h, k)(times))
+    # Beyond period k the pose is held, as over the whole history.
+    np.testing.assert_array_equal(window([5.0]), h[k, 0, :3][None, None, :])
+    with pytest.raises(ValueError, match="before the periods held"):
+        window([1.0])
+
+
+def _renderer():
+    scenario = get_scenario("field-round-rectangle")
+    return vision_setup.build(scenario, run_generator(0, "camera"),
+                              run_generator(0, "vision")).renderer
+
+
+def test_frames_from_the_render_process_are_byte_identical():
+    renderer = _renderer()
+    h = _history()
+    proc = RenderProcess(renderer, run_generator(7, "camera"))
+    local_rng = run_generator(7, "camera")
+    try:
+        for i in range(6):
+            t_f = 0.5 + i / 29.97
+            pose_at = TrueTrajectory.from_history(h, t_f - 0.01, int(t_f / DT) + 10, DT)
+            proc.submit(t_f, pose_at)
+            remote = proc.receive()
+            local = renderer.render(t_f, pose_at, local_rng)
+            assert remote.t == local.t
+            assert np.array_equal(remote.image, local.image)
+            np.testing.assert_array_equal(remote.truth[0].pose, local.truth[0].pose)
+            np.testing.assert_array_equal(remote.truth[0].corners_px, local.truth[0].corners_px)
+    finally:
+        proc.close()
+
+
+def test_render_errors_reach_the_loop_and_the_process_is_not_reused():
+    renderer = _renderer()
+    proc = RenderProcess(renderer, np.random.default_rng(0))
+    # The window starts at 1 s but the exposure of t = 0.5 s is asked for.
+    proc.submit(0.5, TrueTrajectory.from_history(_history(), 1.0, 1500, DT))
+    with pytest.raises(SceneError, match="pose_at failed"):
+        proc.receive()
+    proc.close()
+    # The next run still renders (from the pool or a fresh process).
+    proc = RenderProcess(renderer, np.random.default_rng(0))
+    try:
+        proc.submit(0.5, TrueTrajectory.from_history(_history(), 0.4, 600, DT))
+        assert proc.receive().image.shape == (480, 720)
+    finally:
+        proc.close()
+
+
+def test_closed_loop_is_the_same_with_and_without_the_render_process():
+    scenario = get_scenario("field-round-rectangle").with_options(duration=1.5)
+
+    def run(render_process):
+        sensing = vision_setup.build(scenario, run_generator(0, "camera"),
+                                     run_generator(0, "vision"))
+        if not render_process:
+            sensing.close()  # hand the render process back; render in the worker thread
+            sensing = type(sensing)(sensing.renderer, sensing.tracker, sensing.marker_id,
+                                    sensing.latency, run_generator(0, "camera"),
+                                    run_generator(0, "vision"), sensing.dt,
+                                    sensing.blackouts, render_process=False)
+        return simulate(scenario, [0], sensing=sensing)
+
+    a, b = run(True), run(False)
+    # Frame i is complete at i / fps + 1/60 s; the last period is at 1.499 s.
+    expected = int(np.floor((1.499 - 1 / 60) * 30000 / 1001)) + 1
+    assert a.sensing["frames"] == b.sensing["frames"] == expected == 45
+    np.testing.assert_array_equal(a.records, b.records)
+    for fa, fb in zip(a.sensing["frame_records"], b.sensing["frame_records"], strict=True):
+        assert fa.found == fb.found and fa.t_available == fb.t_available
+        np.testing.assert_array_equal(fa.estimate, fb.estimate)
+    np.testing.assert_array_equal(a.host.t_arrival, b.host.t_arrival)  # nan: lost
+    assert a.host.stop == b.host.stop
