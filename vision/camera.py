@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from vision.errors import VisionError
 
@@ -155,33 +156,62 @@ def undistort_normalized(
         distortion model folds over there).
     """
     k1, k2, p1, p2, k3 = (float(c) for c in dist)
-    xy_d = np.asarray(xy_d, dtype=np.float64)
-    x = xy_d[:, 0].copy()
-    y = xy_d[:, 1].copy()
-    res = np.full(x.shape, np.inf)
-    for _ in range(iterations):
+    xy_d = np.ascontiguousarray(np.asarray(xy_d, dtype=np.float64).reshape(-1, 2))
+    out = np.empty_like(xy_d)
+    _undistort_points(xy_d, k1, k2, p1, p2, k3, int(iterations), float(tol), out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _undistort_points(xy_d, k1, k2, p1, p2, k3, iterations, tol, out):
+    """Newton's method point by point (compiled; see :func:`undistort_normalized`)."""
+    for i in range(xy_d.shape[0]):
+        xd, yd = xy_d[i, 0], xy_d[i, 1]
+        x, y = xd, yd
+        res = np.inf
+        for _ in range(iterations):
+            r2 = x * x + y * y
+            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            # d radial / d r2
+            dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+            fx = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x) - xd
+            fy = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y - yd
+            res = max(abs(fx), abs(fy))
+            if not res > tol:  # converged (or NaN: stays NaN)
+                break
+            j11 = radial + 2.0 * x * x * dradial + 2.0 * p1 * y + 6.0 * p2 * x
+            j12 = 2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y
+            j21 = j12
+            j22 = radial + 2.0 * y * y * dradial + 6.0 * p1 * y + 2.0 * p2 * x
+            det = j11 * j22 - j12 * j21
+            if det == 0.0:
+                res = np.nan
+                break
+            x = x - (j22 * fx - j12 * fy) / det
+            y = y - (j11 * fy - j21 * fx) / det
+        if res <= 1e-9:
+            out[i, 0], out[i, 1] = x, y
+        else:
+            out[i, 0], out[i, 1] = np.nan, np.nan
+
+
+@njit(cache=True, nogil=True)
+def _project_points(p, R, tvec, fx, fy, cx, cy, k1, k2, p1, p2, k3, out):
+    """Field points (N, 3) to distorted pixels (compiled; see :meth:`Camera.project`)."""
+    for i in range(p.shape[0]):
+        X = R[0, 0] * p[i, 0] + R[0, 1] * p[i, 1] + R[0, 2] * p[i, 2] + tvec[0]
+        Y = R[1, 0] * p[i, 0] + R[1, 1] * p[i, 1] + R[1, 2] * p[i, 2] + tvec[1]
+        Z = R[2, 0] * p[i, 0] + R[2, 1] * p[i, 1] + R[2, 2] * p[i, 2] + tvec[2]
+        if not Z > 0.0:
+            out[i, 0] = out[i, 1] = np.nan
+            continue
+        x, y = X / Z, Y / Z
         r2 = x * x + y * y
         radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        # d radial / d r2
-        dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-        fx = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x) - xy_d[:, 0]
-        fy = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y - xy_d[:, 1]
-        res = np.maximum(np.abs(fx), np.abs(fy))
-        if not np.any(res > tol):
-            break
-        j11 = radial + 2.0 * x * x * dradial + 2.0 * p1 * y + 6.0 * p2 * x
-        j12 = 2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y
-        j21 = 2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y
-        j22 = radial + 2.0 * y * y * dradial + 6.0 * p1 * y + 2.0 * p2 * x
-        det = j11 * j22 - j12 * j21
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dx = (j22 * fx - j12 * fy) / det
-            dy = (j11 * fy - j21 * fx) / det
-        x = x - dx
-        y = y - dy
-    out = np.stack([x, y], axis=1)
-    out[~(res <= 1e-9)] = np.nan
-    return out
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        out[i, 0] = fx * xd + cx
+        out[i, 1] = fy * yd + cy
 
 
 # --------------------------------------------------------------------------------------------
@@ -396,13 +426,11 @@ class Camera:
         """
         p = np.asarray(points_field, dtype=np.float64)
         single = p.ndim == 1
-        p = p.reshape(-1, 3)
-        Xc = p @ self.R.T + self.tvec
-        z = Xc[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xy = Xc[:, :2] / z[:, None]
-        px = self._normalized_to_pixels(xy)
-        px[~(z > 0.0)] = np.nan
+        p = np.ascontiguousarray(p.reshape(-1, 3))
+        px = np.empty((p.shape[0], 2))
+        K, d = self.K, self.dist
+        _project_points(p, self.R, self.tvec, K[0, 0], K[1, 1], K[0, 2], K[1, 2],
+                        d[0], d[1], d[2], d[3], d[4], px)
         return px[0] if single else px
 
     def project_camera(self, points_camera: np.ndarray) -> np.ndarray:

@@ -30,6 +30,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from vision.camera import Camera
 from vision.errors import VisionError
@@ -198,30 +199,55 @@ class PoseEstimate:
 # --------------------------------------------------------------------------------------------
 
 
-def _predict_step(mean: np.ndarray, cov: np.ndarray, h: float, cfg: TrackerConfig):
-    x, y, th, v, w = mean
-    thm = th + 0.5 * w * h
-    c, s = math.cos(thm), math.sin(thm)
-    new = np.array([x + v * h * c, y + v * h * s, th + w * h, v, w])
+@njit(cache=True, nogil=True)
+def _predict_steps(mean, cov, h, n, qa, qw, ql):
+    """``n`` prediction steps of length ``h`` (s): the unicycle with white along-track and
+    angular accelerations (spectral densities ``qa``, ``qw``) and sideways noise ``ql``.
+
+    Returns the new mean (5,) and covariance (5, 5) (compiled; the inputs are not changed).
+    """
+    m = mean.copy()
+    P = cov.copy()
     F = np.eye(5)
-    F[0, 2] = -v * h * s
-    F[0, 3] = h * c
-    F[0, 4] = -0.5 * v * h * h * s
-    F[1, 2] = v * h * c
-    F[1, 3] = h * s
-    F[1, 4] = 0.5 * v * h * h * c
-    F[2, 4] = h
     Q = np.zeros((5, 5))
-    qa, qw, ql = cfg.accel_psd, cfg.alpha_psd, cfg.lateral_psd
-    along = np.array([c, s])
-    side = np.array([-s, c])
-    Q[:2, :2] = qa * h**3 / 3.0 * np.outer(along, along) + ql * h * np.outer(side, side)
-    Q[:2, 3] = Q[3, :2] = qa * h**2 / 2.0 * along
-    Q[3, 3] = qa * h
-    Q[2, 2] = qw * h**3 / 3.0
-    Q[2, 4] = Q[4, 2] = qw * h**2 / 2.0
-    Q[4, 4] = qw * h
-    return new, F @ cov @ F.T + Q
+    FP = np.empty((5, 5))
+    for _ in range(n):
+        x, y, th, v, w = m[0], m[1], m[2], m[3], m[4]
+        thm = th + 0.5 * w * h
+        c, s = math.cos(thm), math.sin(thm)
+        m[0] = x + v * h * c
+        m[1] = y + v * h * s
+        m[2] = th + w * h
+        F[0, 2] = -v * h * s
+        F[0, 3] = h * c
+        F[0, 4] = -0.5 * v * h * h * s
+        F[1, 2] = v * h * c
+        F[1, 3] = h * s
+        F[1, 4] = 0.5 * v * h * h * c
+        F[2, 4] = h
+        a3 = qa * h**3 / 3.0
+        Q[0, 0] = a3 * c * c + ql * h * s * s
+        Q[0, 1] = Q[1, 0] = a3 * c * s - ql * h * s * c
+        Q[1, 1] = a3 * s * s + ql * h * c * c
+        Q[0, 3] = Q[3, 0] = qa * h**2 / 2.0 * c
+        Q[1, 3] = Q[3, 1] = qa * h**2 / 2.0 * s
+        Q[3, 3] = qa * h
+        Q[2, 2] = qw * h**3 / 3.0
+        Q[2, 4] = Q[4, 2] = qw * h**2 / 2.0
+        Q[4, 4] = qw * h
+        for i in range(5):
+            for j in range(5):
+                acc = 0.0
+                for k in range(5):
+                    acc += F[i, k] * P[k, j]
+                FP[i, j] = acc
+        for i in range(5):
+            for j in range(5):
+                acc = 0.0
+                for k in range(5):
+                    acc += FP[i, k] * F[j, k]
+                P[i, j] = acc + Q[i, j]
+    return m, P
 
 
 def predict(state: FilterState, t: float, cfg: TrackerConfig) -> FilterState:
@@ -246,9 +272,8 @@ def predict(state: FilterState, t: float, cfg: TrackerConfig) -> FilterState:
         return FilterState(float(t), state.mean, state.cov, state.last_pose_t, state.n_gated)
     n = max(1, int(math.ceil(dt / cfg.max_step)))
     h = dt / n
-    mean, cov = state.mean, state.cov
-    for _ in range(n):
-        mean, cov = _predict_step(mean, cov, h, cfg)
+    mean, cov = _predict_steps(state.mean, state.cov, h, n, float(cfg.accel_psd),
+                               float(cfg.alpha_psd), float(cfg.lateral_psd))
     return FilterState(float(t), mean, cov, state.last_pose_t, state.n_gated)
 
 
