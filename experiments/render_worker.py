@@ -23,13 +23,17 @@ states of the periods around the frame's exposure, linearly interpolated.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import mmap
 import os
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 from multiprocessing.connection import Connection
+from multiprocessing.reduction import recv_handle, send_handle
 from pathlib import Path
 
 import numpy as np
@@ -133,27 +137,76 @@ def start_server() -> None:
         _POOL.append(server)
 
 
+#: Frames a render process may have in flight (rendered or being rendered, not yet taken).
+SLOTS = 4
+
+
+def _frame_buffer(nbytes: int) -> int:
+    """A file descriptor of ``nbytes`` of memory both processes can map."""
+    if hasattr(os, "memfd_create"):
+        fd = os.memfd_create("wmrlab-frames")
+    else:
+        with tempfile.TemporaryFile() as fh:  # unlinked: gone when both sides close it
+            fd = os.dup(fh.fileno())
+    os.ftruncate(fd, nbytes)
+    return fd
+
+
+class _Slots:
+    """``SLOTS`` images of one shape in shared memory (the pixels do not go through the
+    socket: the render process writes a slot, the loop copies it out)."""
+
+    def __init__(self, fd: int, shape: tuple, count: int):
+        self.shape = shape
+        self.size = int(np.prod(shape))
+        self.map = mmap.mmap(fd, self.size * count)
+        self.count = count
+
+    def view(self, i: int) -> np.ndarray:
+        a = np.frombuffer(self.map, dtype=np.uint8, count=self.size, offset=i * self.size)
+        return a.reshape(self.shape)
+
+    def close(self) -> None:
+        self.map.close()
+
+
 class RenderProcess:
     """A renderer and its random generator, serving one run in a render process.
 
-    :meth:`submit` queues a frame (it does not wait); :meth:`receive` returns the frames in
-    the order submitted. The generator belongs to the render process from then on: do not
-    draw from it here. :meth:`close` hands the process back to the pool.
+    :meth:`submit` queues a frame (it waits only when ``SLOTS`` frames are in flight);
+    :meth:`receive` returns the frames in the order submitted. The generator belongs to the
+    render process from then on: do not draw from it here. :meth:`close` hands the process
+    back to the pool.
     """
 
     def __init__(self, renderer, rng: np.random.Generator):
-        self._server = _acquire()
-        self._outstanding = 0
+        cam = renderer.camera
+        shape = (cam.height, cam.width) + ((3,) if renderer.sensor.channels == 3 else ())
+        fd = _frame_buffer(int(np.prod(shape)) * SLOTS)
         try:
-            self._server.conn.send(("run", renderer, rng))
-        except OSError:  # the idle process died meanwhile: take a fresh one
-            self._server.kill()
-            self._server = _Server()
-            self._server.conn.send(("run", renderer, rng))
+            self._slots = _Slots(fd, shape, SLOTS)
+            self._server = _acquire()
+            try:
+                self._start(renderer, rng, fd, shape)
+            except OSError:  # the idle process died meanwhile: take a fresh one
+                self._server.kill()
+                self._server = _Server()
+                self._start(renderer, rng, fd, shape)
+        finally:
+            os.close(fd)
+        self._free = threading.Semaphore(SLOTS)
+        self._submitted = 0
+        self._received = 0
+
+    def _start(self, renderer, rng, fd, shape) -> None:
+        conn = self._server.conn
+        conn.send(("run", renderer, rng, shape, SLOTS))
+        send_handle(conn, fd, self._server.proc.pid)
 
     def submit(self, t_mid: float, pose_at: TrueTrajectory) -> None:
+        self._free.acquire()
         self._server.conn.send(("frame", t_mid, pose_at))
-        self._outstanding += 1
+        self._submitted += 1
 
     def receive(self):
         """The next frame (a :class:`sim_camera.Frame`); re-raises the render errors."""
@@ -161,10 +214,16 @@ class RenderProcess:
             kind, payload = self._server.conn.recv()
         except (EOFError, OSError):
             raise RuntimeError("the render process ended unexpectedly") from None
-        self._outstanding -= 1
-        if kind == "error":
-            raise payload
-        return payload
+        slot = self._received % SLOTS
+        self._received += 1
+        try:
+            if kind == "error":
+                raise payload
+            if payload.dropped:
+                return payload
+            return dataclasses.replace(payload, image=self._slots.view(slot).copy())
+        finally:
+            self._free.release()
 
     def close(self) -> None:
         """End the run: the process goes back to the pool (or is stopped if the run broke
@@ -172,7 +231,8 @@ class RenderProcess:
         server, self._server = self._server, None
         if server is None:
             return
-        if self._outstanding or not server.alive():
+        self._slots.close()
+        if self._received != self._submitted or not server.alive():
             server.kill()
             return
         try:
@@ -196,24 +256,35 @@ def _warm_up() -> None:
 
 def _serve(conn: Connection) -> None:
     """The render process: runs one after another, until the socket closes."""
-    renderer = rng = None
+    renderer = rng = slots = None
+    n = 0
     while True:
         try:
             msg = conn.recv()
         except (EOFError, OSError):
             return
         if msg[0] == "run":
-            _, renderer, rng = msg
+            _, renderer, rng, shape, count = msg
+            fd = recv_handle(conn)
+            slots = _Slots(fd, shape, count)
+            os.close(fd)
+            n = 0
         elif msg[0] == "end":
-            renderer = rng = None
+            slots.close()
+            renderer = rng = slots = None
         else:
             _, t_mid, pose_at = msg
+            slot = n % slots.count
+            n += 1
             try:
                 frame = renderer.render(t_mid, pose_at, rng)
             except Exception as exc:  # noqa: BLE001  (handed to the loop, which raises it)
                 conn.send(("error", exc))
-            else:
-                conn.send(("frame", frame))
+                continue
+            if frame.image is not None:
+                slots.view(slot)[...] = frame.image
+                frame = dataclasses.replace(frame, image=None)
+            conn.send(("frame", frame))
 
 
 if __name__ == "__main__":
