@@ -64,6 +64,10 @@ def main(argv: list[str] | None = None) -> int:
             message = f"{message}: {exc.filename}"
         print(f"wmrlab {args.command}: error: {message}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # Ctrl-C: the run folder is not written (``run`` stages its files), no traceback.
+        print(f"wmrlab {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -364,7 +364,7 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
         r = trajectory.evaluate(np.array([t]))
         return np.array([r.x[0], r.y[0], r.theta[0], r.v[0], r.omega[0], r.dv[0], r.domega[0]])
 
-    commands: list[Command] = []
+    unresolved: list[Command] = []  # sent, content not computed yet
 
     def resolve(cmd: Command) -> None:
         """The content of a command: stop if the robot is lost, else the kinematic law."""
@@ -399,12 +399,17 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
             if history is not None:
                 history[k] = x  # the camera renders from the truth up to now
             # Host: each observation that has reached it produces one command.
-            for obs in sensing.poll(k, t, x, history):
+            polled = sensing.poll(k, t, x, history)
+            for obs in polled:
                 cmd = Command(t, None, None, source=obs, k=k, log_index=len(host_log.stop))
-                commands.append(cmd)
                 now = radio.send(cmd, host_log)
                 if now is not None:
                     held = now
+                    resolve(cmd)
+                else:
+                    unresolved.append(cmd)
+            if polled and unresolved:
+                unresolved = [c for c in unresolved if c.source is not None]
             held = radio.deliver(t, held)
             # Robot: the held command until something is due again.
             k_end = k + 1
@@ -432,7 +437,7 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
         if history is not None:
             history[n_steps] = x
         sensing.finish(history)
-        for cmd in commands:  # those never delivered (lost, or sent at the end)
+        for cmd in unresolved:  # those never delivered (lost, or sent at the end)
             if cmd.source is not None:
                 resolve(cmd)
     finally:

@@ -27,6 +27,7 @@ import dataclasses
 import math
 import mmap
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -288,6 +289,8 @@ def _serve(conn: Connection) -> None:
 
 
 if __name__ == "__main__":
+    # Ctrl-C is the loop's to handle: it closes the socket, which ends this process.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _fd = int(sys.argv[1])
     _conn = Connection(_fd)
     try:

@@ -1,5 +1,11 @@
 """Rendering in a render process changes no number: same frames, same closed loop."""
 
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -120,3 +126,47 @@ def test_closed_loop_is_the_same_with_and_without_the_render_process():
         np.testing.assert_array_equal(fa.estimate, fb.estimate)
     np.testing.assert_array_equal(a.host.t_arrival, b.host.t_arrival)  # nan: lost
     assert a.host.stop == b.host.stop
+
+
+def _children(pid):
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to find the processes")
+def test_ctrl_c_stops_the_run_its_render_process_and_writes_nothing(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "experiments.cli", "run", "--duration", "600", "--out",
+         str(out), "--quiet", "--no-video", "--no-rerun"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not _children(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        children = _children(proc.pid)
+        assert children, "the run started no render process"
+        time.sleep(1.0)  # well into the loop
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130
+    assert "wmrlab run: interrupted" in err.decode()
+    assert "Traceback" not in err.decode()
+    assert not out.exists() and list(tmp_path.iterdir()) == []  # no folder, no staging left
+    for pid in children:
+        deadline = time.monotonic() + 10
+        while Path(f"/proc/{pid}").exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        stat = Path(f"/proc/{pid}/stat")
+        assert not stat.exists() or stat.read_text().rsplit(")", 1)[1].split()[0] == "Z"
