@@ -1,0 +1,78 @@
+"""ASMDC's adaptive gains in a long vision-guided run, with the paper's law and its remedies.
+
+The paper's adaptation law (c_i' = rho_i s_i sat(s_i, eps)) has no leakage. With the camera in
+the loop, the sliding variables never settle to zero: the command changes in steps at frame
+rate and the wheel velocities come from quantised encoders. So the gains creep upward. Once
+c_i / eps is large against the encoder's 5 ms window, the wheel-velocity loop itself
+oscillates, the gains run away and the torque with them. This script runs the default
+experiment (field round rectangle, ASMDC, camera in the loop, no outputs) for a long time.
+It does so with the paper's law and with each remedy of SPEC section 4 (projection onto
+[0, c_max], dead zone, sigma-leakage) and prints the gains over time, the peak torque and
+the tracking error.
+
+    python benchmarks/adaptive_drift.py [--duration S] [--condition NAME]
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+# Run as a script, this folder comes first on sys.path, and benchmarks/vision.py would shadow
+# the vision package: take the folder off the path.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import argparse
+import dataclasses
+
+import numpy as np
+
+from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
+from experiments.loop import simulate
+from experiments.scenario import get_scenario
+
+VARIANTS = (
+    ("paper's law", {}),
+    ("c_max = 20", {"c_max": 20.0}),
+    ("dead_zone", {"dead_zone": True}),
+    ("sigma = 0.1", {"sigma": 0.1}),
+)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", default="field-round-rectangle")
+    p.add_argument("--condition", default="nominal")
+    p.add_argument("--duration", type=float, default=180.0)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    base = get_scenario(args.scenario)
+    checkpoints = [t for t in (30.0, 60.0, 90.0, 120.0, 180.0, 300.0) if t <= args.duration]
+    late = max(args.duration - 60.0, 5.0)
+    print(f"{args.scenario} [asmdc, {args.condition}, seed {args.seed}], camera in the loop, "
+          f"{args.duration:g} s")
+    for label, options in VARIANTS:
+        gains = {**base.controllers.get("asmdc", {}), **options}
+        s = dataclasses.replace(base, controllers={**base.controllers, "asmdc": gains})
+        s = s.with_options(controller="asmdc", condition=args.condition,
+                           duration=args.duration, seed=args.seed, windows=(5.0, late))
+        r = simulate(s, [args.seed])
+        t = r.column("t")[0]
+        c1, c2 = r.column("c1")[0], r.column("c2")[0]
+        at = [int(np.searchsorted(t, tc - 1e-9)) for tc in checkpoints]
+        at = [min(i, len(t) - 1) for i in at]
+        gains_txt = ", ".join(f"{tc:g} s ({c1[i]:.1f}, {c2[i]:.1f})"
+                              for tc, i in zip(checkpoints, at, strict=True))
+        tau = np.abs(np.stack([r.column("tau_r")[0], r.column("tau_l")[0]]))
+        k5 = int(np.searchsorted(t, 5.0))
+        k_late = int(np.searchsorted(t, late))
+        e = np.hypot(r.column("e1")[0], r.column("e2")[0])
+        rms = lambda a: float(np.sqrt(np.mean(a * a)))  # noqa: E731
+        print(f"  {label:12s} gains (c1, c2) at {gains_txt}")
+        print(f"  {'':12s} peak torque 5 s-end {tau[:, k5:].max():.2f} N m, last 60 s "
+              f"{tau[:, k_late:].max():.2f} N m; position RMS 5 s-{late:g} s "
+              f"{1000 * rms(e[k5:k_late]):.2f} mm, last 60 s {1000 * rms(e[k_late:]):.2f} mm")
+
+
+if __name__ == "__main__":
+    main()
