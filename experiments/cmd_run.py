@@ -12,9 +12,12 @@ succeeded, so a failure leaves nothing half-written.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
+import signal
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -120,21 +123,51 @@ def run(args) -> int:
     return code
 
 
+@contextlib.contextmanager
+def _ctrl_c_at_safe_points():
+    """While the loop runs, Ctrl-C only sets the event it yields; the loop's progress
+    callback raises KeyboardInterrupt at its next call (every 1 % of the run). A signal that
+    raises at an arbitrary instant can land inside numba's dispatcher, where it surfaces
+    as a SystemError or is lost. A second Ctrl-C raises at once. Off the main thread (no
+    signal handlers there) the event is never set."""
+    event = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield event
+        return
+
+    def handler(signum, frame):
+        if event.is_set():
+            raise KeyboardInterrupt
+        event.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield event
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if event.is_set():
+        raise KeyboardInterrupt
+
+
 def _run_into(scenario, staging: Path, args) -> int:
     bar = None if args.quiet else tqdm(total=100, desc=f"{scenario.name}", unit="%",
                                        disable=None, file=sys.stderr, leave=False)
 
     def progress(done, total):
-        bar.n = int(100 * done / total)
-        bar.refresh()
+        if interrupted.is_set():
+            raise KeyboardInterrupt
+        if bar is not None:
+            bar.n = int(100 * done / total)
+            bar.refresh()
 
     observers = _observers(scenario, staging, not args.no_video, not args.no_rerun)
     # One worker thread per output: the video and the recording encode in parallel.
     workers = [BackgroundObservers([ob]) for ob in observers]
     wall0 = time.perf_counter()
     try:
-        result = simulate(scenario, [scenario.seed], record=True, observers=workers,
-                          progress=None if bar is None else progress)
+        with _ctrl_c_at_safe_points() as interrupted:
+            result = simulate(scenario, [scenario.seed], record=True, observers=workers,
+                              progress=progress)
     finally:
         for worker in workers:
             worker.close()

@@ -168,7 +168,10 @@ class _Slots:
         return a.reshape(self.shape)
 
     def close(self) -> None:
-        self.map.close()
+        try:
+            self.map.close()
+        except BufferError:  # a view is still referenced (an error's traceback): the
+            pass  # mapping goes when it does
 
 
 class RenderProcess:
@@ -206,8 +209,8 @@ class RenderProcess:
 
     def submit(self, t_mid: float, pose_at: TrueTrajectory) -> None:
         self._free.acquire()
+        self._submitted += 1  # first: a send broken off leaves the counts unequal (see close)
         self._server.conn.send(("frame", t_mid, pose_at))
-        self._submitted += 1
 
     def receive(self):
         """The next frame (a :class:`sim_camera.Frame`); re-raises the render errors."""

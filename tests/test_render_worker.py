@@ -155,9 +155,11 @@ def test_ctrl_c_stops_the_run_its_render_process_and_writes_nothing(tmp_path):
             time.sleep(0.1)
         children = _children(proc.pid)
         assert children, "the run started no render process"
-        time.sleep(1.0)  # well into the loop
+        time.sleep(1.0)  # setting up or in the loop (on a cold numba cache: compiling)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
+        # The run stops at the loop's next safe point; with a cold cache that comes after
+        # the first compilation, which on a loaded 2-core machine can take a minute.
+        _, err = proc.communicate(timeout=180)
     finally:
         proc.kill()
     assert proc.returncode == 130
