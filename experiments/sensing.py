@@ -2,7 +2,8 @@
 
 A sensing stage is polled by the loop once per controller period: ``poll(k, t, x, history)``
 (``x`` the true states (N, 5) at t) returns the observations that reach the host during that
-period (possibly none). Each
+period (possibly none), each with ``result()`` giving the :class:`Observation` (a camera's
+may still be in the vision step: the loop asks only when it needs the content). Each
 :class:`Observation` is stamped with the instant it describes (``t_meas``: the exposure
 mid-time for a camera) and the instant it became available (``t_avail``), and can predict the
 posture to a later time (latency compensation). ``history`` holds the true plant states of the
@@ -141,11 +142,9 @@ class FrameRecord:
 class _Job:
     """A camera frame on its way through rendering and vision to the host."""
 
-    __slots__ = ("index", "t", "t_avail", "future", "result", "polled")
+    __slots__ = ("t_avail", "future", "result", "polled")
 
-    def __init__(self, index: int, t: float, t_avail: float, future):
-        self.index = index
-        self.t = t
+    def __init__(self, t_avail: float, future):
         self.t_avail = t_avail
         self.future = future
         self.result = None  # (FrameRecord, Observation) once collected
@@ -280,7 +279,7 @@ class CameraSensing:
         future = self._executor.submit(self._process_frame, i, t_f, pose_at)
         compute = future.result()[0].compute_time if self.latency.mode == "measured" else 0.0
         t_avail = t_f + self.ready_after + self.latency.draw(self.rng_vision, compute)
-        self._jobs.append(_Job(i, t_f, t_avail, future))
+        self._jobs.append(_Job(t_avail, future))
 
     def _collect_through(self, job: _Job) -> None:
         """Take the results of every outstanding frame up to ``job`` (waiting if needed)."""
