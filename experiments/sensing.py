@@ -237,7 +237,10 @@ class CameraSensing:
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="wmrlab-vision")
         self._render = None
         if render_process and render_worker.available():
-            self._render = render_worker.RenderProcess(renderer, rng_camera)
+            try:
+                self._render = render_worker.RenderProcess(renderer, rng_camera)
+            except OSError:  # no process could be started here: the worker thread renders
+                self._render = None
 
     def next_due(self) -> float:
         """Earliest time (s) at which :meth:`poll` has anything to do."""

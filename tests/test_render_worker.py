@@ -172,3 +172,18 @@ def test_ctrl_c_stops_the_run_its_render_process_and_writes_nothing(tmp_path):
             time.sleep(0.1)
         stat = Path(f"/proc/{pid}/stat")
         assert not stat.exists() or stat.read_text().rsplit(")", 1)[1].split()[0] == "Z"
+
+
+def test_without_a_render_process_the_worker_thread_renders(monkeypatch):
+    def no_process():
+        raise OSError("cannot start processes here")
+
+    monkeypatch.setattr(render_worker, "_acquire", no_process)
+    scenario = get_scenario("field-round-rectangle").with_options(duration=0.5)
+    sensing = vision_setup.build(scenario, run_generator(0, "camera"),
+                                 run_generator(0, "vision"))
+    assert sensing._render is None
+    result = simulate(scenario, [0], sensing=sensing)
+    # Frame i is complete at i / fps + 1/60 s; the last period is at 0.499 s.
+    assert result.sensing["frames"] == int(np.floor((0.499 - 1 / 60) * 30000 / 1001)) + 1
+    assert result.sensing["found"] == result.sensing["frames"]
