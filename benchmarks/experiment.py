@@ -3,7 +3,9 @@
 Runs ``wmrlab run`` (the field round rectangle, ASMDC, 60 s of simulated time) twice: with all
 outputs (overlay.mp4, recording.rrd, CSVs, figure) and with ``--no-video --no-rerun``. Goals on
 this 2-core machine: at least 5 times real time with all outputs, 15 times without. Also prints
-the run's metrics. The numba kernels are compiled (or loaded from the cache) once before.
+the run's metrics. A 1 s warm-up run first compiles (or loads from the cache) the numba kernels
+and starts the render process that the measured runs then reuse; a fresh ``wmrlab run``
+starts its own while it sets up.
 
     python benchmarks/experiment.py [--duration S] [--scenario NAME]
 """
