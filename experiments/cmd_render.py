@@ -38,6 +38,7 @@ import numpy as np
 from experiments.cmd_locate import add_marker_arguments, marker_from_args
 from experiments.errors import ScenarioError
 from experiments.files import write_atomic
+from experiments.outdir import OutputFolder
 from sim_camera.motion import constant_twist
 from sim_camera.render import Frame, Renderer
 from sim_camera.scene import RobotSpec, Scene
@@ -68,6 +69,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed of the noise (default 0)")
     p.add_argument("--time", type=float, default=0.0, help="exposure mid-time, s (default 0)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--force", action="store_true",
+                   help="replace --out if it is a previous `wmrlab render` output")
     p.add_argument("--camera", type=Path, help="camera description file (TOML)")
     p.add_argument("--width", type=int, help="image width for the default camera (720)")
     p.add_argument("--height", type=int, help="image height for the default camera (480)")
@@ -187,6 +190,8 @@ def run(args) -> int:
             f"unknown render scenario {args.scenario!r}: only 'default' is available for "
             "rendering (scenario cameras come with the closed-loop experiment)"
         )
+    folder = OutputFolder(args.out, "render", force=args.force)
+    folder.check()
     pose = parse_pose(args.pose, args.degrees)
     for name in ("speed", "omega", "time"):
         if not math.isfinite(getattr(args, name)):
@@ -215,10 +220,10 @@ def run(args) -> int:
     toml = camera_to_toml(camera)
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_atomic(out / "frame.png", png.tobytes())
-    write_atomic(out / "truth.json", truth.encode("utf-8"))
-    write_atomic(out / "camera.toml", toml.encode("utf-8"))
+    with folder.staging() as tmp:
+        write_atomic(tmp / "frame.png", png.tobytes())
+        write_atomic(tmp / "truth.json", truth.encode("utf-8"))
+        write_atomic(tmp / "camera.toml", toml.encode("utf-8"))
     tr = frame.truth[0]
     print(
         f"wrote {out / 'frame.png'} ({camera.width}x{camera.height}), truth.json, camera.toml; "

@@ -25,9 +25,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -38,6 +36,7 @@ from tqdm import tqdm
 from experiments.argtypes import positive_int
 from experiments.cmd_locate import add_marker_arguments, marker_from_args, read_camera
 from experiments.errors import ScenarioError
+from experiments.outdir import OutputFolder, unique_default
 from vision.camera import default_camera
 from vision.detect import MarkerDetector, detection_stages
 from vision.params import params_to_toml
@@ -59,7 +58,8 @@ def register(sub) -> None:
     p.add_argument("--stage-frame", type=int, default=0,
                    help="validation frame whose stages are saved (default 0)")
     p.add_argument("--out", type=Path, help="output folder (default runs/tune-vision-STAMP)")
-    p.add_argument("--force", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--force", action="store_true",
+                   help="replace --out if it is a previous `wmrlab tune-vision` output")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -74,9 +74,9 @@ def run(args) -> int:
         raise ScenarioError(
             f"--stage-frame {args.stage_frame} is not a frame index, expected 0..{args.frames - 1}"
         )
-    out = args.out or Path("runs") / f"tune-vision-{time.strftime('%Y%m%d-%H%M%S')}"
-    if out.exists() and not args.force:
-        raise OSError(f"{out} exists; use --force to replace it")
+    out = args.out or unique_default(Path("runs"), f"tune-vision-{time.strftime('%Y%m%d-%H%M%S')}")
+    folder = OutputFolder(out, "tune-vision", force=args.force)
+    folder.check()
     rng = np.random.default_rng(args.seed)
     candidates = tv.sample_candidates(args.candidates, rng)
     total = args.frames * (1 + len(candidates))
@@ -107,8 +107,8 @@ def run(args) -> int:
           f"{math.degrees(chosen.heading_rmse):.3f} deg, {chosen.roi_ms:.2f} ms ROI, "
           f"{chosen.full_ms:.2f} ms full frame")
 
-    _write_outputs(out, args.force, params_to_toml(chosen.params), _csv(evaluations, front),
-                   stages)
+    with folder.staging() as tmp:
+        _write_outputs(tmp, params_to_toml(chosen.params), _csv(evaluations, front), stages)
     print(f"wrote {out / 'params.toml'}, {out / 'candidates.csv'}, {out / 'stages'}/")
     return 0
 
@@ -127,22 +127,10 @@ def _csv(evaluations, front) -> str:
     return buf.getvalue()
 
 
-def _write_outputs(out: Path, force: bool, params_text: str, csv_text: str, stages) -> None:
-    parent = out.parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}."))
-    try:
-        (tmp / "params.toml").write_text(params_text)
-        (tmp / "candidates.csv").write_text(csv_text)
-        (tmp / "stages").mkdir()
-        for name, image in stages.items():
-            if not cv2.imwrite(str(tmp / "stages" / f"{name}.png"), image):
-                raise OSError(f"cannot write {tmp / 'stages' / name}.png")
-        if out.exists():
-            if not force:
-                raise OSError(f"{out} exists; use --force to replace it")
-            shutil.rmtree(out)
-        tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+def _write_outputs(tmp: Path, params_text: str, csv_text: str, stages) -> None:
+    (tmp / "params.toml").write_text(params_text)
+    (tmp / "candidates.csv").write_text(csv_text)
+    (tmp / "stages").mkdir()
+    for name, image in stages.items():
+        if not cv2.imwrite(str(tmp / "stages" / f"{name}.png"), image):
+            raise OSError(f"cannot write {tmp / 'stages' / name}.png")

@@ -1,0 +1,214 @@
+"""Output folders that never cost the user data.
+
+Every command that writes a folder (``run``, ``render``, ``tune-vision``, and the commands built on
+them) goes through :class:`OutputFolder`:
+
+- The files are written into a hidden staging folder beside the target (``.NAME-XXXXXXXX``) and
+  moved into place only when the command has succeeded, so a failure or an interrupt leaves
+  nothing half-written.
+- An existing, non-empty target is refused unless ``--force``; with ``--force`` it is replaced only
+  when it holds the marker file :data:`MARKER` written by the same command (a previous output of
+  it), and the swap is two renames (old out of the way, new into place) before the old one is
+  deleted. Anything else (a folder of the user's, the current directory or one of its parents, an
+  empty path) is refused with a :class:`OutputError`.
+- Staging folders left by killed runs (their owner process is gone) are removed by the next
+  command that writes into the same parent folder: they are recognised by the staging marker
+  :data:`STAGING_MARKER` holding the owner's process id, never by their name alone.
+
+Default folder names are built with :func:`safe_name`, which keeps them a single path component
+(no separators, no ``..``), so a scenario name cannot steer them outside ``runs/``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from experiments.errors import ScenarioError
+
+#: Written into every finished output folder: ``{"command": ..., "created": ...}``.
+MARKER = ".wmrlab-output.json"
+#: Written into a staging folder when it is made: ``{"pid": ..., "created": ...}``.
+STAGING_MARKER = ".wmrlab-staging.json"
+
+
+class OutputError(ScenarioError):
+    """An output path that the command may not write (exit code 2)."""
+
+
+def safe_name(*parts: str, max_len: int = 120) -> str:
+    """One path component made of ``parts`` joined with ``-``: characters other than letters,
+    digits, ``.``, ``_`` and ``-`` become ``-``; leading dots and dashes are dropped (no hidden
+    names, no ``..``); never empty."""
+    name = "-".join(str(p) for p in parts)
+    name = re.sub(r"[^A-Za-z0-9._-]+", "-", name)
+    name = re.sub(r"\.{2,}", ".", name).lstrip(".-")[:max_len].rstrip(".-")
+    return name or "output"
+
+
+def unique_default(parent: Path, name: str) -> Path:
+    """``parent / name``, or ``parent / name-2``, ``-3``, ... the first that does not exist."""
+    base = parent / safe_name(name)
+    out, k = base, 1
+    while out.exists() or out.is_symlink():
+        k += 1
+        out = base.with_name(f"{base.name}-{k}")
+    return out
+
+
+def _is_marked(folder: Path, command: str) -> bool:
+    try:
+        data = json.loads((folder / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and data.get("command") == command
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except (OverflowError, ValueError):
+        return False
+    return True
+
+
+def remove_stale_staging(parent: Path, name: str) -> list[Path]:
+    """Remove the staging folders ``parent/.name-*`` of earlier runs whose process is gone.
+
+    Only folders that carry :data:`STAGING_MARKER` with a dead process id are removed; returns
+    them."""
+    removed = []
+    try:
+        candidates = list(parent.glob(f".{glob_escape(name)}-*"))
+    except OSError:
+        return removed
+    for folder in candidates:
+        if folder.is_symlink() or not folder.is_dir():
+            continue
+        try:
+            data = json.loads((folder / STAGING_MARKER).read_text(encoding="utf-8"))
+            pid = int(data["pid"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if pid == os.getpid() or _pid_alive(pid):
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(folder)
+    return removed
+
+
+def glob_escape(name: str) -> str:
+    return re.sub(r"([*?\[])", r"[\1]", name)
+
+
+class OutputFolder:
+    """The folder a command writes, staged and committed whole.
+
+    Parameters
+    ----------
+    out : Path
+        The folder the user asked for (``--out``) or the default one.
+    command : str
+        The command's name (``"run"``, ``"render"``, ...), recorded in :data:`MARKER`; ``--force``
+        replaces only a folder marked by the same command.
+    force : bool
+        Replace a previous output of the same command.
+    flag : str
+        How the path was given, for the error messages.
+
+    Use :meth:`check` as early as possible (before the expensive work), then::
+
+        with OutputFolder(out, "run", force).staging() as tmp:
+            ... write files into tmp ...
+        # here the files are in ``out``
+    """
+
+    def __init__(self, out: Path | str, command: str, force: bool = False, flag: str = "--out"):
+        self.out = Path(out)
+        self.raw = str(out)
+        self.command = command
+        self.force = force
+        self.flag = flag
+
+    def check(self) -> None:
+        """Raise :class:`OutputError` if the command may not write ``out``."""
+        if self.raw.strip() == "":
+            raise OutputError(f"{self.flag} '' is invalid, expected a folder path")
+        out = self.out
+        try:
+            resolved = out.resolve()
+            cwd = Path.cwd().resolve()
+        except (OSError, RuntimeError) as exc:
+            raise OutputError(f"{self.flag} {self.raw!r} cannot be resolved ({exc})") from None
+        if resolved == cwd or resolved in cwd.parents:
+            raise OutputError(
+                f"{self.flag} {self.raw!r} is the current folder or one of its parents, expected "
+                "a new folder"
+            )
+        if out.is_symlink():
+            raise OutputError(f"{self.flag} {self.raw!r} is a symbolic link, expected a folder")
+        if out.exists() and not out.is_dir():
+            raise OutputError(f"{self.flag} {self.raw!r} exists and is not a folder")
+        if out.is_dir() and _nonempty(out):
+            if not self.force:
+                raise OutputError(
+                    f"{self.flag} {self.raw!r} exists and is not empty; use --force to replace a "
+                    f"previous `wmrlab {self.command}` output"
+                )
+            if not _is_marked(out, self.command):
+                raise OutputError(
+                    f"{self.flag} {self.raw!r} is not a previous `wmrlab {self.command}` output "
+                    f"(no {MARKER} of that command in it); refusing to replace it, --force or not"
+                )
+
+    @contextlib.contextmanager
+    def staging(self):
+        """Yield a fresh staging folder; on normal exit move it into place, else remove it."""
+        self.check()
+        out = self.out
+        parent = out.parent
+        parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_staging(parent, out.name)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=parent))
+        try:
+            _write_json(tmp / STAGING_MARKER, {"pid": os.getpid(), "created": time.time()})
+            yield tmp
+            self._commit(tmp)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+
+    def _commit(self, tmp: Path) -> None:
+        self.check()  # the target may have changed while the command ran
+        out = self.out
+        (tmp / STAGING_MARKER).unlink()
+        _write_json(tmp / MARKER, {"command": self.command, "created": time.time()})
+        old = None
+        if out.is_dir():
+            # Empty, or a marked previous output of this command (check() said so).
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}-old-", dir=out.parent))
+            _write_json(old / STAGING_MARKER, {"pid": os.getpid(), "created": time.time()})
+            victim = old / "previous"
+            out.rename(victim)
+        tmp.rename(out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def _nonempty(folder: Path) -> bool:
+    with os.scandir(folder) as it:
+        return any(True for _ in it)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    path.write_text(json.dumps(data) + "\n", encoding="utf-8")

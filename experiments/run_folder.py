@@ -1,0 +1,170 @@
+"""One run of a scenario written into a folder: the simulation and every output file.
+
+``wmrlab run`` is this plus an :class:`~experiments.outdir.OutputFolder`; ``wmrlab compare`` and
+other commands that write run folders call :func:`write_run` for each of theirs, so every run
+folder is the same whichever command wrote it.
+
+Files: ``config.toml`` (fully resolved: running it reproduces the run), ``timeseries.csv``,
+``metrics.json``, ``figure.png``; with the camera in the loop also ``frames.csv``,
+``overlay.mp4`` (unless ``video=False``) and ``recording.rrd`` (unless ``rerun=False``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from experiments import render_worker
+from experiments.loop import SimResult, simulate
+from experiments.outputs.background import BackgroundObservers
+from experiments.outputs.figures import plot_run
+from experiments.outputs.tables import (
+    metrics,
+    vision_metrics,
+    write_config,
+    write_frames,
+    write_metrics,
+    write_timeseries,
+)
+from experiments.scenario import Scenario
+
+
+@dataclass
+class RunOutcome:
+    """What :func:`write_run` produced: the simulation result, the metrics written to
+    ``metrics.json`` and the one-line summary ``wmrlab run`` prints."""
+
+    result: SimResult
+    metrics: dict
+    summary: str
+
+
+def start_render_process(scenario: Scenario) -> None:
+    """Start the render process early (it imports and loads its kernels while we set up)."""
+    if scenario.sensing == "camera":
+        render_worker.start_server()
+
+
+def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool) -> list:
+    """The outputs that consume camera frames while the run goes."""
+    if scenario.sensing != "camera" or not (video or rerun):
+        return []
+    from experiments import vision_setup
+    from experiments.outputs.recording import RerunRecorder
+    from experiments.outputs.video import OverlayVideo
+    from sim_camera import FieldSpec
+
+    camera = vision_setup.true_camera(scenario.camera)
+    height = vision_setup.resolved(scenario)["marker"]["height"]
+    traj = scenario.make_trajectory()
+    ref = traj.evaluate(np.linspace(0.0, scenario.duration, max(int(scenario.duration * 50), 2)))
+    ref_xy = np.column_stack([ref.x, ref.y])
+    label = f"{scenario.controller}, {scenario.condition}"
+    out = []
+    if video:
+        out.append(OverlayVideo(folder / "overlay.mp4", camera, ref_xy, height, label))
+    if rerun:
+        out.append(RerunRecorder(folder / "recording.rrd", camera, FieldSpec().corners(),
+                                 ref_xy, height))
+    return out
+
+
+@contextlib.contextmanager
+def ctrl_c_at_safe_points():
+    """While the loop runs, Ctrl-C only sets the event it yields; the loop's progress
+    callback raises KeyboardInterrupt at its next call (every 1 % of the run). A signal that
+    raises at an arbitrary instant can land inside numba's dispatcher, where it surfaces
+    as a SystemError or is lost. A second Ctrl-C raises at once. Off the main thread (no
+    signal handlers there) the event is never set."""
+    event = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield event
+        return
+
+    def handler(signum, frame):
+        if event.is_set():
+            raise KeyboardInterrupt
+        event.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield event
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if event.is_set():
+        raise KeyboardInterrupt
+
+
+def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bool = True,
+              progress_bar: bool = True) -> RunOutcome:
+    """Simulate ``scenario`` (its own seed) and write every output file into ``folder``.
+
+    ``folder`` must exist; callers pass a staging folder (see :mod:`experiments.outdir`).
+    """
+    from tqdm import tqdm
+
+    bar = None
+    if progress_bar:
+        bar = tqdm(total=100, desc=f"{scenario.name}", unit="%", disable=None, file=sys.stderr,
+                   leave=False)
+
+    def progress(done, total):
+        if interrupted.is_set():
+            raise KeyboardInterrupt
+        if bar is not None:
+            bar.n = int(100 * done / total)
+            bar.refresh()
+
+    observers = observers_for(scenario, folder, video, rerun)
+    # One worker thread per output: the video and the recording encode in parallel.
+    workers = [BackgroundObservers([ob]) for ob in observers]
+    wall0 = time.perf_counter()
+    try:
+        with ctrl_c_at_safe_points() as interrupted:
+            result = simulate(scenario, [scenario.seed], record=True, observers=workers,
+                              progress=progress)
+    finally:
+        for worker in workers:
+            worker.close()
+        if bar is not None:
+            bar.close()
+    for ob in observers:
+        if hasattr(ob, "finish"):
+            ob.finish(result)
+        else:
+            ob.close()
+    data = metrics(result)
+    if scenario.sensing == "camera":
+        frames = result.sensing["frame_records"]
+        data["vision"] = vision_metrics(result, frames)
+        write_frames(folder / "frames.csv", frames)
+    data["wall_time_with_outputs"] = time.perf_counter() - wall0
+    data["real_time_factor"] = scenario.duration / data["wall_time_with_outputs"]
+
+    write_config(folder / "config.toml", scenario.to_dict())
+    write_timeseries(folder / "timeseries.csv", result)
+    write_metrics(folder / "metrics.json", data)
+    plot_run(folder / "figure.png", result)
+    return RunOutcome(result, data, summary_line(scenario, data))
+
+
+def summary_line(scenario: Scenario, data: dict) -> str:
+    o = data["overall"]
+    pos_rms, pos_max = o["position_rms"] * 1000, o["position_max"] * 1000
+    line = (f"{scenario.name} [{scenario.controller}, {scenario.condition}, seed "
+            f"{scenario.seed}]: position error RMS {pos_rms:.1f} mm (max {pos_max:.1f}), "
+            f"heading RMS {o['heading_rms_deg']:.2f} deg, peak torque "
+            f"{max(data['peak_torque'].values()):.2f} N m")
+    if "vision" in data:
+        v = data["vision"]
+        line += (f"; vision: {100 * v['detection_rate']:.1f} % detected, position RMSE "
+                 f"{1000 * v.get('position_rmse', float('nan')):.2f} mm")
+    line += f"; {data['real_time_factor']:.1f}x real time"
+    return line
