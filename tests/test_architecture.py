@@ -1,0 +1,61 @@
+"""The layering rules of docs/architecture.md, checked on the source (every import statement,
+function-level ones included)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("control", "vision", "sim_camera", "experiments")
+
+# Which of our packages each package may import.
+ALLOWED = {
+    "control": {"control"},
+    "vision": {"vision"},
+    "sim_camera": {"sim_camera", "vision"},
+    "experiments": set(PACKAGES),
+}
+# sim_camera builds on vision's geometry only, never on detection, pose or tracking.
+SIM_CAMERA_FORBIDDEN_VISION = {"detect", "edges", "pose", "tracker", "locate", "params"}
+
+
+def _imports(path: Path):
+    """(line, dotted module) for every import of one of our packages in ``path``."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield node.lineno, alias.name
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            yield node.lineno, node.module
+            # ``from vision import tracker`` names a module too.
+            for alias in node.names:
+                yield node.lineno, f"{node.module}.{alias.name}"
+
+
+def _sources(package: str):
+    return sorted((ROOT / package).rglob("*.py"))
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_packages_import_only_what_the_layering_allows(package):
+    bad = []
+    for path in _sources(package):
+        for line, module in _imports(path):
+            top = module.split(".")[0]
+            if top in PACKAGES and top not in ALLOWED[package]:
+                bad.append(f"{path.relative_to(ROOT)}:{line} imports {module}")
+            parts = module.split(".")
+            if (package == "sim_camera" and top == "vision" and len(parts) > 1
+                    and parts[1] in SIM_CAMERA_FORBIDDEN_VISION):
+                bad.append(f"{path.relative_to(ROOT)}:{line} imports {module}")
+    assert not bad, "\n".join(bad)
+
+
+def test_the_rules_see_imports():
+    # The walker must find the imports it judges: experiments/cli.py imports our packages.
+    found = {m.split(".")[0] for _, m in _imports(ROOT / "experiments" / "cli.py")}
+    assert {"control", "vision", "experiments"} <= found
