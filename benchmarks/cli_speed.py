@@ -1,0 +1,122 @@
+"""Speed as a user measures it: the ``wmrlab`` command as a whole process, cold and warm.
+
+Each figure is the wall time of a fresh process (interpreter start, imports, compilation or
+cache loading, the run, writing the outputs, teardown), printed as min / median / max of
+``--repeat`` runs, with the peak resident memory of the process:
+
+- cold: the first run after a fresh install, i.e. with an empty numba compile cache
+  (``NUMBA_CACHE_DIR`` pointed at a new empty folder for each run);
+- warm: the cache filled by an earlier run;
+- the paper's 40 s round-rectangle run (ASMDC, changed + disturbed) against
+  ``benchmarks/naive_loop.py``, the same run as a naive scalar numpy loop, in the same session;
+- the default 60 s vision-in-the-loop experiment with all outputs and with
+  ``--no-video --no-rerun`` (real-time factor = simulated s / wall s);
+- with ``--long``, the peak memory of a 600 s run (``--no-video --no-rerun`` and all outputs).
+
+Floors (issue 14): cold default run under 20 s; paper run / naive loop at most 0.6; default
+experiment at least 8x real time with all outputs and 20x without.
+
+    python benchmarks/cli_speed.py [--repeat N] [--long] [--skip-cold]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def timed(cmd: list[str], env: dict | None = None, cwd: Path | None = None):
+    """(wall s, peak RSS MiB) of one process; raises if it fails."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    err = proc.stderr.read().decode(errors="replace")
+    proc.stderr.close()
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}): {err.strip()[-500:]}")
+    return wall, usage.ru_maxrss / 1024.0
+
+
+def series(label: str, make_cmd, repeat: int, env_for=None, simulated: float | None = None):
+    walls, rss = [], []
+    for i in range(repeat):
+        with tempfile.TemporaryDirectory() as tmp:
+            env = dict(os.environ) if env_for is None else env_for(i)
+            wall, mem = timed(make_cmd(Path(tmp)), env=env, cwd=Path(tmp))
+        walls.append(wall)
+        rss.append(mem)
+    med = statistics.median(walls)
+    line = (f"{label:46s} min {min(walls):6.2f} s  median {med:6.2f} s  max {max(walls):6.2f} s"
+            f"  peak RSS {max(rss):6.0f} MiB")
+    if simulated:
+        line += f"  ({simulated / min(walls):4.1f}x / {simulated / med:4.1f}x real time)"
+    print(line, flush=True)
+    return walls
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--long", action="store_true", help="also the 600 s memory runs")
+    p.add_argument("--skip-cold", action="store_true")
+    args = p.parse_args()
+    wmrlab = [sys.executable, "-m", "experiments.cli"]
+    cache = Path(tempfile.mkdtemp(prefix="wmrlab-numba-warm-"))
+    warm_env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores, repeat {args.repeat}; "
+          f"times are whole processes (min / median / max)")
+    try:
+        if not args.skip_cold:
+            def cold_env(i):
+                d = cache.with_name(f"{cache.name}-cold-{i}")
+                shutil.rmtree(d, ignore_errors=True)
+                return {**os.environ, "NUMBA_CACHE_DIR": str(d)}
+
+            series("cold: wmrlab run (60 s, all outputs)",
+                   lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
+                   args.repeat, cold_env, simulated=60.0)
+        # Fill the warm cache (all code paths the runs below use).
+        timed([*wmrlab, "run", "--duration", "1", "--out", "/tmp/wmrlab-warm-" + str(os.getpid()),
+               "--quiet"], env=warm_env)
+        shutil.rmtree("/tmp/wmrlab-warm-" + str(os.getpid()), ignore_errors=True)
+        paper = series("warm: run paper-round-rectangle asmdc disturbed",
+                       lambda tmp: [*wmrlab, "run", "paper-round-rectangle", "--controller",
+                                    "asmdc", "--condition", "disturbed", "--out", str(tmp / "o"),
+                                    "--quiet"], args.repeat, lambda i: warm_env)
+        naive = series("naive scalar numpy loop, same 40 s run",
+                       lambda tmp: [sys.executable, str(HERE / "naive_loop.py")], args.repeat)
+        print(f"{'ratio paper run / naive loop (median)':46s} "
+              f"{statistics.median(paper) / statistics.median(naive):.2f} (floor <= 0.6)")
+        series("warm: wmrlab run (60 s, all outputs)",
+               lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
+               args.repeat, lambda i: warm_env, simulated=60.0)
+        series("warm: wmrlab run --no-video --no-rerun (60 s)",
+               lambda tmp: [*wmrlab, "run", "--no-video", "--no-rerun", "--out", str(tmp / "o"),
+                            "--quiet"], args.repeat, lambda i: warm_env, simulated=60.0)
+        if args.long:
+            series("warm: 600 s run --no-video --no-rerun",
+                   lambda tmp: [*wmrlab, "run", "--duration", "600", "--no-video", "--no-rerun",
+                                "--out", str(tmp / "o"), "--quiet"], 1, lambda i: warm_env,
+                   simulated=600.0)
+            series("warm: 600 s run, all outputs",
+                   lambda tmp: [*wmrlab, "run", "--duration", "600", "--out", str(tmp / "o"),
+                                "--quiet"], 1, lambda i: warm_env, simulated=600.0)
+    finally:
+        for d in cache.parent.glob(f"{cache.name}*"):
+            shutil.rmtree(d, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
