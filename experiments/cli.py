@@ -8,7 +8,9 @@ and sets ``func(args) -> int``. User mistakes (bad files, names, values) raise o
 from __future__ import annotations
 
 import argparse
+import copy
 import importlib
+import importlib.metadata
 import sys
 import tomllib
 
@@ -35,18 +37,52 @@ COMMAND_MODULES = [
     "experiments.cmd_render",
     "experiments.cmd_locate",
     "experiments.cmd_calibrate",
+    "experiments.cmd_calibration_views",
     "experiments.cmd_tune_vision",
 ]
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Every ``--help`` shows the defaults, written once in the parser, never in help strings.
+
+    Options without a default of their own (``None``: the scenario's value, or not used) and
+    on/off flags (``False``) show no default; descriptions keep their line breaks.
+    """
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False or not action.help:
+            return action.help
+        return super()._get_help_string(action)
+
+    def _expand_help(self, action):
+        if isinstance(action.default, float):
+            # 1/60 shows as 0.0166667, not 0.016666666666666666.
+            action = copy.copy(action)
+            action.default = float(f"{action.default:.6g}")
+        return super()._expand_help(action)
+
+
+def version() -> str:
+    """The installed package's version (``pip install -e .`` records it), else the source's."""
+    try:
+        return importlib.metadata.version("wmrlab")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wmrlab",
         description="Vision-guided control experiments with wheeled mobile robots.",
+        formatter_class=HelpFormatter,
     )
+    parser.add_argument("--version", action="version", version=f"wmrlab {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    # One formatter for every sub-command, set here so no command module has to remember it.
+    for p in sub.choices.values():
+        p.formatter_class = HelpFormatter
     return parser
 
 

@@ -43,16 +43,16 @@ def register(sub) -> None:
                    help="floor-marker layout (TOML [[marker]] tables); default: four 0.12 m "
                    "DICT_4X4_50 markers, ids 40..43, 0.18 m inside the field corners")
     p.add_argument("--board-squares", default=f"{b.squares_x}x{b.squares_y}",
-                   help=f"board squares COLUMNSxROWS (default {b.squares_x}x{b.squares_y})")
+                   help="board squares COLUMNSxROWS")
     p.add_argument("--square-size", type=float, default=b.square_size,
-                   help=f"board square side, metres (default {b.square_size})")
+                   help="board square side, metres")
     p.add_argument("--board-marker-size", type=float, default=b.marker_size,
-                   help=f"board marker side, metres (default {b.marker_size})")
+                   help="board marker side, metres")
     p.add_argument("--board-dict", default=b.dictionary,
-                   help=f"board marker dictionary (default {b.dictionary})")
+                   help="board marker dictionary")
     p.add_argument("--legacy-board", action="store_true",
                    help="OpenCV's pre-4.6 ChArUco pattern (even row counts)")
-    p.add_argument("--fps", type=float, default=29.97, help="frame rate to record (default 29.97)")
+    p.add_argument("--fps", type=float, default=29.97, help="frame rate to record")
     p.add_argument("--free-k3", action="store_true", help="also estimate the k3 distortion term")
     p.add_argument("--params", type=Path, help="detector settings for the floor markers")
     p.add_argument("--force", action="store_true", help="replace an existing --out file")

@@ -42,12 +42,12 @@ def add_marker_arguments(p) -> None:
     """The marker options shared by locate, render and tune-vision (defaults: MarkerSpec's)."""
     m = MarkerSpec()
     p.add_argument("--marker-dict", default=m.dictionary,
-                   help=f"ArUco dictionary (default {m.dictionary})")
-    p.add_argument("--marker-id", type=int, default=m.id, help=f"marker id (default {m.id})")
+                   help="ArUco dictionary")
+    p.add_argument("--marker-id", type=int, default=m.id, help="marker id")
     p.add_argument("--marker-size", type=float, default=m.size,
-                   help=f"black square side, metres (default {m.size})")
+                   help="black square side, metres")
     p.add_argument("--marker-height", type=float, default=m.height,
-                   help=f"marker plane above the floor, metres (default {m.height})")
+                   help="marker plane above the floor, metres")
     p.add_argument("--marker-offset", type=float, nargs=2, default=(0.0, 0.0),
                    metavar=("FWD", "LEFT"),
                    help="marker centre from the axle midpoint, robot frame, metres")

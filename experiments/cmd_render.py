@@ -18,9 +18,12 @@ through the exposure (motion blur). Writes into DIR:
 - ``camera.toml``: the camera description used.
 
 SCENARIO may be omitted or ``default``: the frame uses the default camera
-(:func:`vision.camera.default_camera`) or ``--camera``, and the default scene. Scenario-specific
-cameras and scenes come with the closed-loop experiment. A negative first pose value needs the
-``--pose=-1,0.5,0`` form (argparse would read ``-1,...`` as an option).
+(:func:`vision.camera.default_camera`) or ``--camera``, and the default scene. Any other
+SCENARIO is a scenario with the camera in the loop (a built-in name such as
+``field-circle``, or a scenario file): the frame uses its true camera (``[camera]``), its
+sensor (``[sensor]``) and its robot marker (``[marker]``); sensor and marker options given
+with a value other than their default override the scenario's. A negative first pose value
+needs the ``--pose=-1,0.5,0`` form (argparse would read ``-1,...`` as an option).
 
 Everything is rendered and checked before anything is written; each file is written to a
 temporary name and renamed.
@@ -28,6 +31,7 @@ temporary name and renamed.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -44,6 +48,7 @@ from sim_camera.render import Frame, Renderer
 from sim_camera.scene import RobotSpec, Scene
 from sim_camera.sensor import SensorSpec
 from vision.camera import Camera, camera_from_toml, camera_to_toml, default_camera
+from vision.markers import MarkerSpec
 
 SCENARIOS = ("", "default")
 
@@ -53,9 +58,10 @@ def register(sub) -> None:
     p.add_argument(
         "scenario",
         nargs="?",
-        default="",
+        default="default",
         metavar="SCENARIO",
-        help="scenario name; only 'default' for now",
+        help="'default', or a camera scenario (name or TOML file) whose camera, sensor and "
+        "marker to use",
     )
     p.add_argument(
         "--pose",
@@ -64,10 +70,10 @@ def register(sub) -> None:
         help="robot pose at the frame time: metres, metres, radians",
     )
     p.add_argument("--degrees", action="store_true", help="THETA of --pose is in degrees")
-    p.add_argument("--speed", type=float, default=0.0, help="linear velocity, m/s (default 0)")
-    p.add_argument("--omega", type=float, default=0.0, help="angular velocity, rad/s (default 0)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the noise (default 0)")
-    p.add_argument("--time", type=float, default=0.0, help="exposure mid-time, s (default 0)")
+    p.add_argument("--speed", type=float, default=0.0, help="linear velocity, m/s")
+    p.add_argument("--omega", type=float, default=0.0, help="angular velocity, rad/s")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the noise")
+    p.add_argument("--time", type=float, default=0.0, help="exposure mid-time, s")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--force", action="store_true",
                    help="replace --out if it is a previous `wmrlab render` output")
@@ -80,26 +86,26 @@ def register(sub) -> None:
         "--exposure",
         type=float,
         default=s.exposure,
-        help=f"exposure time, s (default {s.exposure:.6f})",
+        help="exposure time, s",
     )
     p.add_argument(
         "--read-noise",
         type=float,
         default=s.read_noise,
-        help=f"read-noise sigma, DN (default {s.read_noise})",
+        help="read-noise sigma, DN",
     )
     p.add_argument(
         "--shot-noise-gain",
         type=float,
         default=s.shot_noise_gain,
-        help=f"shot-noise variance per DN (default {s.shot_noise_gain})",
+        help="shot-noise variance per DN",
     )
     p.add_argument("--no-noise", action="store_true", help="no sensor noise")
     p.add_argument(
         "--vignetting",
         type=float,
         default=0.0,
-        help="light lost at the image corners, fraction (default 0)",
+        help="light lost at the image corners, fraction",
     )
     p.add_argument("--jpeg", type=int, metavar="QUALITY", help="JPEG-compress at this quality")
     p.add_argument("--interlaced", action="store_true", help="two fields, DV-like")
@@ -184,32 +190,79 @@ def truth_dict(frame: Frame, camera: Camera) -> dict:
     return out
 
 
-def run(args) -> int:
-    if args.scenario not in SCENARIOS:
+def _sensor_from_args(args, base: SensorSpec) -> SensorSpec:
+    """``base`` with the sensor options that differ from their defaults applied."""
+    d = SensorSpec()
+    values = {
+        "exposure": args.exposure,
+        "read_noise": args.read_noise,
+        "shot_noise_gain": args.shot_noise_gain,
+        "vignetting": args.vignetting,
+        "jpeg_quality": args.jpeg,
+        "interlaced": args.interlaced or base.interlaced,
+        "output": "bgr" if args.bgr else base.output,
+    }
+    changes = {k: v for k, v in values.items() if v != getattr(d, k)}
+    if args.no_noise:
+        changes.update(read_noise=0.0, shot_noise_gain=0.0)
+    return dataclasses.replace(base, **changes)
+
+
+def _marker_from_args(args, base: MarkerSpec) -> MarkerSpec:
+    """``base`` with the marker options that differ from their defaults applied."""
+    given, d = marker_from_args(args), MarkerSpec()
+    changes = {
+        f.name: getattr(given, f.name)
+        for f in dataclasses.fields(MarkerSpec)
+        if getattr(given, f.name) != getattr(d, f.name)
+    }
+    return dataclasses.replace(base, **changes)
+
+
+def scenario_setup(args) -> tuple[Camera, MarkerSpec, SensorSpec]:
+    """The camera, robot marker and sensor of the frame: from ``SCENARIO`` or the defaults."""
+    if args.scenario in SCENARIOS:
+        return _camera(args), marker_from_args(args), _sensor_from_args(args, SensorSpec())
+    from experiments import (
+        builtin,  # noqa: F401  (registers the built-in scenarios)
+        vision_setup,
+    )
+    from experiments.scenario import SCENARIOS as BUILTIN
+    from experiments.scenario import resolve_scenario
+
+    scenario = resolve_scenario(args.scenario)
+    if scenario.sensing != "camera":
+        cams = sorted(n for n in BUILTIN if BUILTIN[n]().sensing == "camera")
         raise ScenarioError(
-            f"unknown render scenario {args.scenario!r}: only 'default' is available for "
-            "rendering (scenario cameras come with the closed-loop experiment)"
+            f"scenario {args.scenario!r} has no camera (sensing = {scenario.sensing!r}); "
+            f"expected 'default' or a camera scenario: {', '.join(cams)}"
         )
+    if args.camera is not None or args.width is not None or args.height is not None or (
+        args.fps is not None
+    ):
+        raise ScenarioError(
+            f"--camera, --width, --height and --fps cannot be combined with scenario "
+            f"{args.scenario!r} (it brings its camera)"
+        )
+    vision_setup.check(scenario)
+    camera = vision_setup.true_camera(scenario.camera)
+    marker = _marker_from_args(args, vision_setup._construct(MarkerSpec, scenario.marker,
+                                                             "marker"))
+    sensor = _sensor_from_args(args, vision_setup._construct(SensorSpec, scenario.sensor,
+                                                             "sensor"))
+    return camera, marker, sensor
+
+
+def run(args) -> int:
     folder = OutputFolder(args.out, "render", force=args.force)
     folder.check()
     pose = parse_pose(args.pose, args.degrees)
     for name in ("speed", "omega", "time"):
         if not math.isfinite(getattr(args, name)):
             raise ScenarioError(f"--{name} {getattr(args, name)!r} must be a finite number")
-    camera = _camera(args)
-    marker = marker_from_args(args)
+    camera, marker, sensor = scenario_setup(args)
     scene = Scene(robots=(RobotSpec(id=0, marker=marker),))
     scene.check_poses(pose[None, :])
-    noise = not args.no_noise
-    sensor = SensorSpec(
-        exposure=args.exposure,
-        read_noise=args.read_noise if noise else 0.0,
-        shot_noise_gain=args.shot_noise_gain if noise else 0.0,
-        vignetting=args.vignetting,
-        jpeg_quality=args.jpeg,
-        interlaced=args.interlaced,
-        output="bgr" if args.bgr else "gray",
-    )
     renderer = Renderer(camera, scene, sensor)
     rng = np.random.default_rng(args.seed)
     frame = renderer.render(args.time, constant_twist(pose, args.speed, args.omega, args.time), rng)

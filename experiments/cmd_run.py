@@ -27,12 +27,16 @@ DEFAULT_SCENARIO = "field-round-rectangle"
 def register(sub) -> None:
     p = sub.add_parser("run", help="run a scenario and write its outputs")
     p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
-                   help="built-in scenario name or scenario TOML file "
-                   f"(default {DEFAULT_SCENARIO})")
-    p.add_argument("--controller", help="dynamic controller (see `wmrlab scenarios`)")
-    p.add_argument("--condition", help="plant condition, e.g. nominal or disturbed")
-    p.add_argument("--seed", type=nonneg_int, help="random seed (integer >= 0)")
-    p.add_argument("--duration", type=positive_seconds, help="simulated seconds")
+                   help="built-in scenario name or scenario TOML file")
+    # No default of their own: each takes the scenario's value unless given.
+    p.add_argument("--controller",
+                   help="dynamic controller (see `wmrlab scenarios`); default: the scenario's")
+    p.add_argument("--condition",
+                   help="plant condition, e.g. nominal or disturbed; default: the scenario's")
+    p.add_argument("--seed", type=nonneg_int,
+                   help="random seed (integer >= 0); default: the scenario's")
+    p.add_argument("--duration", type=positive_seconds,
+                   help="simulated seconds; default: the scenario's")
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
     p.add_argument("--force", action="store_true",
                    help="replace --out if it is a previous `wmrlab run` output (nothing else)")

@@ -45,10 +45,10 @@ from vision.params import params_to_toml
 def register(sub) -> None:
     p = sub.add_parser("tune-vision", help="tune the detector settings on rendered frames")
     p.add_argument("--frames", type=positive_int, default=120,
-                   help="validation frames to render (default 120)")
+                   help="validation frames to render")
     p.add_argument("--candidates", type=positive_int, default=48,
-                   help="detector settings to evaluate (default 48)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+                   help="detector settings to evaluate")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--camera", type=Path,
                    help="camera description to render and measure with (default: the "
                    "default camera)")
@@ -56,7 +56,7 @@ def register(sub) -> None:
                    help="render interlaced frames (DV-like fields)")
     add_marker_arguments(p)
     p.add_argument("--stage-frame", type=int, default=0,
-                   help="validation frame whose stages are saved (default 0)")
+                   help="validation frame whose stages are saved")
     p.add_argument("--out", type=Path, help="output folder (default runs/tune-vision-STAMP)")
     p.add_argument("--force", action="store_true",
                    help="replace --out if it is a previous `wmrlab tune-vision` output")

@@ -88,7 +88,7 @@ def test_render_same_seed_same_png_and_options(tmp_path):
         (["--pose", "0,0,0", "--width", "721", "--height", "480"], "width = 721 px is odd"),
         (["--pose", "0,0,0", "--marker-dict", "DICT_X"], "unknown marker dictionary 'DICT_X'"),
         (["--pose", "0,0,0", "--exposure", "0.1"], "exposure = 0.1 s is longer"),
-        (["nonsense", "--pose", "0,0,0"], "unknown render scenario 'nonsense'"),
+        (["nonsense", "--pose", "0,0,0"], "unknown scenario 'nonsense'"),
     ],
 )
 def test_bad_input_one_line_exit_2_and_nothing_written(tmp_path, capsys, argv, needle):
