@@ -12,6 +12,7 @@ Files: ``config.toml`` (fully resolved: running it reproduces the run), ``timese
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import signal
 import sys
 import threading
@@ -21,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from control import CONTROLLERS
 from experiments import render_worker
 from experiments.loop import SimResult, simulate
 from experiments.outputs.background import BackgroundObservers
@@ -69,7 +71,9 @@ def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool) ->
     label = f"{scenario.controller}, {scenario.condition}"
     out = []
     if video:
-        out.append(OverlayVideo(folder / "overlay.mp4", camera, ref_xy, height, label))
+        adaptive = "c0" in {f.name for f in dataclasses.fields(CONTROLLERS[scenario.controller])}
+        out.append(OverlayVideo(folder / "overlay.mp4", camera, ref_xy, height, label,
+                                adaptive_gains=adaptive))
     if rerun:
         out.append(RerunRecorder(folder / "recording.rrd", camera, FieldSpec().corners(),
                                  ref_xy, height))

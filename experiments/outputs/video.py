@@ -2,18 +2,28 @@
 
 H.264 (libx264 through PyAV; OpenCV's pip wheel can only write mp4v, which browsers do not
 play), yuv420p, ``+faststart`` so a browser can start playing before the whole file is loaded.
-Overlays, in the distorted image through the camera model:
+Overlays, in the distorted image through the camera model, all drawn at the marker's height so
+they sit on the marker, not on the floor:
 
-- the reference path (dashed light blue), the trail of the true positions (green) and of the vision
-  estimates (red), all drawn at the marker's height so they sit on the marker, not on the floor;
-- the detected marker outline (yellow) and heading arrows (true green, estimated red);
-- a HUD: time, controller, condition, position and heading errors, adaptive gains, and the
-  vision status of the frame.
+- the reference path (dashed, light blue);
+- the vision estimates (red dots, one at least every ``DOT_SPACING`` pixels of travel) and, on
+  top of them, the true path (thin green line), so both stay visible where they coincide;
+- the detected marker outline (yellow) and heading arrows: estimated (red, thick) under true
+  (green, thin);
+- a text panel (time, controller and condition, position and heading errors, the command,
+  the adaptive gains for controllers that have them, the vision status, a colour legend) placed
+  in the bands of the image that the field does not reach, computed from the camera
+  projection, so it hides nothing of the field; when those bands are too small for it, a band
+  is added below the camera image instead.
+
+Every line is anti-aliased and blended with the frame by its coverage (``out = (1 - a) frame +
+a colour``), so edges fade into the image instead of into black.
 """
 
 from __future__ import annotations
 
 import fractions
+import itertools
 from pathlib import Path
 
 import av
@@ -24,8 +34,14 @@ from experiments.loop import COLUMNS
 
 _COL = {name: i for i, name in enumerate(COLUMNS)}
 # BGR colours of the overlays.
-GREEN, RED, YELLOW, WHITE = (60, 200, 60), (60, 60, 230), (0, 220, 255), (255, 255, 255)
+GREEN, RED, YELLOW, WHITE = (60, 210, 60), (50, 50, 235), (0, 220, 255), (255, 255, 255)
 REFERENCE = (255, 200, 0)  # light blue
+#: Minimum distance between two estimate dots, pixels: closer dots would merge into a band
+#: that hides the true path.
+DOT_SPACING = 4.0
+_FONT, _SCALE, _LINE_H, _PAD, _GAP = cv2.FONT_HERSHEY_SIMPLEX, 0.4, 14, 3, 14
+# Fixed-point drawing: OpenCV's ``shift`` (4 fractional bits, 1/16 pixel).
+_SHIFT, _ONE = 4, 16
 
 
 def frame_rate(fps: float) -> fractions.Fraction:
@@ -49,75 +65,41 @@ class OverlayVideo:
     marker_height : float
         Height at which paths are drawn, m.
     label : str
-        Controller and condition for the HUD.
+        Controller and condition for the text panel.
+    crf : int
+        libx264 constant rate factor (quality; lower is better and bigger).
+    adaptive_gains : bool
+        Show the adaptive gains (c1, c2): only for controllers that have them.
+    field_corners : ndarray of shape (4, 2), optional
+        The field's outer corners on the floor (with its boundary band), m; the text panel goes
+        where neither they nor the paths drawn at ``marker_height`` reach. Default: the
+        3 m x 2.5 m field with its 5 cm band.
     """
 
     def __init__(self, path: Path, camera, reference_xy: np.ndarray, marker_height: float,
-                 label: str, crf: int = 23):
+                 label: str, crf: int = 23, adaptive_gains: bool = False,
+                 field_corners: np.ndarray | None = None):
         self.camera = camera
         self.height_z = marker_height
         self.label = label
+        self.adaptive_gains = adaptive_gains
+        self.drawer = OverlayDrawer(camera, reference_xy, marker_height, label, adaptive_gains,
+                                    field_corners)
+        width, height = camera.width, camera.height + self.drawer.extra_rows
         self._container = av.open(str(path), "w", options={"movflags": "+faststart"})
         self._stream = self._container.add_stream("libx264", rate=frame_rate(camera.fps))
-        self._stream.width, self._stream.height = camera.width, camera.height
+        self._stream.width, self._stream.height = width, height
         self._stream.pix_fmt = "yuv420p"
         self._stream.options = {"crf": str(crf), "preset": "ultrafast"}
         # One encoder thread: the loop and the other output already keep both cores busy.
         self._stream.codec_context.thread_count = 1
-        # The reference path never changes: draw it once into a layer, paste it per frame.
-        layer = np.zeros((camera.height, camera.width, 3), np.uint8)
-        _polyline(layer, self._to_px(reference_xy), REFERENCE, dashed=True)
-        self._ref_mask = layer.any(axis=2)
-        self._ref_pixels = layer[self._ref_mask]
-        self._true_trail = _Trail()
-        self._est_trail = _Trail()
         self.frames_written = 0
-
-    def _to_px(self, xy: np.ndarray) -> np.ndarray:
-        pts = np.column_stack([xy, np.full(len(xy), self.height_z)])
-        return self.camera.project(pts)
-
-    def _arrow(self, img, pose, colour, length=0.12):
-        tip = pose[:2] + length * np.array([np.cos(pose[2]), np.sin(pose[2])])
-        p = self._to_px(np.array([pose[:2], tip]))
-        cv2.arrowedLine(img, _pt(p[0]), _pt(p[1]), colour, 2, cv2.LINE_AA, tipLength=0.3)
 
     def on_frame(self, fr, series: np.ndarray) -> None:
         """Draw and encode one frame record; ``series`` the time-series rows so far (k, C)."""
         if fr.image is None:
             return  # dropped frame: nothing reached the host, nothing to show
-        img = fr.image.copy() if fr.image.ndim == 3 else cv2.cvtColor(fr.image,
-                                                                       cv2.COLOR_GRAY2BGR)
-        img[self._ref_mask] = self._ref_pixels
-        self._true_trail.append(self._to_px(fr.truth[None, :2])[0])
-        self._true_trail.draw(img, GREEN)
-        if fr.found:
-            self._est_trail.append(self._to_px(fr.estimate[None, :2])[0])
-        self._est_trail.draw(img, RED)
-        if fr.corners_px is not None:
-            cv2.polylines(img, [np.round(fr.corners_px * 16).astype(np.int32)], True, YELLOW, 1,
-                          cv2.LINE_AA, shift=4)
-        self._arrow(img, fr.truth, GREEN)
-        if fr.found:
-            self._arrow(img, fr.estimate, RED)
-        row = series[-1] if len(series) else None  # the controller's state at this frame
-        lines = [f"t = {fr.t:6.2f} s   {self.label}"]
-        if row is not None:
-            pos = np.hypot(row[_COL["e1"]], row[_COL["e2"]]) * 1000
-            lines.append(f"pos err {pos:6.1f} mm   heading err {np.degrees(row[_COL['e3']]):6.2f}"
-                         f" deg")
-            lines.append(f"c = ({row[_COL['c1']]:.2f}, {row[_COL['c2']]:.2f})   v_c "
-                         f"{row[_COL['v_c']]:.2f} m/s")
-        status = "found" if fr.found else "NOT FOUND"
-        lines.append(f"vision: {status}, tracker {fr.status}")
-        # HUD on a darkened panel, top left.
-        width = max(cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)[0][0]
-                    for text in lines) + 12
-        panel = img[: 10 + 18 * len(lines), :width]
-        panel //= 3
-        for i, text in enumerate(lines):
-            cv2.putText(img, text, (6, 18 + 18 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, WHITE, 1,
-                        cv2.LINE_AA)
+        img = self.drawer.draw(fr, series[-1] if len(series) else None)
         # I420 conversion by OpenCV is several times faster than PyAV's software scaler.
         frame = av.VideoFrame.from_ndarray(cv2.cvtColor(img, cv2.COLOR_BGR2YUV_I420),
                                            format="yuv420p")
@@ -131,34 +113,302 @@ class OverlayVideo:
         self._container.close()
 
 
-def _pt(p) -> tuple[int, int]:
-    return int(round(p[0])), int(round(p[1]))
+class OverlayDrawer:
+    """Draws the overlays of one run onto its frames, in order (see the module docstring).
+
+    Parameters are those of :class:`OverlayVideo`. :meth:`draw` returns a new BGR image of
+    ``(camera.height + extra_rows, camera.width, 3)``; ``extra_rows`` is 0 unless the text panel
+    needs a band below the image.
+    """
+
+    def __init__(self, camera, reference_xy: np.ndarray, marker_height: float, label: str,
+                 adaptive_gains: bool = False, field_corners: np.ndarray | None = None):
+        self.camera = camera
+        self.height_z = marker_height
+        self.label = label
+        self.adaptive_gains = adaptive_gains
+        shape = (camera.height, camera.width)
+        # The reference path never changes: its coverage is computed once.
+        layer = np.zeros(shape, np.uint8)
+        _dashed(layer, self._to_px(reference_xy))
+        self._ref = _Coverage(layer)
+        # Trails grow by one segment (truth) or dot (estimate) per frame.
+        self._truth = _GrowingCoverage(shape)
+        self._est = _GrowingCoverage(shape)
+        self._last_truth: np.ndarray | None = None
+        self._last_dot: np.ndarray | None = None
+        self.panel = _panel_layout(self._field_mask(field_corners), self._templates())
+        self.extra_rows = self.panel.extra_rows
+
+    # -- geometry ------------------------------------------------------------------------------
+
+    def _to_px(self, xy: np.ndarray, z: float | None = None) -> np.ndarray:
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        pts = np.column_stack([xy, np.full(len(xy), self.height_z if z is None else z)])
+        return self.camera.project(pts)
+
+    def _field_mask(self, corners: np.ndarray | None) -> np.ndarray:
+        """Pixels the field covers, at floor level and at the marker's height, plus a margin."""
+        if corners is None:
+            hx, hy = 1.5 + 0.05, 1.25 + 0.05
+            corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        corners = np.asarray(corners, dtype=np.float64)[:, :2]
+        s = np.linspace(0.0, 1.0, 33)[:, None]
+        # Each side sampled densely: lens distortion bends straight field edges.
+        outline = np.concatenate([a + s * (b - a) for a, b in
+                                  zip(corners, np.roll(corners, -1, axis=0), strict=True)])
+        mask = np.zeros((self.camera.height, self.camera.width), np.uint8)
+        for z in (0.0, self.height_z):
+            px = self._to_px(outline, z)
+            cv2.fillPoly(mask, [np.round(px * _ONE).astype(np.int32)], 255, cv2.LINE_8,
+                         shift=_SHIFT)
+        return cv2.dilate(mask, np.ones((5, 5), np.uint8)) > 0
+
+    # -- text ----------------------------------------------------------------------------------
+
+    def _templates(self) -> list[str]:
+        """The panel's items with their widest values (their slots never change size)."""
+        items = ["t = 8888.88 s", self.label, "position error 8888.8 mm",
+                 "heading error -188.8 deg", "command v -8.88 m/s",
+                 "command omega -88.88 rad/s"]
+        if self.adaptive_gains:
+            items += ["adaptive gain c1 8888.8", "adaptive gain c2 8888.8"]
+        items += ["vision: marker not found", "(pose predicted)", "true path (green)",
+                  "vision estimates (red)", "reference (blue)"]
+        return items
+
+    def _items(self, fr, row) -> list[tuple[str, tuple[int, int, int]]]:
+        items = [(f"t = {fr.t:.2f} s", WHITE), (self.label, WHITE)]
+        if row is None:
+            items += [("", WHITE)] * (4 + 2 * self.adaptive_gains)
+        else:
+            pos = np.hypot(row[_COL["e1"]], row[_COL["e2"]]) * 1000
+            items += [(f"position error {pos:.1f} mm", WHITE),
+                      (f"heading error {np.degrees(row[_COL['e3']]):.1f} deg", WHITE),
+                      (f"command v {row[_COL['v_c']]:.2f} m/s", WHITE),
+                      (f"command omega {row[_COL['omega_c']]:.2f} rad/s", WHITE)]
+            if self.adaptive_gains:
+                items += [(f"adaptive gain c1 {row[_COL['c1']]:.1f}", WHITE),
+                          (f"adaptive gain c2 {row[_COL['c2']]:.1f}", WHITE)]
+        if fr.found:
+            vision = ("vision: marker found", "")
+        elif fr.status == "coasting":
+            vision = ("vision: marker not found", "(pose predicted)")
+        elif fr.status == "lost":
+            vision = ("vision: robot lost", "(stop commanded)")
+        else:
+            vision = ("vision: marker not found", "")
+        items += [(vision[0], WHITE), (vision[1], WHITE), ("true path (green)", GREEN),
+                  ("vision estimates (red)", RED), ("reference (blue)", REFERENCE)]
+        return items
+
+    # -- drawing -------------------------------------------------------------------------------
+
+    def draw(self, fr, row) -> np.ndarray:
+        """The frame ``fr`` (a :class:`experiments.sensing.FrameRecord` with its image) with the
+        overlays; ``row`` the time-series row of its exposure time (or None)."""
+        img = fr.image
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
+        self._ref.blend(img, REFERENCE)
+        truth_px = self._to_px(fr.truth[:2])[0]
+        if self._last_truth is not None:
+            self._truth.add(np.array([self._last_truth, truth_px]), lambda lay, pts: cv2.line(
+                lay, tuple(pts[0]), tuple(pts[1]), 255, 1, cv2.LINE_AA, shift=_SHIFT))
+        self._last_truth = truth_px
+        if fr.found:
+            p = self._to_px(fr.estimate[:2])[0]
+            if self._last_dot is None or np.hypot(*(p - self._last_dot)) >= DOT_SPACING:
+                self._est.add(p[None], lambda lay, pts: cv2.circle(
+                    lay, tuple(pts[0]), int(1.6 * _ONE), 255, -1, cv2.LINE_AA, shift=_SHIFT))
+                self._last_dot = p
+        self._est.blend(img, RED)
+        self._truth.blend(img, GREEN)
+        if fr.corners_px is not None:
+            self._shape(img, fr.corners_px, YELLOW, lambda lay, pts: cv2.polylines(
+                lay, [pts], True, 255, 1, cv2.LINE_AA, shift=_SHIFT))
+        if fr.found:
+            self._arrow(img, fr.estimate, RED, 2)
+        self._arrow(img, fr.truth, GREEN, 1)
+        if self.extra_rows:
+            img = np.concatenate([img, np.zeros((self.extra_rows, *img.shape[1:]), np.uint8)])
+        self.panel.draw(img, self._items(fr, row))
+        return img
+
+    def _arrow(self, img, pose, colour, thickness: int, length: float = 0.12) -> None:
+        tip = pose[:2] + length * np.array([np.cos(pose[2]), np.sin(pose[2])])
+        px = self._to_px(np.array([pose[:2], tip]))
+        self._shape(img, px, colour, lambda lay, pts: cv2.arrowedLine(
+            lay, tuple(pts[0]), tuple(pts[1]), 255, thickness, cv2.LINE_AA, shift=_SHIFT,
+            tipLength=0.3))
+
+    def _shape(self, img, px: np.ndarray, colour, draw) -> None:
+        """Draw a small shape's coverage in a scratch layer around ``px`` and blend it."""
+        box = _box(px, img.shape[:2])
+        if box is None:
+            return
+        (x0, y0), (x1, y1) = box
+        layer = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        draw(layer, np.round((px - (x0, y0)) * _ONE).astype(np.int32))
+        ys, xs = np.nonzero(layer)
+        _blend_at(img, (ys + y0) * img.shape[1] + xs + x0, layer[ys, xs], colour)
 
 
-class _Trail:
-    """A growing polyline kept in OpenCV's fixed-point pixels (4 fractional bits)."""
-
-    def __init__(self):
-        self._pts = np.empty((1024, 2), np.int32)
-        self._n = 0
-
-    def append(self, px: np.ndarray) -> None:
-        if self._n == len(self._pts):
-            self._pts = np.concatenate([self._pts, np.empty_like(self._pts)])
-        self._pts[self._n] = np.round(px * 16)
-        self._n += 1
-
-    def draw(self, img, colour) -> None:
-        if self._n > 1:
-            cv2.polylines(img, [self._pts[: self._n]], False, colour, 1, cv2.LINE_AA, shift=4)
+def _box(px: np.ndarray, shape, pad: int = 6):
+    """Integer pixel box ``((x0, y0), (x1, y1))`` around points ``px`` (N, 2), clipped to the
+    image; None if empty or not finite."""
+    if not np.all(np.isfinite(px)):
+        return None
+    h, w = shape
+    lo = np.clip(np.floor(px.min(axis=0)) - pad, 0, [w, h]).astype(int)
+    hi = np.clip(np.ceil(px.max(axis=0)) + pad + 1, 0, [w, h]).astype(int)
+    if np.any(hi <= lo):
+        return None
+    return tuple(lo), tuple(hi)
 
 
-def _polyline(img, px: np.ndarray, colour, dashed: bool = False) -> None:
-    if len(px) < 2:
+def _blend_at(img, flat, coverage, colour) -> None:
+    """``img = (1 - a) img + a colour`` at the flat pixel indices ``flat``, ``a = coverage/255``.
+
+    Blending by coverage is what keeps anti-aliased edges from fading into black."""
+    if len(flat) == 0:
         return
-    pts = np.round(px * 16).astype(np.int32)
-    if not dashed:
-        cv2.polylines(img, [pts], False, colour, 1, cv2.LINE_AA, shift=4)
-        return
+    pixels = img.reshape(-1, img.shape[2])
+    a = coverage.astype(np.float32)[:, None] * np.float32(1.0 / 255.0)
+    px = pixels[flat].astype(np.float32)
+    pixels[flat] = (px + (np.asarray(colour, np.float32) - px) * a + 0.5).astype(np.uint8)
+
+
+class _Coverage:
+    """A fixed coverage layer, kept as its non-zero pixels for a fast blend per frame."""
+
+    def __init__(self, layer: np.ndarray):
+        ys, xs = np.nonzero(layer)
+        self.flat = ys * layer.shape[1] + xs
+        self.a = layer[ys, xs]
+
+    def blend(self, img, colour) -> None:
+        _blend_at(img, self.flat, self.a, colour)
+
+
+class _GrowingCoverage:
+    """A coverage layer that grows by small shapes, with the list of its covered pixels kept
+    up to date (a full-image search per frame would cost more than the rest of the drawing)."""
+
+    def __init__(self, shape):
+        self.layer = np.zeros(shape, np.uint8)
+        self.flat = np.empty(0, np.intp)
+
+    def add(self, px: np.ndarray, draw) -> None:
+        box = _box(px, self.layer.shape)
+        if box is None:
+            return
+        (x0, y0), (x1, y1) = box
+        sub = self.layer[y0:y1, x0:x1]
+        draw(sub, np.round((px - (x0, y0)) * _ONE).astype(np.int32))
+        ys, xs = np.nonzero(sub)
+        self.flat = np.union1d(self.flat, (ys + y0) * self.layer.shape[1] + xs + x0)
+
+    def blend(self, img, colour) -> None:
+        _blend_at(img, self.flat, self.layer.ravel()[self.flat], colour)
+
+
+def _dashed(layer, px: np.ndarray) -> None:
+    """Every other segment of the polyline ``px`` (N, 2), anti-aliased coverage."""
+    pts = np.round(px * _ONE).astype(np.int32)
     for i in range(0, len(pts) - 1, 2):
-        cv2.line(img, tuple(pts[i]), tuple(pts[i + 1]), colour, 1, cv2.LINE_AA, shift=4)
+        cv2.line(layer, tuple(pts[i]), tuple(pts[i + 1]), 255, 1, cv2.LINE_AA, shift=_SHIFT)
+
+
+class _Panel:
+    """Where each text item goes: ``slots[i] = (x, y)`` of item i's baseline, and the dark
+    boxes behind the text."""
+
+    def __init__(self, slots, boxes, extra_rows):
+        self.slots, self.boxes, self.extra_rows = slots, boxes, extra_rows
+
+    def draw(self, img, items) -> None:
+        for x0, y0, x1, y1 in self.boxes:
+            img[y0:y1, x0:x1] //= 3
+        # zip stops at the slots: an item wider than the image is not drawn.
+        for (x, y), (text, colour) in zip(self.slots, items, strict=False):
+            if text:
+                cv2.putText(img, text, (x, y), _FONT, _SCALE, colour, 1, cv2.LINE_AA)
+
+
+def _text_width(text: str) -> int:
+    return cv2.getTextSize(text, _FONT, _SCALE, 1)[0][0]
+
+
+def _free_bands(mask: np.ndarray) -> list[tuple[int, int, int, int]]:
+    """The image's bands the field does not reach, (x0, y0, x1, y1): top, bottom, left, right."""
+    h, w = mask.shape
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
+        return [(0, 0, w, h)]
+    top, bottom = int(rows[0]), int(rows[-1]) + 1
+    left, right = int(cols[0]), int(cols[-1]) + 1
+    bands = [(0, 0, w, top), (0, bottom, w, h), (0, top, left, bottom), (right, top, w, bottom)]
+    return [b for b in bands if b[2] > b[0] and b[3] > b[1]]
+
+
+def _pack(region, widths, start: int) -> tuple[list[tuple[int, int]], tuple | None]:
+    """Place items ``start, start + 1, ...`` into ``region`` row by row, as many as fit.
+
+    Returns their baseline positions and the box they use (or None if none fit)."""
+    x0, y0, x1, y1 = region
+    n_rows = (y1 - y0 - 2 * _PAD) // _LINE_H
+    slots: list[tuple[int, int]] = []
+    x, r, right = x0 + _PAD, 0, x0
+    for wi in widths[start:]:
+        if x > x0 + _PAD and x + wi > x1 - _PAD:
+            x, r = x0 + _PAD, r + 1  # next row
+        if r >= n_rows or x + wi > x1 - _PAD:
+            break
+        slots.append((x, y0 + _PAD + (r + 1) * _LINE_H - 3))
+        right = max(right, x + wi + _PAD)
+        x += wi + _GAP
+    if not slots:
+        return [], None
+    return slots, (x0, y0, right, y0 + 2 * _PAD + (r + 1) * _LINE_H)
+
+
+def _fill(regions, widths) -> tuple[list, list, int]:
+    """Items in order into ``regions`` in order: their slots, the boxes used, how many fit."""
+    slots, boxes, done = [], [], 0
+    for region in regions:
+        if done == len(widths):
+            break
+        placed, box = _pack(region, widths, done)
+        slots += placed
+        done += len(placed)
+        if box is not None:
+            boxes.append(box)
+    return slots, boxes, done
+
+
+def _panel_layout(mask: np.ndarray, templates: list[str]) -> _Panel:
+    """Fit the items into the free bands around the field, in as few bands as possible (top,
+    bottom, left, right preferred in that order); what does not fit goes in a band below."""
+    widths = [_text_width(t) for t in templates]
+    best = None
+    for order in itertools.permutations(_free_bands(mask)):
+        slots, boxes, done = _fill(order, widths)
+        score = (done, -len(boxes))
+        if best is None or score > best[0]:
+            best = (score, slots, boxes, done)
+    _, slots, boxes, done = best
+    extra = 0
+    if done < len(widths):
+        h, w = mask.shape
+        n_rows = 1
+        while True:  # the fewest rows below the image that take the remaining items
+            band = (0, h, w, h + 2 * _PAD + n_rows * _LINE_H)
+            placed, box = _pack(band, widths, done)
+            if done + len(placed) == len(widths) or n_rows > len(widths):
+                break
+            n_rows += 1
+        extra = band[3] - h
+        extra += extra % 2  # yuv420p needs an even height
+        slots += placed
+        boxes.append((0, h, w, h + extra))
+    return _Panel(slots, boxes, extra)
