@@ -6,7 +6,7 @@ rate and the wheel velocities come from quantised encoders. So the gains creep u
 c_i / eps is large against the encoder's 5 ms window, the wheel-velocity loop itself
 oscillates, the gains run away and the torque with them. This script runs the default
 experiment (field round rectangle, ASMDC, camera in the loop, no outputs) for a long time.
-It does so with the paper's law and with each remedy of SPEC section 4 (projection onto
+It does so with the paper's law and with each remedy in docs/model.md (projection onto
 [0, c_max], dead zone, sigma-leakage) and prints the gains over time, the peak torque and
 the tracking error.
 

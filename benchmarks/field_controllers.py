@@ -1,4 +1,4 @@
-"""Controllers compared in the vision-guided field experiment (SPEC section 5, item 4).
+"""Controllers compared in the vision-guided field experiment (docs/benchmarks.md).
 
 Runs the field round rectangle with the camera and vision in the loop for every dynamic
 controller and prints the position and heading errors after the 5 s start transient, the peak

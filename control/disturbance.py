@@ -1,4 +1,4 @@
-"""Plant uncertainty and disturbances (SPEC sections 3 and 5).
+"""Plant uncertainty and disturbances (docs/model.md, "Plant conditions").
 
 - :class:`ParameterSchedule`: the TRUE mass and inertia change at given times (the controller
   keeps using the nominal model, so this is the dE tau part of d).

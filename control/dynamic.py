@@ -5,7 +5,7 @@ Each controller is a frozen dataclass of gains, built once, registered by name i
 (leading axis N) and returns the wheel torques with the new controller state; the state
 (:class:`DynamicState`) is explicit: the integral of the velocity error and the adaptive gains.
 
-Laws (SPEC section 4), with e_c = nu_c - nu and S = e_c + beta * integral(e_c):
+Laws (docs/model.md, "Dynamic laws"), with e_c = nu_c - nu and S = e_c + beta * integral(e_c):
 
 - ``computed-torque``: tau = E^-1 (nu_c' + beta e_c)
 - ``smdc``:  tau = E^-1 (nu_c' + beta e_c + K sat(S, eps))

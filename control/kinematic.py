@@ -1,4 +1,4 @@
-"""Posture error and the Kanayama-type kinematic controller (SPEC sections 1-2).
+"""Posture error and the Kanayama-type kinematic controller (docs/model.md, "Kinematic law").
 
 All functions take a leading batch axis: postures (N, 3), velocities (N, 2), reference scalars
 per run (N,). They are compiled with numba so the per-step call costs about a microsecond.
@@ -141,7 +141,7 @@ def lyapunov_v1(e, k2: float) -> np.ndarray:
     return 0.5 * (e[..., 0] ** 2 + e[..., 1] ** 2) + (1.0 - np.cos(e[..., 2])) / k2
 
 
-#: How the dynamic controller gets nu_c' (SPEC section 4).
+#: How the dynamic controller gets nu_c' (docs/model.md, "Command rate").
 COMMAND_RATE_MODES = ("analytic", "filtered-difference", "zero")
 
 

@@ -1,4 +1,4 @@
-"""Dynamic model of the WMR: nu' = E tau + d (SPEC section 3).
+"""Dynamic model of the WMR: nu' = E tau + d (docs/model.md, "Robot model").
 
 State of one robot: ``x = (x, y, theta, v, omega)`` in the field frame (m, m, rad, m/s, rad/s).
 Input: wheel torques ``tau = (tau_right, tau_left)``, N m. Disturbance ``d`` in the units of

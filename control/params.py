@@ -1,4 +1,4 @@
-"""Robot parameters of the differential-drive WMR (SPEC section 3, paper Table 1)."""
+"""Robot parameters of the differential-drive WMR (docs/model.md, "Robot model"; paper Table 1)."""
 
 from __future__ import annotations
 

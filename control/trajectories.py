@@ -1,4 +1,4 @@
-"""Reference trajectories, evaluated exactly at any time (SPEC sections 1 and 5).
+"""Reference trajectories, evaluated exactly at any time (docs/model.md, "References").
 
 A trajectory answers, for an array of times, the reference posture q_r = (x_r, y_r, theta_r), the
 reference velocities (v_r, omega_r) and their time derivatives. Piecewise trajectories (the
@@ -245,7 +245,7 @@ def paper_straight() -> Trajectory:
 
 
 def paper_round_rectangle(arc_time: float = math.pi / 2 / 0.5) -> Trajectory:
-    """The paper's round rectangle (SPEC section 5), period 10 s, q_r(0) = (0, 1.627, 0).
+    """The paper's round rectangle (docs/model.md), period 10 s, q_r(0) = (0, 1.627, 0).
 
     Each 10 s: a 90 deg arc at v_r = 0.785 m/s, omega_r = 0.5 rad/s, then a straight at 1 m/s.
     The paper prints the arc time as 3.146 s; we read it as pi s (pi/2 rad at 0.5 rad/s), the

@@ -1,7 +1,7 @@
 """Built-in scenarios: the paper's two simulations and the field round rectangle.
 
 Start postures: the paper prints the straight-line start as "(3, 1, 180 deg)" and the round
-rectangle's as "(2, 1, 180 deg)" with signs lost in our copy (SPEC section 5). We use
+rectangle's as "(2, 1, 180 deg)" with signs lost in our copy (docs/model.md, "Choices"). We use
 (-3, -1, pi) for the straight line (the likely reading) and (2, 1, pi) for the rectangle, as
 printed; both are plain scenario values and can be changed in a file.
 """
@@ -75,7 +75,7 @@ def field_round_rectangle_ideal() -> Scenario:
 
 def _vision_experiment(name: str, trajectory: str, start, description: str,
                        params: dict | None = None) -> Scenario:
-    """The overhead-camera experiment (SPEC section 6) on a field trajectory.
+    """The overhead-camera experiment (docs/architecture.md, "Data path") on a field trajectory.
 
     Realistic defaults: 720x480 at 29.97 frames per second, 1/60 s exposure with sensor noise;
     vision processing 30 ms +- 5 ms after the exposure ends; radio 10 ms +- 2 ms with 1 %

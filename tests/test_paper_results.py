@@ -1,4 +1,4 @@
-"""The paper's qualitative results (SPEC section 5, items 1-3), with explicit margins.
+"""The paper's qualitative results (docs/model.md, "Paper results"), with explicit margins.
 
 Metric windows are those of the paper's events: 0-15 s, 15-25 s (mass and inertia changed),
 25-40 s (random disturbance added). Position errors in metres.

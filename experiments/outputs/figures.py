@@ -1,4 +1,4 @@
-"""``figure.png``: the paper's eight panels for one run (SPEC section 5)."""
+"""``figure.png``: the paper's eight panels for one run (docs/outputs.md, "figure.png")."""
 
 from __future__ import annotations
 
