@@ -20,6 +20,8 @@ from pathlib import Path
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
 import argparse
+import contextlib
+import io
 import json
 import tempfile
 import time
@@ -30,8 +32,10 @@ from experiments.cli import main as wmrlab
 
 def run(scenario: str, duration: float, out: Path, *flags: str) -> tuple[float, dict]:
     t0 = time.perf_counter()
-    code = wmrlab(["run", scenario, "--duration", str(duration), "--out", str(out), "--quiet",
-                   *flags])
+    # wmrlab's own summary line is not printed: this script prints what it measures.
+    with contextlib.redirect_stdout(io.StringIO()):
+        code = wmrlab(["run", scenario, "--duration", str(duration), "--out", str(out),
+                       "--quiet", *flags])
     wall = time.perf_counter() - t0
     if code != 0:
         raise SystemExit(f"wmrlab run failed with code {code}")
@@ -45,7 +49,9 @@ def main() -> None:
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        run(args.scenario, 1.0, tmp / "warmup", "--no-video", "--no-rerun")
+        wall, _ = run(args.scenario, 1.0, tmp / "warmup", "--no-video", "--no-rerun")
+        print(f"warm-up, not measured: a 1 s run compiled or loaded the kernels and started the "
+              f"render process ({wall:.1f} s)")
         results = {}
         for label, flags, goal in (("all outputs", (), 5.0),
                                    ("--no-video --no-rerun", ("--no-video", "--no-rerun"), 15.0)):
