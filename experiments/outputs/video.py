@@ -358,18 +358,18 @@ def _pack(region, widths, start: int) -> tuple[list[tuple[int, int]], tuple | No
     x0, y0, x1, y1 = region
     n_rows = (y1 - y0 - 2 * _PAD) // _LINE_H
     slots: list[tuple[int, int]] = []
-    x, r, right = x0 + _PAD, 0, x0
+    x, r, right, used = x0 + _PAD, 0, x0, 0
     for wi in widths[start:]:
         if x > x0 + _PAD and x + wi > x1 - _PAD:
             x, r = x0 + _PAD, r + 1  # next row
         if r >= n_rows or x + wi > x1 - _PAD:
             break
         slots.append((x, y0 + _PAD + (r + 1) * _LINE_H - 3))
-        right = max(right, x + wi + _PAD)
+        right, used = max(right, x + wi + _PAD), r + 1
         x += wi + _GAP
     if not slots:
         return [], None
-    return slots, (x0, y0, right, y0 + 2 * _PAD + (r + 1) * _LINE_H)
+    return slots, (x0, y0, right, y0 + 2 * _PAD + used * _LINE_H)
 
 
 def _fill(regions, widths) -> tuple[list, list, int]:

@@ -1,0 +1,165 @@
+"""The overlay video's drawing (experiments.outputs.video) on rendered frames.
+
+Ground truth: the rendered frame itself. An overlay pixel must be a blend of the frame's pixel
+and the overlay colour, ``out = (1 - a) frame + a colour`` with one ``a`` for the three channels,
+so anti-aliased edges fade into the image, never into black. The text panel must not cover the
+field: its boxes are checked against the projected field corners and floor-marker corners.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from control import make_trajectory
+from experiments.loop import COLUMNS
+from experiments.outputs import video
+from experiments.outputs.video import REFERENCE, OverlayDrawer
+from sim_camera import Renderer, RobotSpec, Scene, constant_twist
+from vision.camera import default_camera
+
+HEIGHT = 0.12  # marker height of the default scenario, m
+
+
+@pytest.fixture(scope="module")
+def setup():
+    camera = default_camera()
+    renderer = Renderer(camera, Scene(robots=(RobotSpec(),)))
+    traj = make_trajectory("field-round-rectangle")
+    ref = traj.evaluate(np.linspace(0.0, 40.0, 2000))
+    return camera, renderer, np.column_stack([ref.x, ref.y])
+
+
+def record(renderer, t, pose, found=True, status="tracking", offset=(0.004, 0.003, 0.01)):
+    frame = renderer.render(t, constant_twist(pose, 0.3, 0.0, t), np.random.default_rng(1))
+    est = pose + np.asarray(offset)
+    return SimpleNamespace(t=t, image=frame.image, truth=pose, found=found,
+                           estimate=est if found else None,
+                           corners_px=frame.truth[0].corners_px if found else None,
+                           status=status)
+
+
+def row(**values):
+    r = np.zeros(len(COLUMNS))
+    for k, v in values.items():
+        r[COLUMNS.index(k)] = v
+    return r
+
+
+def test_reference_path_blends_with_the_frame_no_dark_fringe(setup):
+    camera, renderer, ref_xy = setup
+    drawer = OverlayDrawer(camera, ref_xy, HEIGHT, "smdc, nominal")
+    pose = np.array([-0.3, -0.95, 0.0])  # on the bottom side of the path
+    fr = record(renderer, 0.0, pose, found=False, status="uninitialised")
+    base = cv2.cvtColor(fr.image, cv2.COLOR_GRAY2BGR).astype(np.float64)
+    out = drawer.draw(fr, row()).astype(np.float64)
+    assert out.shape == base.shape
+    # Pixels within 3 px of the reference path, away from the robot's arrow and the text panel.
+    px = camera.project(np.column_stack([ref_xy, np.full(len(ref_xy), HEIGHT)]))
+    near = np.zeros(camera.height * camera.width, bool).reshape(camera.height, camera.width)
+    cv2.polylines(near.view(np.uint8), [np.round(px).astype(np.int32)], False, 1, 7)
+    robot_px = camera.project(np.array([[*pose[:2], HEIGHT]]))[0]
+    v, u = np.mgrid[: camera.height, : camera.width]
+    near &= np.hypot(u - robot_px[0], v - robot_px[1]) > 40
+    for x0, y0, x1, y1 in drawer.panel.boxes:
+        near[y0:y1, x0:x1] = False
+    changed = near & np.any(np.abs(out - base) > 0.5, axis=2)
+    assert changed.sum() > 1000  # the path is drawn (about 2 x 4 m of dashes)
+    o, f = out[changed], base[changed]
+    c = np.asarray(REFERENCE, np.float64)
+    # Each channel between the frame and the colour (1 DN of rounding either way).
+    lo, hi = np.minimum(f, c) - 1.0, np.maximum(f, c) + 1.0
+    assert np.all((o >= lo) & (o <= hi))
+    # One coverage for all channels: estimated where the colour differs enough from the frame.
+    a = (o - f) / (c - f)
+    ok = np.abs(c - f) > 40
+    spread = np.where(ok, a, np.nan)
+    both = np.sum(ok, axis=1) >= 2
+    assert np.nanmax(np.nanmax(spread[both], axis=1) - np.nanmin(spread[both], axis=1)) < 0.05
+    # Anti-aliased: partial coverage at the edges, not only 0 or 1.
+    partial = np.nanmean(spread, axis=1)
+    assert np.sum((partial > 0.15) & (partial < 0.85)) > 200
+    # No near-black pixel appeared where the frame was not near-black.
+    dark = np.all(out < 25, axis=2) & ~np.all(base < 25, axis=2)
+    assert not np.any(dark & near)
+
+
+def test_truth_and_estimate_both_visible_where_they_coincide(setup):
+    camera, renderer, ref_xy = setup
+    drawer = OverlayDrawer(camera, ref_xy, HEIGHT, "asmdc, nominal", adaptive_gains=True)
+    traj = make_trajectory("field-round-rectangle")
+    ts = np.arange(0.0, 4.0, 1 / 29.97)
+    e = traj.evaluate(ts)
+    for k, t in enumerate(ts):
+        pose = np.array([e.x[k], e.y[k], e.theta[k]])
+        # The estimate exactly on the truth: the worst case for hiding one under the other.
+        fr = record(renderer, t, pose, offset=(0.0, 0.0, 0.0)) if k == len(ts) - 1 else (
+            SimpleNamespace(t=t, image=np.full((camera.height, camera.width), 90, np.uint8),
+                            truth=pose, found=True, estimate=pose.copy(), corners_px=None,
+                            status="tracking"))
+        out = drawer.draw(fr, row(e1=0.001))
+    # Along the first metre of the trail (away from the robot at the end), count pixels that
+    # are clearly green (truth) and clearly red (estimate).
+    b, g, r = (out[..., i].astype(int) for i in range(3))
+    trail = np.zeros(out.shape[:2], bool)
+    pts = camera.project(np.column_stack([e.x[:60], e.y[:60], np.full(60, HEIGHT)]))
+    cv2.polylines(trail.view(np.uint8), [np.round(pts).astype(np.int32)], False, 1, 9)
+    green = trail & (g > r + 60) & (g > b + 60)
+    red = trail & (r > g + 60) & (r > b + 60)
+    assert green.sum() > 40 and red.sum() > 20
+
+
+def test_text_panel_hides_nothing_of_the_field(setup):
+    camera, _, ref_xy = setup
+    from sim_camera import FieldSpec
+    from sim_camera.scene import default_floor_markers
+
+    drawer = OverlayDrawer(camera, ref_xy, HEIGHT, "asmdc, disturbed", adaptive_gains=True)
+    assert drawer.extra_rows == 0  # the default camera leaves room around the field
+    assert len(drawer.panel.boxes) >= 1
+    field = FieldSpec()
+    hx, hy = field.length / 2 + field.boundary_width, field.width / 2 + field.boundary_width
+    outer = np.array([[-hx, -hy, 0], [hx, -hy, 0], [hx, hy, 0], [-hx, hy, 0]])
+    pts = [camera.project(outer)]
+    pts += [camera.project(m.corners_in_field()) for m in default_floor_markers()]
+    pts = np.concatenate(pts)
+    for x0, y0, x1, y1 in drawer.panel.boxes:
+        inside = (pts[:, 0] >= x0 - 1) & (pts[:, 0] < x1 + 1) & (pts[:, 1] >= y0 - 1) & (
+            pts[:, 1] < y1 + 1)
+        assert not np.any(inside), (x0, y0, x1, y1)
+        # And no pixel of the field's image: the box lies outside the projected field quad.
+        quad = camera.project(outer).astype(np.float32)
+        for u, v in ((x0, y0), (x1 - 1, y0), (x0, y1 - 1), (x1 - 1, y1 - 1)):
+            assert cv2.pointPolygonTest(quad, (float(u), float(v)), True) < -1.0
+
+
+def test_panel_shows_only_what_applies_to_the_controller(setup):
+    camera, renderer, ref_xy = setup
+    fr = record(renderer, 1.0, np.array([0.0, -0.95, 0.0]))
+    r = row(e1=0.002, c1=3.0, c2=4.0, v_c=0.3)
+    smdc = [t for t, _ in OverlayDrawer(camera, ref_xy, HEIGHT, "smdc, nominal")._items(fr, r)]
+    asmdc = [t for t, _ in OverlayDrawer(camera, ref_xy, HEIGHT, "asmdc, nominal",
+                                         adaptive_gains=True)._items(fr, r)]
+    assert not any("gain" in t or "c = " in t for t in smdc)
+    assert "adaptive gain c1 3.0" in asmdc and "adaptive gain c2 4.0" in asmdc
+    assert "vision: marker found" in smdc and not any("tracker" in t for t in smdc)
+    lost = SimpleNamespace(**{**vars(fr), "found": False, "status": "lost"})
+    assert "vision: robot lost" in [t for t, _ in OverlayDrawer(
+        camera, ref_xy, HEIGHT, "smdc, nominal")._items(lost, r)]
+
+
+def test_small_camera_gets_a_band_below_even_height():
+    camera = default_camera(320, 240)
+    ref = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0]])
+    drawer = OverlayDrawer(camera, ref, HEIGHT, "asmdc, nominal", adaptive_gains=True)
+    assert drawer.extra_rows > 0 and (camera.height + drawer.extra_rows) % 2 == 0
+    fr = SimpleNamespace(t=0.0, image=np.full((240, 320), 90, np.uint8),
+                         truth=np.zeros(3), found=False, estimate=None, corners_px=None,
+                         status="uninitialised")
+    out = drawer.draw(fr, None)
+    assert out.shape == (240 + drawer.extra_rows, 320, 3)
+    assert len(drawer.panel.slots) == len(drawer._templates())  # every item has its place
+    assert video.DOT_SPACING > 0
