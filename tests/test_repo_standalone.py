@@ -65,3 +65,30 @@ def test_cited_docs_pages_and_sections_exist():
                 missing.append(f"{path.relative_to(ROOT)} cites docs/{page}, \"{section}\": "
                                "no such heading")
     assert not missing, "\n".join(missing)
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
+
+
+def test_markdown_links_to_pages_and_anchors_resolve():
+    bad = []
+    for path in tracked_text_files():
+        if path.suffix != ".md":
+            continue
+        for target in re.findall(r"\]\(([^)\s]+)\)", path.read_text(encoding="utf-8")):
+            if "://" in target or target.startswith("mailto:"):
+                continue
+            page, _, anchor = target.partition("#")
+            doc = (path.parent / page).resolve() if page else path
+            if not doc.is_file():
+                bad.append(f"{path.relative_to(ROOT)}: {target} (no such file)")
+                continue
+            if anchor and doc.suffix == ".md":
+                slugs = {_slug(ln.lstrip("#")) for ln in doc.read_text(encoding="utf-8")
+                         .splitlines() if ln.startswith("#")}
+                if anchor not in slugs:
+                    bad.append(f"{path.relative_to(ROOT)}: {target} (no such heading)")
+    assert not bad, "\n".join(bad)
