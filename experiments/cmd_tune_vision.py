@@ -57,7 +57,7 @@ def register(sub) -> None:
     add_marker_arguments(p)
     p.add_argument("--stage-frame", type=int, default=0,
                    help="validation frame whose stages are saved")
-    p.add_argument("--out", type=Path, help="output folder (default runs/tune-vision-STAMP)")
+    p.add_argument("--out", type=Path, help="output folder (default: runs/tune-vision-STAMP)")
     p.add_argument("--force", action="store_true",
                    help="replace --out if it is a previous `wmrlab tune-vision` output")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
