@@ -312,11 +312,24 @@ class _GrowingCoverage:
         _blend_at(img, self.flat, self.layer.ravel()[self.flat], colour)
 
 
-def _dashed(layer, px: np.ndarray) -> None:
-    """Every other segment of the polyline ``px`` (N, 2), anti-aliased coverage."""
-    pts = np.round(px * _ONE).astype(np.int32)
-    for i in range(0, len(pts) - 1, 2):
-        cv2.line(layer, tuple(pts[i]), tuple(pts[i + 1]), 255, 1, cv2.LINE_AA, shift=_SHIFT)
+def _dashed(layer, px: np.ndarray, on: float = 8.0, off: float = 5.0) -> None:
+    """The polyline ``px`` (N, 2) as dashes ``on`` pixels long, ``off`` apart (anti-aliased
+    coverage). Dashes are measured along the path in the image, so they look the same however
+    densely the path was sampled."""
+    px = px[np.all(np.isfinite(px), axis=1)]
+    if len(px) < 2:
+        return
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(px, axis=0).T))])
+    # Resampled every half pixel, then cut into dashes.
+    t = np.arange(0.0, s[-1], 0.5)
+    pts = np.column_stack([np.interp(t, s, px[:, 0]), np.interp(t, s, px[:, 1])])
+    dash = np.floor(t / (on + off))
+    keep = (t - dash * (on + off)) < on
+    for d in np.unique(dash[keep]):
+        seg = pts[keep & (dash == d)]
+        if len(seg) > 1:
+            cv2.polylines(layer, [np.round(seg * _ONE).astype(np.int32)], False, 255, 1,
+                          cv2.LINE_AA, shift=_SHIFT)
 
 
 class _Panel:
