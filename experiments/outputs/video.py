@@ -150,7 +150,10 @@ class OverlayDrawer:
     def _field_mask(self, corners: np.ndarray | None) -> np.ndarray:
         """Pixels the field covers, at floor level and at the marker's height, plus a margin."""
         if corners is None:
-            hx, hy = 1.5 + 0.05, 1.25 + 0.05
+            from sim_camera import FieldSpec
+
+            f = FieldSpec()
+            hx, hy = f.length / 2 + f.boundary_width, f.width / 2 + f.boundary_width
             corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
         corners = np.asarray(corners, dtype=np.float64)[:, :2]
         s = np.linspace(0.0, 1.0, 33)[:, None]
