@@ -36,6 +36,7 @@ COMMAND_MODULES = [
     "experiments.cmd_locate",
     "experiments.cmd_calibrate",
     "experiments.cmd_tune_vision",
+    "experiments.cmd_sweep",
 ]
 
 

@@ -1,0 +1,12 @@
+"""``wmrlab sweep``: many runs of a scenario over a grid of values and seeds, on Dask.
+
+- :mod:`experiments.sweep.spec`: the sweep file, scenario overrides by dotted path, the runs it
+  expands to and their ids (no Dask).
+- :mod:`experiments.sweep.engine`: the task a Dask worker runs (a batch of seeds of one
+  configuration -> result rows) and the client side that submits, collects and records them.
+- :mod:`experiments.sweep.results`: the results folder (part files written as runs complete,
+  ``results.parquet``), what a resumed sweep skips.
+- :mod:`experiments.sweep.summary`: ``summary.md`` and ``plots/*.png``.
+
+Only :mod:`~experiments.sweep.engine` imports ``dask``; ``wmrlab run`` imports none of this.
+"""

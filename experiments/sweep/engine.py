@@ -1,0 +1,153 @@
+"""The client side of a sweep on Dask: tasks, submission, collection, progress.
+
+Without a scheduler address a :class:`distributed.LocalCluster` is started on 127.0.0.1 with one
+single-threaded worker process per core (or ``workers``); with one, the client connects to the
+user's cluster. Each task is :func:`experiments.sweep.task.run_task` on plain data. A task's
+rows are recorded (:class:`~experiments.sweep.results.ResultStore`) as soon as it completes.
+
+Fault tolerance is Dask's: the tasks of a worker that dies are run again elsewhere by the
+scheduler (up to its ``distributed.scheduler.allowed-failures``, default 3, after which the
+runs are recorded as errors with the engine's message). A run that raises is recorded by the
+task itself.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import sys
+from dataclasses import dataclass
+
+from experiments.errors import ScenarioError
+from experiments.sweep.results import ResultStore
+from experiments.sweep.spec import RunSpec
+from experiments.sweep.task import run_task
+
+#: Seeds of one ideal-sensing configuration simulated together in one task (at most).
+DEFAULT_BATCH = 32
+
+
+@dataclass
+class Task:
+    """One submission: a configuration and the seeds (runs) it simulates."""
+
+    config: dict
+    runs: list[RunSpec]
+
+
+def make_tasks(runs: list[RunSpec], batch: int = DEFAULT_BATCH,
+               keep_runs: bool = False) -> list[Task]:
+    """Group the runs into tasks: the seeds of an ideal-sensing configuration together (up to
+    ``batch`` per task, in one vectorised simulation), every other run alone."""
+    tasks: list[Task] = []
+    open_groups: dict[str, Task] = {}
+    for r in runs:
+        if not r.batchable or keep_runs or batch <= 1:
+            tasks.append(Task(r.config, [r]))
+            continue
+        t = open_groups.get(r.group)
+        if t is None or len(t.runs) >= batch:
+            t = open_groups[r.group] = Task(r.config, [])
+            tasks.append(t)
+        t.runs.append(r)
+    return tasks
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Child processes started inside inherit SIGINT ignored: Ctrl-C in the terminal reaches
+    the whole process group, and the local workers must not die with tracebacks before the
+    client has recorded what they finished (the client stops them itself)."""
+    if sys.platform == "win32" or signal.getsignal(signal.SIGINT) is None:
+        yield
+        return
+    try:
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def connect(scheduler: str | None, workers: int | None):
+    """A :class:`distributed.Client`: to ``scheduler``, or to a new local cluster."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ScenarioError(
+                f"--scheduler {scheduler!r}: cannot connect ({type(exc).__name__}: {exc})"
+            ) from None
+        with client:
+            yield client
+        return
+    n = workers or os.cpu_count() or 1
+    with _sigint_ignored():
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None,
+                               silence_logs=logging.ERROR)
+    try:
+        with Client(cluster) as client:
+            yield client
+    finally:
+        cluster.close()
+
+
+@dataclass
+class Counts:
+    submitted: int = 0
+    done: int = 0
+    failed: int = 0
+
+
+def _error_rows(task: Task, message: str) -> list[dict]:
+    return [{"run_id": r.run_id, "seed": r.seed, "outcome": "error", "wall_time": float("nan"),
+             "error": message, "metrics": {}} for r in task.runs]
+
+
+def execute(client, tasks: list[Task], store: ResultStore, keep_dir: str | None = None,
+            progress: bool = True) -> Counts:
+    """Submit ``tasks``, record each one's rows as it completes; show a progress bar.
+
+    On KeyboardInterrupt the outstanding tasks are cancelled and the interrupt re-raised:
+    every completed task's rows are already recorded.
+    """
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    counts = Counts(submitted=sum(len(t.runs) for t in tasks))
+    futures = {}
+    for t in tasks:
+        fut = client.submit(run_task, t.config, [r.seed for r in t.runs],
+                            [r.run_id for r in t.runs], keep_dir, pure=False)
+        futures[fut] = t
+    bar = tqdm(total=counts.submitted, desc="sweep", unit="run", disable=not progress or None,
+               file=sys.stderr, dynamic_ncols=True)
+    bar.set_postfix_str("failed 0")
+    try:
+        for fut in as_completed(list(futures)):
+            task = futures.pop(fut)
+            try:
+                rows = fut.result()
+            except Exception as exc:  # noqa: BLE001  (e.g. KilledWorker after the retries)
+                text = " ".join(f"{type(exc).__name__}: {exc}".split())[:2000]
+                rows = _error_rows(task, text)
+            store.append(rows)
+            counts.done += len(rows)
+            counts.failed += sum(r["outcome"] == "error" for r in rows)
+            bar.update(len(rows))
+            bar.set_postfix_str(f"failed {counts.failed}")
+    except BaseException:
+        client.cancel(list(futures))
+        raise
+    finally:
+        bar.close()
+    return counts
