@@ -224,7 +224,8 @@ def _dask_exe() -> str:
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1; yields the address."""
+    """``dask scheduler`` and two ``dask worker`` processes (with their nannies), every server
+    of theirs on 127.0.0.1; yields the scheduler's address."""
     from distributed import Client
 
     d = tmp_path_factory.mktemp("dask")
@@ -235,7 +236,8 @@ def cluster(tmp_path_factory):
         sched_file = d / "scheduler.json"
         procs.append(subprocess.Popen(
             [_dask_exe(), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-             "--scheduler-file", str(sched_file)], cwd=d, env=env, stdout=log, stderr=log))
+             "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(sched_file)],
+            cwd=d, env=env, stdout=log, stderr=log))
         deadline = time.monotonic() + 60
         while not sched_file.exists() and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -244,7 +246,8 @@ def cluster(tmp_path_factory):
         for i in range(2):
             procs.append(subprocess.Popen(
                 [_dask_exe(), "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
-                 "--no-dashboard", "--name", f"w{i}", "--local-directory", str(d / f"w{i}")],
+                 "--no-dashboard", "--dashboard-address", "127.0.0.1:0", "--name", f"w{i}",
+                 "--local-directory", str(d / f"w{i}")],
                 cwd=d, env=env, stdout=log, stderr=log))
         with Client(address, timeout="30s") as client:
             client.wait_for_workers(2, timeout=90)

@@ -18,6 +18,7 @@ import logging
 import os
 import signal
 import sys
+import warnings
 from dataclasses import dataclass
 
 from experiments.errors import ScenarioError
@@ -90,7 +91,10 @@ def connect(scheduler: str | None, workers: int | None):
             yield client
         return
     n = workers or os.cpu_count() or 1
-    with _sigint_ignored():
+    with _sigint_ignored(), warnings.catch_warnings():
+        # The scheduler's HTTP server (health checks; no dashboard) binds 127.0.0.1 and takes
+        # another port if 8787 is taken, with a warning the user cannot act on.
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=None,
                                silence_logs=logging.ERROR)

@@ -1,0 +1,126 @@
+"""Throughput of ``wmrlab sweep`` on a local Dask cluster, and the engine's overhead per run.
+
+A grid of short camera runs (the field round rectangle; 2 controllers x 2 processing latencies x
+``--seeds`` seeds, ``--duration`` s each) is run through the sweep engine (tasks submitted to a
+:class:`distributed.LocalCluster`, rows recorded as parquet part files) with 1 and with 2
+single-threaded worker processes, and the same runs are simulated directly in this process
+(:func:`experiments.sweep.task._simulate_metrics`, the call a task makes).
+
+Printed:
+
+- runs per minute with 1 and 2 workers, and their ratio (goal: 2 workers >= 1.7x of 1);
+- the engine's overhead per run: (1-worker sweep time per run - direct time per run) / direct
+  time per run (goal: < 5 %).
+
+Each cluster is started and warmed up (one run per worker: numba kernels loaded, render
+process started) before the timed sweeps; the direct runs are warmed up the same way. Figures
+are min and median over ``--repeats`` repetitions. A camera run uses two processes (the loop
+and its render process), so on a 2-core machine two workers share the cores with two render
+processes; the figures also depend on what else the machine is doing.
+
+    python benchmarks/sweep.py [--duration S] [--seeds N] [--repeats N]
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+# Run as a script, this folder comes first on sys.path, and benchmarks/vision.py would shadow
+# the vision package: take the folder off the path.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import argparse
+import shutil
+import statistics
+import tempfile
+import time
+
+GRID = """\
+base = "field-round-rectangle"
+condition = "nominal"
+duration = {duration}
+seeds = {seeds}
+[grid]
+controller = ["kinematic-pi", "asmdc"]
+"processing.mean" = [0.01, 0.06]
+"""
+
+
+def timed_sweep(client, sweep, folder: Path) -> float:
+    from experiments.sweep.engine import execute, make_tasks
+    from experiments.sweep.results import ResultStore
+
+    store = ResultStore(folder, sweep)
+    store.open()
+    t0 = time.perf_counter()
+    counts = execute(client, make_tasks(sweep.runs), store, progress=False)
+    wall = time.perf_counter() - t0
+    if counts.failed:
+        raise SystemExit(f"{counts.failed} runs failed")
+    return wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=2.0, help="simulated s per run")
+    ap.add_argument("--seeds", type=int, default=2, help="seeds per configuration")
+    ap.add_argument("--repeats", type=int, default=2)
+    args = ap.parse_args()
+
+    from experiments.scenario import scenario_from_dict
+    from experiments.sweep.engine import connect
+    from experiments.sweep.spec import load_sweep
+    from experiments.sweep.task import _simulate_metrics, run_task
+
+    tmp = Path(tempfile.mkdtemp(prefix="wmrlab-bench-sweep-"))
+    path = tmp / "grid.toml"
+    path.write_text(GRID.format(duration=args.duration, seeds=args.seeds))
+    sweep = load_sweep(path)
+    n = len(sweep.runs)
+    print(f"grid: {n} camera runs of {args.duration} s (field-round-rectangle, 2 controllers x "
+          f"2 processing latencies x {args.seeds} seeds); {args.repeats} repeats")
+
+    per_minute: dict[int, list[float]] = {}
+    per_run_engine: list[float] = []
+    for workers in (1, 2):
+        with connect(None, workers) as client:
+            warm = sweep.runs[0]
+            # One warm-up run on every worker (loads the kernels, starts its render process).
+            futs = [client.submit(run_task, warm.config, [warm.seed], [warm.run_id],
+                                  pure=False, workers=[w])
+                    for w in client.scheduler_info()["workers"]]
+            client.gather(futs)
+            walls = [timed_sweep(client, sweep, tmp / f"w{workers}-{k}")
+                     for k in range(args.repeats)]
+        per_minute[workers] = [60.0 * n / w for w in walls]
+        if workers == 1:
+            per_run_engine = [w / n for w in walls]
+        print(f"{workers} worker{'s' if workers > 1 else ' '}: runs per minute min "
+              f"{min(per_minute[workers]):.1f}, median {statistics.median(per_minute[workers]):.1f}"
+              f" (sweep wall times {', '.join(f'{w:.1f}' for w in walls)} s)")
+    ratio = statistics.median(per_minute[2]) / statistics.median(per_minute[1])
+    print(f"2 workers / 1 worker (medians): {ratio:.2f}x   (goal >= 1.7x)")
+
+    # Direct: the same runs, one after the other, in this process.
+    from experiments.run_folder import start_render_process
+
+    scen = [scenario_from_dict(r.config) for r in sweep.runs]
+    start_render_process(scen[0])
+    _simulate_metrics(scen[0], [sweep.runs[0].seed])  # warm-up
+    direct = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        for s, r in zip(scen, sweep.runs, strict=True):
+            _simulate_metrics(s, [r.seed])
+        direct.append((time.perf_counter() - t0) / n)
+    d_med, e_med = statistics.median(direct), statistics.median(per_run_engine)
+    print(f"direct: s per run min {min(direct):.3f}, median {d_med:.3f}; engine (1 worker): "
+          f"min {min(per_run_engine):.3f}, median {e_med:.3f}")
+    print(f"engine overhead per run (medians): {100 * (e_med - d_med) / d_med:+.1f} %   "
+          "(goal < 5 %)")
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
