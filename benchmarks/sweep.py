@@ -10,7 +10,7 @@ Printed:
 
 - runs per minute with 1 and 2 workers, and their ratio (goal: 2 workers >= 1.7x of 1);
 - the engine's overhead per run: (1-worker sweep time per run - direct time per run) / direct
-  time per run (goal: < 5 %).
+  time per run, each repeat's direct runs right after its sweep (goal: < 5 %).
 
 Each cluster is started and warmed up (one run per worker: numba kernels loaded, render
 process started) before the timed sweeps; the direct runs are warmed up the same way. Figures
@@ -65,7 +65,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=2.0, help="simulated s per run")
     ap.add_argument("--seeds", type=int, default=2, help="seeds per configuration")
-    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
 
     from experiments.scenario import scenario_from_dict
@@ -81,8 +81,21 @@ def main() -> None:
     print(f"grid: {n} camera runs of {args.duration} s (field-round-rectangle, 2 controllers x "
           f"2 processing latencies x {args.seeds} seeds); {args.repeats} repeats")
 
+    from experiments.run_folder import start_render_process
+
+    scen = [scenario_from_dict(r.config) for r in sweep.runs]
+    start_render_process(scen[0])
+    _simulate_metrics(scen[0], [sweep.runs[0].seed])  # warm-up of the direct runs
+
+    def direct() -> float:
+        """The same runs one after the other in this process; s per run."""
+        t0 = time.perf_counter()
+        for s, r in zip(scen, sweep.runs, strict=True):
+            _simulate_metrics(s, [r.seed])
+        return (time.perf_counter() - t0) / n
+
     per_minute: dict[int, list[float]] = {}
-    per_run_engine: list[float] = []
+    overhead: list[float] = []
     for workers in (1, 2):
         with connect(None, workers) as client:
             warm = sweep.runs[0]
@@ -91,34 +104,23 @@ def main() -> None:
                                   pure=False, workers=[w])
                     for w in client.scheduler_info()["workers"]]
             client.gather(futs)
-            walls = [timed_sweep(client, sweep, tmp / f"w{workers}-{k}")
-                     for k in range(args.repeats)]
+            walls = []
+            for k in range(args.repeats):
+                walls.append(timed_sweep(client, sweep, tmp / f"w{workers}-{k}"))
+                if workers == 1:
+                    # Right after the engine's sweep, so both see about the same machine load.
+                    d = direct()
+                    e = walls[-1] / n
+                    overhead.append((e - d) / d)
+                    print(f"  repeat {k}: engine {e:.3f} s per run, direct {d:.3f} s per run")
         per_minute[workers] = [60.0 * n / w for w in walls]
-        if workers == 1:
-            per_run_engine = [w / n for w in walls]
         print(f"{workers} worker{'s' if workers > 1 else ' '}: runs per minute min "
               f"{min(per_minute[workers]):.1f}, median {statistics.median(per_minute[workers]):.1f}"
               f" (sweep wall times {', '.join(f'{w:.1f}' for w in walls)} s)")
     ratio = statistics.median(per_minute[2]) / statistics.median(per_minute[1])
     print(f"2 workers / 1 worker (medians): {ratio:.2f}x   (goal >= 1.7x)")
-
-    # Direct: the same runs, one after the other, in this process.
-    from experiments.run_folder import start_render_process
-
-    scen = [scenario_from_dict(r.config) for r in sweep.runs]
-    start_render_process(scen[0])
-    _simulate_metrics(scen[0], [sweep.runs[0].seed])  # warm-up
-    direct = []
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        for s, r in zip(scen, sweep.runs, strict=True):
-            _simulate_metrics(s, [r.seed])
-        direct.append((time.perf_counter() - t0) / n)
-    d_med, e_med = statistics.median(direct), statistics.median(per_run_engine)
-    print(f"direct: s per run min {min(direct):.3f}, median {d_med:.3f}; engine (1 worker): "
-          f"min {min(per_run_engine):.3f}, median {e_med:.3f}")
-    print(f"engine overhead per run (medians): {100 * (e_med - d_med) / d_med:+.1f} %   "
-          "(goal < 5 %)")
+    print(f"engine overhead per run vs direct: min {100 * min(overhead):+.1f} %, median "
+          f"{100 * statistics.median(overhead):+.1f} %   (goal < 5 %)")
     shutil.rmtree(tmp, ignore_errors=True)
 
 

@@ -64,20 +64,25 @@ def run(args) -> int:
     skipped = len(sweep.runs) - len(todo)
     print(f"sweep {args.sweep}: {len(sweep.runs)} runs; skipped {skipped} already in {out}; "
           f"{len(todo)} to run")
-    store.open()
     keep_dir = str((out / "runs").resolve()) if args.keep_runs else None
     tasks = make_tasks(todo, args.batch or DEFAULT_BATCH, keep_runs=args.keep_runs)
     counts = None
     t0 = time.perf_counter()
     try:
         if tasks:
+            # Connect first: a scheduler that cannot be reached leaves no folder behind.
             with connect(args.scheduler, args.workers) as client:
+                store.open()
                 counts = execute(client, tasks, store, keep_dir, progress=not args.quiet)
+        else:
+            store.open()
     except KeyboardInterrupt:
-        table = store.consolidate(csv=args.format == "csv")
-        kept = 0 if table is None else table.num_rows
-        print(f"interrupted: {kept} results kept in {out / 'results.parquet'}; "
-              "the same command resumes")
+        table = store.consolidate(csv=args.format == "csv") if out.is_dir() else None
+        if table is None:
+            print("interrupted before any run was recorded")
+        else:
+            print(f"interrupted: {table.num_rows} results kept in {out / 'results.parquet'}; "
+                  "the same command resumes")
         raise
     table = store.consolidate(csv=args.format == "csv")
     from experiments.sweep.summary import write_summary

@@ -178,6 +178,28 @@ def test_refuses_a_folder_that_is_not_a_sweep_output(tmp_path, capsys):
     assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
 
 
+def test_workers_with_a_scheduler_is_refused(tmp_path, capsys):
+    path = write(tmp_path / "s.toml", 'base = "paper-straight"\nduration = 0.5\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9",
+                 "--workers", "2"]) == 2
+    assert "--workers" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_an_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
+    path = write(tmp_path / "s.toml", 'base = "paper-straight"\nduration = 0.5\n')
+    out = tmp_path / "out"
+    # Port 9 (discard) on this machine: nothing listens there.
+    assert main(["sweep", str(path), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9",
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("wmrlab sweep: error: --scheduler 'tcp://127.0.0.1:9'")
+    assert "\n" not in err
+    assert not out.exists()
+
+
 def test_wmrlab_run_does_not_import_dask():
     code = ("import sys, experiments.cli as c; c.build_parser(); "
             "bad = [m for m in ('dask', 'distributed', 'pyarrow') if m in sys.modules]; "
@@ -398,3 +420,44 @@ seeds = [3]
         assert row["vision.frames"] > 10
         _, flat = single_run_metrics(r.config, tmp_path / f"single{i}")
         assert_row_matches(row, flat)
+
+
+@pytest.mark.slow
+def test_a_lost_workers_runs_are_run_again_elsewhere(cluster, tmp_path):
+    from distributed import Client
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    victim = subprocess.Popen(
+        [_dask_exe(), "worker", cluster, "--no-nanny", "--nthreads", "1", "--host", "127.0.0.1",
+         "--dashboard-address", "127.0.0.1:0", "--name", "victim",
+         "--local-directory", str(tmp_path / "victim")],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        with Client(cluster, timeout="30s") as client:
+            client.wait_for_workers(3, timeout=90)
+            address = next(a for a, w in client.scheduler_info()["workers"].items()
+                           if w["name"] == "victim")
+            path = write(tmp_path / "many.toml", 'base = "paper-straight"\nduration = 6.0\n'
+                         'seeds = 12\n')
+            out = tmp_path / "sweep"
+            sweep = subprocess.Popen(
+                [sys.executable, "-m", "experiments.cli", "sweep", str(path), "--out", str(out),
+                 "--scheduler", cluster, "--quiet", "--batch", "1"],
+                env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            deadline = time.monotonic() + 90
+            busy = []
+            while not busy and time.monotonic() < deadline and sweep.poll() is None:
+                busy = client.processing(workers=[address]).get(address, [])
+                time.sleep(0.02)
+            assert busy, "the victim worker never got a task"
+            victim.kill()  # lost with its task(s) running
+            victim.wait()
+            stdout, stderr = sweep.communicate(timeout=120)
+    finally:
+        if victim.poll() is None:
+            victim.kill()
+            victim.wait()
+    assert sweep.returncode == 0, stderr
+    assert "ran 12 runs" in stdout and ", 0 failed" in stdout
+    rows = rows_of(out)
+    assert len(rows) == 12 and all(r["outcome"] == "ok" for r in rows.values())

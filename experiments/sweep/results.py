@@ -158,12 +158,18 @@ class ResultStore:
         """Every recorded row (results.parquet and part files), one per run id, or None."""
         tables = []
         files = [self.folder / "results.parquet", *self._part_files()]
-        for f in files:
-            if f.is_file():
-                tables.append(pq.read_table(f))
-        if not tables:
-            return None
-        table = pa.concat_tables(tables, promote_options="permissive")
+        try:
+            for f in files:
+                if f.is_file():
+                    tables.append(pq.read_table(f))
+            if not tables:
+                return None
+            table = pa.concat_tables(tables, promote_options="permissive")
+        except (pa.ArrowInvalid, pa.ArrowTypeError, pa.ArrowNotImplementedError) as exc:
+            raise OutputError(
+                f"{self.folder}: cannot read the results recorded there ({exc}); expected the "
+                "results of `wmrlab sweep` with the same column types, use another --out"
+            ) from None
         # A run recorded twice (e.g. retried with --retry-failed): the latest row wins.
         ids = table.column("run_id").to_pylist()
         seen, keep = set(), []
