@@ -18,8 +18,9 @@ from experiments.argtypes import positive_int
 
 def register(sub) -> None:
     p = sub.add_parser("sweep", help="run a grid of scenario values and seeds on Dask")
-    p.add_argument("sweep", type=Path, help="sweep file (TOML; see docs/sweep.md)")
-    p.add_argument("--out", type=Path,
+    p.add_argument("sweep", type=Path, metavar="SWEEP.toml",
+                   help="sweep file (TOML; see docs/sweep.md)")
+    p.add_argument("--out", type=Path, metavar="DIR",
                    help="sweep folder: new, empty, or a previous sweep's to resume "
                    "(default: runs/sweep-NAME, resumed if it holds the same sweep file)")
     p.add_argument("--scheduler", metavar="ADDRESS",

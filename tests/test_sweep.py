@@ -461,3 +461,33 @@ def test_a_lost_workers_runs_are_run_again_elsewhere(cluster, tmp_path):
     assert "ran 12 runs" in stdout and ", 0 failed" in stdout
     rows = rows_of(out)
     assert len(rows) == 12 and all(r["outcome"] == "ok" for r in rows.values())
+
+
+@pytest.mark.slow
+def test_local_cluster_with_keep_runs_writes_the_run_folders(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the default folder goes under ./runs
+    path = write(tmp_path / "keep.toml", """\
+base = "paper-straight"
+duration = 0.5
+seeds = 2
+[grid]
+controller = ["smdc", "asmdc"]
+""")
+    assert main(["sweep", str(path), "--workers", "1", "--keep-runs", "--quiet"]) == 0
+    out = tmp_path / "runs" / "sweep-keep"
+    assert f"-> {Path('runs') / 'sweep-keep' / 'results.parquet'}" in capsys.readouterr().out
+    rows = rows_of(out)
+    assert len(rows) == 4
+    for rid, row in rows.items():
+        folder = out / "runs" / rid
+        assert {"config.toml", "metrics.json", "timeseries.csv", "figure.png"} <= {
+            p.name for p in folder.iterdir()}
+        assert_row_matches(row, flatten_metrics(json.loads((folder / "metrics.json").read_text())))
+    # The default folder of the same file is resumed; another file's is not touched.
+    assert main(["sweep", str(path), "--workers", "1", "--quiet"]) == 0
+    assert "skipped 4 already in runs/sweep-keep;" in capsys.readouterr().out
+    (tmp_path / "other").mkdir()
+    other = write(tmp_path / "other" / "keep.toml", path.read_text().replace("0.5", "0.4"))
+    assert main(["sweep", str(other), "--workers", "1", "--quiet"]) == 0
+    assert "skipped 0 already in runs/sweep-keep-2;" in capsys.readouterr().out
+    assert rows_of(out) == rows

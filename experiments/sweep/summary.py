@@ -124,7 +124,9 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
         xa, xb = _order(cols[va]), _order(cols[vb])
         for m in metrics:
             fig, axes = plt.subplots(len(conditions), len(controllers), squeeze=False,
-                                     figsize=(4.2 * len(controllers), 3.4 * len(conditions)))
+                                     figsize=(4.2 * len(controllers) + 1.2,
+                                              3.4 * len(conditions) + 0.4),
+                                     layout="constrained")
             grids = {}
             for cond in conditions:
                 for ctrl in controllers:
@@ -182,7 +184,8 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
         lines.append("")
     if metrics:
         m = metrics[0]
-        lines += [f"## {m[1]} ({m[2]}): median [25th-75th percentile] over seeds", ""]
+        pooled = " (and the other swept keys, pooled)" if len(variables) > 1 else ""
+        lines += [f"## {m[1]} ({m[2]}): median [25th-75th percentile] over seeds{pooled}", ""]
         for var in variables or [None]:
             xs = _order(cols[var]) if var else controllers
             for cond in conditions:
