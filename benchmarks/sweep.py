@@ -71,7 +71,7 @@ def main() -> None:
     from experiments.scenario import scenario_from_dict
     from experiments.sweep.engine import connect
     from experiments.sweep.spec import load_sweep
-    from experiments.sweep.task import _simulate_metrics, run_task
+    from experiments.sweep.task import _simulate_metrics, run_task, single_threaded
 
     tmp = Path(tempfile.mkdtemp(prefix="wmrlab-bench-sweep-"))
     path = tmp / "grid.toml"
@@ -83,6 +83,7 @@ def main() -> None:
 
     from experiments.run_folder import start_render_process
 
+    single_threaded()  # as the local cluster's workers are
     scen = [scenario_from_dict(r.config) for r in sweep.runs]
     start_render_process(scen[0])
     _simulate_metrics(scen[0], [sweep.runs[0].seed])  # warm-up of the direct runs

@@ -18,13 +18,15 @@ import logging
 import os
 import signal
 import sys
+import threading
+import time
 import warnings
 from dataclasses import dataclass
 
 from experiments.errors import ScenarioError
 from experiments.sweep.results import ResultStore
 from experiments.sweep.spec import RunSpec
-from experiments.sweep.task import run_task
+from experiments.sweep.task import run_task, single_threaded
 
 #: Seeds of one ideal-sensing configuration simulated together in one task (at most).
 DEFAULT_BATCH = 32
@@ -100,6 +102,7 @@ def connect(scheduler: str | None, workers: int | None):
                                silence_logs=logging.ERROR)
     try:
         with Client(cluster) as client:
+            client.run(single_threaded)
             yield client
     finally:
         cluster.close()
@@ -117,12 +120,35 @@ def _error_rows(task: Task, message: str) -> list[dict]:
              "error": message, "metrics": {}} for r in task.runs]
 
 
+@contextlib.contextmanager
+def _ctrl_c_flag():
+    """While the sweep waits for results, Ctrl-C only sets the event it yields (the loop below
+    checks it between results): a KeyboardInterrupt raised wherever the signal lands can be
+    swallowed, e.g. inside a Dask future's ``__del__``. A second Ctrl-C raises at once. Off
+    the main thread (no signal handlers there) the event is never set."""
+    event = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield event
+        return
+
+    def handler(signum, frame):
+        if event.is_set():
+            raise KeyboardInterrupt
+        event.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield event
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def execute(client, tasks: list[Task], store: ResultStore, keep_dir: str | None = None,
             progress: bool = True) -> Counts:
     """Submit ``tasks``, record each one's rows as it completes; show a progress bar.
 
-    On KeyboardInterrupt the outstanding tasks are cancelled and the interrupt re-raised:
-    every completed task's rows are already recorded.
+    On Ctrl-C (KeyboardInterrupt) the outstanding tasks are cancelled and KeyboardInterrupt is
+    raised: every completed task's rows are already recorded.
     """
     from distributed import as_completed
     from tqdm import tqdm
@@ -137,18 +163,29 @@ def execute(client, tasks: list[Task], store: ResultStore, keep_dir: str | None 
                file=sys.stderr, dynamic_ncols=True)
     bar.set_postfix_str("failed 0")
     try:
-        for fut in as_completed(list(futures)):
-            task = futures.pop(fut)
-            try:
-                rows = fut.result()
-            except Exception as exc:  # noqa: BLE001  (e.g. KilledWorker after the retries)
-                text = " ".join(f"{type(exc).__name__}: {exc}".split())[:2000]
-                rows = _error_rows(task, text)
-            store.append(rows)
-            counts.done += len(rows)
-            counts.failed += sum(r["outcome"] == "error" for r in rows)
-            bar.update(len(rows))
-            bar.set_postfix_str(f"failed {counts.failed}")
+        with _ctrl_c_flag() as interrupted:
+            pending = as_completed(list(futures))
+            while not pending.is_empty():
+                if interrupted.is_set():
+                    raise KeyboardInterrupt
+                batch = pending.next_batch(block=False)
+                if not batch:
+                    time.sleep(0.05)
+                    continue
+                for fut in batch:
+                    task = futures.pop(fut)
+                    try:
+                        rows = fut.result()
+                    except Exception as exc:  # noqa: BLE001  (e.g. KilledWorker, retries spent)
+                        text = " ".join(f"{type(exc).__name__}: {exc}".split())[:2000]
+                        rows = _error_rows(task, text)
+                    store.append(rows)
+                    counts.done += len(rows)
+                    counts.failed += sum(r["outcome"] == "error" for r in rows)
+                    bar.update(len(rows))
+                    bar.set_postfix_str(f"failed {counts.failed}")
+            if interrupted.is_set():
+                raise KeyboardInterrupt
     except BaseException:
         client.cancel(list(futures))
         raise

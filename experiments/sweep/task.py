@@ -46,6 +46,14 @@ def flatten_metrics(data: dict) -> dict[str, float]:
     return out
 
 
+def single_threaded() -> None:
+    """Keep OpenCV (the vision step) to one thread in this process: a local cluster runs one
+    single-threaded worker per core, and OpenCV's own thread pool would oversubscribe them."""
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def _row(run_id: str, seed: int, data: dict | None, wall: float, error: str = "") -> dict:
     if data is None:
         return {"run_id": run_id, "seed": seed, "outcome": "error", "wall_time": wall,
