@@ -17,24 +17,26 @@ from experiments.argtypes import positive_int
 
 
 def register(sub) -> None:
+    from experiments.sweep.task import DEFAULT_BATCH
+
     p = sub.add_parser("sweep", help="run a grid of scenario values and seeds on Dask")
     p.add_argument("sweep", type=Path, metavar="SWEEP.toml",
                    help="sweep file (TOML; see docs/sweep.md)")
     p.add_argument("--out", type=Path, metavar="DIR",
-                   help="sweep folder: new, empty, or a previous sweep's to resume "
-                   "(default: runs/sweep-NAME, resumed if it holds the same sweep file)")
+                   help="sweep folder: new, empty, or a previous sweep's to resume; without it, "
+                   "runs/sweep-NAME, resumed if it holds the same sweep file")
     p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786 "
-                   "(default: start a local cluster)")
+                   help="address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786; "
+                   "without it, a local cluster is started")
     p.add_argument("--workers", type=positive_int, metavar="N",
-                   help="worker processes of the local cluster (default: one per core)")
+                   help="worker processes of the local cluster; without it, one per core")
     p.add_argument("--keep-runs", action="store_true",
                    help="also write each run's folder (as `wmrlab run` does) into DIR/runs/")
     p.add_argument("--format", choices=("parquet", "csv"), default="parquet",
                    help="csv: also write DIR/results.csv (results.parquet is always written)")
-    p.add_argument("--batch", type=positive_int, default=None, metavar="N",
+    p.add_argument("--batch", type=positive_int, default=DEFAULT_BATCH, metavar="N",
                    help="seeds of one ideal-sensing configuration simulated together in one "
-                   "task (default 32)")
+                   "task")
     p.add_argument("--retry-failed", action="store_true",
                    help="run again the recorded runs whose outcome is 'error'")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -43,7 +45,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from experiments.errors import ScenarioError
-    from experiments.sweep.engine import DEFAULT_BATCH, connect, execute, make_tasks
+    from experiments.sweep.engine import connect, execute, make_tasks
     from experiments.sweep.results import ResultStore, check_folder, default_folder
     from experiments.sweep.spec import load_sweep
 
@@ -66,7 +68,7 @@ def run(args) -> int:
     print(f"sweep {args.sweep}: {len(sweep.runs)} runs; skipped {skipped} already in {out}; "
           f"{len(todo)} to run")
     keep_dir = str((out / "runs").resolve()) if args.keep_runs else None
-    tasks = make_tasks(todo, args.batch or DEFAULT_BATCH, keep_runs=args.keep_runs)
+    tasks = make_tasks(todo, args.batch, keep_runs=args.keep_runs)
     counts = None
     t0 = time.perf_counter()
     try:

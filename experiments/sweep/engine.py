@@ -26,10 +26,7 @@ from dataclasses import dataclass
 from experiments.errors import ScenarioError
 from experiments.sweep.results import ResultStore
 from experiments.sweep.spec import RunSpec
-from experiments.sweep.task import run_task, single_threaded
-
-#: Seeds of one ideal-sensing configuration simulated together in one task (at most).
-DEFAULT_BATCH = 32
+from experiments.sweep.task import DEFAULT_BATCH, run_task, single_threaded
 
 
 @dataclass

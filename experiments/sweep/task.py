@@ -15,6 +15,9 @@ from pathlib import Path
 
 from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 
+#: Seeds of one ideal-sensing configuration simulated together in one task (at most).
+DEFAULT_BATCH = 32
+
 #: Keys of metrics.json that are not results of the run (they are columns of their own, part of
 #: the configuration, or timings of the machine).
 NOT_METRICS = ("scenario", "controller", "condition", "seed", "duration", "units", "outcome",
