@@ -39,6 +39,7 @@ COMMAND_MODULES = [
     "experiments.cmd_calibrate",
     "experiments.cmd_calibration_views",
     "experiments.cmd_tune_vision",
+    "experiments.cmd_sweep",
 ]
 
 
