@@ -13,6 +13,7 @@ from sim_camera.calibration_views import (
 )
 from sim_camera.errors import SceneError
 from sim_camera.motion import PoseAt, constant_twist, static_poses
+from sim_camera.occluders import Occluder
 from sim_camera.render import Frame, Renderer, RenderQuality, RobotTruth
 from sim_camera.scene import (
     FieldSpec,
@@ -32,6 +33,7 @@ __all__ = [
     "FieldSpec",
     "FloorMarker",
     "Frame",
+    "Occluder",
     "PoseAt",
     "RenderQuality",
     "Renderer",

@@ -29,6 +29,7 @@ from sim_camera import kernels
 from sim_camera.blur import exposure_times, interleaved_schedule, time_samples_needed
 from sim_camera.errors import SceneError
 from sim_camera.motion import PoseAt
+from sim_camera.occluders import draw_occluders
 from sim_camera.scene import RobotSpec, Scene, _cells_stack, check_field_in_view, luminance
 from sim_camera.sensor import (
     SensorSpec,
@@ -396,6 +397,27 @@ class Renderer:
             hull=spec.hull_points(),
         )
 
+    def with_robots(self, robots: tuple[RobotSpec, ...]) -> Renderer:
+        """A renderer of the same field, camera and sensor with other robots.
+
+        Shares the cached background (no re-render), so swapping robots (another marker,
+        other occluders) per frame is cheap.
+
+        Parameters
+        ----------
+        robots : tuple of RobotSpec
+
+        Returns
+        -------
+        Renderer
+        """
+        scene = Scene(self.scene.field, self.scene.floor_markers, tuple(robots))
+        out = object.__new__(Renderer)
+        out.__dict__.update(self.__dict__)
+        out.scene = scene
+        out._robots = tuple(self._robot_model(r) for r in scene.robots)
+        return out
+
     # ------------------------------------------------------------------ accessors
 
     @property
@@ -552,6 +574,8 @@ class Renderer:
                     self._gain,
                     signal,
                 )
+                draw_occluders(signal, model.spec.occluders, model.spec.marker.height, p,
+                               self.camera, self._gain, parity)
 
     def render_signal(self, t_mid: float, pose_at: PoseAt) -> tuple[np.ndarray, Frame]:
         """The noise-free, lit image before quantisation, and the frame's ground truth.

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_camera.errors import SceneError
+from sim_camera.occluders import Occluder
 from vision.calibration import default_floor_layout
 from vision.camera import Camera
 from vision.errors import VisionError
@@ -275,15 +276,29 @@ class RobotSpec:
     marker : MarkerSpec
         The marker on its top plate; its ``height`` is the plate height above the floor.
     appearance : RobotAppearance
+    occluders : tuple of Occluder
+        Thin dark objects lying on the top plate (cables, tape), drawn over the marker and
+        plate, see :mod:`sim_camera.occluders` (default none).
     """
 
     id: int = 0
     marker: MarkerSpec = dataclasses.field(default_factory=MarkerSpec)
     appearance: RobotAppearance = dataclasses.field(default_factory=RobotAppearance)
+    occluders: tuple[Occluder, ...] = ()
 
     def __post_init__(self) -> None:
         if isinstance(self.id, bool) or not isinstance(self.id, (int, np.integer)):
             raise SceneError(f"robot id must be an integer, got {self.id!r}")
+        try:
+            occ = tuple(self.occluders)
+        except TypeError:
+            raise SceneError(
+                f"robot {self.id} occluders must be a tuple of Occluder, got {self.occluders!r}"
+            ) from None
+        for o in occ:
+            if not isinstance(o, Occluder):
+                raise SceneError(f"robot {self.id} occluders must hold Occluder, got {o!r}")
+        object.__setattr__(self, "occluders", occ)
         if not isinstance(self.marker, MarkerSpec):
             raise SceneError(f"robot {self.id} marker must be a MarkerSpec, got {self.marker!r}")
         a = self.appearance

@@ -13,6 +13,7 @@ canonical image (marker frame ``(-s/2, +s/2)``, ``(+s/2, +s/2)``, ``(+s/2, -s/2)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -22,6 +23,7 @@ from vision.edges import refine_corners_by_edges
 from vision.errors import VisionError
 from vision.markers import aruco_dictionary
 from vision.params import DetectorParams
+from vision.robust import decode_quad, marker_codes, quad_candidates, refine_robust
 
 _ARUCO_REFINE = {
     "none": cv2.aruco.CORNER_REFINE_NONE,
@@ -163,6 +165,11 @@ class MarkerDetector:
         self.cells = int(self.dictionary.markerSize) + 2  # bits + one border cell each side
         self._aruco_params = _aruco_parameters(self.params)
         self._aruco = cv2.aruco.ArucoDetector(self.dictionary, self._aruco_params)
+        self._codes: dict[int, np.ndarray] = {}
+        # Bit errors the fallback decoder accepts (as ArUco: correction bits times the rate).
+        self.max_bit_errors = int(
+            math.floor(int(self.dictionary.maxCorrectionBits) * self.params.error_correction_rate)
+        )
 
     def detect(
         self,
@@ -215,9 +222,15 @@ class MarkerDetector:
                     continue
                 det = self._refine(gray, mid, quad)
                 if det is None:
+                    det = self._refine_robust(gray, mid, quad)
+                if det is None:
                     rejected_px.append(quad)
                 else:
                     markers.append(det)
+        if self.params.robust_fallback and ids:
+            missing = set(ids) - {m.marker_id for m in markers}
+            if missing:
+                markers.extend(self._fallback(gray, prepared, offset, missing))
         return DetectionResult(
             tuple(markers), tuple(rejected_px), None if roi is None else (u0, v0, u1, v1)
         )
@@ -266,12 +279,71 @@ class MarkerDetector:
         side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
         return MarkerDetection(marker_id, corners, quad, edges, rms, side)
 
+    def codes(self, ids) -> dict[int, np.ndarray]:
+        """Inner bits of some ids (cached), see :func:`vision.robust.marker_codes`."""
+        for i in ids:
+            if i not in self._codes:
+                self._codes.update(marker_codes(self.dictionary, [i]))
+        return {i: self._codes[i] for i in ids}
+
+    def verify(self, gray: np.ndarray, marker_id: int, corners_px: np.ndarray) -> bool:
+        """Whether the quad shows marker ``marker_id`` in the expected rotation."""
+        dec = decode_quad(gray, np.asarray(corners_px, np.float64), self.codes([marker_id]),
+                          self.max_bit_errors, self.params.min_contrast)
+        return dec is not None and np.max(np.abs(dec[1] - corners_px)) < 1e-9
+
+    def _fallback(self, gray, prepared, offset, missing) -> list[MarkerDetection]:
+        """Smeared or occluded markers ArUco did not return, see :mod:`vision.robust`."""
+        p = self.params
+        out: list[MarkerDetection] = []
+        codes = self.codes(sorted(missing))
+        # Two thresholds: a wide window keeps a smeared marker one dark blob, ArUco's own
+        # largest window separates a marker from a nearby dark object.
+        for window, constant in ((p.robust_window, p.robust_threshold_constant),
+                                 (p.adaptive_window_max, p.adaptive_constant)):
+            quads = quad_candidates(prepared, window, constant, p.min_perimeter_px,
+                                    p.max_perimeter_px)
+            for q in quads:
+                quad = q + offset
+                dec = decode_quad(gray, quad, codes, self.max_bit_errors, p.min_contrast)
+                if dec is None:
+                    continue
+                mid, corners = dec
+                det = self._refine_robust(gray, mid, corners)
+                if det is None:
+                    continue
+                out.append(det)
+                codes.pop(mid, None)
+                if not codes:
+                    return out
+        return out
+
+    def _refine_robust(
+        self, gray: np.ndarray, marker_id: int, quad: np.ndarray
+    ) -> MarkerDetection | None:
+        p = self.params
+        side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
+        try:
+            corners, edges, rms = refine_corners_robust(gray, quad, side / self.cells, p)
+        except VisionError:
+            return None
+        if not self.verify(gray, marker_id, corners):
+            return None
+        side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
+        return MarkerDetection(marker_id, corners, quad, edges, rms, side)
+
     def _set_rates(self, size_px: int) -> None:
         # ArUco's perimeter limits are rates of the larger image side; ours are pixels.
         p = self._aruco_params
         p.minMarkerPerimeterRate = float(self.params.min_perimeter_px) / size_px
         p.maxMarkerPerimeterRate = float(self.params.max_perimeter_px) / size_px
         self._aruco.setDetectorParameters(p)
+
+
+def refine_corners_robust(gray, quad, cell_px, params: DetectorParams):
+    """:func:`vision.robust.refine_robust` with the detector's settings."""
+    return refine_robust(gray, quad, cell_px, n_samples=params.robust_samples,
+                         min_contrast=params.min_contrast, tol_px=params.robust_tolerance_px)
 
 
 def _aruco_parameters(params: DetectorParams) -> cv2.aruco.DetectorParameters:

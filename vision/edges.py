@@ -26,6 +26,9 @@ from vision.errors import VisionError
 
 # Spacing of the samples along each profile, pixels.
 PROFILE_STEP_PX = 0.25
+# A profile's light (dark) plateau may be this fraction of the marker's contrast darker
+# (lighter) than the median over all its profiles; beyond, the profile is dropped.
+PLATEAU_TOLERANCE = 0.25
 
 
 @njit(cache=True, nogil=True)
@@ -47,6 +50,7 @@ def _bilinear(img, u, v):
 @njit(cache=True, nogil=True)
 def _sample_edges(gray, corners, n_samples, margin, half_width, min_contrast, step):
     out = np.full((4, n_samples, 2), np.nan)
+    levels = np.full((4, n_samples, 2), np.nan)  # (dark, light) plateau of each profile
     cx = 0.25 * (corners[0, 0] + corners[1, 0] + corners[2, 0] + corners[3, 0])
     cy = 0.25 * (corners[0, 1] + corners[1, 1] + corners[2, 1] + corners[3, 1])
     n_steps = max(int(round(half_width / step)), 2)
@@ -91,6 +95,22 @@ def _sample_edges(gray, corners, n_samples, margin, half_width, min_contrast, st
                 continue
             out[side, j, 0] = px + s0 * nx
             out[side, j, 1] = py + s0 * ny
+            levels[side, j, 0] = lo
+            levels[side, j, 1] = hi
+    # A profile whose light plateau is darker than the marker's paper (a cable or an object
+    # lying in the quiet zone), or whose dark plateau is lighter than its ink, measures a
+    # shifted edge: drop it rather than let the line fit average it in.
+    ok = np.isfinite(levels[:, :, 0])
+    if ok.sum() >= 4:
+        dark = np.median(levels[:, :, 0].ravel()[ok.ravel()])
+        light = np.median(levels[:, :, 1].ravel()[ok.ravel()])
+        tol = PLATEAU_TOLERANCE * (light - dark)
+        for side in range(4):
+            for j in range(n_samples):
+                if ok[side, j] and (levels[side, j, 1] < light - tol
+                                    or levels[side, j, 0] > dark + tol):
+                    out[side, j, 0] = np.nan
+                    out[side, j, 1] = np.nan
     return out
 
 

@@ -79,6 +79,21 @@ class DetectorParams:
         ROI half size as a multiple of the predicted marker side, added to the margin.
     use_aruco3 : bool
         ArUco 3 speed-ups (image pyramid for candidate search).
+    robust_fallback : bool
+        When ArUco returns none of the wanted ids, look for them among quadrilaterals made of
+        four straight contour runs (motion-smeared or partly occluded markers, see
+        :mod:`vision.robust`), and refit a marker whose whole-edge fit failed with consensus
+        lines.
+    robust_window : int
+        Adaptive-threshold window of the fallback's first candidate search, pixels (odd;
+        wider than ArUco's so a smeared marker stays one dark blob). The second search uses
+        ``adaptive_window_max`` and ``adaptive_constant``.
+    robust_threshold_constant : float
+        Adaptive-threshold constant of the fallback's first candidate search, grey levels.
+    robust_samples : int
+        Profiles per side of the consensus fit.
+    robust_tolerance_px : float
+        Consensus tolerance of the fallback's line fits, pixels.
     """
 
     adaptive_window_min: int = 5
@@ -103,6 +118,11 @@ class DetectorParams:
     roi_margin_px: float = 12.0
     roi_scale: float = 0.5
     use_aruco3: bool = False
+    robust_fallback: bool = True
+    robust_window: int = 23
+    robust_threshold_constant: float = 10.0
+    robust_samples: int = 24
+    robust_tolerance_px: float = 0.6
 
     def __post_init__(self) -> None:
         _check_int(self, "adaptive_window_min", 3)
@@ -140,6 +160,14 @@ class DetectorParams:
         _check_float(self, "roi_scale", 0.0, math.inf)
         if not isinstance(self.use_aruco3, bool):
             raise VisionError(f"use_aruco3 ({self.use_aruco3!r}) must be true or false")
+        if not isinstance(self.robust_fallback, bool):
+            raise VisionError(f"robust_fallback ({self.robust_fallback!r}) must be true or false")
+        _check_int(self, "robust_window", 3)
+        if self.robust_window % 2 == 0:
+            raise VisionError(f"robust_window ({self.robust_window}) must be odd")
+        _check_float(self, "robust_threshold_constant", 0.0, 255.0)
+        _check_int(self, "robust_samples", 6)
+        _check_float(self, "robust_tolerance_px", 0.05, 5.0)
 
     def replace(self, **changes: Any) -> DetectorParams:
         """A copy with some fields changed (validated like a new instance)."""

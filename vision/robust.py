@@ -1,0 +1,532 @@
+"""Marker detection where ArUco's own candidate search gives up: motion smear and occluders.
+
+ArUco accepts a candidate only when the thresholded marker is a clean four-vertex polygon whose
+bits decode. Two everyday situations break that:
+
+- **Motion smear** (1 m/s under a 1/30 s exposure is about 7 px, more than a 4x4 marker's
+  cell): the marker is the printed square swept along its motion. Its corners are chamfered
+  and its bits are smeared into their neighbours, but every side is still a straight edge
+  whose 50 % level crossing lies at the side's mid-exposure position (a box-blurred step is a
+  linear ramp centred on the mid-exposure edge), and a cell's centre still shows mostly its
+  own colour as long as the smear is below two cells.
+- **Occluders** (a dark cable across the white quiet zone, an object clipping a corner): the
+  dark object joins the black border in the thresholded image, so the outer contour is no
+  longer a quadrilateral; parts of the sides are hidden or have no white beyond them.
+
+The fallback here does not loosen ArUco's thresholds. It models the marker as four straight
+sides:
+
+1. :func:`quad_candidates`: every contour of the adaptive threshold is simplified to a polygon;
+   any four of its longer segments, in contour order, whose lines form a plausible convex
+   quadrilateral (angles, side ratios) that the segments cover well is a candidate. A cable or
+   a clipped corner only adds segments; a smeared corner only shortens the sides.
+2. :func:`decode_quad`: the cells are sampled through the candidate's homography, thresholded
+   at the middle of the black border's and the bits' levels and compared with the wanted ids'
+   codes in the four rotations (Hamming distance within the dictionary's correction bits
+   times ``error_correction_rate``; the border must be dark).
+3. :func:`refine_robust`: each side is sampled with profiles long enough for the smear ramp
+   (up to one cell out into the quiet zone, most of a cell in), the edge of each profile is
+   its rising crossing of the middle level between its dark and light extremes nearest the
+   current side, and each side's line is fitted by consensus (the line through two points
+   with the most points within a fraction of a pixel, then total least squares on those),
+   so profiles spoiled by an occluder are rejected, not averaged in. Neighbouring lines are
+   intersected: the corners of the swept square at mid-exposure, even where the corner
+   itself is smeared away or hidden.
+
+Pixels in the OpenCV convention (integer coordinates at pixel centres); corners in ArUco order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from numba import njit
+
+from vision.edges import _bilinear, intersect_lines
+from vision.errors import VisionError
+
+# Spacing of the samples along each profile, pixels.
+_STEP = 0.25
+# At most this many of a contour's longest polygon segments are combined into quads.
+_MAX_SEGMENTS = 9
+
+
+# --------------------------------------------------------------------------------------------
+# Candidates
+# --------------------------------------------------------------------------------------------
+
+
+def quad_candidates(
+    gray: np.ndarray,
+    window: int,
+    constant: float,
+    min_perimeter: float,
+    max_perimeter: float,
+    min_cover: float = 0.5,
+) -> list[np.ndarray]:
+    """Quadrilaterals made of four straight runs of the threshold image's contours.
+
+    Parameters
+    ----------
+    gray : ndarray of shape (H, W), uint8
+    window : int
+        Adaptive-threshold window, pixels (odd).
+    constant : float
+        Adaptive-threshold constant, grey levels.
+    min_perimeter, max_perimeter : float
+        Accepted quad perimeter, pixels.
+    min_cover : float
+        Smallest fraction of the quad's perimeter covered by the four segments.
+
+    Returns
+    -------
+    list of ndarray of shape (4, 2), pixels
+        Corners in image-clockwise order (u right, v down), best-covered first per contour.
+    """
+    thr = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
+                                window | 1, constant)
+    contours, _ = cv2.findContours(thr, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+    contours = [c for c in contours if len(c) >= 4]
+    if not contours:
+        return []
+    # Bounding boxes of all contours at once (a Python call per contour costs more).
+    sizes = np.array([len(c) for c in contours])
+    pts = np.concatenate(contours).reshape(-1, 2)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    lo = np.minimum.reduceat(pts, starts, axis=0)
+    hi = np.maximum.reduceat(pts, starts, axis=0)
+    span = hi - lo + 1
+    keep = (2 * span.sum(axis=1) >= 0.8 * min_perimeter) & (span.max(axis=1) <= max_perimeter / 2)
+    out: list[np.ndarray] = []
+    min_side = max(4.0, 0.12 * min_perimeter)
+    for i in np.nonzero(keep)[0]:
+        c = contours[i]
+        arc = cv2.arcLength(c, True)
+        poly = cv2.approxPolyDP(c, max(1.0, 0.01 * min(arc, 2.0 * max_perimeter)), True)
+        if len(poly) < 4:
+            continue
+        quads, n = _quads_from_polygon(poly.reshape(-1, 2).astype(np.float64), min_side,
+                                       min_perimeter, max_perimeter, min_cover, _MAX_SEGMENTS)
+        out.extend(np.ascontiguousarray(quads[k]) for k in range(n))
+    return _dedupe(out)
+
+
+@njit(cache=True, nogil=True)
+def _quads_from_polygon(poly, min_side, min_perimeter, max_perimeter, min_cover, max_segments):
+    """Up to 3 quads (best cover first) from 4 of a polygon's long segments, in order."""
+    P = poly.shape[0]
+    length = np.empty(P)
+    for i in range(P):
+        j = (i + 1) % P
+        length[i] = math.hypot(poly[j, 0] - poly[i, 0], poly[j, 1] - poly[i, 1])
+    idx = np.nonzero(length >= min_side)[0]
+    if len(idx) > max_segments:
+        order = np.argsort(-length[idx])[:max_segments]
+        idx = np.sort(idx[order])
+    K = len(idx)
+    out = np.zeros((3, 4, 2))
+    score = np.full(3, -1.0)
+    if K < 4:
+        return out, 0
+    A = np.empty((K, 2))
+    B = np.empty((K, 2))
+    lines = np.empty((K, 3))
+    seg = np.empty(K)
+    for k in range(K):
+        i = idx[k]
+        j = (i + 1) % P
+        A[k] = poly[i]
+        B[k] = poly[j]
+        seg[k] = length[i]
+        dx = (poly[j, 0] - poly[i, 0]) / length[i]
+        dy = (poly[j, 1] - poly[i, 1]) / length[i]
+        lines[k, 0] = -dy
+        lines[k, 1] = dx
+        lines[k, 2] = -dy * poly[i, 0] + dx * poly[i, 1]
+    sel = np.empty(4, np.int64)
+    q = np.empty((4, 2))
+    for a in range(K):
+        for b in range(a + 1, K):
+            for c in range(b + 1, K):
+                for d in range(c + 1, K):
+                    sel[0], sel[1], sel[2], sel[3] = a, b, c, d
+                    ok = True
+                    for m in range(4):
+                        l1 = lines[sel[(m + 3) % 4]]
+                        l2 = lines[sel[m]]
+                        det = l1[0] * l2[1] - l2[0] * l1[1]
+                        if abs(det) < 1e-9:
+                            ok = False
+                            break
+                        q[m, 0] = (l1[2] * l2[1] - l2[2] * l1[1]) / det
+                        q[m, 1] = (l1[0] * l2[2] - l2[0] * l1[2]) / det
+                    if not ok:
+                        continue
+                    perim = 0.0
+                    smin = 1e18
+                    smax = 0.0
+                    sign = 0.0
+                    for m in range(4):
+                        n1 = (m + 1) % 4
+                        n2 = (m + 2) % 4
+                        ex, ey = q[n1, 0] - q[m, 0], q[n1, 1] - q[m, 1]
+                        fx, fy = q[n2, 0] - q[n1, 0], q[n2, 1] - q[n1, 1]
+                        le = math.hypot(ex, ey)
+                        lf = math.hypot(fx, fy)
+                        if le < 1e-9 or lf < 1e-9:
+                            ok = False
+                            break
+                        cr = ex * fy - ey * fx
+                        if m == 0:
+                            sign = cr
+                        elif cr * sign <= 0.0:
+                            ok = False
+                            break
+                        if abs(ex * fx + ey * fy) / (le * lf) >= 0.5:
+                            ok = False
+                            break
+                        perim += le
+                        smin = min(smin, le)
+                        smax = max(smax, le)
+                        # The chosen segment must lie on this side.
+                        k = sel[m]
+                        for P2 in (A[k], B[k]):
+                            t = ((P2[0] - q[m, 0]) * ex + (P2[1] - q[m, 1]) * ey) / (le * le)
+                            if t < -0.15 or t > 1.15:
+                                ok = False
+                        if not ok:
+                            break
+                    if not ok or smax > 1.6 * smin:
+                        continue
+                    if perim < min_perimeter or perim > max_perimeter:
+                        continue
+                    cover = (seg[a] + seg[b] + seg[c] + seg[d]) / perim
+                    if cover < min_cover:
+                        continue
+                    # Insert into the best three.
+                    for r in range(3):
+                        if cover > score[r]:
+                            for s2 in range(2, r, -1):
+                                score[s2] = score[s2 - 1]
+                                out[s2] = out[s2 - 1]
+                            score[r] = cover
+                            if sign < 0.0:  # clockwise in the image (v down), as ArUco
+                                for m in range(4):
+                                    out[r, m] = q[3 - m]
+                            else:
+                                out[r] = q
+                            break
+    n = 0
+    for r in range(3):
+        if score[r] >= 0.0:
+            n += 1
+    return out, n
+
+
+def _dedupe(quads: list[np.ndarray], tol: float = 1.5) -> list[np.ndarray]:
+    out: list[np.ndarray] = []
+    for q in quads:
+        if not any(_same_quad(q, p, tol) for p in out):
+            out.append(q)
+    return out
+
+
+def _same_quad(q: np.ndarray, p: np.ndarray, tol: float) -> bool:
+    return any(np.max(np.abs(np.roll(q, k, axis=0) - p)) < tol for k in range(4))
+
+
+# --------------------------------------------------------------------------------------------
+# Decoding
+# --------------------------------------------------------------------------------------------
+
+
+def marker_codes(dictionary, ids) -> dict[int, np.ndarray]:
+    """Inner bits of the wanted ids, ``{id: ndarray (n, n) bool}`` (True = white)."""
+    n = int(dictionary.markerSize)
+    out = {}
+    for marker_id in ids:
+        img = cv2.aruco.generateImageMarker(dictionary, int(marker_id), n + 2, borderBits=1)
+        out[int(marker_id)] = img[1:-1, 1:-1] > 127
+    return out
+
+
+def _cell_means(gray: np.ndarray, quad: np.ndarray, cells: int) -> np.ndarray:
+    """Mean grey level of the central part of every cell, (cells, cells), row 0 = c0-c1 side."""
+    src = np.array([[0, 0], [cells, 0], [cells, cells], [0, cells]], np.float64)
+    H = cv2.getPerspectiveTransform(src.astype(np.float32), quad.astype(np.float32))
+    f = np.array([0.3, 0.5, 0.7])
+    grid = (np.arange(cells)[:, None] + f[None, :]).ravel()  # cells * 3 positions
+    gx, gy = np.meshgrid(grid, grid)
+    pts = np.stack([gx.ravel(), gy.ravel(), np.ones(gx.size)], axis=0)
+    q = H.astype(np.float64) @ pts
+    u = (q[0] / q[2]).reshape(gy.shape).astype(np.float32)
+    v = (q[1] / q[2]).reshape(gy.shape).astype(np.float32)
+    vals = cv2.remap(gray, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return vals.astype(np.float64).reshape(cells, 3, cells, 3).mean(axis=(1, 3))
+
+
+def decode_quad(
+    gray: np.ndarray,
+    quad: np.ndarray,
+    codes: dict[int, np.ndarray],
+    max_errors: int,
+    min_contrast: float,
+) -> tuple[int, np.ndarray] | None:
+    """The wanted id a candidate shows, and its corners in ArUco order.
+
+    Parameters
+    ----------
+    gray : ndarray of shape (H, W), uint8
+    quad : ndarray of shape (4, 2), pixels
+        Candidate corners, image-clockwise.
+    codes : dict of int to ndarray of shape (n, n), bool
+        Wanted ids' inner bits (:func:`marker_codes`).
+    max_errors : int
+        Largest accepted number of wrong bits.
+    min_contrast : float
+        Smallest difference between the bits' light level and the border's dark level, grey
+        levels.
+
+    Returns
+    -------
+    (id, corners) or None
+        ``corners`` (4, 2) rolled so that corner 0 is the marker's c0.
+    """
+    if not codes:
+        return None
+    n = next(iter(codes.values())).shape[0]
+    means = _cell_means(gray, quad, n + 2)
+    border = np.concatenate([means[0], means[-1], means[1:-1, 0], means[1:-1, -1]])
+    inner = means[1:-1, 1:-1]
+    dark = float(np.median(border))
+    light = float(np.percentile(inner, 90))
+    if light - dark < min_contrast:
+        return None
+    thr = 0.5 * (dark + light)
+    if np.mean(border < thr) < 0.85:
+        return None
+    bits = inner > thr
+    best = None
+    for k in range(4):
+        # Rolling the corners by k turns the sampled grid by k quarter turns.
+        b = np.rot90(bits, k)
+        for marker_id, code in codes.items():
+            errors = int(np.count_nonzero(b != code))
+            if errors <= max_errors and (best is None or errors < best[0]):
+                best = (errors, marker_id, k)
+    if best is None:
+        return None
+    _, marker_id, k = best
+    return marker_id, np.roll(quad, -k, axis=0)
+
+
+# --------------------------------------------------------------------------------------------
+# Refinement
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, nogil=True)
+def _sample_crossings(gray, corners, n_samples, margin, w_in, w_out, min_contrast, step):
+    out = np.full((4, n_samples, 2), np.nan)
+    cx = 0.25 * (corners[0, 0] + corners[1, 0] + corners[2, 0] + corners[3, 0])
+    cy = 0.25 * (corners[0, 1] + corners[1, 1] + corners[2, 1] + corners[3, 1])
+    n_in = max(int(round(w_in / step)), 2)
+    n_out = max(int(round(w_out / step)), 2)
+    n_prof = n_in + n_out + 1
+    prof = np.empty(n_prof)
+    for side in range(4):
+        ax, ay = corners[side, 0], corners[side, 1]
+        bx, by = corners[(side + 1) % 4, 0], corners[(side + 1) % 4, 1]
+        dx, dy = bx - ax, by - ay
+        length = math.sqrt(dx * dx + dy * dy)
+        if length < 1.0:
+            return np.full((4, n_samples, 2), np.nan)
+        tx, ty = dx / length, dy / length
+        nx, ny = ty, -tx
+        if (ax + 0.5 * dx - cx) * nx + (ay + 0.5 * dy - cy) * ny < 0.0:
+            nx, ny = -nx, -ny  # outward
+        for j in range(n_samples):
+            f = margin + (1.0 - 2.0 * margin) * j / max(n_samples - 1, 1)
+            px = ax + f * dx
+            py = ay + f * dy
+            for i in range(n_prof):
+                s = (i - n_in) * step
+                prof[i] = _bilinear(gray, px + s * nx, py + s * ny)
+            lo = prof[0]
+            for i in range(n_in + 1):
+                lo = min(lo, prof[i])
+            hi = prof[n_in]
+            for i in range(n_in, n_prof):
+                hi = max(hi, prof[i])
+            if hi - lo < min_contrast:
+                continue
+            mid = 0.5 * (lo + hi)
+            best = 1e9
+            for i in range(n_prof - 1):
+                if prof[i] < mid <= prof[i + 1]:
+                    s = (i - n_in + (mid - prof[i]) / (prof[i + 1] - prof[i])) * step
+                    if abs(s) < abs(best):
+                        best = s
+            if best > 1e8:
+                continue
+            out[side, j, 0] = px + best * nx
+            out[side, j, 1] = py + best * ny
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _consensus_lines(points, tol, min_inliers):
+    lines = np.full((4, 3), np.nan)
+    rms = np.full(4, np.nan)
+    n = points.shape[1]
+    for side in range(4):
+        pts = points[side]
+        valid = np.zeros(n, np.bool_)
+        for i in range(n):
+            valid[i] = np.isfinite(pts[i, 0])
+        best_count = 0
+        best_cost = 1e18
+        best_a = 0.0
+        best_b = 0.0
+        best_c = 0.0
+        for i in range(n):
+            if not valid[i]:
+                continue
+            for k in range(i + 1, n):
+                if not valid[k]:
+                    continue
+                dx = pts[k, 0] - pts[i, 0]
+                dy = pts[k, 1] - pts[i, 1]
+                d = math.sqrt(dx * dx + dy * dy)
+                if d < 1e-6:
+                    continue
+                a = -dy / d
+                b = dx / d
+                c = a * pts[i, 0] + b * pts[i, 1]
+                count = 0
+                cost = 0.0
+                for m in range(n):
+                    if valid[m]:
+                        r = abs(a * pts[m, 0] + b * pts[m, 1] - c)
+                        if r < tol:
+                            count += 1
+                            cost += r * r
+                if count > best_count or (count == best_count and cost < best_cost):
+                    best_count, best_cost = count, cost
+                    best_a, best_b, best_c = a, b, c
+        if best_count < min_inliers:
+            continue
+        # Total least squares on the consensus set (twice: the refit may gain points).
+        a, b, c = best_a, best_b, best_c
+        for _ in range(2):
+            mx = 0.0
+            my = 0.0
+            m = 0
+            for i in range(n):
+                if valid[i] and abs(a * pts[i, 0] + b * pts[i, 1] - c) < tol:
+                    mx += pts[i, 0]
+                    my += pts[i, 1]
+                    m += 1
+            if m < 2:
+                break
+            mx /= m
+            my /= m
+            sxx = 0.0
+            syy = 0.0
+            sxy = 0.0
+            for i in range(n):
+                if valid[i] and abs(a * pts[i, 0] + b * pts[i, 1] - c) < tol:
+                    ex = pts[i, 0] - mx
+                    ey = pts[i, 1] - my
+                    sxx += ex * ex
+                    syy += ey * ey
+                    sxy += ex * ey
+            phi = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+            a2 = -math.sin(phi)
+            b2 = math.cos(phi)
+            if a2 * a + b2 * b < 0.0:
+                a2, b2 = -a2, -b2
+            a, b, c = a2, b2, a2 * mx + b2 * my
+        ss = 0.0
+        m = 0
+        for i in range(n):
+            if valid[i]:
+                r = a * pts[i, 0] + b * pts[i, 1] - c
+                if abs(r) < tol:
+                    ss += r * r
+                    m += 1
+                else:
+                    pts[i, 0] = np.nan  # mark the rejected point
+                    pts[i, 1] = np.nan
+        if m < min_inliers:
+            continue
+        lines[side, 0], lines[side, 1], lines[side, 2] = a, b, c
+        rms[side] = math.sqrt(ss / m)
+    return lines, rms
+
+
+def refine_robust(
+    gray: np.ndarray,
+    corners_px: np.ndarray,
+    cell_px: float,
+    n_samples: int = 24,
+    margin: float = 0.12,
+    iterations: int = 3,
+    min_contrast: float = 20.0,
+    tol_px: float = 0.6,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Corners of a smeared or partly occluded marker from consensus lines on its four sides.
+
+    Parameters
+    ----------
+    gray : ndarray of shape (H, W), uint8
+    corners_px : ndarray of shape (4, 2), pixels
+        Initial corners (within about half a cell), ArUco order.
+    cell_px : float
+        Marker cell size, pixels: profiles reach one cell out and 0.8 cell in.
+    n_samples : int
+        Profiles per side.
+    margin : float
+        Fraction of each side left out at both ends.
+    iterations : int
+        Resample-and-refit passes.
+    min_contrast : float
+        Smallest light-minus-dark range of a profile, grey levels.
+    tol_px : float
+        Consensus tolerance: points farther from a side's line are rejected, pixels.
+
+    Returns
+    -------
+    corners : ndarray of shape (4, 2)
+    edge_points : ndarray of shape (4, n_samples, 2)
+        The consensus points of the last pass (NaN where rejected).
+    rms : float
+        RMS distance of the kept points from their lines, pixels.
+
+    Raises
+    ------
+    VisionError
+        If a side has too few consensus points or a corner moves by more than a cell and a half.
+    """
+    gray = np.ascontiguousarray(gray)
+    corners = np.ascontiguousarray(corners_px, dtype=np.float64)
+    start = corners.copy()
+    min_inliers = max(4, n_samples // 4)
+    w_out = max(1.0, 1.0 * cell_px)
+    w_in = max(1.0, 0.8 * cell_px)
+    pts = np.full((4, n_samples, 2), np.nan)
+    rms = np.full(4, np.nan)
+    for _ in range(iterations):
+        pts = _sample_crossings(gray, corners, n_samples, margin, w_in, w_out, min_contrast, _STEP)
+        lines, rms = _consensus_lines(pts, tol_px, min_inliers)
+        if not np.all(np.isfinite(lines)):
+            raise VisionError("too few consistent edge points on a marker side")
+        new = intersect_lines(lines[[3, 0, 1, 2]], lines)
+        if not np.all(np.isfinite(new)):
+            raise VisionError("marker sides are parallel")
+        corners = np.ascontiguousarray(new)
+    if np.max(np.linalg.norm(corners - start, axis=1)) > 1.5 * cell_px:
+        raise VisionError("robust edge fit moved a corner by more than 1.5 cells")
+    return corners, pts, float(np.sqrt(np.mean(rms**2)))
