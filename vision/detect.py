@@ -23,7 +23,13 @@ from vision.edges import refine_corners_by_edges
 from vision.errors import VisionError
 from vision.markers import aruco_dictionary
 from vision.params import DetectorParams
-from vision.robust import decode_quad, marker_codes, quad_candidates, refine_robust
+from vision.robust import (
+    decode_quad,
+    estimate_smear,
+    marker_codes,
+    quad_candidates,
+    refine_robust,
+)
 
 _ARUCO_REFINE = {
     "none": cv2.aruco.CORNER_REFINE_NONE,
@@ -263,6 +269,12 @@ class MarkerDetector:
         side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
         if p.corner_refinement != "edges":
             return MarkerDetection(marker_id, quad, quad, None, float("nan"), side)
+        if p.robust_fallback:
+            smear = estimate_smear(gray, quad, side / self.cells, p.min_contrast)
+            if not smear <= p.smear_threshold_px:
+                # Smeared by motion (or not measurable): the whole-edge profiles are too short
+                # for the ramp; fit the swept square instead.
+                return self._refine_robust(gray, marker_id, quad)
         try:
             corners, edges, rms = refine_corners_by_edges(
                 gray,

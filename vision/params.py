@@ -92,6 +92,10 @@ class DetectorParams:
         Adaptive-threshold constant of the fallback's first candidate search, grey levels.
     robust_samples : int
         Profiles per side of the consensus fit.
+    smear_threshold_px : float
+        A marker whose widest edge ramp is wider than this (pixels; a sharp edge is about
+        1.2) is taken as motion-smeared and fitted as a swept square by the consensus fit
+        rather than by the whole-edge profiles (which are too short for the ramp).
     robust_tolerance_px : float
         Consensus tolerance of the fallback's line fits, pixels.
     """
@@ -122,6 +126,7 @@ class DetectorParams:
     robust_window: int = 23
     robust_threshold_constant: float = 10.0
     robust_samples: int = 24
+    smear_threshold_px: float = 2.5
     robust_tolerance_px: float = 0.6
 
     def __post_init__(self) -> None:
@@ -167,6 +172,7 @@ class DetectorParams:
             raise VisionError(f"robust_window ({self.robust_window}) must be odd")
         _check_float(self, "robust_threshold_constant", 0.0, 255.0)
         _check_int(self, "robust_samples", 6)
+        _check_float(self, "smear_threshold_px", 0.5, 100.0)
         _check_float(self, "robust_tolerance_px", 0.05, 5.0)
 
     def replace(self, **changes: Any) -> DetectorParams:

@@ -330,19 +330,23 @@ def decode_quad(
 @njit(cache=True, nogil=True)
 def _sample_crossings(gray, corners, n_samples, margin, w_in, w_out, min_contrast, step):
     out = np.full((4, n_samples, 2), np.nan)
+    width = np.full((4, n_samples), np.nan)
     cx = 0.25 * (corners[0, 0] + corners[1, 0] + corners[2, 0] + corners[3, 0])
     cy = 0.25 * (corners[0, 1] + corners[1, 1] + corners[2, 1] + corners[3, 1])
     n_in = max(int(round(w_in / step)), 2)
     n_out = max(int(round(w_out / step)), 2)
     n_prof = n_in + n_out + 1
-    prof = np.empty(n_prof)
+    profs = np.empty((4, n_samples, n_prof))
+    base = np.empty((4, n_samples, 4))  # point on the side (x, y), outward normal (x, y)
+    lo = np.empty((4, n_samples))
+    hi = np.empty((4, n_samples))
     for side in range(4):
         ax, ay = corners[side, 0], corners[side, 1]
         bx, by = corners[(side + 1) % 4, 0], corners[(side + 1) % 4, 1]
         dx, dy = bx - ax, by - ay
         length = math.sqrt(dx * dx + dy * dy)
         if length < 1.0:
-            return np.full((4, n_samples, 2), np.nan)
+            return out, width
         tx, ty = dx / length, dy / length
         nx, ny = ty, -tx
         if (ax + 0.5 * dx - cx) * nx + (ay + 0.5 * dy - cy) * ny < 0.0:
@@ -351,29 +355,68 @@ def _sample_crossings(gray, corners, n_samples, margin, w_in, w_out, min_contras
             f = margin + (1.0 - 2.0 * margin) * j / max(n_samples - 1, 1)
             px = ax + f * dx
             py = ay + f * dy
+            base[side, j, 0], base[side, j, 1] = px, py
+            base[side, j, 2], base[side, j, 3] = nx, ny
             for i in range(n_prof):
                 s = (i - n_in) * step
-                prof[i] = _bilinear(gray, px + s * nx, py + s * ny)
-            lo = prof[0]
+                profs[side, j, i] = _bilinear(gray, px + s * nx, py + s * ny)
+            a = profs[side, j, 0]
             for i in range(n_in + 1):
-                lo = min(lo, prof[i])
-            hi = prof[n_in]
+                a = min(a, profs[side, j, i])
+            b = profs[side, j, n_in]
             for i in range(n_in, n_prof):
-                hi = max(hi, prof[i])
-            if hi - lo < min_contrast:
-                continue
-            mid = 0.5 * (lo + hi)
+                b = max(b, profs[side, j, i])
+            lo[side, j] = a
+            hi[side, j] = b
+    # The marker's ink and paper levels. A side across the smear has no dark plateau of its
+    # own (the smeared bits beyond the one-cell border lighten it), but the sides along the
+    # smear do: the lower quartile of the profiles' minima is the ink. The upper quartile of
+    # their maxima is the paper, even with a cable darkening part of the quiet zone.
+    dark = np.percentile(lo.ravel(), 25.0)
+    light = np.percentile(hi.ravel(), 75.0)
+    if light - dark < min_contrast:
+        return out, width
+    for side in range(4):
+        for j in range(n_samples):
+            if hi[side, j] < light - 0.35 * (light - dark):
+                continue  # the quiet zone beyond this profile is not paper (an occluder)
+            # Edge of a box-blurred step: where the profile crosses the middle between ink and
+            # paper (a linear ramp centred on the mid-exposure edge). The marker's levels, not
+            # the profile's extremes: across a long smear the quiet zone has no plateau either
+            # (the plate beyond it is smeared in), but that does not reach the crossing.
+            mid = 0.5 * (dark + light)
             best = 1e9
             for i in range(n_prof - 1):
-                if prof[i] < mid <= prof[i + 1]:
-                    s = (i - n_in + (mid - prof[i]) / (prof[i + 1] - prof[i])) * step
+                p0 = profs[side, j, i]
+                p1 = profs[side, j, i + 1]
+                if p0 < mid <= p1:
+                    s = (i - n_in + (mid - p0) / (p1 - p0)) * step
                     if abs(s) < abs(best):
                         best = s
             if best > 1e8:
                 continue
-            out[side, j, 0] = px + best * nx
-            out[side, j, 1] = py + best * ny
-    return out
+            out[side, j, 0] = base[side, j, 0] + best * base[side, j, 2]
+            out[side, j, 1] = base[side, j, 1] + best * base[side, j, 3]
+            # Ramp width: twice the distance between the quarter and three-quarter levels
+            # nearest the edge (a linear ramp's 25-75 % span is half its width).
+            q1 = dark + 0.25 * (light - dark)
+            q3 = dark + 0.75 * (light - dark)
+            s1 = -1e9
+            s3 = 1e9
+            for i in range(n_prof - 1):
+                p0 = profs[side, j, i]
+                p1 = profs[side, j, i + 1]
+                if p0 < q1 <= p1:
+                    s = (i - n_in + (q1 - p0) / (p1 - p0)) * step
+                    if s <= best and s > s1:
+                        s1 = s
+                if p0 < q3 <= p1:
+                    s = (i - n_in + (q3 - p0) / (p1 - p0)) * step
+                    if s >= best and s < s3:
+                        s3 = s
+            if s1 > -1e8 and s3 < 1e8:
+                width[side, j] = 2.0 * (s3 - s1)
+    return out, width
 
 
 @njit(cache=True, nogil=True)
@@ -519,7 +562,8 @@ def refine_robust(
     pts = np.full((4, n_samples, 2), np.nan)
     rms = np.full(4, np.nan)
     for _ in range(iterations):
-        pts = _sample_crossings(gray, corners, n_samples, margin, w_in, w_out, min_contrast, _STEP)
+        pts, _ = _sample_crossings(gray, corners, n_samples, margin, w_in, w_out, min_contrast,
+                                   _STEP)
         lines, rms = _consensus_lines(pts, tol_px, min_inliers)
         if not np.all(np.isfinite(lines)):
             raise VisionError("too few consistent edge points on a marker side")
@@ -530,3 +574,35 @@ def refine_robust(
     if np.max(np.linalg.norm(corners - start, axis=1)) > 1.5 * cell_px:
         raise VisionError("robust edge fit moved a corner by more than 1.5 cells")
     return corners, pts, float(np.sqrt(np.mean(rms**2)))
+
+
+def estimate_smear(
+    gray: np.ndarray, corners_px: np.ndarray, cell_px: float, min_contrast: float = 20.0
+) -> float:
+    """Widest edge ramp of a marker's four sides, pixels.
+
+    A sharp edge rises over about a pixel (the pixel's own width plus the lens blur); a side
+    across the motion of a smeared marker rises over the image motion during the exposure
+    (its component across the side). The median ramp width of each side's profiles is
+    computed, and the largest of the four returned (NaN if a side has no usable profile).
+
+    Parameters
+    ----------
+    gray : ndarray of shape (H, W), uint8
+    corners_px : ndarray of shape (4, 2), pixels
+    cell_px : float
+        Marker cell size, pixels.
+    min_contrast : float
+        Grey levels.
+    """
+    _, width = _sample_crossings(
+        np.ascontiguousarray(gray), np.ascontiguousarray(corners_px, dtype=np.float64), 8,
+        0.2, max(1.0, 0.8 * cell_px), max(1.0, cell_px), float(min_contrast), _STEP,
+    )
+    out = 0.0
+    for side in range(4):
+        w = width[side][np.isfinite(width[side])]
+        if len(w) == 0:
+            return math.nan
+        out = max(out, float(np.median(w)))
+    return out
