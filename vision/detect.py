@@ -29,6 +29,7 @@ from vision.robust import (
     marker_codes,
     quad_candidates,
     refine_robust,
+    side_ramps,
 )
 
 _ARUCO_REFINE = {
@@ -299,9 +300,15 @@ class MarkerDetector:
         return {i: self._codes[i] for i in ids}
 
     def verify(self, gray: np.ndarray, marker_id: int, corners_px: np.ndarray) -> bool:
-        """Whether the quad shows marker ``marker_id`` in the expected rotation."""
-        dec = decode_quad(gray, np.asarray(corners_px, np.float64), self.codes([marker_id]),
-                          self.max_bit_errors, self.params.min_contrast)
+        """Whether the quad shows marker ``marker_id`` in the expected rotation (decoded
+        through the smear model when its edges are smeared, see
+        :func:`vision.robust.decode_quad`)."""
+        corners_px = np.asarray(corners_px, np.float64)
+        side = float(np.mean(np.linalg.norm(np.roll(corners_px, -1, axis=0) - corners_px,
+                                            axis=1)))
+        ramps = side_ramps(gray, corners_px, side / self.cells, self.params.min_contrast)
+        dec = decode_quad(gray, corners_px, self.codes([marker_id]), self.max_bit_errors,
+                          self.params.min_contrast, ramps)
         return dec is not None and np.max(np.abs(dec[1] - corners_px)) < 1e-9
 
     def _fallback(self, gray, prepared, offset, missing) -> list[MarkerDetection]:
@@ -317,7 +324,9 @@ class MarkerDetector:
                                     p.max_perimeter_px)
             for q in quads:
                 quad = q + offset
-                dec = decode_quad(gray, quad, codes, self.max_bit_errors, p.min_contrast)
+                side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
+                ramps = side_ramps(gray, quad, side / self.cells, p.min_contrast)
+                dec = decode_quad(gray, quad, codes, self.max_bit_errors, p.min_contrast, ramps)
                 if dec is None:
                     continue
                 mid, corners = dec

@@ -227,9 +227,13 @@ def _quads_from_polygon(poly, min_side, min_perimeter, max_perimeter, min_cover,
 
 def _dedupe(quads: list[np.ndarray], tol: float = 1.5) -> list[np.ndarray]:
     out: list[np.ndarray] = []
+    centres: list[np.ndarray] = []
     for q in quads:
-        if not any(_same_quad(q, p, tol) for p in out):
+        c = q.mean(axis=0)
+        if not any(np.max(np.abs(c - p)) < tol and _same_quad(q, out[i], tol)
+                   for i, p in enumerate(centres)):
             out.append(q)
+            centres.append(c)
     return out
 
 
@@ -267,12 +271,83 @@ def _cell_means(gray: np.ndarray, quad: np.ndarray, cells: int) -> np.ndarray:
     return vals.astype(np.float64).reshape(cells, 3, cells, 3).mean(axis=(1, 3))
 
 
+def side_ramps(gray: np.ndarray, quad: np.ndarray, cell_px: float,
+               min_contrast: float) -> tuple[float, float]:
+    """Median edge-ramp widths across sides 0/2 and across sides 1/3 of a quad, pixels."""
+    _, width = _sample_crossings(
+        np.ascontiguousarray(gray), np.ascontiguousarray(quad, dtype=np.float64), 8, 0.2,
+        max(1.0, 0.8 * cell_px), max(1.0, cell_px), float(min_contrast), _STEP,
+    )
+    out = []
+    for pair in ((0, 2), (1, 3)):
+        w = width[list(pair)].ravel()
+        w = w[np.isfinite(w)]
+        out.append(float(np.median(w)) if len(w) else math.nan)
+    return out[0], out[1]
+
+
+@njit(cache=True, nogil=True)
+def _smear_matrix(cells, du, dv):
+    """Weights of the printed cells in each inner cell's smeared central sample.
+
+    ``cells`` is the number of bits per side; the padded grid has ``cells + 4`` cells per side
+    (the bits, the one-cell black border, a one-cell ring of quiet zone); ``(du, dv)`` is the
+    image motion over the exposure in cells along the marker's columns and rows. Returns
+    ndarray of shape (cells**2, (cells + 4)**2): row = observed bit cell, column = printed
+    cell of the padded grid.
+    """
+    g = cells + 4
+    A = np.zeros((cells * cells, g * g))
+    n_tau = 16
+    for r in range(cells):
+        for c in range(cells):
+            row = r * cells + c
+            for fy in (0.3, 0.5, 0.7):
+                for fx in (0.3, 0.5, 0.7):
+                    for t in range(n_tau):
+                        tau = (t + 0.5) / n_tau - 0.5
+                        y = min(max(int(math.floor(r + 2 + fy + tau * dv)), 0), g - 1)
+                        x = min(max(int(math.floor(c + 2 + fx + tau * du)), 0), g - 1)
+                        A[row, y * g + x] += 1.0 / (9 * n_tau)
+    return A
+
+
+def _match_smeared(inner, dark, light, codes, d0, d1, max_errors):
+    """Best (errors, id, k) of the wanted codes predicted through the smear, or None.
+
+    A smear near two cells wipes out alternating bit patterns, so the bits cannot be solved
+    for; but each wanted code (in each rotation, for both motion directions the ramps allow)
+    predicts the smeared cell samples exactly, and the right one leaves a small residual.
+    A cell counts as an error where the prediction misses by more than a third of the
+    contrast.
+    """
+    n = inner.shape[0]
+    obs = ((inner - dark) / (light - dark)).ravel()
+    pattern = np.zeros((n + 4, n + 4))
+    pattern[0, :] = pattern[-1, :] = pattern[:, 0] = pattern[:, -1] = 1.0  # quiet zone
+    best = None
+    # Sides 0/2 run along the marker's rows: their ramps measure the motion along the
+    # columns (dv); sides 1/3 measure du.
+    for sign in (1.0, -1.0):
+        A = _smear_matrix(n, float(sign * d1), float(d0))
+        for k in range(4):
+            for marker_id, code in codes.items():
+                pattern[2:-2, 2:-2] = np.rot90(code, -k)
+                resid = obs - A @ pattern.ravel()
+                errors = int(np.count_nonzero(np.abs(resid) > 1.0 / 3.0))
+                rms = float(np.sqrt(np.mean(resid**2)))
+                if errors <= max_errors and rms < 0.2 and (best is None or rms < best[0]):
+                    best = (rms, marker_id, k)
+    return best
+
+
 def decode_quad(
     gray: np.ndarray,
     quad: np.ndarray,
     codes: dict[int, np.ndarray],
     max_errors: int,
     min_contrast: float,
+    smear_px: tuple[float, float] | None = None,
 ) -> tuple[int, np.ndarray] | None:
     """The wanted id a candidate shows, and its corners in ArUco order.
 
@@ -288,6 +363,12 @@ def decode_quad(
     min_contrast : float
         Smallest difference between the bits' light level and the border's dark level, grey
         levels.
+    smear_px : tuple of float, optional
+        Edge-ramp widths across sides 0/2 and 1/3 (:func:`side_ramps`). When the plain
+        threshold decoding fails and the motion smear they imply exceeds half a cell, each
+        wanted code is predicted through the smear model (each cell sample a known mixture of
+        the printed cells, the black border and a ring of white quiet zone included) and
+        compared with the samples, see :func:`_match_smeared`.
 
     Returns
     -------
@@ -297,25 +378,32 @@ def decode_quad(
     if not codes:
         return None
     n = next(iter(codes.values())).shape[0]
-    means = _cell_means(gray, quad, n + 2)
+    cells = n + 2
+    means = _cell_means(gray, quad, cells)
     border = np.concatenate([means[0], means[-1], means[1:-1, 0], means[1:-1, -1]])
     inner = means[1:-1, 1:-1]
-    dark = float(np.median(border))
+    dark = float(np.percentile(border, 25))
     light = float(np.percentile(inner, 90))
     if light - dark < min_contrast:
         return None
     thr = 0.5 * (dark + light)
-    if np.mean(border < thr) < 0.85:
-        return None
-    bits = inner > thr
     best = None
-    for k in range(4):
-        # Rolling the corners by k turns the sampled grid by k quarter turns.
-        b = np.rot90(bits, k)
-        for marker_id, code in codes.items():
-            errors = int(np.count_nonzero(b != code))
-            if errors <= max_errors and (best is None or errors < best[0]):
-                best = (errors, marker_id, k)
+    if np.mean(border < thr) >= 0.85:
+        bits = inner > thr
+        for k in range(4):
+            # Rolling the corners by k turns the sampled grid by k quarter turns.
+            b = np.rot90(bits, k)
+            for marker_id, code in codes.items():
+                errors = int(np.count_nonzero(b != code))
+                if errors <= max_errors and (best is None or errors < best[0]):
+                    best = (errors, marker_id, k)
+    side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
+    if best is None and smear_px is not None and all(np.isfinite(smear_px)):
+        cell_px = side / cells
+        # The ramp is the smear (across the side) on top of a sharp edge's ~1.5 px.
+        d0, d1 = (math.sqrt(max(w * w - 2.25, 0.0)) / cell_px for w in smear_px)
+        if max(d0, d1) > 0.5:
+            best = _match_smeared(inner, dark, light, codes, d0, d1, max_errors)
     if best is None:
         return None
     _, marker_id, k = best
