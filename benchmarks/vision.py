@@ -13,8 +13,20 @@ and one view of the field's floor markers (pose), exactly as ``wmrlab calibrate`
    mid-time.
 3. Speed: median detect+pose time per frame (ROI tracking, and full frame on the same frames),
    single process, wall clock.
+4. Hard conditions, single images (``MarkerLocator.locate`` without a prior, true camera), per
+   condition of :mod:`sim_camera.conditions` (fast: 1 m/s, +-2 rad/s, 1/30 s exposure; dim;
+   lighting gradient; JPEG q35; cable across the quiet zone; object clipping a corner; image
+   corners) and per marker family (``DICT_4X4_50`` and the three AprilTag families side by
+   side): found rate, mean / max position error, mean / max heading error, median ms/frame.
+5. Hard conditions in the loop: 30-frame runs processed by the tracker (fast motion; a cable
+   or a clipped corner at 0.5 m/s, 1/60 s), per family: found rate after the first frame,
+   errors, median ms/frame.
 
-    python benchmarks/vision.py [--static N] [--runs N] [--views N] [--seed N]
+    python benchmarks/vision.py [--static N] [--runs N] [--views N] [--seed N] [--hard N]
+                                [--hard-runs N] [--families NAME,...] [--hard-only]
+
+Timings are wall clock on one thread of a machine that may be shared: read them as upper
+bounds.
 """
 
 from __future__ import annotations
@@ -37,12 +49,14 @@ import numpy as np  # noqa: E402
 
 from sim_camera import (  # noqa: E402
     Renderer,
+    RobotSpec,
     SensorSpec,
     calibration_views,
     constant_twist,
     default_scene,
     static_poses,
 )
+from sim_camera.conditions import CONDITIONS, condition_sample  # noqa: E402
 from vision.calibration import BoardSpec, calibrate_camera  # noqa: E402
 from vision.camera import camera_from_toml, camera_to_toml, default_camera  # noqa: E402
 from vision.locate import MarkerLocator  # noqa: E402
@@ -58,6 +72,11 @@ GOALS = {
     "median ms/frame, ROI tracking": (2.0, "ms"),
     "median ms/frame, full frame": (5.0, "ms"),
 }
+
+FAMILIES = ("DICT_4X4_50", "DICT_APRILTAG_16h5", "DICT_APRILTAG_25h9", "DICT_APRILTAG_36h11")
+# Single-image goals per condition: (found %, max position mm, max heading deg).
+HARD_GOALS = {"fast": (95.0, 3.0, 1.5), "cable": (75.0, 2.0, 1.0), "corner": (75.0, 2.0, 1.0)}
+DEFAULT_HARD_GOAL = (99.0, 1.0, 0.5)
 
 
 def calibrate(truth_cam, sensor, n_views, rng):
@@ -86,19 +105,151 @@ def rms(values):
     return math.sqrt(float(np.mean(np.square(values)))) if len(values) else math.inf
 
 
+class RendererCache:
+    """One renderer per (field, sensor), robots swapped in without re-rendering the floor."""
+
+    def __init__(self, camera):
+        self.camera = camera
+        self.cache = {}
+
+    def get(self, scene, sensor):
+        key = (scene.field, sensor)
+        if key not in self.cache:
+            self.cache[key] = Renderer(self.camera, scene, sensor)
+        return self.cache[key].with_robots(scene.robots)
+
+
+def summary(found, pos, head, ms):
+    n = len(found)
+    rate = 100.0 * sum(found) / max(n, 1)
+    pe = np.array(pos) * 1e3
+    he = np.degrees(np.abs(head))
+
+    def fmt(a, f):
+        return f"{f(a):6.3f}" if len(a) else "     -"
+
+    return rate, pe, he, (f"{rate:6.1f} %  {fmt(pe, np.mean)} {fmt(pe, np.max)} mm  "
+                          f"{fmt(he, np.mean)} {fmt(he, np.max)} deg  "
+                          f"{np.median(ms):6.2f} ms")
+
+
+def hard_single(cam, families, n, rng, figures):
+    cache = RendererCache(cam)
+    print(f"\nhard conditions, single images (locate, no prior, true camera), {n} frames each:")
+    print(f"  {'condition':14s} {'family':20s} {'found':>8s}  {'pos mean / max':>17s}  "
+          f"{'heading mean / max':>19s}  {'median':>9s}")
+    verdicts = []
+    for cond in CONDITIONS:
+        for fam in families:
+            marker = MarkerSpec(fam, 0, 0.15, 0.12)
+            loc = MarkerLocator(cam, [marker])
+            sub = np.random.default_rng(rng.integers(2**63))
+            found, pos, head, ms = [], [], [], []
+            for _ in range(n):
+                cs = condition_sample(cond, sub, marker)
+                frame = cache.get(cs.scene, cs.sensor).render(0.0, cs.motion, sub)
+                t0 = time.perf_counter()
+                meas = loc.locate(frame.image).measurements.get(marker.id)
+                ms.append(1e3 * (time.perf_counter() - t0))
+                found.append(meas is not None)
+                if meas is not None:
+                    e = errors(meas, frame.truth[0].pose)
+                    pos.append(e[0])
+                    head.append(e[1])
+            rate, pe, he, line = summary(found, pos, head, ms)
+            goal = HARD_GOALS.get(cond, DEFAULT_HARD_GOAL)
+            ok = rate >= goal[0] and (not len(pe) or (pe.max() <= goal[1] and he.max() <= goal[2]))
+            verdicts.append(ok)
+            print(f"  {cond:14s} {fam:20s} {line}  (goal >= {goal[0]:g} %, <= {goal[1]:g} mm, "
+                  f"<= {goal[2]:g} deg: {'met' if ok else 'NOT met'})", flush=True)
+    figures["hard single-image goals met"] = 100.0 * sum(verdicts) / len(verdicts)
+
+
+def _cable_occluder(marker, rng):
+    return condition_sample("cable", rng, marker).scene.robots[0].occluders
+
+
+def _corner_occluder(marker, rng):
+    return condition_sample("corner", rng, marker).scene.robots[0].occluders
+
+
+def hard_loop(cam, families, runs, rng, figures):
+    print(f"\nhard conditions in the loop (tracker, ROI + predicted corners), {runs} runs x 30 "
+          "frames, frames after the first:")
+    n_frames = 30
+    dt = 1.0 / cam.fps
+    cache = RendererCache(cam)
+    cases = (("fast", 1.0, 2.0, 1.0 / 30.0, None),
+             ("cable 0.5 m/s", 0.5, 1.0, 1.0 / 60.0, _cable_occluder),
+             ("corner 0.5 m/s", 0.5, 1.0, 1.0 / 60.0, _corner_occluder))
+    base_scene = default_scene(1)
+    verdicts = []
+    for name, speed, max_omega, exposure, occ in cases:
+        sensor = SensorSpec(exposure=exposure)
+        for fam in families:
+            marker = MarkerSpec(fam, 0, 0.15, 0.12)
+            sub = np.random.default_rng(rng.integers(2**63))
+            found, pos, head, ms, how = [], [], [], [], []
+            for _ in range(runs):
+                for _attempt in range(1000):
+                    start, omega = random_pose(sub), sub.uniform(-max_omega, max_omega)
+                    motion = constant_twist(start[None], speed, omega)
+                    path = motion(np.arange(n_frames) * dt)[:, 0]
+                    if np.all(np.abs(path[:, 0]) < 1.25) and np.all(np.abs(path[:, 1]) < 1.0):
+                        break
+                occluders = occ(marker, sub) if occ else ()
+                robot = RobotSpec(id=0, marker=marker, occluders=occluders)
+                renderer = cache.get(base_scene, sensor).with_robots((robot,))
+                tracker = VisionTracker(cam, [marker])
+                for k in range(n_frames):
+                    frame = renderer.render(k * dt, motion, sub)
+                    t0 = time.perf_counter()
+                    result = tracker.process(frame.image, frame.t)
+                    elapsed = 1e3 * (time.perf_counter() - t0)
+                    if k == 0:
+                        continue
+                    ms.append(elapsed)
+                    meas = result.measurements.get(marker.id)
+                    found.append(meas is not None)
+                    how.append(result.searches.get(marker.id, "-"))
+                    if meas is not None:
+                        e = errors(meas, frame.truth[0].pose)
+                        pos.append(e[0])
+                        head.append(e[1])
+            rate, pe, he, line = summary(found, pos, head, ms)
+            goal = HARD_GOALS["fast" if name == "fast" else "cable"]
+            ok = rate >= goal[0] and (not len(pe) or (pe.max() <= goal[1] and he.max() <= goal[2]))
+            verdicts.append(ok)
+            counts = ", ".join(f"{k} {how.count(k)}" for k in ("roi", "predicted", "full"))
+            print(f"  {name:14s} {fam:20s} {line}  [{counts}] "
+                  f"({'met' if ok else 'NOT met'})", flush=True)
+    figures["hard in-loop goals met"] = 100.0 * sum(verdicts) / len(verdicts)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--static", type=int, default=300, help="static poses")
     p.add_argument("--runs", type=int, default=20, help="moving runs (30 frames each)")
     p.add_argument("--views", type=int, default=30, help="calibration board views")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hard", type=int, default=40, help="frames per hard condition and family")
+    p.add_argument("--hard-runs", type=int, default=6,
+                   help="30-frame tracker runs per hard in-loop case and family")
+    p.add_argument("--families", default=",".join(FAMILIES),
+                   help="comma-separated marker dictionaries for the hard conditions")
+    p.add_argument("--hard-only", action="store_true", help="only the hard-condition sections")
     args = p.parse_args()
+    families = [f for f in args.families.split(",") if f]
     cv2.setNumThreads(1)
     rng = np.random.default_rng(args.seed)
     truth_cam = default_camera()
     marker = MarkerSpec("DICT_4X4_50", 0, 0.15, 0.12)
     sensor = SensorSpec(exposure=1.0 / 60.0, read_noise=3.0, shot_noise_gain=0.0)
     figures: dict[str, float] = {}
+    if args.hard_only:
+        hard_single(truth_cam, families, args.hard, rng, figures)
+        hard_loop(truth_cam, families, args.hard_runs, rng, figures)
+        return
 
     # ---------------------------------------------------------------- calibration
     cam, cal = calibrate(truth_cam, sensor, args.views, rng)
@@ -189,6 +340,12 @@ def main() -> None:
     print(f"speed (detect + pose, one thread): ROI tracking median "
           f"{np.median(roi_ms):.3f} ms (p90 {np.percentile(roi_ms, 90):.3f}), full frame median "
           f"{np.median(full_ms):.3f} ms (p90 {np.percentile(full_ms, 90):.3f})")
+
+    # ---------------------------------------------------------------- hard conditions
+    hard_single(truth_cam, families, args.hard, rng, figures)
+    hard_loop(truth_cam, families, args.hard_runs, rng, figures)
+    GOALS["hard single-image goals met"] = (100.0, "%")
+    GOALS["hard in-loop goals met"] = (100.0, "%")
 
     # ---------------------------------------------------------------- goals
     print("goals:")

@@ -24,7 +24,7 @@ import cv2
 from vision.camera import camera_from_toml
 from vision.errors import VisionError
 from vision.locate import MarkerLocator
-from vision.markers import MarkerSpec
+from vision.markers import MARKER_FAMILIES, MarkerSpec
 from vision.params import DetectorParams, params_from_toml
 
 
@@ -42,7 +42,8 @@ def add_marker_arguments(p) -> None:
     """The marker options shared by locate, render and tune-vision (defaults: MarkerSpec's)."""
     m = MarkerSpec()
     p.add_argument("--marker-dict", default=m.dictionary,
-                   help=f"ArUco dictionary (default {m.dictionary})")
+                   help=f"marker dictionary: {', '.join(MARKER_FAMILIES)} (tested), or any "
+                   f"OpenCV DICT_... name (default {m.dictionary})")
     p.add_argument("--marker-id", type=int, default=m.id, help=f"marker id (default {m.id})")
     p.add_argument("--marker-size", type=float, default=m.size,
                    help=f"black square side, metres (default {m.size})")

@@ -5,6 +5,7 @@
                   [--fps F] [--exposure S] [--read-noise DN] [--shot-noise-gain G] [--no-noise]
                   [--vignetting V] [--jpeg Q] [--interlaced] [--bgr]
                   [--marker-dict NAME] [--marker-id N] [--marker-size M] [--marker-height H]
+                  [--occluder FWD0,LEFT0,FWD1,LEFT1,WIDTH ...]
 
 Renders the default field (3 m x 2.5 m, four floor markers) with one robot whose axle midpoint
 is at ``--pose`` (metres, metres, radians; ``--degrees`` for THETA in degrees) at the frame's
@@ -16,6 +17,13 @@ through the exposure (motion blur). Writes into DIR:
   "id", "size", "height"}, "corners_px": [[u, v] x 4], "visible"}], ...}`` (pixels in the
   OpenCV convention, marker corners in ArUco order);
 - ``camera.toml``: the camera description used.
+
+``--occluder`` lays a dark strip (a cable) on the robot's top plate from ``(FWD0, LEFT0)`` to
+``(FWD1, LEFT1)`` (robot frame: forward, left of the axle midpoint, metres), ``WIDTH`` metres
+wide; repeat it for several (see :class:`sim_camera.occluders.Occluder`); a negative first
+value needs the ``--occluder=-0.1,...`` form. ``--marker-dict``
+takes any of ``vision.markers.MARKER_FAMILIES`` (ArUco 4x4 and the AprilTag 16h5, 25h9 and
+36h11 families) or another OpenCV ``DICT_...`` name.
 
 SCENARIO may be omitted or ``default``: the frame uses the default camera
 (:func:`vision.camera.default_camera`) or ``--camera``, and the default scene. Scenario-specific
@@ -38,7 +46,9 @@ import numpy as np
 from experiments.cmd_locate import add_marker_arguments, marker_from_args
 from experiments.errors import ScenarioError
 from experiments.files import write_atomic
+from sim_camera.errors import SceneError
 from sim_camera.motion import constant_twist
+from sim_camera.occluders import Occluder
 from sim_camera.render import Frame, Renderer
 from sim_camera.scene import RobotSpec, Scene
 from sim_camera.sensor import SensorSpec
@@ -102,6 +112,9 @@ def register(sub) -> None:
     p.add_argument("--interlaced", action="store_true", help="two fields, DV-like")
     p.add_argument("--bgr", action="store_true", help="colour (BGR) instead of grey")
     add_marker_arguments(p)
+    p.add_argument("--occluder", action="append", default=[],
+                   metavar="FWD0,LEFT0,FWD1,LEFT1,WIDTH",
+                   help="dark strip on the robot's plate, robot frame metres (repeatable)")
     p.set_defaults(func=run)
 
 
@@ -126,6 +139,29 @@ def parse_pose(text: str, degrees: bool = False) -> np.ndarray:
     if degrees:
         values[2] = math.radians(values[2])
     return np.array(values)
+
+
+def parse_occluder(text: str) -> Occluder:
+    """``"FWD0,LEFT0,FWD1,LEFT1,WIDTH"`` (metres, robot frame) -> :class:`Occluder`.
+
+    Raises
+    ------
+    ScenarioError
+        Unless the text is five finite numbers making a valid strip.
+    """
+    try:
+        values = [float(v) for v in str(text).split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 5 or not all(math.isfinite(v) for v in values):
+        raise ScenarioError(
+            f"--occluder {text!r}: expected FWD0,LEFT0,FWD1,LEFT1,WIDTH, five numbers in "
+            "metres (robot frame), e.g. 0.1,-0.1,0.1,0.1,0.015"
+        )
+    try:
+        return Occluder(tuple(values[:2]), tuple(values[2:4]), values[4])
+    except SceneError as exc:
+        raise ScenarioError(f"--occluder {text!r}: {exc}") from None
 
 
 def _camera(args) -> Camera:
@@ -193,7 +229,8 @@ def run(args) -> int:
             raise ScenarioError(f"--{name} {getattr(args, name)!r} must be a finite number")
     camera = _camera(args)
     marker = marker_from_args(args)
-    scene = Scene(robots=(RobotSpec(id=0, marker=marker),))
+    occluders = tuple(parse_occluder(t) for t in args.occluder)
+    scene = Scene(robots=(RobotSpec(id=0, marker=marker, occluders=occluders),))
     scene.check_poses(pose[None, :])
     noise = not args.no_noise
     sensor = SensorSpec(

@@ -292,6 +292,30 @@ class MarkerDetector:
         side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
         return MarkerDetection(marker_id, corners, quad, edges, rms, side)
 
+    def refine_predicted(
+        self, image: np.ndarray, marker_id: int, corners_px: np.ndarray
+    ) -> MarkerDetection | None:
+        """A marker fitted from predicted corners (e.g. a tracker's), its code verified.
+
+        Parameters
+        ----------
+        image : ndarray
+            Grey or colour image, see :func:`as_gray`.
+        marker_id : int
+            The id expected there.
+        corners_px : ndarray of shape (4, 2), pixels
+            Predicted corners, ArUco order (within about half a cell of the truth).
+
+        Returns
+        -------
+        MarkerDetection or None
+            None if the consensus fit fails or the fitted quad does not show ``marker_id``.
+        """
+        quad = np.asarray(corners_px, np.float64).reshape(4, 2)
+        if not np.all(np.isfinite(quad)):
+            return None
+        return self._refine_robust(as_gray(image), int(marker_id), quad)
+
     def codes(self, ids) -> dict[int, np.ndarray]:
         """Inner bits of some ids (cached), see :func:`vision.robust.marker_codes`."""
         for i in ids:

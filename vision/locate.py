@@ -3,9 +3,11 @@
 :class:`MarkerLocator` holds the camera, the robots' markers and one detector per dictionary.
 :meth:`MarkerLocator.locate` takes an image (and optionally each robot's predicted pose at the
 image's exposure time) and returns the accepted pose measurements per marker id. A robot with
-a prediction is searched first in a box around its predicted marker (small and fast); robots
-without a prediction, or not found in their box, are searched in the whole frame (one search
-for all of them).
+a prediction is searched first in a box around its predicted marker (small and fast); if no
+candidate there decodes, its sides are fitted starting from the predicted corners (robust
+consensus fit, code verified), which keeps a partly occluded or smeared marker found; robots
+without a prediction, or still not found, are searched in the whole frame (one search for all
+of them).
 """
 
 from __future__ import annotations
@@ -37,8 +39,9 @@ class FrameResult:
     rejected : tuple of MarkerMeasurement
         Detections of configured ids that failed the plausibility checks.
     searches : dict of int to str
-        How each configured id was searched: ``"roi"`` (found in its box), ``"full"``
-        (whole frame, found or not).
+        How each configured id was searched: ``"roi"`` (found in its box), ``"predicted"``
+        (not found by the box search, but its sides fitted from the predicted corners and its
+        code verified), ``"full"`` (whole frame, found or not).
     rois : dict of int to tuple of int
         Box ``(u0, v0, u1, v1)`` searched per id that had a prediction, pixels.
     """
@@ -158,10 +161,22 @@ class MarkerLocator:
                 continue
             rois[marker_id] = roi
             marker = self.by_id[marker_id]
-            result = self.detectors[marker.dictionary].detect(gray, roi, {marker_id})
+            detector = self.detectors[marker.dictionary]
+            result = detector.detect(gray, roi, {marker_id})
             self._measure(result.markers, t, found, rejected)
             if marker_id in found:
                 searches[marker_id] = "roi"
+                continue
+            if self.params.robust_fallback:
+                # No candidate in the box (an occluder breaks the marker's outline, or the
+                # smear its corners): fit the sides from the predicted corners directly; the
+                # code is still checked.
+                px = self.camera.project(marker.corners_in_field(np.asarray(pose, float)))
+                det = detector.refine_predicted(gray, marker_id, px)
+                if det is not None:
+                    self._measure([det], t, found, rejected)
+                    if marker_id in found:
+                        searches[marker_id] = "predicted"
         missing = [m for m in self.markers if m.id not in found]
         for name in sorted({m.dictionary for m in missing}):
             ids = {m.id for m in missing if m.dictionary == name}

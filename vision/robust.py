@@ -336,7 +336,7 @@ def _match_smeared(inner, dark, light, codes, d0, d1, max_errors):
                 resid = obs - A @ pattern.ravel()
                 errors = int(np.count_nonzero(np.abs(resid) > 1.0 / 3.0))
                 rms = float(np.sqrt(np.mean(resid**2)))
-                if errors <= max_errors and rms < 0.2 and (best is None or rms < best[0]):
+                if errors <= max_errors and rms < 0.25 and (best is None or rms < best[0]):
                     best = (rms, marker_id, k)
     return best
 
