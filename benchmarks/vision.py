@@ -76,9 +76,11 @@ GOALS = {
 }
 
 FAMILIES = ("DICT_4X4_50", "DICT_APRILTAG_16h5", "DICT_APRILTAG_25h9", "DICT_APRILTAG_36h11")
-# Single-image goals per condition: (found %, max position mm, max heading deg).
+# Single-image goals per condition: (found %, max position mm, max heading deg). The issue's
+# for fast motion and occluders; the others (clean, dim, gradient, JPEG, image corners) as the
+# static goals, taken as the worst frame's error rather than an RMSE.
 HARD_GOALS = {"fast": (95.0, 3.0, 1.5), "cable": (75.0, 2.0, 1.0), "corner": (75.0, 2.0, 1.0)}
-DEFAULT_HARD_GOAL = (99.0, 1.0, 0.5)
+DEFAULT_HARD_GOAL = (99.0, 1.0, 1.0)
 
 
 def calibrate(truth_cam, sensor, n_views, rng):

@@ -18,12 +18,19 @@ from vision.camera import Camera, camera_from_toml, camera_to_toml, default_came
 from vision.detect import DetectionResult, MarkerDetection, MarkerDetector, detection_stages
 from vision.errors import VisionError
 from vision.locate import FrameResult, MarkerLocator
-from vision.markers import MarkerSpec, aruco_dictionary, dictionary_names, marker_cells
+from vision.markers import (
+    MARKER_FAMILIES,
+    MarkerSpec,
+    aruco_dictionary,
+    dictionary_names,
+    marker_cells,
+)
 from vision.params import DetectorParams, params_from_toml, params_to_toml
 from vision.pose import MarkerMeasurement, measure_pose
 from vision.tracker import PoseEstimate, PoseTracker, TrackerConfig, VisionTracker
 
 __all__ = [
+    "MARKER_FAMILIES",
     "Camera",
     "MarkerSpec",
     "VisionError",

@@ -183,6 +183,7 @@ class MarkerDetector:
         image: np.ndarray,
         roi: tuple[int, int, int, int] | None = None,
         ids: set[int] | frozenset[int] | None = None,
+        perimeter_px: tuple[float, float] | None = None,
     ) -> DetectionResult:
         """Find markers in ``image`` (or in ``roi`` of it).
 
@@ -193,7 +194,13 @@ class MarkerDetector:
         roi : tuple of int, optional
             ``(u0, v0, u1, v1)``, half-open pixel box to search; clipped to the image.
         ids : set of int, optional
-            Only these ids are returned; other decoded markers are dropped (wrong ids).
+            Only these ids are returned; other decoded markers are dropped (wrong ids). The
+            fallback for smeared or occluded markers (``robust_fallback``) only runs for
+            given ids.
+        perimeter_px : tuple of float, optional
+            ``(min, max)`` perimeter the wanted markers can have in this image, pixels (e.g.
+            from the camera and the marker size); it narrows the fallback's candidates
+            (default: ``min_perimeter_px``, ``max_perimeter_px``).
 
         Returns
         -------
@@ -237,7 +244,7 @@ class MarkerDetector:
         if self.params.robust_fallback and ids:
             missing = set(ids) - {m.marker_id for m in markers}
             if missing:
-                markers.extend(self._fallback(gray, prepared, offset, missing))
+                markers.extend(self._fallback(gray, prepared, offset, missing, perimeter_px))
         return DetectionResult(
             tuple(markers), tuple(rejected_px), None if roi is None else (u0, v0, u1, v1)
         )
@@ -330,26 +337,37 @@ class MarkerDetector:
         corners_px = np.asarray(corners_px, np.float64)
         side = float(np.mean(np.linalg.norm(np.roll(corners_px, -1, axis=0) - corners_px,
                                             axis=1)))
-        ramps = side_ramps(gray, corners_px, side / self.cells, self.params.min_contrast)
+        def ramps():
+            return side_ramps(gray, corners_px, side / self.cells, self.params.min_contrast)
+
         dec = decode_quad(gray, corners_px, self.codes([marker_id]), self.max_bit_errors,
                           self.params.min_contrast, ramps)
         return dec is not None and np.max(np.abs(dec[1] - corners_px)) < 1e-9
 
-    def _fallback(self, gray, prepared, offset, missing) -> list[MarkerDetection]:
-        """Smeared or occluded markers ArUco did not return, see :mod:`vision.robust`."""
+    def _fallback(self, gray, prepared, offset, missing, perimeter_px=None):
+        """Smeared or occluded markers ArUco did not return, see :mod:`vision.robust`.
+
+        Returns a list of MarkerDetection."""
         p = self.params
+        lo, hi = p.min_perimeter_px, p.max_perimeter_px
+        if perimeter_px is not None:
+            lo, hi = max(lo, float(perimeter_px[0])), min(hi, float(perimeter_px[1]))
+            if hi <= lo:
+                return []
         out: list[MarkerDetection] = []
         codes = self.codes(sorted(missing))
         # Two thresholds: a wide window keeps a smeared marker one dark blob, ArUco's own
         # largest window separates a marker from a nearby dark object.
         for window, constant in ((p.robust_window, p.robust_threshold_constant),
                                  (p.adaptive_window_max, p.adaptive_constant)):
-            quads = quad_candidates(prepared, window, constant, p.min_perimeter_px,
-                                    p.max_perimeter_px)
+            quads = quad_candidates(prepared, window, constant, lo, hi)
             for q in quads:
                 quad = q + offset
                 side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
-                ramps = side_ramps(gray, quad, side / self.cells, p.min_contrast)
+
+                def ramps(quad=quad, side=side):
+                    return side_ramps(gray, quad, side / self.cells, p.min_contrast)
+
                 dec = decode_quad(gray, quad, codes, self.max_bit_errors, p.min_contrast, ramps)
                 if dec is None:
                     continue

@@ -90,6 +90,31 @@ class MarkerLocator:
             name: MarkerDetector(name, self.params)
             for name in sorted({m.dictionary for m in self.markers})
         }
+        self.perimeter_px = {m.id: self._perimeter_range(m) for m in self.markers}
+
+    def _perimeter_range(self, marker: MarkerSpec) -> tuple[float, float] | None:
+        """Perimeter (px) the marker can have anywhere in the image: projected at a grid of
+        positions around the camera's nadir (at the marker's height) and two headings,
+        widened by a quarter each way (tilt of the robot, smear). None if unknown."""
+        cam = self.camera
+        centre = cam.centre_in_field()
+        span = abs(centre[2] - marker.height) * 1.5
+        g = np.linspace(-span, span, 7)
+        out = []
+        for x in g:
+            for y in g:
+                for th in (0.0, math.pi / 4):
+                    pose = np.array([centre[0] + x, centre[1] + y, th])
+                    px = cam.project(marker.corners_in_field(pose))
+                    inside = (np.all(np.isfinite(px)) and np.all(px >= -0.5)
+                              and np.all(px[:, 0] <= cam.width - 0.5)
+                              and np.all(px[:, 1] <= cam.height - 0.5))
+                    if inside:
+                        out.append(float(np.sum(np.linalg.norm(np.roll(px, -1, 0) - px,
+                                                               axis=1))))
+        if not out:
+            return None
+        return 0.75 * min(out), 1.25 * max(out)
 
     def roi_for(self, marker_id: int, pose: np.ndarray) -> tuple[int, int, int, int] | None:
         """Pixel box ``(u0, v0, u1, v1)`` around the marker of a robot at ``pose``.
@@ -162,7 +187,7 @@ class MarkerLocator:
             rois[marker_id] = roi
             marker = self.by_id[marker_id]
             detector = self.detectors[marker.dictionary]
-            result = detector.detect(gray, roi, {marker_id})
+            result = detector.detect(gray, roi, {marker_id}, self.perimeter_px[marker_id])
             self._measure(result.markers, t, found, rejected)
             if marker_id in found:
                 searches[marker_id] = "roi"
@@ -180,7 +205,10 @@ class MarkerLocator:
         missing = [m for m in self.markers if m.id not in found]
         for name in sorted({m.dictionary for m in missing}):
             ids = {m.id for m in missing if m.dictionary == name}
-            result = self.detectors[name].detect(gray, None, ids)
+            ranges = [self.perimeter_px[i] for i in ids]
+            perimeter = None if any(r is None for r in ranges) else (
+                min(r[0] for r in ranges), max(r[1] for r in ranges))
+            result = self.detectors[name].detect(gray, None, ids, perimeter)
             self._measure(result.markers, t, found, rejected)
             for marker_id in ids:
                 searches[marker_id] = "full"

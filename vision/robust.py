@@ -256,19 +256,38 @@ def marker_codes(dictionary, ids) -> dict[int, np.ndarray]:
     return out
 
 
+_GRIDS: dict[int, np.ndarray] = {}
+
+
+def _cell_grid(cells: int) -> np.ndarray:
+    """Sample points (3 x 3 per cell, central 40 %) in canonical cell units, (3, N) homogeneous."""
+    if cells not in _GRIDS:
+        f = np.array([0.3, 0.5, 0.7])
+        grid = (np.arange(cells)[:, None] + f[None, :]).ravel()
+        gx, gy = np.meshgrid(grid, grid)
+        _GRIDS[cells] = np.stack([gx.ravel(), gy.ravel(), np.ones(gx.size)], axis=0)
+    return _GRIDS[cells]
+
+
 def _cell_means(gray: np.ndarray, quad: np.ndarray, cells: int) -> np.ndarray:
     """Mean grey level of the central part of every cell, (cells, cells), row 0 = c0-c1 side."""
-    src = np.array([[0, 0], [cells, 0], [cells, cells], [0, cells]], np.float64)
-    H = cv2.getPerspectiveTransform(src.astype(np.float32), quad.astype(np.float32))
-    f = np.array([0.3, 0.5, 0.7])
-    grid = (np.arange(cells)[:, None] + f[None, :]).ravel()  # cells * 3 positions
-    gx, gy = np.meshgrid(grid, grid)
-    pts = np.stack([gx.ravel(), gy.ravel(), np.ones(gx.size)], axis=0)
-    q = H.astype(np.float64) @ pts
-    u = (q[0] / q[2]).reshape(gy.shape).astype(np.float32)
-    v = (q[1] / q[2]).reshape(gy.shape).astype(np.float32)
+    src = np.array([[0, 0], [cells, 0], [cells, cells], [0, cells]], np.float32)
+    H = cv2.getPerspectiveTransform(src, quad.astype(np.float32)).astype(np.float64)
+    q = H @ _cell_grid(cells)
+    side = 3 * cells
+    u = (q[0] / q[2]).reshape(side, side).astype(np.float32)
+    v = (q[1] / q[2]).reshape(side, side).astype(np.float32)
     vals = cv2.remap(gray, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return vals.astype(np.float64).reshape(cells, 3, cells, 3).mean(axis=(1, 3))
+
+
+def _quantile(values: np.ndarray, q: float) -> float:
+    """Linear-interpolated quantile (``q`` in 0..1) of a small array, cheaper than numpy's."""
+    v = np.sort(values, axis=None)
+    x = q * (len(v) - 1)
+    i = int(x)
+    j = min(i + 1, len(v) - 1)
+    return float(v[i] + (x - i) * (v[j] - v[i]))
 
 
 def side_ramps(gray: np.ndarray, quad: np.ndarray, cell_px: float,
@@ -347,7 +366,7 @@ def decode_quad(
     codes: dict[int, np.ndarray],
     max_errors: int,
     min_contrast: float,
-    smear_px: tuple[float, float] | None = None,
+    smear_px=None,
 ) -> tuple[int, np.ndarray] | None:
     """The wanted id a candidate shows, and its corners in ArUco order.
 
@@ -363,8 +382,9 @@ def decode_quad(
     min_contrast : float
         Smallest difference between the bits' light level and the border's dark level, grey
         levels.
-    smear_px : tuple of float, optional
-        Edge-ramp widths across sides 0/2 and 1/3 (:func:`side_ramps`). When the plain
+    smear_px : tuple of float, or callable returning one, optional
+        Edge-ramp widths across sides 0/2 and 1/3 (:func:`side_ramps`; a callable is only
+        called when the plain decoding fails). When the plain
         threshold decoding fails and the motion smear they imply exceeds half a cell, each
         wanted code is predicted through the smear model (each cell sample a known mixture of
         the printed cells, the black border and a ring of white quiet zone included) and
@@ -382,8 +402,8 @@ def decode_quad(
     means = _cell_means(gray, quad, cells)
     border = np.concatenate([means[0], means[-1], means[1:-1, 0], means[1:-1, -1]])
     inner = means[1:-1, 1:-1]
-    dark = float(np.percentile(border, 25))
-    light = float(np.percentile(inner, 90))
+    dark = _quantile(border, 0.25)
+    light = _quantile(inner, 0.90)
     if light - dark < min_contrast:
         return None
     thr = 0.5 * (dark + light)
@@ -398,6 +418,10 @@ def decode_quad(
                 if errors <= max_errors and (best is None or errors < best[0]):
                     best = (errors, marker_id, k)
     side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
+    if best is not None or smear_px is None:
+        pass
+    elif callable(smear_px):
+        smear_px = smear_px()
     if best is None and smear_px is not None and all(np.isfinite(smear_px)):
         cell_px = side / cells
         # The ramp is the smear (across the side) on top of a sharp edge's ~1.5 px.
