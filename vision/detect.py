@@ -5,6 +5,10 @@
 a region of interest and returns :class:`MarkerDetection` records in full-image pixels.
 :func:`detection_stages` returns pictures of the intermediate stages for tuning.
 
+With ``robust_fallback`` (the default) a detection whose edges are smeared by motion is fitted
+as a swept square, and wanted ids ArUco did not return are looked for among quadrilaterals of
+straight contour runs (smeared or partly occluded markers); see :mod:`vision.robust`.
+
 Pixels follow the OpenCV convention: ``u`` right, ``v`` down, integer coordinates at pixel
 centres. Corner order is ArUco's: top-left, top-right, bottom-right, bottom-left of the marker's
 canonical image (marker frame ``(-s/2, +s/2)``, ``(+s/2, +s/2)``, ``(+s/2, -s/2)``,
@@ -337,6 +341,7 @@ class MarkerDetector:
         corners_px = np.asarray(corners_px, np.float64)
         side = float(np.mean(np.linalg.norm(np.roll(corners_px, -1, axis=0) - corners_px,
                                             axis=1)))
+
         def ramps():
             return side_ramps(gray, corners_px, side / self.cells, self.params.min_contrast)
 
