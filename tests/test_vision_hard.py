@@ -26,6 +26,7 @@ from sim_camera.occluders import Occluder
 from vision.camera import default_camera
 from vision.detect import MarkerDetector
 from vision.edges import refine_corners_by_edges
+from vision.errors import VisionError
 from vision.locate import MarkerLocator
 from vision.markers import MARKER_FAMILIES, MarkerSpec
 from vision.params import DetectorParams
@@ -138,9 +139,13 @@ def test_swept_square_fit_gives_the_mid_exposure_corners():
     start = truth + np.random.default_rng(0).normal(0.0, 0.7, truth.shape)
     corners, points, rms = refine_robust(frame.image, start, cell)
     assert np.max(np.linalg.norm(corners - truth, axis=1)) < 0.25
-    area, _, _ = refine_corners_by_edges(frame.image, start, cell)
-    # The whole-edge profiles cannot reach the plateaus: they shrink the square.
-    assert np.max(np.linalg.norm(area - truth, axis=1)) > 0.3
+    # The whole-edge profiles cannot reach the plateaus: they shrink the square, or (their
+    # plateaus too far from the marker's levels) are all dropped.
+    try:
+        area, _, _ = refine_corners_by_edges(frame.image, start, cell)
+    except VisionError:
+        area = None
+    assert area is None or np.max(np.linalg.norm(area - truth, axis=1)) > 0.3
     assert rms < 0.3 and np.isfinite(points).any()
 
 

@@ -28,7 +28,7 @@ from vision.errors import VisionError
 PROFILE_STEP_PX = 0.25
 # A profile's light (dark) plateau may be this fraction of the marker's contrast darker
 # (lighter) than the median over all its profiles; beyond, the profile is dropped.
-PLATEAU_TOLERANCE = 0.25
+PLATEAU_TOLERANCE = 0.12
 
 
 @njit(cache=True, nogil=True)
