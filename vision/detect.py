@@ -5,6 +5,10 @@
 a region of interest and returns :class:`MarkerDetection` records in full-image pixels.
 :func:`detection_stages` returns pictures of the intermediate stages for tuning.
 
+With ``robust_fallback`` (the default) a detection whose edges are smeared by motion is fitted
+as a swept square, and wanted ids ArUco did not return are looked for among quadrilaterals of
+straight contour runs (smeared or partly occluded markers); see :mod:`vision.robust`.
+
 Pixels follow the OpenCV convention: ``u`` right, ``v`` down, integer coordinates at pixel
 centres. Corner order is ArUco's: top-left, top-right, bottom-right, bottom-left of the marker's
 canonical image (marker frame ``(-s/2, +s/2)``, ``(+s/2, +s/2)``, ``(+s/2, -s/2)``,
@@ -13,6 +17,7 @@ canonical image (marker frame ``(-s/2, +s/2)``, ``(+s/2, +s/2)``, ``(+s/2, -s/2)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -22,6 +27,14 @@ from vision.edges import refine_corners_by_edges
 from vision.errors import VisionError
 from vision.markers import aruco_dictionary
 from vision.params import DetectorParams
+from vision.robust import (
+    decode_quad,
+    estimate_smear,
+    marker_codes,
+    quad_candidates,
+    refine_robust,
+    side_ramps,
+)
 
 _ARUCO_REFINE = {
     "none": cv2.aruco.CORNER_REFINE_NONE,
@@ -163,12 +176,18 @@ class MarkerDetector:
         self.cells = int(self.dictionary.markerSize) + 2  # bits + one border cell each side
         self._aruco_params = _aruco_parameters(self.params)
         self._aruco = cv2.aruco.ArucoDetector(self.dictionary, self._aruco_params)
+        self._codes: dict[int, np.ndarray] = {}
+        # Bit errors the fallback decoder accepts (as ArUco: correction bits times the rate).
+        self.max_bit_errors = int(
+            math.floor(int(self.dictionary.maxCorrectionBits) * self.params.error_correction_rate)
+        )
 
     def detect(
         self,
         image: np.ndarray,
         roi: tuple[int, int, int, int] | None = None,
         ids: set[int] | frozenset[int] | None = None,
+        perimeter_px: tuple[float, float] | None = None,
     ) -> DetectionResult:
         """Find markers in ``image`` (or in ``roi`` of it).
 
@@ -179,7 +198,13 @@ class MarkerDetector:
         roi : tuple of int, optional
             ``(u0, v0, u1, v1)``, half-open pixel box to search; clipped to the image.
         ids : set of int, optional
-            Only these ids are returned; other decoded markers are dropped (wrong ids).
+            Only these ids are returned; other decoded markers are dropped (wrong ids). The
+            fallback for smeared or occluded markers (``robust_fallback``) only runs for
+            given ids.
+        perimeter_px : tuple of float, optional
+            ``(min, max)`` perimeter the wanted markers can have in this image, pixels (e.g.
+            from the camera and the marker size); it narrows the fallback's candidates
+            (default: ``min_perimeter_px``, ``max_perimeter_px``).
 
         Returns
         -------
@@ -215,9 +240,15 @@ class MarkerDetector:
                     continue
                 det = self._refine(gray, mid, quad)
                 if det is None:
+                    det = self._refine_robust(gray, mid, quad)
+                if det is None:
                     rejected_px.append(quad)
                 else:
                     markers.append(det)
+        if self.params.robust_fallback and ids:
+            missing = set(ids) - {m.marker_id for m in markers}
+            if missing:
+                markers.extend(self._fallback(gray, prepared, offset, missing, perimeter_px))
         return DetectionResult(
             tuple(markers), tuple(rejected_px), None if roi is None else (u0, v0, u1, v1)
         )
@@ -250,6 +281,12 @@ class MarkerDetector:
         side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
         if p.corner_refinement != "edges":
             return MarkerDetection(marker_id, quad, quad, None, float("nan"), side)
+        if p.robust_fallback:
+            smear = estimate_smear(gray, quad, side / self.cells, p.min_contrast)
+            if not smear <= p.smear_threshold_px:
+                # Smeared by motion (or not measurable): the whole-edge profiles are too short
+                # for the ramp; fit the swept square instead.
+                return self._refine_robust(gray, marker_id, quad)
         try:
             corners, edges, rms = refine_corners_by_edges(
                 gray,
@@ -266,12 +303,115 @@ class MarkerDetector:
         side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
         return MarkerDetection(marker_id, corners, quad, edges, rms, side)
 
+    def refine_predicted(
+        self, image: np.ndarray, marker_id: int, corners_px: np.ndarray
+    ) -> MarkerDetection | None:
+        """A marker fitted from predicted corners (e.g. a tracker's), its code verified.
+
+        Parameters
+        ----------
+        image : ndarray
+            Grey or colour image, see :func:`as_gray`.
+        marker_id : int
+            The id expected there.
+        corners_px : ndarray of shape (4, 2), pixels
+            Predicted corners, ArUco order (within about half a cell of the truth).
+
+        Returns
+        -------
+        MarkerDetection or None
+            None if the consensus fit fails or the fitted quad does not show ``marker_id``.
+        """
+        quad = np.asarray(corners_px, np.float64).reshape(4, 2)
+        if not np.all(np.isfinite(quad)):
+            return None
+        return self._refine_robust(as_gray(image), int(marker_id), quad)
+
+    def codes(self, ids) -> dict[int, np.ndarray]:
+        """Inner bits of some ids (cached), see :func:`vision.robust.marker_codes`."""
+        for i in ids:
+            if i not in self._codes:
+                self._codes.update(marker_codes(self.dictionary, [i]))
+        return {i: self._codes[i] for i in ids}
+
+    def verify(self, gray: np.ndarray, marker_id: int, corners_px: np.ndarray) -> bool:
+        """Whether the quad shows marker ``marker_id`` in the expected rotation (decoded
+        through the smear model when its edges are smeared, see
+        :func:`vision.robust.decode_quad`)."""
+        corners_px = np.asarray(corners_px, np.float64)
+        side = float(np.mean(np.linalg.norm(np.roll(corners_px, -1, axis=0) - corners_px,
+                                            axis=1)))
+
+        def ramps():
+            return side_ramps(gray, corners_px, side / self.cells, self.params.min_contrast)
+
+        dec = decode_quad(gray, corners_px, self.codes([marker_id]), self.max_bit_errors,
+                          self.params.min_contrast, ramps)
+        return dec is not None and np.max(np.abs(dec[1] - corners_px)) < 1e-9
+
+    def _fallback(self, gray, prepared, offset, missing, perimeter_px=None):
+        """Smeared or occluded markers ArUco did not return, see :mod:`vision.robust`.
+
+        Returns a list of MarkerDetection."""
+        p = self.params
+        lo, hi = p.min_perimeter_px, p.max_perimeter_px
+        if perimeter_px is not None:
+            lo, hi = max(lo, float(perimeter_px[0])), min(hi, float(perimeter_px[1]))
+            if hi <= lo:
+                return []
+        out: list[MarkerDetection] = []
+        codes = self.codes(sorted(missing))
+        # Two thresholds: a wide window keeps a smeared marker one dark blob, ArUco's own
+        # largest window separates a marker from a nearby dark object.
+        for window, constant in ((p.robust_window, p.robust_threshold_constant),
+                                 (p.adaptive_window_max, p.adaptive_constant)):
+            quads = quad_candidates(prepared, window, constant, lo, hi)
+            for q in quads:
+                quad = q + offset
+                side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
+
+                def ramps(quad=quad, side=side):
+                    return side_ramps(gray, quad, side / self.cells, p.min_contrast)
+
+                dec = decode_quad(gray, quad, codes, self.max_bit_errors, p.min_contrast, ramps)
+                if dec is None:
+                    continue
+                mid, corners = dec
+                det = self._refine_robust(gray, mid, corners)
+                if det is None:
+                    continue
+                out.append(det)
+                codes.pop(mid, None)
+                if not codes:
+                    return out
+        return out
+
+    def _refine_robust(
+        self, gray: np.ndarray, marker_id: int, quad: np.ndarray
+    ) -> MarkerDetection | None:
+        p = self.params
+        side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
+        try:
+            corners, edges, rms = refine_corners_robust(gray, quad, side / self.cells, p)
+        except VisionError:
+            return None
+        if not self.verify(gray, marker_id, corners):
+            return None
+        side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
+        return MarkerDetection(marker_id, corners, quad, edges, rms, side)
+
     def _set_rates(self, size_px: int) -> None:
         # ArUco's perimeter limits are rates of the larger image side; ours are pixels.
         p = self._aruco_params
         p.minMarkerPerimeterRate = float(self.params.min_perimeter_px) / size_px
         p.maxMarkerPerimeterRate = float(self.params.max_perimeter_px) / size_px
         self._aruco.setDetectorParameters(p)
+
+
+def refine_corners_robust(gray, quad, cell_px, params: DetectorParams):
+    """:func:`vision.robust.refine_robust` with the detector's settings."""
+    return refine_robust(gray, quad, cell_px, n_samples=params.robust_samples,
+                         min_contrast=params.min_contrast, tol_px=params.robust_tolerance_px)
 
 
 def _aruco_parameters(params: DetectorParams) -> cv2.aruco.DetectorParameters:

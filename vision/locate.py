@@ -3,9 +3,11 @@
 :class:`MarkerLocator` holds the camera, the robots' markers and one detector per dictionary.
 :meth:`MarkerLocator.locate` takes an image (and optionally each robot's predicted pose at the
 image's exposure time) and returns the accepted pose measurements per marker id. A robot with
-a prediction is searched first in a box around its predicted marker (small and fast); robots
-without a prediction, or not found in their box, are searched in the whole frame (one search
-for all of them).
+a prediction is searched first in a box around its predicted marker (small and fast); if no
+candidate there decodes, its sides are fitted starting from the predicted corners (robust
+consensus fit, code verified), which keeps a partly occluded or smeared marker found; robots
+without a prediction, or still not found, are searched in the whole frame (one search for all
+of them).
 """
 
 from __future__ import annotations
@@ -37,8 +39,9 @@ class FrameResult:
     rejected : tuple of MarkerMeasurement
         Detections of configured ids that failed the plausibility checks.
     searches : dict of int to str
-        How each configured id was searched: ``"roi"`` (found in its box), ``"full"``
-        (whole frame, found or not).
+        How each configured id was searched: ``"roi"`` (found in its box), ``"predicted"``
+        (not found by the box search, but its sides fitted from the predicted corners and its
+        code verified), ``"full"`` (whole frame, found or not).
     rois : dict of int to tuple of int
         Box ``(u0, v0, u1, v1)`` searched per id that had a prediction, pixels.
     """
@@ -87,6 +90,31 @@ class MarkerLocator:
             name: MarkerDetector(name, self.params)
             for name in sorted({m.dictionary for m in self.markers})
         }
+        self.perimeter_px = {m.id: self._perimeter_range(m) for m in self.markers}
+
+    def _perimeter_range(self, marker: MarkerSpec) -> tuple[float, float] | None:
+        """Perimeter (px) the marker can have anywhere in the image: projected at a grid of
+        positions around the camera's nadir (at the marker's height) and two headings,
+        widened by a quarter each way (tilt of the robot, smear). None if unknown."""
+        cam = self.camera
+        centre = cam.centre_in_field()
+        span = abs(centre[2] - marker.height) * 1.5
+        g = np.linspace(-span, span, 7)
+        out = []
+        for x in g:
+            for y in g:
+                for th in (0.0, math.pi / 4):
+                    pose = np.array([centre[0] + x, centre[1] + y, th])
+                    px = cam.project(marker.corners_in_field(pose))
+                    inside = (np.all(np.isfinite(px)) and np.all(px >= -0.5)
+                              and np.all(px[:, 0] <= cam.width - 0.5)
+                              and np.all(px[:, 1] <= cam.height - 0.5))
+                    if inside:
+                        out.append(float(np.sum(np.linalg.norm(np.roll(px, -1, 0) - px,
+                                                               axis=1))))
+        if not out:
+            return None
+        return 0.75 * min(out), 1.25 * max(out)
 
     def roi_for(self, marker_id: int, pose: np.ndarray) -> tuple[int, int, int, int] | None:
         """Pixel box ``(u0, v0, u1, v1)`` around the marker of a robot at ``pose``.
@@ -158,14 +186,29 @@ class MarkerLocator:
                 continue
             rois[marker_id] = roi
             marker = self.by_id[marker_id]
-            result = self.detectors[marker.dictionary].detect(gray, roi, {marker_id})
+            detector = self.detectors[marker.dictionary]
+            result = detector.detect(gray, roi, {marker_id}, self.perimeter_px[marker_id])
             self._measure(result.markers, t, found, rejected)
             if marker_id in found:
                 searches[marker_id] = "roi"
+                continue
+            if self.params.robust_fallback:
+                # No candidate in the box (an occluder breaks the marker's outline, or the
+                # smear its corners): fit the sides from the predicted corners directly; the
+                # code is still checked.
+                px = self.camera.project(marker.corners_in_field(np.asarray(pose, float)))
+                det = detector.refine_predicted(gray, marker_id, px)
+                if det is not None:
+                    self._measure([det], t, found, rejected)
+                    if marker_id in found:
+                        searches[marker_id] = "predicted"
         missing = [m for m in self.markers if m.id not in found]
         for name in sorted({m.dictionary for m in missing}):
             ids = {m.id for m in missing if m.dictionary == name}
-            result = self.detectors[name].detect(gray, None, ids)
+            ranges = [self.perimeter_px[i] for i in ids]
+            perimeter = None if any(r is None for r in ranges) else (
+                min(r[0] for r in ranges), max(r[1] for r in ranges))
+            result = self.detectors[name].detect(gray, None, ids, perimeter)
             self._measure(result.markers, t, found, rejected)
             for marker_id in ids:
                 searches[marker_id] = "full"
