@@ -10,7 +10,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -53,8 +53,7 @@ class ParameterSchedule:
         p = self.initial
         for ch in sorted(self.changes, key=lambda c: c.t):
             if t >= ch.t:
-                p = RobotParams(m=ch.m, I=ch.I, R=p.R, r=p.r, tau_max=p.tau_max,
-                                wheel_speed_max=p.wheel_speed_max)
+                p = replace(p, m=ch.m, I=ch.I)
         return p
 
     def times(self) -> list[float]:

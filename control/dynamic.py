@@ -9,9 +9,12 @@ Laws (SPEC section 4), with e_c = nu_c - nu and S = e_c + beta * integral(e_c):
 
 - ``computed-torque``: tau = E^-1 (nu_c' + beta e_c)
 - ``smdc``:  tau = E^-1 (nu_c' + beta e_c + K sat(S, eps))
-- ``asmdc``: tau = E^-1 (nu_c' + beta e_c + C sat(S, eps)),  c_i' = rho_i s_i sat(s_i, eps)
-  (the paper's law), with optional dead zone (c_i' = 0 while |s_i| <= eps), sigma-leakage
-  (- sigma c_i) and projection of c_i onto [0, c_max].
+- ``asmdc``: tau = E^-1 (nu_c' + beta e_c + C sat(S, eps)), with the adaptation law chosen by
+  ``adaptation``: ``"paper"``, c_i' = rho_i s_i sat(s_i, eps) (the paper's law); ``"bounded"``,
+  the same with a dead zone (c_i' = 0 while |s_i| <= eps), sigma-leakage towards the design
+  value (- sigma (c_i - c0_i)), projection of c_i onto [0, c_max_i], c_max_i derived from
+  the torque limit, and no change of c while a wheel is at its torque limit (applied in
+  :mod:`control.robot`; see :class:`ASMDC`). The first three can also be set on their own.
 - ``kinematic-pi``: a PI loop per wheel on wheel speed, tau = kp e_w + ki integral(e_w).
 - ``ideal``: the robot's velocity equals the command exactly (the plant's velocity is
   overwritten); the reported torque is the nominal E^-1 nu_c', for information.
@@ -23,7 +26,7 @@ adaptive gains advance by explicit Euler at the controller rate, after the torqu
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numba import njit
@@ -37,7 +40,15 @@ IDEAL, KINEMATIC_PI, COMPUTED_TORQUE, SMDC_KIND, ASMDC_KIND = 0, 1, 2, 3, 4
 # Layout of the packed gain vector passed to the kernel.
 _G_BETA, _G_EPS, _G_K1, _G_K2, _G_RHO1, _G_RHO2 = 0, 1, 2, 3, 4, 5
 _G_SIGMA, _G_CMAX, _G_DEADZONE, _G_KP, _G_KI = 6, 7, 8, 9, 10
-_G_SIZE = 11
+_G_CMAX2, _G_C01, _G_C02, _G_FREEZE = 11, 12, 13, 14
+_G_SIZE = 15
+
+#: Adaptation laws of the ASMDC (``[controllers.asmdc] adaptation``).
+ADAPTATION_LAWS = ("paper", "bounded")
+
+#: Defaults of the bounded law: leakage rate sigma, 1/s (time constant 50 s: slow against the
+#: 10-20 s over which a disturbance must be learnt, fast against a 10-minute run).
+BOUNDED_SIGMA = 0.02
 
 
 @dataclass
@@ -116,15 +127,17 @@ def dynamic_step(kind, g, nu_c, dnu_c, nu, integral, c, dt, m, I, R, r):
                 sat1 = _sat(s1, eps)
                 u0 += c[i, 0] * sat0
                 u1 += c[i, 1] * sat1
-                dc0 = g[_G_RHO1] * s0 * sat0 - g[_G_SIGMA] * c[i, 0]
-                dc1 = g[_G_RHO2] * s1 * sat1 - g[_G_SIGMA] * c[i, 1]
-                if g[_G_DEADZONE] > 0.0:
-                    if abs(s0) <= eps:
-                        dc0 = 0.0
-                    if abs(s1) <= eps:
-                        dc1 = 0.0
+                # The dead zone (width g[_G_DEADZONE], 0 for none) stops only the
+                # rho-term: the leakage acts everywhere, so the gains relax to c0 when the
+                # sliding variables stay inside the boundary layer.
+                dc0 = -g[_G_SIGMA] * (c[i, 0] - g[_G_C01])
+                dc1 = -g[_G_SIGMA] * (c[i, 1] - g[_G_C02])
+                if not abs(s0) <= g[_G_DEADZONE]:
+                    dc0 += g[_G_RHO1] * s0 * sat0
+                if not abs(s1) <= g[_G_DEADZONE]:
+                    dc1 += g[_G_RHO2] * s1 * sat1
                 c_new[i, 0] = min(max(c[i, 0] + dc0 * dt, 0.0), g[_G_CMAX])
-                c_new[i, 1] = min(max(c[i, 1] + dc1 * dt, 0.0), g[_G_CMAX])
+                c_new[i, 1] = min(max(c[i, 1] + dc1 * dt, 0.0), g[_G_CMAX2])
             integ_new[i, 0] = integral[i, 0] + e0 * dt
             integ_new[i, 1] = integral[i, 1] + e1 * dt
         tau[i, 0] = a11 * u0 + a12 * u1
@@ -161,9 +174,11 @@ class DynamicController:
     name = ""
     kind = -1
 
-    def packed(self) -> np.ndarray:
+    def packed(self, nominal: RobotParams | None = None) -> np.ndarray:
+        """The gains packed for the compiled kernel, shape (_G_SIZE,). ``nominal`` (the
+        controller's robot model) resolves gains derived from it (ASMDC's c_max)."""
         g = np.zeros(_G_SIZE)
-        g[_G_CMAX] = np.inf
+        g[_G_CMAX] = g[_G_CMAX2] = np.inf
         return g
 
     def initial_state(self, n: int) -> DynamicState:
@@ -177,7 +192,7 @@ class DynamicController:
         ``dt`` the controller period, s; ``nominal`` the controller's robot model.
         """
         tau, integral, c, S = dynamic_step(
-            self.kind, self.packed(), np.asarray(nu_c, float), np.asarray(dnu_c, float),
+            self.kind, self.packed(nominal), np.asarray(nu_c, float), np.asarray(dnu_c, float),
             np.asarray(nu, float), state.integral, state.c, dt,
             nominal.m, nominal.I, nominal.R, nominal.r,
         )
@@ -217,8 +232,8 @@ class KinematicPI(DynamicController):
         _positive(self.name, "kp", self.kp)
         _positive(self.name, "ki", self.ki, allow_zero=True)
 
-    def packed(self) -> np.ndarray:
-        g = super().packed()
+    def packed(self, nominal: RobotParams | None = None) -> np.ndarray:
+        g = super().packed(nominal)
         g[_G_KP], g[_G_KI] = self.kp, self.ki
         return g
 
@@ -234,8 +249,8 @@ class ComputedTorque(DynamicController):
     def __post_init__(self) -> None:
         _positive(self.name, "beta", self.beta)
 
-    def packed(self) -> np.ndarray:
-        g = super().packed()
+    def packed(self, nominal: RobotParams | None = None) -> np.ndarray:
+        g = super().packed(nominal)
         g[_G_BETA] = self.beta
         g[_G_EPS] = 1.0
         return g
@@ -256,8 +271,8 @@ class SMDC(DynamicController):
         _positive(self.name, "eps", self.eps)
         object.__setattr__(self, "K", _pair(self.name, "K", self.K, allow_zero=True))
 
-    def packed(self) -> np.ndarray:
-        g = super().packed()
+    def packed(self, nominal: RobotParams | None = None) -> np.ndarray:
+        g = super().packed(nominal)
         g[_G_BETA], g[_G_EPS] = self.beta, self.eps
         g[_G_K1], g[_G_K2] = self.K
         return g
@@ -265,11 +280,23 @@ class SMDC(DynamicController):
 
 @dataclass(frozen=True)
 class ASMDC(DynamicController):
-    """Adaptive SMDC: switching gains c_i adapt as c_i' = rho_i s_i sat(s_i, eps).
+    """Adaptive SMDC: switching gains c_i adapt as c_i' = rho_i s_i sat(s_i, eps) (the paper).
 
-    Options beyond the paper (all off by default): ``dead_zone`` stops adaptation while
-    |s_i| <= eps; ``sigma`` adds leakage -sigma c_i (1/s); ``c_max`` projects c_i onto
-    [0, c_max]. ``c0`` is c(0).
+    ``adaptation`` picks the law: ``"paper"`` (default) is the paper's, which only ever
+    increases the gains; ``"bounded"`` (the field scenarios' default) adds three
+    robustifications, each of which can also be set on its own (None: the law's default):
+
+    - ``dead_zone``: no rho-term while |s_i| <= eps (paper: off; bounded: on);
+    - ``sigma``: leakage -sigma (c_i - c0_i), 1/s (paper: 0; bounded: 0.02);
+    - ``c_max``: projection of c_i onto [0, c_max_i]; a number or a pair (paper: none;
+      bounded: the gain whose switching term alone asks for the stall torque of one wheel,
+      c_max = (tau_max / a11, tau_max / a12) with E^-1 = [[a11, a12], [a11, -a12]] of the
+      nominal model, i.e. (2 tau_max / (r m), 2 tau_max R / (r I)); none if the robot has no
+      torque limit).
+
+    The bounded law also holds c while a wheel's torque is at its limit (the error then comes
+    from the clipped torque, not from too small a gain). ``c0`` is c(0) (nu' units, m/s^2 and
+    rad/s^2).
     """
 
     name = "asmdc"
@@ -278,36 +305,75 @@ class ASMDC(DynamicController):
     eps: float = 0.05
     rho: tuple[float, float] = (50.0, 50.0)
     c0: tuple[float, float] = (2.0, 2.0)
-    dead_zone: bool = False
-    sigma: float = 0.0
-    c_max: float = field(default=math.inf)
+    adaptation: str = "paper"
+    dead_zone: bool | None = None
+    sigma: float | None = None
+    c_max: float | tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         _positive(self.name, "beta", self.beta)
         _positive(self.name, "eps", self.eps)
         object.__setattr__(self, "rho", _pair(self.name, "rho", self.rho))
         object.__setattr__(self, "c0", _pair(self.name, "c0", self.c0, allow_zero=True))
-        if not isinstance(self.dead_zone, bool):
+        if self.adaptation not in ADAPTATION_LAWS:
+            raise ControlConfigError(
+                f"asmdc option adaptation = {self.adaptation!r} is invalid, expected one of "
+                f"{list(ADAPTATION_LAWS)}"
+            )
+        if self.dead_zone is not None and not isinstance(self.dead_zone, bool):
             raise ControlConfigError(
                 f"asmdc option dead_zone = {self.dead_zone!r} is invalid, must be true or false"
             )
-        _positive(self.name, "sigma", self.sigma, allow_zero=True)
-        if not (isinstance(self.c_max, int | float) and self.c_max > 0):
-            raise ControlConfigError(
-                f"asmdc option c_max = {self.c_max!r} is invalid, must be > 0 (inf for none)"
+        if self.sigma is not None:
+            _positive(self.name, "sigma", self.sigma, allow_zero=True)
+        if self.c_max is not None:
+            cm = self.c_max
+            if isinstance(cm, int | float) and not isinstance(cm, bool):
+                cm = (cm, cm)
+            ok = isinstance(cm, tuple | list) and len(cm) == 2 and all(
+                isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in cm
             )
-        if max(self.c0) > self.c_max:
-            raise ControlConfigError(
-                f"asmdc c0 = {list(self.c0)!r} exceeds c_max = {self.c_max!r}"
-            )
+            if not ok:
+                raise ControlConfigError(
+                    f"asmdc option c_max = {self.c_max!r} is invalid, must be a number > 0 or "
+                    "a pair [c1_max, c2_max] (inf for none)"
+                )
+            cm = (float(cm[0]), float(cm[1]))
+            if self.c0[0] > cm[0] or self.c0[1] > cm[1]:
+                raise ControlConfigError(
+                    f"asmdc c0 = {list(self.c0)!r} exceeds c_max = {self.c_max!r}"
+                )
+            object.__setattr__(self, "c_max", cm)
 
-    def packed(self) -> np.ndarray:
-        g = super().packed()
+    def law(self, nominal: RobotParams | None = None) -> dict:
+        """The adaptation options in force: dead_zone, sigma (1/s) and c_max (pair, inf for
+        none), resolved from ``adaptation`` and the nominal robot's torque limit."""
+        bounded = self.adaptation == "bounded"
+        dead_zone = bounded if self.dead_zone is None else self.dead_zone
+        sigma = (BOUNDED_SIGMA if bounded else 0.0) if self.sigma is None else self.sigma
+        if self.c_max is not None:
+            c_max = self.c_max
+        elif bounded and nominal is not None and nominal.tau_max is not None:
+            a11 = 0.5 * nominal.r * nominal.m
+            a12 = 0.5 * nominal.r * nominal.I / nominal.R
+            c_max = (nominal.tau_max / a11, nominal.tau_max / a12)
+            # The design value stays reachable even with a small torque limit.
+            c_max = (max(c_max[0], self.c0[0]), max(c_max[1], self.c0[1]))
+        else:
+            c_max = (math.inf, math.inf)
+        return {"dead_zone": dead_zone, "sigma": sigma, "c_max": c_max}
+
+    def packed(self, nominal: RobotParams | None = None) -> np.ndarray:
+        g = super().packed(nominal)
+        law = self.law(nominal)
         g[_G_BETA], g[_G_EPS] = self.beta, self.eps
         g[_G_RHO1], g[_G_RHO2] = self.rho
-        g[_G_SIGMA] = self.sigma
-        g[_G_CMAX] = self.c_max
-        g[_G_DEADZONE] = 1.0 if self.dead_zone else 0.0
+        g[_G_C01], g[_G_C02] = self.c0
+        g[_G_SIGMA] = law["sigma"]
+        g[_G_CMAX], g[_G_CMAX2] = law["c_max"]
+        g[_G_DEADZONE] = self.eps if law["dead_zone"] else 0.0
+        # Adaptation hold while a wheel's torque is limited (applied in control.robot).
+        g[_G_FREEZE] = 1.0 if self.adaptation == "bounded" else 0.0
         return g
 
     def initial_state(self, n: int) -> DynamicState:
@@ -315,8 +381,13 @@ class ASMDC(DynamicController):
 
     def gains(self) -> dict:
         out = super().gains()
-        if math.isinf(self.c_max):
-            del out["c_max"]  # TOML has inf, but "absent" reads better: no projection.
+        # Unset options are left out ("the law's default"; TOML has no null), and so is an
+        # infinite c_max (no projection).
+        for key in ("dead_zone", "sigma", "c_max"):
+            if out[key] is None:
+                del out[key]
+        if "c_max" in out and all(math.isinf(v) for v in out["c_max"]):
+            del out["c_max"]
         return out
 
 

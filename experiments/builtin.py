@@ -1,4 +1,9 @@
-"""Built-in scenarios: the paper's two simulations and the field round rectangle.
+"""Built-in scenarios: the paper's two simulations, a variant with friction, the field runs.
+
+The ``paper-*`` scenarios keep the paper's conditions (no torque limit, no friction, the
+paper's adaptation law), except ``paper-straight-friction``, which adds wheel friction. The
+``field-*`` scenarios use the field robot's drive (:data:`control.params.FIELD_DRIVE`) and
+the ASMDC's bounded adaptation.
 
 Start postures: the paper prints the straight-line start as "(3, 1, 180 deg)" and the round
 rectangle's as "(2, 1, 180 deg)" with signs lost in our copy (SPEC section 5). We use
@@ -10,8 +15,9 @@ from __future__ import annotations
 
 import math
 
-from control import ParameterChange, RandomDisturbance
+from control import ParameterChange, RandomDisturbance, RobotParams
 from control.encoders import EncoderSpec
+from control.params import FIELD_DRIVE
 from experiments.links import LatencyModel, RadioLink
 from experiments.scenario import Condition, Scenario, register
 
@@ -59,6 +65,43 @@ def paper_round_rectangle() -> Scenario:
     )
 
 
+@register("paper-straight-friction")
+def paper_straight_friction() -> Scenario:
+    """The paper's straight line with wheel friction (no torque limit): the rolling resistance
+    follows the true mass, so the disturbed condition's mass change at 15 s now loads the
+    wheels (on the straight line without friction the torque is near zero and the change has
+    nothing to act on)."""
+    drive = {k: v for k, v in FIELD_DRIVE.items() if k not in ("tau_max", "no_load_speed")}
+    return Scenario(
+        name="paper-straight-friction",
+        description="The paper's straight line (0.5 m/s from (0, 0, 45 deg), start "
+        "(-3, -1, 180 deg), ideal sensing) with Coulomb, rolling and viscous wheel friction.",
+        trajectory="paper-straight",
+        start=(-3.0, -1.0, math.pi),
+        duration=40.0,
+        windows=(15.0, 25.0),
+        robot=RobotParams(**drive),
+        conditions=paper_conditions(6.0),
+    )
+
+
+#: Disturbance bound of the field scenarios' disturbed condition, nu' units (m/s^2, rad/s^2).
+#: The paper's 6 would ask up to 3 N m per wheel once the inertia has doubled to 5 kg m^2,
+#: more than the field drive's 2.5 N m stall torque: no controller could reject it. 2 asks at
+#: most 1 N m per wheel (40 % of the stall torque).
+FIELD_DISTURBANCE = 2.0
+
+
+def field_robot() -> RobotParams:
+    """The paper's robot with the field scenarios' drive: torque limit and friction."""
+    return RobotParams(**FIELD_DRIVE)
+
+
+def field_controllers() -> dict:
+    """Controller options of the field scenarios: the ASMDC's bounded adaptation."""
+    return {"asmdc": {"adaptation": "bounded"}}
+
+
 @register("field-round-rectangle-ideal")
 def field_round_rectangle_ideal() -> Scenario:
     return Scenario(
@@ -69,7 +112,9 @@ def field_round_rectangle_ideal() -> Scenario:
         trajectory="field-round-rectangle",
         start=(-0.3, -1.05, 0.1),
         duration=60.0,
-        conditions=paper_conditions(6.0),
+        robot=field_robot(),
+        controllers=field_controllers(),
+        conditions=paper_conditions(FIELD_DISTURBANCE),
     )
 
 
@@ -80,7 +125,9 @@ def _vision_experiment(name: str, trajectory: str, start, description: str,
     Realistic defaults: 720x480 at 29.97 frames per second, 1/60 s exposure with sensor noise;
     vision processing 30 ms +- 5 ms after the exposure ends; radio 10 ms +- 2 ms with 1 %
     packet loss; wheel encoders of 40000 counts per wheel revolution differenced over 5 ms;
-    latency compensation on (the tracker predicts the pose to when the command will apply).
+    latency compensation on (the tracker predicts the pose to when the command will apply);
+    the field robot's drive (2.5 N m stall torque per wheel, back-EMF, wheel friction) and the
+    ASMDC's bounded adaptation.
     """
     return Scenario(
         name=name,
@@ -94,7 +141,9 @@ def _vision_experiment(name: str, trajectory: str, start, description: str,
         encoders=EncoderSpec(counts_per_rev=40000, window=5),
         radio=RadioLink(latency=0.01, jitter=0.002, loss=0.01),
         processing=LatencyModel(mode="jitter", mean=0.03, jitter=0.005),
-        conditions=paper_conditions(6.0),
+        robot=field_robot(),
+        controllers=field_controllers(),
+        conditions=paper_conditions(FIELD_DISTURBANCE),
     )
 
 

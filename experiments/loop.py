@@ -34,10 +34,14 @@ from experiments.scenario import Scenario
 from experiments.sensing import make_sensing
 
 #: Columns of ``timeseries.csv`` (SI units: m, rad, m/s, rad/s, N m, nu' units for d).
+#: ``tau_r, tau_l`` are the motor torques applied (after the actuator limit); ``sat_r, sat_l``
+#: are 1 where that wheel's torque was limited in the period, else 0; ``tau_f_r, tau_f_l`` the
+#: friction torque on each wheel, N m (negative when it brakes forward rotation).
 COLUMNS = (
     "t", "x", "y", "theta", "x_r", "y_r", "theta_r", "e1", "e2", "e3",
     "v", "omega", "v_c", "omega_c", "tau_r", "tau_l", "c1", "c2",
     "s1", "s2", "dv_c", "domega_c", "d_v", "d_omega", "m_true", "I_true",
+    "sat_r", "sat_l", "tau_f_r", "tau_f_l",
 )
 
 #: Child index of each consumer's random stream in ``SeedSequence(seed).spawn``.
@@ -73,8 +77,8 @@ class Accumulator:
 
 
 @njit(cache=True)
-def _record_step(rec, k, t, x, ref, nu_c, dnu_c, tau, c, S, d, m, I, acc_count, pos_sq,
-                 pos_max, head_sq, head_max, tau_peak, window):
+def _record_step(rec, k, t, x, ref, nu_c, dnu_c, tau, c, S, d, m, I, sat, tau_f, acc_count,
+                 pos_sq, pos_max, head_sq, head_max, tau_peak, window):
     """Write row k of the time series (if ``rec`` has rows) and accumulate metrics.
 
     Errors are the TRUE posture errors of the plant state against the reference at t_k.
@@ -112,12 +116,14 @@ def _record_step(rec, k, t, x, ref, nu_c, dnu_c, tau, c, S, d, m, I, acc_count, 
             r[20], r[21] = dnu_c[i, 0], dnu_c[i, 1]
             r[22], r[23] = d[i, 0], d[i, 1]
             r[24], r[25] = m, I
+            r[26], r[27] = sat[i, 0], sat[i, 1]
+            r[28], r[29] = tau_f[i, 0], tau_f[i, 1]
 
 
 @njit(cache=True, nogil=True)
 def _advance(k0, k1, dt, kind, g, nu_c, dnu_held, rate_mode, rate, prev_nu_c, has_prev,
              rate_tc, x, integral, c, arc, counts_ring, counts_per_rev, enc_window, nom_m,
-             nom_I, R, r, m_true, I_true, tau_max, w_max, n_sub, tables, d_index, ref_table,
+             nom_I, R, r, m_true, I_true, drive, n_sub, tables, d_index, ref_table,
              rec, acc_count, pos_sq, pos_max, head_sq, head_max, tau_peak, window, history):
     """Periods k0..k1-1 in which neither the host nor the radio acts: the robot holds its
     command; encoders, dynamic controller, plant and recording as in the loop's own step,
@@ -145,13 +151,13 @@ def _advance(k0, k1, dt, kind, g, nu_c, dnu_held, rate_mode, rate, prev_nu_c, ha
             has_prev = True
             dnu_c = rate
         d = tables[:, d_index[k]].copy() if d_index[k] >= 0 else zeros
-        x_new, tau, integral, c, S = robot_step(
+        x_new, tau, integral, c, S, sat, tau_f = robot_step(
             kind, g, nu_c, dnu_c, nu_meas, x, integral, c, d, dt,
-            nom_m, nom_I, R, r, m_true[k], I_true[k], tau_max, w_max, n_sub,
+            nom_m, nom_I, R, r, m_true[k], I_true[k], drive, n_sub,
         )
         _record_step(rec, k, t, x, ref_table[k], nu_c, dnu_c, tau, c, S, d, m_true[k],
-                     I_true[k], acc_count, pos_sq, pos_max, head_sq, head_max, tau_peak,
-                     window[k])
+                     I_true[k], sat, tau_f, acc_count, pos_sq, pos_max, head_sq, head_max,
+                     tau_peak, window[k])
         if counts_per_rev > 0:
             for i in range(n):
                 v_step = nu_c[i, 0] if kind == IDEAL else 0.5 * (x[i, 3] + x_new[i, 3])
@@ -285,7 +291,7 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
     scenario : Scenario
     seeds : sequence of int
     record : bool
-        Keep the full time series (memory N x T x 26 floats).
+        Keep the full time series (memory N x T x len(COLUMNS) floats).
     progress : callable(k_done, k_total) or None
         Called now and then with the number of steps done (for a progress bar).
     sensing : sensing stage or None
@@ -324,10 +330,10 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
     acc = Accumulator.zeros(n, edges)
 
     controller = scenario.make_controller()
-    gains = controller.packed()
+    gains = controller.packed(scenario.robot)
     kg = scenario.kinematic
     nom = scenario.robot
-    tau_max, w_max = nom.limits()
+    drive = nom.drive()
     if sensing is None:
         sensing = make_sensing(scenario, seeds, run_generator)
     radio = Radio(scenario.radio if sensing.name != "ideal" else IDEAL_RADIO,
@@ -424,7 +430,7 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
                 k, k_end, dt, controller.kind, gains, cmd.nu_c, cmd.dnu_c, rate_code, rate,
                 prev_nu_c if prev_nu_c is not None else cmd.nu_c, prev_nu_c is not None,
                 rate_tc, x, integral, c, arc, ring, cpr, enc.window, nom.m, nom.I, nom.R,
-                nom.r, m_true, I_true, tau_max, w_max, n_sub, tables, d_index, ref_table,
+                nom.r, m_true, I_true, drive, n_sub, tables, d_index, ref_table,
                 rec, acc.count, acc.pos_sq, acc.pos_max, acc.head_sq, acc.head_max,
                 acc.tau_peak, window, history_arg,
             )

@@ -253,7 +253,12 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
     if "trajectory_params" in data:
         kw["trajectory_params"] = dict(_table(data["trajectory_params"], "trajectory_params"))
     if "robot" in data:
-        kw["robot"] = _build(RobotParams, _table(data["robot"], "robot"), "robot")
+        # Keys merge into the base's robot (a file setting m keeps the base's drive).
+        table = _table(data["robot"], "robot")
+        if base is not None:
+            _check_keys(table, {f.name for f in fields(RobotParams)}, "robot")
+            table = {**_dataclass_dict(base.robot), **table}
+        kw["robot"] = _build(RobotParams, table, "robot")
     if "kinematic" in data:
         kw["kinematic"] = _build(KanayamaGains, _table(data["kinematic"], "kinematic"),
                                  "kinematic")
@@ -285,7 +290,8 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
                     f"unknown controller 'controllers.{name}', expected one of "
                     f"{sorted(CONTROLLERS)}"
                 )
-            ctrls[name] = dict(_table(gains, f"controllers.{name}"))
+            # Keys merge into the base's (a file setting rho keeps the base's adaptation).
+            ctrls[name] = {**ctrls.get(name, {}), **_table(gains, f"controllers.{name}")}
         kw["controllers"] = ctrls
     if "conditions" in data:
         conds = {}
