@@ -88,7 +88,7 @@ def paper_straight_friction() -> Scenario:
 #: Disturbance bound of the field scenarios' disturbed condition, nu' units (m/s^2, rad/s^2).
 #: The paper's 6 would ask up to 3 N m per wheel once the inertia has doubled to 5 kg m^2,
 #: more than the field drive's 2.5 N m stall torque: no controller could reject it. 2 asks at
-#: most 1 N m per wheel (40 % of the stall torque).
+#: most 0.18 + 1 N m per wheel (forward and turning parts at m = 6 kg, I = 5 kg m^2).
 FIELD_DISTURBANCE = 2.0
 
 
