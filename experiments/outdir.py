@@ -192,7 +192,7 @@ class OutputFolder:
         self.check()  # the target may have changed while the command ran
         out = self.out
         (tmp / STAGING_MARKER).unlink()
-        _write_json(tmp / MARKER, {"command": self.command, "created": time.time()})
+        mark_output(tmp, self.command)
         old = None
         if out.is_dir():
             # Empty, or a marked previous output of this command (check() said so).
@@ -203,6 +203,13 @@ class OutputFolder:
         tmp.rename(out)
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
+
+
+def mark_output(folder: Path, command: str) -> None:
+    """Write :data:`MARKER` into ``folder``: it is an output of ``wmrlab COMMAND``, so that
+    command's ``--force`` may replace it. For folders written inside another command's output
+    (``wmrlab compare`` writes a ``run`` folder per controller)."""
+    _write_json(Path(folder) / MARKER, {"command": command, "created": time.time()})
 
 
 def _nonempty(folder: Path) -> bool:

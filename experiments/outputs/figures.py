@@ -1,12 +1,30 @@
-"""``figure.png``: the paper's eight panels for one run (SPEC section 5)."""
+"""``figure.png`` and ``comparison.png``: the paper's eight panels.
+
+Panels: (a) x-y trajectories with the reference, (b) x error, (c) y error, (d) heading error,
+(e) linear velocity, (f) angular velocity, (g) adaptive gains, (h) control torques.
+
+- Event lines (the parameter change, the disturbance's start) are drawn on every time panel and
+  labelled.
+- The heading error is unwrapped (no +-180 deg jumps when the robot starts facing away).
+- Panel (g) gives the gains' units; for the SMDC it draws its fixed gain K, for controllers
+  without a switching gain it says so.
+- Panel (h) draws the right wheel solid and the left wheel dashed, so both stay visible where
+  they coincide.
+- Legends sit above each panel, between the title and the axes, never on the data.
+
+:func:`plot_run` draws one run; :func:`plot_comparison` overlays several controllers on the same
+axes (one colour per controller) and adds a row of the error panels after the start transient.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.transforms import blended_transform_factory
 
 from experiments.loop import COLUMNS, SimResult
 
@@ -14,54 +32,246 @@ from experiments.loop import COLUMNS, SimResult
 #: drawing every 1 kHz sample of a long run costs seconds for nothing visible.
 MAX_POINTS = 4000
 
+#: One colour per controller, the same in every figure.
+CONTROLLER_COLOURS = {
+    "asmdc": "C3",
+    "smdc": "C0",
+    "kinematic-pi": "C2",
+    "computed-torque": "C4",
+    "ideal": "C7",
+}
+_EXTRA_COLOURS = ("C1", "C5", "C6", "C8", "C9")
+
+GAIN_UNITS = "c1 (m/s^2), c2 (rad/s^2)"
+
+
+@dataclass
+class Curves:
+    """One controller's run, as the figures need it.
+
+    Parameters
+    ----------
+    label : str
+        Legend label (the controller's name).
+    records : ndarray of shape (T, len(COLUMNS))
+        The run's time series (``timeseries.csv``).
+    controller : str
+        Registered controller name (chooses the colour and panel (g)'s content).
+    gains : dict
+        The controller's gains (``Scenario.make_controller().gains()``): the SMDC's ``K``.
+    """
+
+    label: str
+    records: np.ndarray
+    controller: str
+    gains: dict
+
+    def col(self, name: str) -> np.ndarray:
+        return self.records[:, COLUMNS.index(name)]
+
+
+def event_labels(condition) -> list[tuple[float, str]]:
+    """``(t, label)`` of each event of a scenario condition, in time order."""
+    out = [(c.t, f"m={c.m:g} kg, I={c.I:g} kg m^2") for c in condition.parameter_changes]
+    d = condition.disturbance
+    if d is not None:
+        out.append((d.t_start, f"disturbance |d|<={max(d.bound):g}"))
+    return sorted(out)
+
+
+def colours_for(controllers: list[str]) -> list[str]:
+    """A distinct colour per curve: the controller's own, else the next spare."""
+    used, out = set(), []
+    spare = iter(_EXTRA_COLOURS)
+    for ctrl in controllers:
+        c = CONTROLLER_COLOURS.get(ctrl)
+        if c is None or c in used:
+            c = next(spare, "k")
+        used.add(c)
+        out.append(c)
+    return out
+
 
 def plot_run(path: Path, result: SimResult, run: int = 0) -> None:
     """Write the eight-panel figure of one run to ``path`` (PNG)."""
-    rec = result.records[run]
-    col = {name: rec[:, i] for i, name in enumerate(COLUMNS)}
     s = result.scenario
-    t = col["t"]
-    events = s.selected_condition().event_times()
+    curves = [Curves(s.controller, result.records[run], s.controller,
+                     s.make_controller().gains())]
+    title = (f"{s.name}: controller {s.controller}, condition {s.condition}, seed "
+             f"{result.seeds[run]}")
+    plot_panels(path, curves, event_labels(s.selected_condition()), title, zoom_after=None)
 
+
+def plot_comparison(path: Path, curves: list[Curves], events: list[tuple[float, str]],
+                    title: str, zoom_after: float | None) -> None:
+    """Write the panels with every run of ``curves`` overlaid, plus the error panels from
+    ``zoom_after`` (s) on if given."""
+    plot_panels(path, curves, events, title, zoom_after)
+
+
+def plot_panels(path: Path, curves: list[Curves], events: list[tuple[float, str]], title: str,
+                zoom_after: float | None) -> None:
+    single = len(curves) == 1
+    colours = colours_for([c.controller for c in curves])
+    rows = 5 if zoom_after is not None else 4
     # Headless: a bare Agg figure, no pyplot state, no window. A fixed grid layout (the panels
     # never change) instead of constrained layout, which costs more than the drawing.
-    fig = Figure(figsize=(12, 13))
+    fig = Figure(figsize=(13, 3.45 * rows + 0.9))
     FigureCanvasAgg(fig)
-    axes = fig.subplots(4, 2)
-    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.04, top=0.935, hspace=0.42, wspace=0.22)
-    fig.suptitle(f"{s.name}: controller {s.controller}, condition {s.condition}, seed "
-                 f"{result.seeds[run]}", fontsize=13)
-    ax = axes[0, 0]
-    stride = max(len(t) // MAX_POINTS, 1)
-    ax.plot(col["x_r"][::stride], col["y_r"][::stride], "k--", lw=1.2, label="reference")
-    ax.plot(col["x"][::stride], col["y"][::stride], "C0", lw=1.2, label="robot")
-    ax.plot(col["x"][0], col["y"][0], "o", color="C0", ms=5, label="robot start")
-    ax.set(title="(a) trajectory", xlabel="x (m)", ylabel="y (m)", aspect="equal")
-    ax.legend(loc="best", fontsize=8)
+    grid = fig.add_gridspec(rows, 6, left=0.065, right=0.985, bottom=0.035,
+                            top=1 - 0.75 / (3.45 * rows + 0.9), hspace=0.75, wspace=1.1)
+    fig.suptitle(title, fontsize=13)
+    ax_a = fig.add_subplot(grid[0, 0:3])
+    panels = {
+        "b": fig.add_subplot(grid[0, 3:6]),
+        "c": fig.add_subplot(grid[1, 0:3]),
+        "d": fig.add_subplot(grid[1, 3:6]),
+        "e": fig.add_subplot(grid[2, 0:3]),
+        "f": fig.add_subplot(grid[2, 3:6]),
+        "g": fig.add_subplot(grid[3, 0:3]),
+        "h": fig.add_subplot(grid[3, 3:6]),
+    }
+    zoom = {}
+    if zoom_after is not None:
+        zoom = {k: fig.add_subplot(grid[4, 2 * i:2 * i + 2]) for i, k in enumerate("bcd")}
 
-    def series(ax, title, ylabel, curves):
-        for y, label, style in curves:
-            ax.plot(*min_max_decimate(t, y, MAX_POINTS // 2), style, lw=1.0, label=label)
-        for te in events:
-            ax.axvline(te, color="grey", lw=0.8, ls=":")
-        ax.set(title=title, xlabel="t (s)", ylabel=ylabel)
-        ax.grid(alpha=0.3)
-        if len(curves) > 1:
-            ax.legend(loc="best", fontsize=8)
+    # (a) trajectories.
+    ref = curves[0]
+    stride = max(len(ref.records) // MAX_POINTS, 1)
+    ax_a.plot(ref.col("x_r")[::stride], ref.col("y_r")[::stride], "k--", lw=1.2,
+              label="reference")
+    for cur, colour in zip(curves, colours, strict=True):
+        st = max(len(cur.records) // MAX_POINTS, 1)
+        ax_a.plot(cur.col("x")[::st], cur.col("y")[::st], color=colour, lw=1.1,
+                  label="robot" if single else cur.label)
+        ax_a.plot(cur.col("x")[0], cur.col("y")[0], "o", color=colour, ms=4)
+    ax_a.set(xlabel="x (m)", ylabel="y (m)", aspect="equal", adjustable="box")
+    _title(ax_a, "(a) trajectory (dot: start)")
+    # Below the x label: the equal-aspect box moves its top edge with the path's shape.
+    ax_a.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=min(len(curves) + 1, 5),
+                fontsize=7, frameon=False, borderaxespad=0.0)
 
-    series(axes[0, 1], "(b) x error", "x_r - x (m)", [(col["x_r"] - col["x"], "x error", "C0")])
-    series(axes[1, 0], "(c) y error", "y_r - y (m)", [(col["y_r"] - col["y"], "y error", "C0")])
-    series(axes[1, 1], "(d) heading error", "e3 (deg)",
-           [(np.degrees(col["e3"]), "heading error", "C0")])
-    series(axes[2, 0], "(e) linear velocity", "v (m/s)",
-           [(col["v"], "v (robot)", "C0"), (col["v_c"], "v_c (command)", "C1--")])
-    series(axes[2, 1], "(f) angular velocity", "omega (rad/s)",
-           [(col["omega"], "omega (robot)", "C0"), (col["omega_c"], "omega_c (command)", "C1--")])
-    series(axes[3, 0], "(g) adaptive gains", "c (nu' units)",
-           [(col["c1"], "c1 (v channel)", "C0"), (col["c2"], "c2 (omega channel)", "C1")])
-    series(axes[3, 1], "(h) control torques", "tau (N m)",
-           [(col["tau_r"], "tau right", "C0"), (col["tau_l"], "tau left", "C1")])
+    def errors(name: str) -> list[np.ndarray]:
+        out = []
+        for cur in curves:
+            if name == "x":
+                out.append(cur.col("x_r") - cur.col("x"))
+            elif name == "y":
+                out.append(cur.col("y_r") - cur.col("y"))
+            else:
+                e3 = np.degrees(np.unwrap(cur.col("e3")))
+                # A start facing away unwraps to a final level at a multiple of 360 deg:
+                # shift the curve so that its second half sits around 0.
+                half = e3[len(e3) // 2:]
+                if len(half):
+                    e3 = e3 - 360.0 * np.round(np.median(half) / 360.0)
+                out.append(e3)
+        return out
+
+    err = {"b": errors("x"), "c": errors("y"), "d": errors("heading")}
+    err_meta = {"b": ("(b) x error", "x_r - x (m)"), "c": ("(c) y error", "y_r - y (m)"),
+                "d": ("(d) heading error (unwrapped)", "e3 (deg)")}
+    for key, (ttl, ylabel) in err_meta.items():
+        ax = panels[key]
+        for cur, colour, y in zip(curves, colours, err[key], strict=True):
+            _curve(ax, cur.col("t"), y, color=colour, label=cur.label)
+        _finish(ax, ttl, ylabel, events, legend=not single)
+
+    # (e), (f) velocities: robot solid, command dashed.
+    for key, name, cname, ttl, ylabel in (
+        ("e", "v", "v_c", "(e) linear velocity", "v (m/s)"),
+        ("f", "omega", "omega_c", "(f) angular velocity", "omega (rad/s)"),
+    ):
+        ax = panels[key]
+        for cur, colour in zip(curves, colours, strict=True):
+            t = cur.col("t")
+            _curve(ax, t, cur.col(name), color=colour,
+                   label=f"{name} (robot)" if single else f"{cur.label} {name}")
+            _curve(ax, t, cur.col(cname), color="C1" if single else colour, ls="--", lw=0.8,
+                   alpha=1.0 if single else 0.6,
+                   label=f"{cname} (command)" if single else f"{cur.label} {cname}")
+        _finish(ax, ttl, ylabel, events, legend=True)
+
+    # (g) adaptive gains (or the SMDC's fixed K).
+    ax = panels["g"]
+    notes = []
+    for cur, colour in zip(curves, colours, strict=True):
+        t = cur.col("t")
+        if cur.controller == "asmdc":
+            _curve(ax, t, cur.col("c1"), color=colour, label=f"{cur.label} c1 (v)")
+            _curve(ax, t, cur.col("c2"), color=colour, ls="--",
+                   label=f"{cur.label} c2 (omega)")
+        elif cur.controller == "smdc":
+            k1, k2 = cur.gains["K"]
+            ax.plot([t[0], t[-1]], [k1, k1], color=colour, lw=1.0,
+                    label=f"{cur.label} K1 = {k1:g} (fixed)")
+            ax.plot([t[0], t[-1]], [k2, k2], color=colour, lw=1.0, ls="--",
+                    label=f"{cur.label} K2 = {k2:g} (fixed)")
+        else:
+            notes.append(cur.label)
+    if notes:
+        ax.text(0.99, 0.03, "no switching gain: " + ", ".join(notes), transform=ax.transAxes,
+                ha="right", va="bottom", fontsize=7, color="0.3")
+    ax.set_ylim(bottom=0.0)  # gains are >= 0; a flat K would otherwise fill the panel
+    _finish(ax, "(g) switching gains", GAIN_UNITS, events, legend=True)
+
+    # (h) torques: right solid, left dashed (both visible where they coincide).
+    ax = panels["h"]
+    for cur, colour in zip(curves, colours, strict=True):
+        t = cur.col("t")
+        _curve(ax, t, cur.col("tau_r"), color=colour,
+               label="tau right" if single else f"{cur.label} right")
+        _curve(ax, t, cur.col("tau_l"), color="C1" if single else colour, ls="--", lw=0.8,
+               label="tau left" if single else f"{cur.label} left")
+    _finish(ax, "(h) control torques (right solid, left dashed)", "tau (N m)", events,
+            legend=True)
+
+    # Error panels after the start transient.
+    for key, ax in zoom.items():
+        ttl, ylabel = err_meta[key]
+        for cur, colour, y in zip(curves, colours, err[key], strict=True):
+            t = cur.col("t")
+            keep = t >= zoom_after
+            _curve(ax, t[keep], y[keep], color=colour, label=cur.label)
+        _finish(ax, f"{ttl}, t >= {zoom_after:g} s", ylabel, events, legend=False,
+                xlim=(zoom_after, None))
     fig.savefig(path, dpi=100)
+
+
+def _title(ax, text: str, legend_rows: int = 0) -> None:
+    # Room between the title and the axes for the legend's rows.
+    ax.set_title(text, fontsize=10, pad=6 + 10 * legend_rows)
+
+
+def _legend_above(ax) -> int:
+    """A legend between the panel's title and its axes; returns its number of rows."""
+    handles, labels = ax.get_legend_handles_labels()
+    if not handles:
+        return 0
+    ncol = 4 if len(handles) == 4 else min(len(handles), 3)
+    ax.legend(handles, labels, loc="lower left", bbox_to_anchor=(0.0, 1.0, 1.0, 0.1),
+              ncol=ncol, fontsize=7, frameon=False, borderaxespad=0.1, handlelength=2.0,
+              columnspacing=1.0)
+    return -(-len(handles) // ncol)
+
+
+def _curve(ax, t, y, **style) -> None:
+    style.setdefault("lw", 1.0)
+    ax.plot(*min_max_decimate(t, y, MAX_POINTS // 2), **style)
+
+
+def _finish(ax, title: str, ylabel: str, events, legend: bool, xlim=None) -> None:
+    trans = blended_transform_factory(ax.transData, ax.transAxes)
+    for te, label in events:
+        ax.axvline(te, color="0.4", lw=0.8, ls=":")
+        ax.text(te, 0.98, f" {label}", transform=trans, rotation=90, va="top", ha="right",
+                fontsize=6.5, color="0.25",
+                bbox={"facecolor": "white", "alpha": 0.7, "edgecolor": "none", "pad": 0.5})
+    ax.set(xlabel="t (s)", ylabel=ylabel)
+    if xlim is not None:
+        ax.set_xlim(*xlim)
+    ax.grid(alpha=0.3)
+    _title(ax, title, _legend_above(ax) if legend else 0)
 
 
 def min_max_decimate(t: np.ndarray, y: np.ndarray, blocks: int):
