@@ -32,6 +32,7 @@ USER_ERRORS = (
 COMMAND_MODULES = [
     "experiments.cmd_scenarios",
     "experiments.cmd_run",
+    "experiments.cmd_compare",
     "experiments.cmd_render",
     "experiments.cmd_locate",
     "experiments.cmd_calibrate",
