@@ -33,6 +33,7 @@ COMMAND_MODULES = [
     "experiments.cmd_scenarios",
     "experiments.cmd_run",
     "experiments.cmd_compare",
+    "experiments.cmd_reproduce",
     "experiments.cmd_render",
     "experiments.cmd_locate",
     "experiments.cmd_calibrate",

@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -212,11 +213,12 @@ def write_markdown(path: Path, entries: list[Entry], rows: list[dict]) -> None:
             f"{_fmt(r['position_max'], 1000)} | {_fmt(r['heading_rms_deg'])} | "
             f"{_fmt(r['heading_max_deg'])} | {_fmt(tau)} |"
         )
-    lines += ["", "| controller | final c1 | final c2 | run folder |", "|---|---:|---:|---|"]
+    lines += ["", "| controller | final c1 (m/s^2) | final c2 (rad/s^2) | run folder |",
+              "|---|---:|---:|---|"]
     for e in entries:
         c = e.metrics["final_adaptive_gains"]
-        lines.append(f"| {e.label} | {_fmt(c['c1'])} | {_fmt(c['c2'])} | "
-                     f"[{e.folder.name}/]({e.folder.name}/) |")
+        rel = os.path.relpath(e.folder, path.parent)
+        lines.append(f"| {e.label} | {_fmt(c['c1'])} | {_fmt(c['c2'])} | `{rel}/` |")
     if any("vision" in e.metrics for e in entries):
         lines += ["", "| controller | detected (%) | vision position RMSE (mm) |",
                   "|---|---:|---:|"]
