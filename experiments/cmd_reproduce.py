@@ -8,7 +8,7 @@ ASMDC on the paper's simulations; Fig. 8: the field round rectangle with the cam
 loop, with stroboscopic composites and the tiled video) and the open questions' figures
 (:mod:`experiments.reproduce`). The independent jobs run in parallel on a
 ``dask.distributed`` local cluster of single-threaded worker processes. ``--quick``: one seed,
-20 s field runs and coarse sweeps (what CI runs). The folder is written whole or not at all.
+12 s field runs and coarse sweeps (what CI runs). The folder is written whole or not at all.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ def register(sub) -> None:
                    help="number of seeds the claims are measured over (default 3; 1 with "
                    "--quick)")
     p.add_argument("--quick", action="store_true",
-                   help="one seed, 20 s field runs, coarse sweeps (a smoke run, minutes)")
+                   help="one seed, 12 s field runs, coarse sweeps (a smoke run, minutes)")
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
     p.add_argument("--force", action="store_true",
                    help="replace --out if it is a previous `wmrlab reproduce` output (nothing "

@@ -14,7 +14,8 @@ Output folder (every path relative to it):
 - ``adaptation/``: the paper's adaptation law beside the scenario's default ASMDC gains in the
   long field run;
 - ``k-sweep.png``, ``c0-rho.png``: the open questions;
-- ``REPORT.md``: each claim with its metric, threshold, value over the seeds and verdict.
+- ``REPORT.md``: each claim with its metric, threshold, value over the seeds and verdict;
+  ``results.json``: the numbers behind it.
 """
 
 from __future__ import annotations
@@ -77,10 +78,10 @@ class Plan:
 
 
 def make_plan(n_seeds: int | None = None, quick: bool = False) -> Plan:
-    """The default plan (3 seeds, 150 s field runs) or the quick one (1 seed, 20 s)."""
+    """The default plan (3 seeds, 150 s field runs) or the quick one (1 seed, 12 s)."""
     if quick:
         n = 1 if n_seeds is None else n_seeds
-        return Plan(tuple(range(n)), True, 20.0, 20.0, (0.0, 2.0, 8.0, 16.0), (0.0, 8.0),
+        return Plan(tuple(range(n)), True, 12.0, 12.0, (0.0, 2.0, 8.0, 16.0), (0.0, 8.0),
                     (5.0, 500.0))
     n = 3 if n_seeds is None else n_seeds
     return Plan(tuple(range(n)), False, 150.0, 60.0,
@@ -282,10 +283,11 @@ def run_plan(out: Path, plan: Plan, executor, log=print) -> dict:
         base = build(spec(FIELD, "asmdc", gains=gains_for(plan, "asmdc")))
         variants = adaptation_variants(base)
         adir = out / ADAPTATION_FOLDER
+        fig8_asmdc = next(r for r in field_runs if r[0] == "asmdc")
         for label, gains, _ in variants:
             sp = spec(FIELD, "asmdc", seed=seed0, duration=plan.field_duration, gains=gains)
-            if build(sp).make_controller() == build(field_runs[-1][1]).make_controller():
-                adaptation_runs.append((label, field_runs[-1][1], field_runs[-1][2]))
+            if build(sp).make_controller() == build(fig8_asmdc[1]).make_controller():
+                adaptation_runs.append((label, fig8_asmdc[1], fig8_asmdc[2]))
                 continue  # the same run as Fig. 8's ASMDC: reuse it
             futures[("adaptation", label)] = executor.submit(
                 job_run_folder, sp, str(adir / label), False, plan.claim_duration)
@@ -370,5 +372,28 @@ def reproduce(out: Path, plan: Plan, executor, log=print, workers: int | None = 
 
     t0 = time.perf_counter()
     results = run_plan(out, plan, executor, log)
+    save_results(out / "results.json", results)
     return write_report(out, plan, results, wall_time=time.perf_counter() - t0,
                         workers=workers)
+
+
+def save_results(path: Path, results: dict) -> None:
+    """The numbers behind the report, ``[[key...], value]`` pairs (SI units, as
+    :func:`run_stats` and ``metrics.json``), so the report can be re-read or re-rendered."""
+    import json
+
+    pairs = [[list(k) if isinstance(k, tuple) else [k], v] for k, v in results.items()]
+    path.write_text(json.dumps(pairs, indent=1, allow_nan=True) + "\n")
+
+
+def load_results(path: Path) -> dict:
+    """What :func:`save_results` wrote, with the keys :func:`run_plan` returns."""
+    import json
+
+    out = {}
+    for key, value in json.loads(path.read_text()):
+        out[tuple(key) if len(key) > 1 else key[0]] = value
+    if "adaptation_variants" in out:
+        out["adaptation_variants"] = [tuple(v) for v in out["adaptation_variants"]]
+        out["adaptation_runs"] = [tuple(v) for v in out["adaptation_runs"]]
+    return out

@@ -22,6 +22,7 @@ from experiments.reproduce import (
     FIELD_FOLDER,
     FIELD_TRANSIENT,
     FIGURES,
+    GAIN_INSTANTS,
     RECTANGLE,
     STRAIGHT,
     Plan,
@@ -225,7 +226,7 @@ def plot_k_sweep(path: Path, sweep: dict) -> None:
     fig = Figure(figsize=(11, 4.2))
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 2)
-    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.14, top=0.85, wspace=0.25)
+    fig.subplots_adjust(left=0.085, right=0.98, bottom=0.14, top=0.85, wspace=0.25)
     fig.suptitle("SMDC against ASMDC as K varies (disturbed condition, 25-40 s)", fontsize=12)
     for ax, (name, sw) in zip(axes, sweep.items(), strict=True):
         x = np.array([r["ratio"] for r in sw["rows"]])
@@ -250,7 +251,7 @@ def plot_c0_rho(path: Path, rows: list[dict], plan: Plan) -> None:
     fig = Figure(figsize=(11, 4.2))
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 2)
-    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.14, top=0.85, wspace=0.25)
+    fig.subplots_adjust(left=0.085, right=0.98, bottom=0.14, top=0.85, wspace=0.25)
     fig.suptitle("ASMDC: effect of c(0) and rho (round rectangle, disturbed)", fontsize=12)
     for i, c0 in enumerate(plan.c0_values):
         mine = [r for r in rows if r["c0"] == c0]
@@ -417,25 +418,28 @@ def _adaptation_section(results: dict, plan: Plan) -> list[str]:
     for label, _, desc in results["adaptation_variants"]:
         L.append(f"- `{label}`: {desc}.")
     L += ["", f"![adaptation laws]({ADAPTATION_FOLDER}/comparison.png)", ""]
-    instants = [f"{t:g}" for t in (30, 60, 90, 120, 150) if t <= plan.field_duration + 1e-9]
-    L += ["| variant | " + " | ".join(f"c1, c2 at {t} s" for t in instants)
-          + " | peak torque after 5 s (N m) | position RMS 25 s-end (mm) |",
-          "|---|" + "---:|" * (len(instants) + 2)]
+    rows = []
     for label, _, _folder in results["adaptation_runs"]:
-        key = ("adaptation", label)
-        if key in results:
-            r = results[key]
-        else:  # the same run as Fig. 8's ASMDC
-            r = results[("field", "asmdc")]
+        # A variant equal to Fig. 8's ASMDC is that run.
+        rows.append((label, results.get(("adaptation", label), results[("field", "asmdc")])))
+    instants = [f"{t:g}" for t in GAIN_INSTANTS if t <= plan.field_duration + 1e-9]
+    last = rows[0][1]["metrics"]["windows"][-1]
+    window = f"{last['t0']:g}-{last['t1']:g} s"
+    L += ["| variant | " + "".join(f"c1, c2 at {t} s | " for t in instants)
+          + f"final c1, c2 | peak torque after {FIELD_TRANSIENT:g} s (N m) | "
+          f"position RMS {window} (mm) |",
+          "|---|" + "---:|" * (len(instants) + 3)]
+    for label, r in rows:
         s = r["stats"]
         cells = []
         for t in instants:
             c = s["c_at"].get(t)
             cells.append("n/a" if c is None else f"{c[0]:.1f}, {c[1]:.1f}")
-        last = r["metrics"]["windows"][-1]
-        L.append(f"| {label} | " + " | ".join(cells)
-                 + f" | {s['peak_torque_after_transient']:.2f} | "
-                 f"{last['position_rms'] * 1000:.2f} |")
+        cf = s["c_final"]
+        w = r["metrics"]["windows"][-1]
+        L.append(f"| {label} | " + "".join(f"{c} | " for c in cells)
+                 + f"{cf[0]:.1f}, {cf[1]:.1f} | {s['peak_torque_after_transient']:.2f} | "
+                 f"{w['position_rms'] * 1000:.2f} |")
     L.append("")
     return L
 
