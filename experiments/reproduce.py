@@ -356,12 +356,17 @@ def dask_executor(workers: int):
     """A ``dask.distributed`` client on a local cluster of ``workers`` single-threaded
     processes (the project's way of running independent jobs in parallel)."""
     import logging
+    import warnings
 
     from dask.distributed import Client, LocalCluster
 
     logging.getLogger("distributed").setLevel(logging.ERROR)
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    with warnings.catch_warnings():
+        # Another cluster on the machine holds the default HTTP port: any free one will do.
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR,
+                               scheduler_port=0)
     return Client(cluster), cluster
 
 

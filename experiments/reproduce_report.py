@@ -226,7 +226,7 @@ def plot_k_sweep(path: Path, sweep: dict) -> None:
     fig = Figure(figsize=(11, 4.2))
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 2)
-    fig.subplots_adjust(left=0.085, right=0.98, bottom=0.14, top=0.85, wspace=0.25)
+    fig.subplots_adjust(left=0.085, right=0.98, bottom=0.14, top=0.80, wspace=0.25)
     fig.suptitle("SMDC against ASMDC as K varies (disturbed condition, 25-40 s)", fontsize=12)
     for ax, (name, sw) in zip(axes, sweep.items(), strict=True):
         x = np.array([r["ratio"] for r in sw["rows"]])
@@ -251,7 +251,7 @@ def plot_c0_rho(path: Path, rows: list[dict], plan: Plan) -> None:
     fig = Figure(figsize=(11, 4.2))
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 2)
-    fig.subplots_adjust(left=0.085, right=0.98, bottom=0.14, top=0.85, wspace=0.25)
+    fig.subplots_adjust(left=0.085, right=0.98, bottom=0.14, top=0.80, wspace=0.25)
     fig.suptitle("ASMDC: effect of c(0) and rho (round rectangle, disturbed)", fontsize=12)
     for i, c0 in enumerate(plan.c0_values):
         mine = [r for r in rows if r["c0"] == c0]

@@ -10,7 +10,15 @@ import pytest
 
 from experiments.cli import main
 from experiments.outdir import MARKER
-from experiments.reproduce import FIELD_CONTROLLERS, FIGURES, InlineExecutor, make_plan, run_plan
+from experiments.reproduce import (
+    FIELD_CONTROLLERS,
+    FIGURES,
+    InlineExecutor,
+    load_results,
+    make_plan,
+    run_plan,
+    save_results,
+)
 from experiments.reproduce_report import evaluate_claims, report_links
 
 
@@ -31,7 +39,7 @@ def test_quick_reproduce_writes_every_figure(quick):
         assert (quick / "fig8-field" / f"composite-{ctrl}.png").stat().st_size > 50_000
         assert (quick / "fig8-field" / ctrl / "overlay.mp4").is_file()
     assert (quick / "fig8-field" / "comparison.mp4").stat().st_size > 10_000
-    for name in ("k-sweep.png", "c0-rho.png", "adaptation/comparison.png"):
+    for name in ("k-sweep.png", "c0-rho.png", "adaptation/comparison.png", "results.json"):
         assert (quick / name).stat().st_size > 20_000, name
     assert json.loads((quick / MARKER).read_text())["command"] == "reproduce"
 
@@ -69,7 +77,13 @@ def _claims_plan(**overrides):
 
 def _verdicts(tmp_path, plan):
     results = run_plan(tmp_path, plan, InlineExecutor(), log=lambda line: None)
-    return {(c.claim, c.text): c for c in evaluate_claims(results, plan)}
+    checks = {(c.claim, c.text): c for c in evaluate_claims(results, plan)}
+    # results.json keeps every number the verdicts come from.
+    save_results(tmp_path / "results.json", results)
+    again = evaluate_claims(load_results(tmp_path / "results.json"), plan)
+    assert [(c.claim, c.text, list(c.values)) for c in again] == [
+        (c.claim, c.text, list(c.values)) for c in checks.values()]
+    return checks
 
 
 def test_a_weakened_asmdc_flips_its_verdicts_to_fail(tmp_path):
