@@ -131,8 +131,9 @@ def run_stats(records: np.ndarray, scenario, metrics: dict, claim_end: float) ->
     c_before = np.array([col["c1"][back], col["c2"][back]])
     growth = (c_end - c_before) / np.maximum(np.abs(c_end), 1e-9)
     out["c_growth_last5"] = float(growth.max()) if c_end.max() > 0 else 0.0
+    dt = scenario.timing.control_dt
     for ti in GAIN_INSTANTS:
-        if ti <= t_end + 1e-9:
+        if ti <= t_end + dt + 1e-9:  # the last row is at duration - dt
             k = min(np.searchsorted(t, ti - 1e-9), len(t) - 1)
             out["c_at"][f"{ti:g}"] = [float(col["c1"][k]), float(col["c2"][k])]
     after = (t >= FIELD_TRANSIENT) & (t <= claim_end + 1e-9)
@@ -348,7 +349,9 @@ def run_plan(out: Path, plan: Plan, executor, log=print) -> dict:
     for fut in comparisons:
         fut.result()
     results["adaptation_variants"] = variants if plan.field else []
-    results["adaptation_runs"] = adaptation_runs
+    # Folders relative to ``out`` (which is a staging folder until the command commits it).
+    results["adaptation_runs"] = [(label, sp, str(Path(f).relative_to(out)))
+                                  for label, sp, f in adaptation_runs]
     return results
 
 

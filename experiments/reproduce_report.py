@@ -422,7 +422,8 @@ def _adaptation_section(results: dict, plan: Plan) -> list[str]:
     for label, _, _folder in results["adaptation_runs"]:
         # A variant equal to Fig. 8's ASMDC is that run.
         rows.append((label, results.get(("adaptation", label), results[("field", "asmdc")])))
-    instants = [f"{t:g}" for t in GAIN_INSTANTS if t <= plan.field_duration + 1e-9]
+    instants = [f"{t:g}" for t in GAIN_INSTANTS
+                if any(f"{t:g}" in r["stats"]["c_at"] for _, r in rows)]
     last = rows[0][1]["metrics"]["windows"][-1]
     window = f"{last['t0']:g}-{last['t1']:g} s"
     L += ["| variant | " + "".join(f"c1, c2 at {t} s | " for t in instants)

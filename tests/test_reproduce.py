@@ -60,7 +60,8 @@ def test_report_links_resolve_and_every_figure_is_embedded(quick):
 
 def test_report_table_has_a_verdict_per_claim(quick):
     text = (quick / "REPORT.md").read_text()
-    rows = [line for line in text.splitlines() if re.match(r"\| [1-4] \|", line)]
+    section = text.split("## The paper's claims", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if re.match(r"\| [1-4] \|", line)]
     claims = {int(r.split("|")[1]) for r in rows}
     assert claims == {1, 2, 3, 4}
     for r in rows:

@@ -118,9 +118,9 @@ def plot_panels(path: Path, curves: list[Curves], events: list[tuple[float, str]
     # never change) instead of constrained layout, which costs more than the drawing.
     fig = Figure(figsize=(13, 3.45 * rows + 0.9))
     FigureCanvasAgg(fig)
-    grid = fig.add_gridspec(rows, 6, left=0.065, right=0.985, bottom=0.035,
-                            top=1 - 0.75 / (3.45 * rows + 0.9), hspace=0.75, wspace=1.1)
-    fig.suptitle(title, fontsize=13)
+    grid = fig.add_gridspec(rows, 6, left=0.075, right=0.985, bottom=0.035,
+                            top=1 - 1.05 / (3.45 * rows + 0.9), hspace=0.75, wspace=1.1)
+    fig.suptitle(title, fontsize=13, y=0.997)
     ax_a = fig.add_subplot(grid[0, 0:3])
     panels = {
         "b": fig.add_subplot(grid[0, 3:6]),
@@ -248,7 +248,7 @@ def _legend_above(ax) -> int:
     handles, labels = ax.get_legend_handles_labels()
     if not handles:
         return 0
-    ncol = 4 if len(handles) == 4 else min(len(handles), 3)
+    ncol = 2 if len(handles) == 4 else min(len(handles), 3)
     ax.legend(handles, labels, loc="lower left", bbox_to_anchor=(0.0, 1.0, 1.0, 0.1),
               ncol=ncol, fontsize=7, frameon=False, borderaxespad=0.1, handlelength=2.0,
               columnspacing=1.0)
