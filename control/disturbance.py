@@ -15,7 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from control.errors import ControlConfigError
-from control.params import RobotParams
+from control.params import PARAM_RANGES, RobotParams
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
 
 #: Sampling rules of the random disturbance: ``uniform`` draws each component uniformly in
 #: [-bound, bound]; ``sign`` draws +bound or -bound with equal probability (the worst case
@@ -32,13 +36,16 @@ class ParameterChange:
     I: float
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.t) and self.t >= 0):
+        if not (_is_number(self.t) and math.isfinite(self.t) and self.t >= 0):
             raise ControlConfigError(f"parameter change time t = {self.t!r} must be >= 0")
-        if not (self.m > 0 and self.I > 0):
-            raise ControlConfigError(
-                f"parameter change at t = {self.t!r}: m = {self.m!r} and I = {self.I!r} "
-                "must be > 0"
-            )
+        for name in ("m", "I"):
+            value = getattr(self, name)
+            low, high = PARAM_RANGES[name]
+            if not (_is_number(value) and math.isfinite(value) and low <= value <= high):
+                raise ControlConfigError(
+                    f"parameter change at t = {self.t!r}: {name} = {value!r} is invalid, "
+                    f"expected a finite number from {low:g} to {high:g}"
+                )
 
 
 @dataclass(frozen=True)
@@ -97,11 +104,18 @@ class RandomDisturbance:
         b = self.bound
         if isinstance(b, int | float):
             b = (b, b)
-        if not (len(b) == 2 and all(isinstance(x, int | float) and x >= 0 for x in b)):
+        if not (isinstance(b, tuple | list) and len(b) == 2
+                and all(_is_number(x) and math.isfinite(x) and x >= 0 for x in b)):
             raise ControlConfigError(
-                f"disturbance bound = {self.bound!r} is invalid, must be >= 0 or a pair of them"
+                f"disturbance bound = {self.bound!r} is invalid, must be a finite number >= 0 "
+                "or a pair of them"
             )
         object.__setattr__(self, "bound", (float(b[0]), float(b[1])))
+        for name in ("t_start", "t_end", "hold"):
+            if not _is_number(getattr(self, name)):
+                raise ControlConfigError(
+                    f"disturbance {name} = {getattr(self, name)!r} is invalid, expected seconds"
+                )
         if not (math.isfinite(self.t_start) and self.t_start >= 0):
             raise ControlConfigError(f"disturbance t_start = {self.t_start!r} must be >= 0")
         if not self.t_end > self.t_start:
@@ -110,7 +124,7 @@ class RandomDisturbance:
             )
         if not (math.isfinite(self.hold) and self.hold > 0):
             raise ControlConfigError(f"disturbance hold = {self.hold!r} must be > 0 seconds")
-        if self.distribution not in DISTRIBUTIONS:
+        if not isinstance(self.distribution, str) or self.distribution not in DISTRIBUTIONS:
             raise ControlConfigError(
                 f"disturbance distribution = {self.distribution!r}, expected one of "
                 f"{list(DISTRIBUTIONS)}"

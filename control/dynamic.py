@@ -132,13 +132,18 @@ def dynamic_step(kind, g, nu_c, dnu_c, nu, integral, c, dt, m, I, R, r):
     return tau, integ_new, c_new, S
 
 
+#: Largest gain accepted: far beyond any stable design; larger values only overflow.
+MAX_GAIN = 1e6
+
+
 def _positive(owner: str, name: str, value, allow_zero: bool = False) -> None:
     ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    ok = ok and (value >= 0 if allow_zero else value > 0)
+    ok = ok and (value >= 0 if allow_zero else value > 0) and value <= MAX_GAIN
     if not ok:
         bound = ">= 0" if allow_zero else "> 0"
         raise ControlConfigError(
-            f"{owner} gain {name} = {value!r} is invalid, must be a finite number {bound}"
+            f"{owner} gain {name} = {value!r} is invalid, must be a finite number {bound} "
+            f"and <= {MAX_GAIN:g}"
         )
 
 
@@ -292,7 +297,8 @@ class ASMDC(DynamicController):
                 f"asmdc option dead_zone = {self.dead_zone!r} is invalid, must be true or false"
             )
         _positive(self.name, "sigma", self.sigma, allow_zero=True)
-        if not (isinstance(self.c_max, int | float) and self.c_max > 0):
+        if not (isinstance(self.c_max, int | float) and not isinstance(self.c_max, bool)
+                and self.c_max > 0):
             raise ControlConfigError(
                 f"asmdc option c_max = {self.c_max!r} is invalid, must be > 0 (inf for none)"
             )

@@ -14,6 +14,10 @@ from numba import njit
 
 from control.errors import ControlConfigError
 
+#: Largest gain accepted (1/s, 1/m^2, 1/m): far beyond any stable design; larger values only
+#: make the command overflow.
+MAX_GAIN = 1e6
+
 
 @dataclass(frozen=True)
 class KanayamaGains:
@@ -30,9 +34,11 @@ class KanayamaGains:
     def __post_init__(self) -> None:
         for name in ("k1", "k2", "k3"):
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            if not (isinstance(value, int | float) and not isinstance(value, bool)
+                    and math.isfinite(value) and 0 < value <= MAX_GAIN):
                 raise ControlConfigError(
-                    f"kinematic gain {name} = {value!r} is invalid, must be a finite number > 0"
+                    f"kinematic gain {name} = {value!r} is invalid, must be a finite number > 0 "
+                    f"and <= {MAX_GAIN:g}"
                 )
 
 

@@ -7,6 +7,11 @@ from dataclasses import dataclass
 
 from control.errors import ControlConfigError
 
+#: Accepted ranges of the physical parameters (kg, kg m^2, m, m): beyond them the model's
+#: matrices (1/m, R/I, 1/r) overflow or underflow in double precision long before the
+#: parameters describe any robot.
+PARAM_RANGES = {"m": (1e-3, 1e4), "I": (1e-6, 1e4), "R": (1e-3, 10.0), "r": (1e-3, 10.0)}
+
 
 @dataclass(frozen=True)
 class RobotParams:
@@ -38,14 +43,22 @@ class RobotParams:
     def __post_init__(self) -> None:
         for name in ("m", "I", "R", "r"):
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            low, high = PARAM_RANGES[name]
+            if not (isinstance(value, int | float) and not isinstance(value, bool)
+                    and math.isfinite(value) and value > 0):
                 raise ControlConfigError(
                     f"robot parameter {name} = {value!r} is invalid, must be a finite number > 0"
+                )
+            if not low <= value <= high:
+                raise ControlConfigError(
+                    f"robot parameter {name} = {value!r} is out of range, expected "
+                    f"{low:g} to {high:g}"
                 )
         for name in ("tau_max", "wheel_speed_max"):
             value = getattr(self, name)
             if value is not None and not (
-                isinstance(value, int | float) and math.isfinite(value) and value > 0
+                isinstance(value, int | float) and not isinstance(value, bool)
+                and math.isfinite(value) and value > 0
             ):
                 raise ControlConfigError(
                     f"robot parameter {name} = {value!r} is invalid, must be > 0 or absent"

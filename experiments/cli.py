@@ -3,19 +3,66 @@
 Each sub-command lives in its own module exposing ``register(subparsers)``, which adds its parser
 and sets ``func(args) -> int``. User mistakes (bad files, names, values) raise one of
 ``USER_ERRORS``; :func:`main` prints them as one line and exits with code 2.
+
+Signals: Ctrl-C (SIGINT) and SIGTERM stop the command at any moment, imports included, with one
+line on stderr and exit code 130 (SIGINT) or 143 (SIGTERM); outputs are staged, so nothing
+half-written is left. The handlers are installed first thing, before the heavy imports below.
 """
 
+# ruff: noqa: E402  (the signal handlers must be installed before anything heavy is imported)
 from __future__ import annotations
 
-import argparse
-import importlib
+import os
+import signal
 import sys
-import tomllib
 
-from control.errors import ControlConfigError
-from experiments.errors import ScenarioError
-from sim_camera.errors import SceneError
-from vision.errors import VisionError
+from experiments.errors import signals_received as _interrupted  # light: no heavy imports
+
+_finishing = [False]  # main() has returned: signals are only noted
+
+
+def _on_signal(signum, frame):
+    """SIGINT / SIGTERM: raise :class:`experiments.errors.Interrupted` once; later signals
+    (a second Ctrl-C while cleaning up) are noted but do not interrupt the clean-up."""
+    _interrupted.append(signum)
+    if len(_interrupted) == 1 and not _finishing[0]:
+        from experiments.errors import Interrupted
+
+        raise Interrupted(signum)
+
+
+def _install_handlers() -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(sig, _on_signal)
+        except (ValueError, OSError):  # not the main thread (an embedding program)
+            pass
+
+
+def _exit_interrupted(signum: int) -> None:
+    """The one line, then exit 128 + signum without running anything else."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    name = "terminated" if signum == signal.SIGTERM else "interrupted"
+    try:
+        sys.stderr.write(f"wmrlab: {name}\n")
+        sys.stderr.flush()
+    finally:
+        os._exit(128 + signum)
+
+
+_install_handlers()
+try:
+    import argparse
+    import importlib
+    import tomllib
+
+    from control.errors import ControlConfigError
+    from experiments.errors import Interrupted, ScenarioError
+    from sim_camera.errors import SceneError
+    from vision.errors import VisionError
+except KeyboardInterrupt:
+    _exit_interrupted(_interrupted[0] if _interrupted else signal.SIGINT)
 
 # What counts as a user mistake (exit code 2, one line). Anything else is a bug and keeps its
 # traceback.
@@ -51,23 +98,37 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    if getattr(args, "func", None) is None:
-        parser.print_help()
-        return 0
+    _interrupted.clear()
+    _finishing[0] = False
+    _install_handlers()
+    command = "wmrlab"
     try:
+        parser = build_parser()
+        args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+        if getattr(args, "func", None) is None:
+            parser.print_help()
+            return 0
+        command = f"wmrlab {args.command}"
         return int(args.func(args) or 0)
     except USER_ERRORS as exc:
         message = str(exc) or exc.__class__.__name__
         if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:
             message = f"{message}: {exc.filename}"
-        print(f"wmrlab {args.command}: error: {message}", file=sys.stderr)
+        print(f"{command}: error: {message}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        # Ctrl-C: the run folder is not written (``run`` stages its files), no traceback.
-        print(f"wmrlab {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        # Ctrl-C or SIGTERM: outputs are staged (the target is never half-written), no
+        # traceback. Further signals are ignored from here on, so a second Ctrl-C cannot
+        # turn the exit into a death by signal.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
+        name = "terminated" if signum == signal.SIGTERM else "interrupted"
+        print(f"{command}: {name}", file=sys.stderr)
+        return 128 + signum
+    finally:
+        # A signal from here to the interpreter's exit is only noted: the result stands.
+        _finishing[0] = True
 
 
 if __name__ == "__main__":

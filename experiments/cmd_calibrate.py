@@ -9,7 +9,11 @@ Intrinsics and distortion come from the ChArUco board views (``cv2.calibrateCame
 reprojection error printed), the camera pose over the field from the fixed floor markers in the
 floor image (their known positions from ``--floor-markers`` or the documented default layout,
 see docs/vision.md). Everything is computed before the file is written; the file is written
-whole (temporary file, then rename) and an existing file is only replaced with ``--force``.
+whole (temporary file, then rename). An existing ``--out`` is refused; ``--force`` replaces it
+only when it is a camera file written by ``wmrlab calibrate`` (its first line is
+:data:`CALIBRATE_HEADER` and it reads as a camera description); anything else (a file of the
+user's, a camera file written by ``wmrlab render``, a folder, a symbolic link) is refused,
+``--force`` or not.
 """
 
 from __future__ import annotations
@@ -17,16 +21,21 @@ from __future__ import annotations
 import glob
 from pathlib import Path
 
+from experiments.argtypes import finite_float
 from experiments.cmd_locate import read_image, read_params
-from experiments.files import write_atomic
+from experiments.errors import ScenarioError
+from experiments.files import load_toml_file, read_text_file, write_atomic
 from vision.calibration import (
     BoardSpec,
     calibrate_camera,
     default_floor_layout,
     floor_layout_from_toml,
 )
-from vision.camera import camera_to_toml
+from vision.camera import camera_from_toml, camera_to_toml
 from vision.errors import VisionError
+
+#: First line of every camera file ``wmrlab calibrate`` writes: how ``--force`` recognises one.
+CALIBRATE_HEADER = "# written by wmrlab calibrate"
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
 
@@ -44,15 +53,16 @@ def register(sub) -> None:
                    "DICT_4X4_50 markers, ids 40..43, 0.18 m inside the field corners")
     p.add_argument("--board-squares", default=f"{b.squares_x}x{b.squares_y}",
                    help=f"board squares COLUMNSxROWS (default {b.squares_x}x{b.squares_y})")
-    p.add_argument("--square-size", type=float, default=b.square_size,
+    p.add_argument("--square-size", type=finite_float, default=b.square_size,
                    help=f"board square side, metres (default {b.square_size})")
-    p.add_argument("--board-marker-size", type=float, default=b.marker_size,
+    p.add_argument("--board-marker-size", type=finite_float, default=b.marker_size,
                    help=f"board marker side, metres (default {b.marker_size})")
     p.add_argument("--board-dict", default=b.dictionary,
                    help=f"board marker dictionary (default {b.dictionary})")
     p.add_argument("--legacy-board", action="store_true",
                    help="OpenCV's pre-4.6 ChArUco pattern (even row counts)")
-    p.add_argument("--fps", type=float, default=29.97, help="frame rate to record (default 29.97)")
+    p.add_argument("--fps", type=finite_float, default=29.97,
+                   help="frame rate to record (default 29.97)")
     p.add_argument("--free-k3", action="store_true", help="also estimate the k3 distortion term")
     p.add_argument("--params", type=Path, help="detector settings for the floor markers")
     p.add_argument("--force", action="store_true", help="replace an existing --out file")
@@ -92,34 +102,65 @@ def expand_images(items: list[str]) -> list[Path]:
     return out
 
 
+def _written_by_calibrate(path: Path) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(len(CALIBRATE_HEADER) + 1)
+        if head.rstrip(b"\r\n") != CALIBRATE_HEADER.encode():
+            return False
+        camera_from_toml(read_text_file(path, "--out"))
+    except (OSError, ScenarioError, VisionError, ValueError):
+        return False
+    return True
+
+
+def check_out(path: Path, force: bool) -> None:
+    """Refuse an ``--out`` that calibrate may not write (see the module docstring)."""
+    raw = str(path)
+    if raw.strip() == "" or path.name in ("", ".", ".."):
+        raise ScenarioError(f"--out {raw!r} is invalid, expected a file path such as camera.toml")
+    if path.is_symlink():
+        raise ScenarioError(f"--out {raw!r} is a symbolic link, expected a file")
+    if path.is_dir():
+        raise ScenarioError(f"--out {raw!r} is a folder, expected a file path such as camera.toml")
+    if path.exists():
+        if not force:
+            raise ScenarioError(f"--out {raw!r} exists; use --force to replace a camera file "
+                                "written by `wmrlab calibrate`")
+        if not path.is_file() or not _written_by_calibrate(path):
+            raise ScenarioError(
+                f"--out {raw!r} is not a camera file written by `wmrlab calibrate` (its first "
+                f"line is not {CALIBRATE_HEADER!r}); refusing to replace it, --force or not"
+            )
+    if not path.parent.is_dir():
+        raise ScenarioError(f"--out {raw!r}: folder {str(path.parent)!r} does not exist")
+
+
 def write_text_atomic(path: Path, text: str, force: bool) -> None:
-    """Write ``text`` to ``path`` whole, or not at all."""
-    if path.exists() and not force:
-        raise OSError(f"{path} exists; use --force to replace it")
-    if not path.parent.exists():
-        raise OSError(f"folder {path.parent} does not exist")
+    """Write ``text`` to ``path`` whole, or not at all (after :func:`check_out`)."""
+    check_out(path, force)
     write_atomic(path, text.encode("utf-8"))
 
 
 def run(args) -> int:
     board = board_from_args(args)
     if args.floor_markers is not None:
+        text, _ = load_toml_file(args.floor_markers, "--floor-markers file")
         try:
-            layout = floor_layout_from_toml(args.floor_markers.read_text())
+            layout = floor_layout_from_toml(text)
         except VisionError as exc:
             raise VisionError(f"{args.floor_markers}: {exc}") from exc
     else:
         layout = default_floor_layout()
     params = read_params(args.params)
-    if args.out.exists() and not args.force:
-        raise OSError(f"{args.out} exists; use --force to replace it")
+    check_out(args.out, args.force)
     paths = expand_images(args.board_images)
     images = [read_image(p) for p in paths]
     floor = read_image(args.floor_image)
     result = calibrate_camera(images, floor, board, layout, fps=args.fps,
                               fix_k3=not args.free_k3, params=params)
     intr, extr, cam = result.intrinsics, result.extrinsics, result.camera
-    text = camera_to_toml(cam)
+    text = f"{CALIBRATE_HEADER}\n{camera_to_toml(cam)}"
     write_text_atomic(args.out, text, args.force)
     centre = cam.centre_in_field()
     print(f"board views used: {len(intr.views_used)} of {len(paths)} "

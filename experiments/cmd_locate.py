@@ -9,18 +9,31 @@ With ``--json`` prints one JSON object per line per image::
     {"image": PATH, "found": true, "x": ..., "y": ..., "theta": ..., "corners_px": [[u, v], ...]}
 
 (metres, radians, field frame; corners in pixels, ArUco order), or ``{"image": PATH, "found":
-false}``. Without ``--json`` prints one readable line per image. The camera file, params file
-and every image path are checked before the first line is printed.
+false}``; an image that cannot be used (missing, not an image, corrupt, larger than
+:data:`MAX_IMAGE_PIXELS`) gets ``{"image": PATH, "found": false, "error": MESSAGE}`` and the
+batch goes on; the exit code is then 2 at the end. Without ``--json`` prints one readable line
+per image (``PATH: error: MESSAGE`` for a bad one). The camera file and params file are checked
+before the first line is printed. An image's size is read from its header (PNG, JPEG, BMP,
+PNM) before it is decoded; the decoder's own messages (libpng) are kept off the terminal.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
+import struct
+import sys
+import tempfile
 from pathlib import Path
 
 import cv2
+import numpy as np
 
+from experiments.argtypes import finite_float
+from experiments.errors import ScenarioError
+from experiments.files import load_toml_file
 from vision.camera import camera_from_toml
 from vision.errors import VisionError
 from vision.locate import MarkerLocator
@@ -44,11 +57,11 @@ def add_marker_arguments(p) -> None:
     p.add_argument("--marker-dict", default=m.dictionary,
                    help=f"ArUco dictionary (default {m.dictionary})")
     p.add_argument("--marker-id", type=int, default=m.id, help=f"marker id (default {m.id})")
-    p.add_argument("--marker-size", type=float, default=m.size,
+    p.add_argument("--marker-size", type=finite_float, default=m.size,
                    help=f"black square side, metres (default {m.size})")
-    p.add_argument("--marker-height", type=float, default=m.height,
+    p.add_argument("--marker-height", type=finite_float, default=m.height,
                    help=f"marker plane above the floor, metres (default {m.height})")
-    p.add_argument("--marker-offset", type=float, nargs=2, default=(0.0, 0.0),
+    p.add_argument("--marker-offset", type=finite_float, nargs=2, default=(0.0, 0.0),
                    metavar=("FWD", "LEFT"),
                    help="marker centre from the axle midpoint, robot frame, metres")
 
@@ -60,28 +73,131 @@ def marker_from_args(args) -> MarkerSpec:
     )
 
 
-def read_params(path: Path | None) -> DetectorParams:
-    """Detector settings from a params file, or the defaults."""
+def read_params(path: Path | None, what: str = "--params file") -> DetectorParams:
+    """Detector settings from a params file, or the defaults; every problem one line naming
+    the file."""
     if path is None:
         return DetectorParams()
+    text, _ = load_toml_file(path, what)
     try:
-        return params_from_toml(path.read_text())
+        return params_from_toml(text)
     except VisionError as exc:
-        raise VisionError(f"{path}: {exc}") from exc
+        raise VisionError(f"{path}: {exc}") from None
 
 
-def read_camera(path: Path):
+#: Largest rotation vector accepted in a camera file, rad (OpenCV's are at most pi).
+MAX_RVEC = 4 * math.pi
+#: Largest camera translation accepted, m.
+MAX_TVEC = 1000.0
+
+
+def read_camera(path: Path, what: str = "--camera file"):
+    """A camera description file; every problem one line naming the file."""
+    text, data = load_toml_file(path, what)
+    for key, limit in (("rvec", MAX_RVEC), ("tvec", MAX_TVEC)):
+        value = data.get(key)
+        if (isinstance(value, list) and len(value) == 3
+                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+                and math.hypot(*value) > limit):
+            raise ScenarioError(
+                f"{path}: {key} = {value!r} is out of range, expected a length <= {limit:.4g}"
+            )
     try:
-        return camera_from_toml(path.read_text())
+        return camera_from_toml(text)
     except VisionError as exc:
-        raise VisionError(f"{path}: {exc}") from exc
+        raise VisionError(f"{path}: {exc}") from None
+
+
+#: Largest image decoded, pixels (width x height), and largest side.
+MAX_IMAGE_PIXELS = 50_000_000
+MAX_IMAGE_SIDE = 20_000
+
+
+def image_size_from_header(head: bytes) -> tuple[int, int] | None:
+    """(width, height) from the first bytes of a PNG, JPEG, BMP or PNM file, else None."""
+    if head[:8] == b"\x89PNG\r\n\x1a\n" and len(head) >= 24:
+        return struct.unpack(">II", head[16:24])
+    if head[:2] == b"BM" and len(head) >= 26:
+        w, h = struct.unpack("<ii", head[18:26])
+        return abs(w), abs(h)
+    if head[:2] == b"\xff\xd8":
+        i = 2
+        while i + 9 <= len(head):
+            if head[i] != 0xFF:
+                return None
+            marker = head[i + 1]
+            if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+                i += 2
+                continue
+            (length,) = struct.unpack(">H", head[i + 2:i + 4])
+            if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+                h, w = struct.unpack(">HH", head[i + 5:i + 9])
+                return w, h
+            i += 2 + length
+        return None
+    if head[:1] == b"P" and head[1:2] in b"123456":
+        tokens, text = [], head[2:].decode("latin-1")
+        for line in text.splitlines():
+            tokens += line.split("#", 1)[0].split()
+            if len(tokens) >= 2:
+                break
+        if len(tokens) >= 2 and tokens[0].isdigit() and tokens[1].isdigit():
+            return int(tokens[0]), int(tokens[1])
+    return None
+
+
+@contextlib.contextmanager
+def quiet_stderr():
+    """Send what C libraries print on file descriptor 2 (libpng's ``libpng error: ...``)
+    to a buffer instead of the terminal; yields a list that receives the captured text."""
+    captured: list[str] = []
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):
+        yield captured
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield captured
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            captured.append(tmp.read(4096).decode("utf-8", "replace"))
 
 
 def read_image(path: Path):
-    """An image file as an array (grey or BGR), or OSError."""
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    """An image file as an array (grey or BGR); OSError naming the file when it is missing,
+    too large (from its header, before decoding) or cannot be decoded."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except IsADirectoryError:
+        raise OSError(f"image {path} is a folder, expected an image file") from None
+    except FileNotFoundError:
+        raise OSError(f"image {path} does not exist") from None
+    size = image_size_from_header(data[:65536])
+    if size is not None:
+        w, h = size
+        if w <= 0 or h <= 0 or w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE or (
+                w * h > MAX_IMAGE_PIXELS):
+            raise OSError(
+                f"image {path} is {w}x{h} pixels, expected at most {MAX_IMAGE_PIXELS} pixels "
+                f"and {MAX_IMAGE_SIDE} per side"
+            )
+    with quiet_stderr() as chatter:
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:
-        raise OSError(f"cannot read image {path} (missing or not an image format OpenCV reads)")
+        said = " ".join(chatter[0].split()) if chatter and chatter[0].strip() else ""
+        detail = f" ({said[:200]})" if said else ""
+        raise OSError(f"cannot read image {path}: not an image format OpenCV reads, or "
+                      f"corrupt{detail}")
+    if image.shape[0] * image.shape[1] > MAX_IMAGE_PIXELS:
+        raise OSError(f"image {path} is {image.shape[1]}x{image.shape[0]} pixels, expected at "
+                      f"most {MAX_IMAGE_PIXELS} pixels")
     return image
 
 
@@ -89,13 +205,20 @@ def run(args) -> int:
     camera = read_camera(args.camera)
     marker = marker_from_args(args)
     params = read_params(args.params)
-    for path in args.images:
-        if not path.is_file():
-            raise OSError(f"image {path} does not exist or is not a file")
     locator = MarkerLocator(camera, [marker], params)
+    failed = 0
     for path in args.images:
-        image = read_image(path)
-        result = locator.locate(image)
+        try:
+            image = read_image(path)
+            result = locator.locate(image)
+        except (OSError, VisionError, ScenarioError, cv2.error) as exc:
+            failed += 1
+            if args.json:
+                print(json.dumps({"image": str(path), "found": False, "error": str(exc)}),
+                      flush=True)
+            else:
+                print(f"{path}: error: {exc}", flush=True)
+            continue
         meas = result.measurements.get(marker.id)
         if args.json:
             record = {"image": str(path), "found": meas is not None}
@@ -104,7 +227,7 @@ def run(args) -> int:
                     x=meas.x, y=meas.y, theta=meas.theta,
                     corners_px=[[float(u), float(v)] for u, v in meas.corners_px],
                 )
-            print(json.dumps(record), flush=True)
+            print(json.dumps(record, allow_nan=False), flush=True)
         elif meas is None:
             print(f"{path}: not found", flush=True)
         else:
@@ -114,4 +237,8 @@ def run(args) -> int:
                 f"{meas.residual_px:.2f} px, side {meas.side_px:.1f} px",
                 flush=True,
             )
+    if failed:
+        print(f"wmrlab locate: error: {failed} of {len(args.images)} images could not be used",
+              file=sys.stderr)
+        return 2
     return 0

@@ -35,7 +35,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from experiments.cmd_locate import add_marker_arguments, marker_from_args
+from experiments.argtypes import finite_float, finite_nonneg, nonneg_int
+from experiments.cmd_locate import add_marker_arguments, marker_from_args, read_camera
 from experiments.errors import ScenarioError
 from experiments.files import write_atomic
 from experiments.outdir import OutputFolder
@@ -43,7 +44,7 @@ from sim_camera.motion import constant_twist
 from sim_camera.render import Frame, Renderer
 from sim_camera.scene import RobotSpec, Scene
 from sim_camera.sensor import SensorSpec
-from vision.camera import Camera, camera_from_toml, camera_to_toml, default_camera
+from vision.camera import Camera, camera_to_toml, default_camera
 
 SCENARIOS = ("", "default")
 
@@ -64,40 +65,44 @@ def register(sub) -> None:
         help="robot pose at the frame time: metres, metres, radians",
     )
     p.add_argument("--degrees", action="store_true", help="THETA of --pose is in degrees")
-    p.add_argument("--speed", type=float, default=0.0, help="linear velocity, m/s (default 0)")
-    p.add_argument("--omega", type=float, default=0.0, help="angular velocity, rad/s (default 0)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the noise (default 0)")
-    p.add_argument("--time", type=float, default=0.0, help="exposure mid-time, s (default 0)")
+    p.add_argument("--speed", type=finite_float, default=0.0,
+                   help="linear velocity, m/s (default 0)")
+    p.add_argument("--omega", type=finite_float, default=0.0,
+                   help="angular velocity, rad/s (default 0)")
+    p.add_argument("--seed", type=nonneg_int, default=0,
+                   help="random seed of the noise (integer >= 0, default 0)")
+    p.add_argument("--time", type=finite_float, default=0.0,
+                   help="exposure mid-time, s (default 0)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--force", action="store_true",
                    help="replace --out if it is a previous `wmrlab render` output")
     p.add_argument("--camera", type=Path, help="camera description file (TOML)")
     p.add_argument("--width", type=int, help="image width for the default camera (720)")
     p.add_argument("--height", type=int, help="image height for the default camera (480)")
-    p.add_argument("--fps", type=float, help="frame rate for the default camera (29.97)")
+    p.add_argument("--fps", type=finite_float, help="frame rate for the default camera (29.97)")
     s = SensorSpec()
     p.add_argument(
         "--exposure",
-        type=float,
+        type=finite_nonneg,
         default=s.exposure,
         help=f"exposure time, s (default {s.exposure:.6f})",
     )
     p.add_argument(
         "--read-noise",
-        type=float,
+        type=finite_nonneg,
         default=s.read_noise,
         help=f"read-noise sigma, DN (default {s.read_noise})",
     )
     p.add_argument(
         "--shot-noise-gain",
-        type=float,
+        type=finite_nonneg,
         default=s.shot_noise_gain,
         help=f"shot-noise variance per DN (default {s.shot_noise_gain})",
     )
     p.add_argument("--no-noise", action="store_true", help="no sensor noise")
     p.add_argument(
         "--vignetting",
-        type=float,
+        type=finite_nonneg,
         default=0.0,
         help="light lost at the image corners, fraction (default 0)",
     )
@@ -135,7 +140,7 @@ def _camera(args) -> Camera:
     if args.camera is not None:
         if args.width is not None or args.height is not None or args.fps is not None:
             raise ScenarioError("--camera cannot be combined with --width, --height or --fps")
-        return camera_from_toml(Path(args.camera).read_text(encoding="utf-8"))
+        return read_camera(Path(args.camera))
     width = 720 if args.width is None else args.width
     height = 480 if args.height is None else args.height
     if (args.width is None) != (args.height is None):

@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from experiments.argtypes import positive_int
+from experiments.argtypes import nonneg_int, positive_int
 from experiments.cmd_locate import add_marker_arguments, marker_from_args, read_camera
 from experiments.errors import ScenarioError
 from experiments.outdir import OutputFolder, unique_default
@@ -48,7 +48,8 @@ def register(sub) -> None:
                    help="validation frames to render (default 120)")
     p.add_argument("--candidates", type=positive_int, default=48,
                    help="detector settings to evaluate (default 48)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=nonneg_int, default=0,
+                   help="random seed (integer >= 0, default 0)")
     p.add_argument("--camera", type=Path,
                    help="camera description to render and measure with (default: the "
                    "default camera)")

@@ -22,3 +22,37 @@ def check_number(value, where: str, low=None, high=None, strict_low=False,
     if high is not None and value > high:
         raise ScenarioError(f"{where} = {value!r} is out of range, expected <= {high}")
     return value
+
+
+#: SIGINT / SIGTERM numbers received by this process, in order (shared by the CLI's handler and
+#: the run loop's safe-point handler: only the first signal interrupts, later ones are noted so
+#: they cannot break the clean-up).
+signals_received: list[int] = []
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) or SIGTERM: the command stops, cleans up and exits with
+    :attr:`exit_code` (130 for SIGINT, 143 for SIGTERM: 128 + the signal number)."""
+
+    def __init__(self, signum: int = 2):
+        super().__init__(signum)
+        self.signum = int(signum)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+def check_finite_tree(value, where: str, max_depth: int = 32, _depth: int = 0) -> None:
+    """Raise ScenarioError if a parsed TOML value nests deeper than ``max_depth`` or holds a
+    float that is not finite (TOML allows ``inf`` and ``nan``; no setting of ours takes them)."""
+    if _depth > max_depth:
+        raise ScenarioError(f"{where} is nested more than {max_depth} levels deep")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ScenarioError(f"{where} = {value!r} is invalid, expected a finite number")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            check_finite_tree(v, f"{where}.{k}" if where else str(k), max_depth, _depth + 1)
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            check_finite_tree(v, f"{where}[{i}]", max_depth, _depth + 1)

@@ -1,10 +1,70 @@
-"""Writing files whole or not at all."""
+"""Reading input files with one-line errors, and writing files whole or not at all."""
 
 from __future__ import annotations
 
 import os
 import tempfile
+import tomllib
 from pathlib import Path
+
+from experiments.errors import ScenarioError, check_finite_tree
+
+#: Largest text input (scenario, camera, params, layout file) read, bytes: ours are a few kB.
+MAX_TEXT_BYTES = 4 * 1024 * 1024
+#: Deepest nesting of tables and arrays accepted in a TOML input (ours use at most 4).
+MAX_TOML_DEPTH = 32
+
+
+def read_text_file(path: str | Path, what: str = "file") -> str:
+    """The UTF-8 text of ``path``, or a ScenarioError naming the file and what is wrong
+    (missing, a folder, unreadable, larger than :data:`MAX_TEXT_BYTES`, not UTF-8)."""
+    path = Path(path)
+    try:
+        if path.is_dir():
+            raise ScenarioError(f"{what} {str(path)!r} is a folder, expected a file")
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_TEXT_BYTES + 1)
+    except FileNotFoundError:
+        raise ScenarioError(f"{what} {str(path)!r} does not exist") from None
+    except OSError as exc:
+        reason = exc.strerror or exc
+        raise ScenarioError(f"{what} {str(path)!r} cannot be read ({reason})") from None
+    if len(data) > MAX_TEXT_BYTES:
+        raise ScenarioError(
+            f"{what} {str(path)!r} is larger than {MAX_TEXT_BYTES // (1024 * 1024)} MiB, "
+            "expected a small text file"
+        )
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            f"{what} {str(path)!r} is not UTF-8 text (byte {exc.start}), expected a TOML file"
+        ) from None
+
+
+def parse_toml(text: str, where: str) -> dict:
+    """Parse TOML text; a syntax error, nesting deeper than :data:`MAX_TOML_DEPTH` or a
+    non-finite float (``inf``, ``nan``) is a ScenarioError starting with ``where``."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ScenarioError(
+            f"{where}: nested more than {MAX_TOML_DEPTH} levels deep, expected a flat file"
+        ) from None
+    try:
+        check_finite_tree(data, "", MAX_TOML_DEPTH)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+    return data
+
+
+def load_toml_file(path: str | Path, what: str = "file") -> tuple[str, dict]:
+    """``(text, data)`` of a TOML input file, every problem a one-line ScenarioError naming
+    the file."""
+    text = read_text_file(path, what)
+    return text, parse_toml(text, str(path))
 
 
 def write_atomic(path: Path, data: bytes) -> None:

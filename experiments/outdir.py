@@ -26,13 +26,16 @@ import json
 import os
 import re
 import shutil
+import signal
 import tempfile
+import threading
 import time
 from pathlib import Path
 
-from experiments.errors import ScenarioError
+from experiments.errors import Interrupted, ScenarioError
 
-#: Written into every finished output folder: ``{"command": ..., "created": ...}``.
+#: Written into every finished output folder: ``{"command": ..., "created": ..., "files": [...]}``
+#: (``files``: every path the command wrote, relative, folders ending in ``/``).
 MARKER = ".wmrlab-output.json"
 #: Written into a staging folder when it is made: ``{"pid": ..., "created": ...}``.
 STAGING_MARKER = ".wmrlab-staging.json"
@@ -62,12 +65,57 @@ def unique_default(parent: Path, name: str) -> Path:
     return out
 
 
-def _is_marked(folder: Path, command: str) -> bool:
+def _marker(folder: Path) -> dict | None:
     try:
         data = json.loads((folder / MARKER).read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        return False
-    return isinstance(data, dict) and data.get("command") == command
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _is_marked(folder: Path, command: str) -> bool:
+    data = _marker(folder)
+    return data is not None and data.get("command") == command
+
+
+def _listing(folder: Path) -> list[str]:
+    """Every path under ``folder``, relative, folders ending in ``/``, sorted; symbolic links
+    are listed, not followed."""
+    out = []
+    for root, dirs, files in os.walk(folder):
+        rel = Path(root).relative_to(folder)
+        for d in dirs:
+            out.append(f"{(rel / d).as_posix()}/")
+        for f in files:
+            out.append((rel / f).as_posix())
+    return sorted(out)
+
+
+def foreign_entries(folder: Path) -> list[str]:
+    """Paths in a marked output folder that its command did not write (added since)."""
+    data = _marker(folder) or {}
+    written = set(data.get("files") or []) | {MARKER}
+    return [p for p in _listing(folder) if p not in written]
+
+
+@contextlib.contextmanager
+def signals_deferred():
+    """Hold SIGINT / SIGTERM for the duration (a few renames): a signal that arrives
+    meanwhile raises :class:`~experiments.errors.Interrupted` when the block is done, so
+    the swap of an old output for the new one is never cut in half."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, lambda signum, frame: got.append(signum)) for s in sigs}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+    if got:
+        raise Interrupted(got[0])
 
 
 def _pid_alive(pid: int) -> bool:
@@ -145,6 +193,10 @@ class OutputFolder:
         if self.raw.strip() == "":
             raise OutputError(f"{self.flag} '' is invalid, expected a folder path")
         out = self.out
+        if out.name in ("", ".", ".."):
+            raise OutputError(
+                f"{self.flag} {self.raw!r} does not name a new folder, expected e.g. runs/NAME"
+            )
         try:
             resolved = out.resolve()
             cwd = Path.cwd().resolve()
@@ -170,6 +222,13 @@ class OutputFolder:
                     f"{self.flag} {self.raw!r} is not a previous `wmrlab {self.command}` output "
                     f"(no {MARKER} of that command in it); refusing to replace it, --force or not"
                 )
+            extra = foreign_entries(out)
+            if extra:
+                raise OutputError(
+                    f"{self.flag} {self.raw!r} holds {extra[0]!r}, which `wmrlab {self.command}` "
+                    f"did not write ({len(extra)} such entries); refusing to replace it, "
+                    "--force or not"
+                )
 
     @contextlib.contextmanager
     def staging(self):
@@ -192,15 +251,23 @@ class OutputFolder:
         self.check()  # the target may have changed while the command ran
         out = self.out
         (tmp / STAGING_MARKER).unlink()
-        _write_json(tmp / MARKER, {"command": self.command, "created": time.time()})
+        files = _listing(tmp)
+        _write_json(tmp / MARKER, {"command": self.command, "created": time.time(),
+                                   "files": files})
         old = None
-        if out.is_dir():
-            # Empty, or a marked previous output of this command (check() said so).
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}-old-", dir=out.parent))
-            _write_json(old / STAGING_MARKER, {"pid": os.getpid(), "created": time.time()})
-            victim = old / "previous"
-            out.rename(victim)
-        tmp.rename(out)
+        with signals_deferred():
+            if out.is_dir():
+                # Empty, or a marked previous output of this command (check() said so).
+                old = Path(tempfile.mkdtemp(prefix=f".{out.name}-old-", dir=out.parent))
+                _write_json(old / STAGING_MARKER, {"pid": os.getpid(), "created": time.time()})
+                victim = old / "previous"
+                out.rename(victim)
+            try:
+                tmp.rename(out)
+            except OSError:
+                if old is not None:  # put the previous output back
+                    (old / "previous").rename(out)
+                raise
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments import render_worker
+from experiments.errors import Interrupted, signals_received
 from experiments.loop import SimResult, simulate
 from experiments.outputs.background import BackgroundObservers
 from experiments.outputs.figures import plot_run
@@ -76,30 +77,54 @@ def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool) ->
     return out
 
 
+#: Seconds after a first Ctrl-C / SIGTERM before the run is interrupted wherever it is (when
+#: the loop has not reached its next safe point by then, e.g. one slow vision step).
+INTERRUPT_GRACE = 2.0
+
+
 @contextlib.contextmanager
 def ctrl_c_at_safe_points():
-    """While the loop runs, Ctrl-C only sets the event it yields; the loop's progress
-    callback raises KeyboardInterrupt at its next call (every 1 % of the run). A signal that
-    raises at an arbitrary instant can land inside numba's dispatcher, where it surfaces
-    as a SystemError or is lost. A second Ctrl-C raises at once. Off the main thread (no
-    signal handlers there) the event is never set."""
+    """While the loop runs, Ctrl-C (or SIGTERM) only sets the event it yields; the loop's
+    progress callback raises :class:`~experiments.errors.Interrupted` at its next call (every
+    1 % of the run). A signal that raises at an arbitrary instant can land inside numba's
+    dispatcher, where it surfaces as a SystemError or is lost. A second signal, or
+    :data:`INTERRUPT_GRACE` seconds without a safe point, raises at once. Off the main thread
+    (no signal handlers there) the event is never set."""
     event = threading.Event()
     if threading.current_thread() is not threading.main_thread():
         yield event
         return
+    raised = []
 
     def handler(signum, frame):
-        if event.is_set():
-            raise KeyboardInterrupt
-        event.set()
+        signals_received.append(signum)
+        if not event.is_set():
+            event.signum = signum
+            event.set()
+            with contextlib.suppress(AttributeError, OSError, ValueError):
+                signal.setitimer(signal.ITIMER_REAL, INTERRUPT_GRACE)
+        elif not raised:
+            raised.append(True)
+            raise Interrupted(event.signum)
 
-    previous = signal.signal(signal.SIGINT, handler)
+    def late(signum, frame):
+        if event.is_set() and not raised:
+            raised.append(True)
+            raise Interrupted(event.signum)
+
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, handler) for s in sigs}
+    previous_alarm = signal.signal(signal.SIGALRM, late)
     try:
         yield event
     finally:
-        signal.signal(signal.SIGINT, previous)
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous_alarm)
+        for s, h in previous.items():
+            signal.signal(s, h)
     if event.is_set():
-        raise KeyboardInterrupt
+        raise Interrupted(event.signum)
 
 
 def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bool = True,
@@ -117,7 +142,7 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
 
     def progress(done, total):
         if interrupted.is_set():
-            raise KeyboardInterrupt
+            raise Interrupted(getattr(interrupted, "signum", signal.SIGINT))
         if bar is not None:
             bar.n = int(100 * done / total)
             bar.refresh()

@@ -11,7 +11,6 @@ Units: SI throughout; angles in radians (``start = [x, y, theta]``).
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -31,7 +30,8 @@ from control.dynamic import DynamicController
 from control.encoders import EncoderSpec
 from control.trajectories import Trajectory
 from experiments import vision_setup
-from experiments.errors import ScenarioError, check_number
+from experiments.errors import ScenarioError, check_finite_tree, check_number
+from experiments.files import MAX_TOML_DEPTH, load_toml_file
 from experiments.links import LatencyModel, RadioLink
 
 SENSING_MODES = ("ideal", "camera")
@@ -71,6 +71,42 @@ class Timing:
         return max(int(round(self.host_period / self.control_dt)), 1)
 
 
+FIELD_CHECKS = ("auto", "on", "off")
+
+
+@dataclass(frozen=True)
+class Safety:
+    """Robot-side safety and the run's failure bounds (the ``[safety]`` table).
+
+    watchdog : s without a newly received command after which the robot stops by itself
+        (zero command) until the next one arrives; the run's outcome is then ``"failsafe"``.
+        0 turns it off.
+    field : ``"on"``, ``"off"`` or ``"auto"`` (on with camera sensing): whether leaving the
+        3 m x 2.5 m field ends the run (outcome ``"left_field"``).
+    field_margin : m beyond the field edge the axle midpoint may go before the run ends.
+    max_position_error : m of true position error beyond which the run ends (``"diverged"``).
+    max_torque : N m of wheel torque beyond which the run ends (``"diverged"``). A state or
+        torque that is not finite always ends the run as ``"diverged"``.
+    """
+
+    watchdog: float = 0.5
+    field: str = "auto"
+    field_margin: float = 0.5
+    max_position_error: float = 10.0
+    max_torque: float = 100.0
+
+    def __post_init__(self) -> None:
+        check_number(self.watchdog, "safety.watchdog", 0.0, high=60.0)
+        if self.field not in FIELD_CHECKS:
+            raise ScenarioError(
+                f"safety.field = {self.field!r} is invalid, expected one of {list(FIELD_CHECKS)}"
+            )
+        check_number(self.field_margin, "safety.field_margin", 0.0, high=100.0)
+        check_number(self.max_position_error, "safety.max_position_error", 0.0,
+                     strict_low=True, high=1e4)
+        check_number(self.max_torque, "safety.max_torque", 0.0, strict_low=True, high=1e6)
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -100,6 +136,7 @@ class Scenario:
     marker: dict = field(default_factory=dict)
     tracker: dict = field(default_factory=dict)
     vision_params: str = ""
+    safety: Safety = field(default_factory=Safety)
 
     # -- derived objects -------------------------------------------------------------------
     def make_trajectory(self) -> Trajectory:
@@ -152,6 +189,7 @@ class Scenario:
         out["radio"] = _dataclass_dict(self.radio)
         out["processing"] = _dataclass_dict(self.processing)
         out["latency_compensation"] = self.latency_compensation
+        out["safety"] = _dataclass_dict(self.safety)
         if self.sensing == "camera":
             out["vision_params"] = self.vision_params
             out.update(vision_setup.resolved(self))
@@ -210,8 +248,10 @@ def _build(cls, table: dict, where: str):
         return cls(**table)
     except ControlConfigError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
-    except TypeError as exc:
-        raise ScenarioError(f"{where}: {exc}") from None
+    except ScenarioError:
+        raise
+    except (TypeError, ValueError) as exc:  # a value of the wrong type for the field
+        raise ScenarioError(f"{where}: invalid value ({exc})") from None
 
 
 def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
@@ -220,9 +260,17 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
     Keys absent from ``data`` take the values of ``base`` (a built-in scenario named by the
     file's ``base`` key), else the dataclass defaults.
     """
+    if not isinstance(data, dict):
+        raise ScenarioError(f"a scenario must be a table, got {type(data).__name__}")
+    check_finite_tree(data, "", MAX_TOML_DEPTH)
     data = dict(data)
     base_name = data.pop("base", None)
     if base_name is not None:
+        if not isinstance(base_name, str):
+            raise ScenarioError(
+                f"base = {base_name!r} is invalid, expected the name of a built-in scenario "
+                f"(one of {sorted(SCENARIOS)})"
+            )
         base = get_scenario(base_name)
     _check_keys(data, _TOP_KEYS, "")
     kw: dict = {}
@@ -258,7 +306,7 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
         kw["kinematic"] = _build(KanayamaGains, _table(data["kinematic"], "kinematic"),
                                  "kinematic")
     for key, cls in (("timing", Timing), ("encoders", EncoderSpec), ("radio", RadioLink),
-                     ("processing", LatencyModel)):
+                     ("processing", LatencyModel), ("safety", Safety)):
         if key in data:
             kw[key] = _build(cls, _table(data[key], key), key)
     for key in ("camera", "sensor", "marker", "tracker"):
@@ -307,7 +355,12 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
 def _condition_from_dict(table: dict, where: str) -> Condition:
     _check_keys(table, {"parameter_changes", "disturbance"}, where)
     changes = []
-    for i, ch in enumerate(table.get("parameter_changes", [])):
+    changes_list = table.get("parameter_changes", [])
+    if not isinstance(changes_list, list):
+        raise ScenarioError(
+            f"{where}.parameter_changes = {changes_list!r} is invalid, expected a list of tables"
+        )
+    for i, ch in enumerate(changes_list):
         changes.append(_build(ParameterChange, _table(ch, f"{where}.parameter_changes[{i}]"),
                               f"{where}.parameter_changes[{i}]"))
     disturbance = None
@@ -345,26 +398,131 @@ def validate(s: Scenario) -> Scenario:
                 f"timing.host_period = {t.host_period!r} must be a whole multiple of "
                 f"timing.control_dt = {t.control_dt!r}"
             )
-    if s.duration / t.control_dt > 5e7:
-        raise ScenarioError(f"duration = {s.duration!r} s is too long for control_dt")
+    check_number(s.duration, "duration", 0.0, strict_low=True)
+    if s.duration < t.control_dt:
+        raise ScenarioError(
+            f"duration = {s.duration!r} s is shorter than one control period "
+            f"(timing.control_dt = {t.control_dt!r} s)"
+        )
+    need = run_memory(s)
+    if need > MAX_RUN_MEMORY:
+        raise ScenarioError(
+            f"duration = {s.duration!r} s at timing.control_dt = {t.control_dt!r} s needs about "
+            f"{need / 2**30:.1f} GiB for the time series, more than the limit of "
+            f"{MAX_RUN_MEMORY / 2**30:.0f} GiB (at most "
+            f"{MAX_RUN_MEMORY / need * s.duration:.0f} s)"
+        )
+    check_number(s.command_rate_time_constant, "command_rate_time_constant", 0.0, high=1e3)
+    for i, v in enumerate(s.start):
+        check_number(v, f"start[{i}]", -1e3, high=1e3)
+    _check_plant(s)
     if s.sensing == "camera":
         vision_setup.check(s)
+    elif s.vision_params:
+        raise ScenarioError(
+            f"vision_params (--params) = {s.vision_params!r} is only used with camera sensing; "
+            f"scenario {s.name!r} has sensing = {s.sensing!r}"
+        )
     try:
-        s.make_trajectory()
         for name, gains in s.controllers.items():
             make_controller(name, **gains)
     except ControlConfigError as exc:
         raise ScenarioError(str(exc)) from None
+    _check_trajectory(s)
     return s
+
+
+#: Most memory a single run may need for its time series and tables, bytes (about 6,700 s at
+#: the default 1 kHz): beyond it a run is refused before it starts.
+MAX_RUN_MEMORY = 2 * 2**30
+
+
+def run_memory(s: Scenario, runs: int = 1, record: bool = True) -> float:
+    """Bytes a run of ``s`` needs for its per-period arrays: the time series (26 columns)
+    when recorded, the reference table (7), the true parameters, disturbance index and
+    window (4), and with camera sensing the state history (5), all float64 / int64."""
+    n_steps = s.duration / s.timing.control_dt
+    per_step = 8 * (7 + 4 + 1) + 8 * runs * (26 if record else 0)
+    if s.sensing == "camera":
+        per_step += 8 * 5 * runs
+    return n_steps * per_step
+
+
+#: Accepted range of each trajectory parameter (the factories check shapes, e.g. the corner
+#: radius against the sides).
+TRAJECTORY_PARAM_RANGES = {
+    "radius": (1e-3, 1e3), "length": (1e-3, 1e3), "width": (1e-3, 1e3),
+    "corner_radius": (1e-3, 1e3), "a": (1e-3, 1e3), "b": (1e-3, 1e3),
+    "speed": (1e-3, 10.0), "period": (0.1, 1e6), "arc_time": (1e-3, 1e3),
+}
+#: Bounds on the reference itself: speeds, turn rates and positions beyond these are refused.
+MAX_REF_SPEED, MAX_REF_TURN_RATE, MAX_REF_POSITION = 20.0, 100.0, 1e4
+
+
+def _check_trajectory(s: Scenario) -> None:
+    """Parameter types and ranges, then the reference on a grid over the run: finite, speeds
+    and positions within bounds (so no reference can feed NaN or inf to the loop)."""
+    if not isinstance(s.trajectory_params, dict):
+        raise ScenarioError(
+            f"trajectory_params = {s.trajectory_params!r} is invalid, expected a table"
+        )
+    for key, value in s.trajectory_params.items():
+        low, high = TRAJECTORY_PARAM_RANGES.get(key, (-1e6, 1e6))
+        check_number(value, f"trajectory_params.{key}", low, high=high)
+    try:
+        traj = s.make_trajectory()
+    except ControlConfigError as exc:
+        raise ScenarioError(str(exc)) from None
+    n = int(min(max(s.duration / s.timing.control_dt, 2), 20001))
+    import numpy as np
+
+    with np.errstate(all="ignore"):
+        ref = traj.evaluate(np.linspace(0.0, s.duration, n))
+        values = np.stack([ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.dv, ref.domega])
+        finite = bool(np.isfinite(values).all())
+    if not finite:
+        raise ScenarioError(
+            f"trajectory {s.trajectory!r} with {s.trajectory_params!r} gives a reference that "
+            "is not finite; expected parameters giving a finite path"
+        )
+    if (np.abs(ref.v).max() > MAX_REF_SPEED or np.abs(ref.omega).max() > MAX_REF_TURN_RATE
+            or max(np.abs(ref.x).max(), np.abs(ref.y).max()) > MAX_REF_POSITION):
+        raise ScenarioError(
+            f"trajectory {s.trajectory!r} with {s.trajectory_params!r} asks for more than "
+            f"{MAX_REF_SPEED} m/s, {MAX_REF_TURN_RATE} rad/s or {MAX_REF_POSITION:g} m from "
+            "the origin"
+        )
+
+
+def _check_plant(s: Scenario) -> None:
+    """Ranges that depend on the control period: disturbance holds, encoder windows."""
+    dt = s.timing.control_dt
+    for name, cond in s.conditions.items():
+        d = cond.disturbance
+        if d is None:
+            continue
+        where = f"conditions.{name}.disturbance"
+        if d.hold < dt:
+            raise ScenarioError(
+                f"{where}.hold = {d.hold!r} s is shorter than one control period "
+                f"(timing.control_dt = {dt!r} s)"
+            )
+        for i, b in enumerate(d.bound):
+            check_number(b, f"{where}.bound[{i}]", 0.0, high=1e4)
+    enc = s.encoders
+    if not enc.ideal:
+        check_number(enc.counts_per_rev, "encoders.counts_per_rev", 0, integer=True, high=10**8)
+        if enc.window * dt > 1.0:
+            raise ScenarioError(
+                f"encoders.window = {enc.window!r} periods is {enc.window * dt:g} s, expected "
+                "at most 1 s of controller periods"
+            )
 
 
 def load_scenario_file(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    _, data = load_toml_file(path, "scenario file")
     # Files named in the scenario are relative to the scenario file's folder.
     base_dir = path.resolve().parent
     camera = data.get("camera")

@@ -21,10 +21,10 @@ from __future__ import annotations
 from dataclasses import fields
 from pathlib import Path
 
-from experiments.errors import ScenarioError
+from experiments.errors import ScenarioError, check_number
 from sim_camera import Renderer, RobotSpec, Scene, SceneError, SensorSpec
-from vision import Camera, MarkerSpec, VisionError, camera_from_toml, default_camera
-from vision.params import DetectorParams, params_from_toml
+from vision import Camera, MarkerSpec, VisionError, default_camera
+from vision.params import DetectorParams
 from vision.tracker import TrackerConfig, VisionTracker
 
 CAMERA_KEYS = ("width", "height", "fps", "file", "vision_file", "blackout")
@@ -40,13 +40,25 @@ def _construct(cls, table: dict, where: str):
         return cls(**values)
     except (SceneError, VisionError) as exc:
         raise ScenarioError(f"{where}: {exc}") from None
+    except (TypeError, ValueError) as exc:  # a value of the wrong type for the field
+        raise ScenarioError(f"{where}: invalid value ({exc})") from None
 
 
-def _read(path: str, what: str) -> str:
-    p = Path(path)
-    if not p.is_file():
-        raise ScenarioError(f"{what} {path!r} does not exist")
-    return p.read_text()
+def _read_camera(path, what: str) -> Camera:
+    from experiments.cmd_locate import read_camera
+
+    if not isinstance(path, str):
+        raise ScenarioError(f"{what} = {path!r} is invalid, expected a file path")
+    return read_camera(Path(path), what)
+
+
+#: Shortest tracker prediction sub-step accepted, s (the control period): shorter ones only
+#: multiply the work of every prediction (1e-9 s made a run hang).
+MIN_TRACKER_STEP = 1e-3
+#: Longest tracker history accepted, s.
+MAX_TRACKER_HISTORY = 10.0
+#: Least clearance between the marker plane and the camera centre, m.
+MIN_CAMERA_CLEARANCE = 0.1
 
 
 def true_camera(camera: dict) -> Camera:
@@ -57,7 +69,11 @@ def true_camera(camera: dict) -> Camera:
         if camera.get("file"):
             if any(k in camera for k in ("width", "height", "fps")):
                 raise ScenarioError("camera: give either file or width/height/fps, not both")
-            return camera_from_toml(_read(camera["file"], "camera.file"))
+            return _read_camera(camera["file"], "camera.file")
+        for key, low, high, integer in (("width", 16, 8192, True), ("height", 16, 8192, True),
+                                        ("fps", 0.1, 1000.0, False)):
+            if key in camera:
+                check_number(camera[key], f"camera.{key}", low, high=high, integer=integer)
         return default_camera(camera.get("width", 720), camera.get("height", 480),
                               camera.get("fps", 29.97))
     except VisionError as exc:
@@ -83,7 +99,7 @@ def vision_camera(camera: dict, true: Camera) -> Camera:
     if not camera.get("vision_file"):
         return true
     try:
-        cam = camera_from_toml(_read(camera["vision_file"], "camera.vision_file"))
+        cam = _read_camera(camera["vision_file"], "camera.vision_file")
     except VisionError as exc:
         raise ScenarioError(f"camera.vision_file: {exc}") from None
     if (cam.width, cam.height) != (true.width, true.height):
@@ -97,8 +113,10 @@ def vision_camera(camera: dict, true: Camera) -> Camera:
 def detector_params(path: str | None) -> DetectorParams:
     if not path:
         return DetectorParams()
+    from experiments.cmd_locate import read_params
+
     try:
-        return params_from_toml(_read(path, "vision_params file"))
+        return read_params(Path(path), "vision_params file")
     except VisionError as exc:
         raise ScenarioError(f"vision_params {path!r}: {exc}") from None
 
@@ -109,8 +127,24 @@ def check(scenario) -> None:
     vision_camera(scenario.camera, cam)
     blackouts(scenario.camera)
     _construct(SensorSpec, scenario.sensor, "sensor")
-    _construct(MarkerSpec, scenario.marker, "marker")
-    _construct(TrackerConfig, scenario.tracker, "tracker")
+    marker = _construct(MarkerSpec, scenario.marker, "marker")
+    tracker = _construct(TrackerConfig, scenario.tracker, "tracker")
+    if tracker.max_step < MIN_TRACKER_STEP:
+        raise ScenarioError(
+            f"tracker.max_step = {tracker.max_step!r} s is out of range, expected >= "
+            f"{MIN_TRACKER_STEP} s"
+        )
+    if tracker.history > MAX_TRACKER_HISTORY:
+        raise ScenarioError(
+            f"tracker.history = {tracker.history!r} s is out of range, expected <= "
+            f"{MAX_TRACKER_HISTORY} s"
+        )
+    centre_z = float(cam.centre_in_field()[2])
+    if not marker.height < centre_z - MIN_CAMERA_CLEARANCE:
+        raise ScenarioError(
+            f"marker.height = {marker.height!r} m is not below the camera (its centre is "
+            f"{centre_z:.3f} m above the floor), expected < {centre_z - MIN_CAMERA_CLEARANCE:.3f}"
+        )
     detector_params(scenario.vision_params)
 
 
