@@ -8,6 +8,10 @@ Outputs: ``config.toml`` (fully resolved: ``wmrlab run DIR/config.toml`` reprodu
 ``frames.csv``, ``overlay.mp4`` and ``recording.rrd``. Everything is validated before the run;
 the files are written into a hidden staging folder and moved into DIR only when the run has
 succeeded, so a failure leaves nothing half-written.
+
+Exit codes: 0 the run ended ``"ok"``; 3 ``"failsafe"`` (the robot's watchdog stopped it), 4
+``"left_field"``, 5 ``"diverged"`` (``metrics.json``'s ``"outcome"``; the run folder is written
+in these cases too); 2 bad input; 130 / 143 interrupted by Ctrl-C / SIGTERM.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from pathlib import Path
 from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 from experiments.argtypes import nonneg_int, positive_seconds
 from experiments.outdir import OutputFolder, unique_default
-from experiments.run_folder import start_render_process, write_run
+from experiments.run_folder import EXIT_CODES, start_render_process, write_run
 from experiments.scenario import resolve_scenario
 
 DEFAULT_SCENARIO = "field-round-rectangle"
@@ -66,4 +70,5 @@ def run(args) -> int:
                             rerun=not args.no_rerun, progress_bar=not args.quiet)
     print(outcome.summary)
     print(f"-> {out}")
-    return 0
+    # A recorded failure is a result (the folder is written) with its own exit code.
+    return EXIT_CODES[outcome.metrics["outcome"]]

@@ -11,6 +11,14 @@ controller period ``dt`` (default 1 ms):
    at t_k, the command in force and the torque applied over [t_k, t_k + dt).
 
 Metrics are accumulated while the loop runs, so a large batch needs no full time series.
+
+Safety (the scenario's ``[safety]`` table, :class:`experiments.scenario.Safety`): the robot
+stops by itself (zero command) when no new command has reached it for ``watchdog`` s; a single
+run ends early, as a recorded failure, when the robot leaves the field (``"left_field"``) or
+its true position error, a wheel torque or the state go beyond the bounds or stop being finite
+(``"diverged"``). :attr:`SimResult.outcome` says which (``"ok"``, ``"failsafe"`` when the
+watchdog stopped the robot, ``"left_field"``, ``"diverged"``); the time series then ends at
+the last period before the run was stopped.
 Random streams: each run's generator comes from ``SeedSequence(seed)`` with a fixed child per
 consumer (:func:`run_generator`), so a run's numbers do not depend on the batch it is in.
 """
@@ -39,6 +47,13 @@ COLUMNS = (
     "v", "omega", "v_c", "omega_c", "tau_r", "tau_l", "c1", "c2",
     "s1", "s2", "dv_c", "domega_c", "d_v", "d_omega", "m_true", "I_true",
 )
+
+#: Outcomes of a run, in increasing severity.
+OUTCOMES = ("ok", "failsafe", "left_field", "diverged")
+#: Simulated seconds between two checks of the run's bounds (or each chunk, when longer).
+CHECK_PERIOD = 0.01
+#: The field the ``left_field`` bound refers to: 3 m x 2.5 m centred on the origin.
+FIELD_HALF = (1.5, 1.25)
 
 #: Child index of each consumer's random stream in ``SeedSequence(seed).spawn``.
 STREAMS = {"disturbance": 0, "camera": 1, "vision": 2, "radio": 3}
@@ -188,6 +203,15 @@ class SimResult:
     wall_time: float
     host: HostLog | None = None
     sensing: dict | None = None  # the sensing stage's report (frames, detections, latency)
+    #: One of :data:`OUTCOMES` (of run 0; ``outcomes`` has every run's).
+    outcome: str = "ok"
+    #: Why and when (s) the run ended early or the watchdog first stopped the robot.
+    outcome_reason: str = ""
+    outcome_t: float | None = None
+    outcomes: list | None = None
+    watchdog_stops: int = 0
+    #: Simulated time actually covered, s (the duration unless the run was stopped).
+    t_end: float | None = None
 
     def column(self, name: str) -> np.ndarray:
         """One column of every run, shape (N, T)."""
@@ -276,6 +300,38 @@ def _hand_over(sensing, observers, rec, k: int, dt: float) -> None:
         frame.image = None
 
 
+def _bounds(scenario: Scenario, sensing_name: str):
+    """The run's failure bounds: (field half extents incl. margin or None, max position
+    error, max torque)."""
+    sf = scenario.safety
+    field_on = sf.field == "on" or (sf.field == "auto" and sensing_name != "ideal")
+    half = (FIELD_HALF[0] + sf.field_margin, FIELD_HALF[1] + sf.field_margin) if field_on \
+        else None
+    return half, sf.max_position_error, sf.max_torque
+
+
+def _violation(x, acc, half, max_err, max_tau) -> list[tuple[str, str]]:
+    """(outcome, reason) of every run that is beyond its bounds now ("" when within)."""
+    out = []
+    for i in range(x.shape[0]):
+        xi = x[i]
+        pos, tau = acc.pos_max[i, -1], max(acc.tau_peak[i, -1, 0], acc.tau_peak[i, -1, 1])
+        if not (math.isfinite(xi[0] + xi[1] + xi[2] + xi[3] + xi[4]) and math.isfinite(tau)):
+            out.append(("diverged", "the robot's state or torque is not finite"))
+        elif pos > max_err:
+            out.append(("diverged", f"position error {pos:.3f} m > safety.max_position_error "
+                                    f"= {max_err:g} m"))
+        elif tau > max_tau:
+            out.append(("diverged", f"wheel torque {tau:.2f} N m > safety.max_torque = "
+                                    f"{max_tau:g} N m"))
+        elif half is not None and (abs(xi[0]) > half[0] or abs(xi[1]) > half[1]):
+            out.append(("left_field", f"robot at ({xi[0]:.3f}, {xi[1]:.3f}) m is more than "
+                                      "safety.field_margin outside the field"))
+        else:
+            out.append(("", ""))
+    return out
+
+
 def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
              sensing=None, observers=()) -> SimResult:
     """Run the scenario once per seed, all runs advancing together.
@@ -299,6 +355,14 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
     n = len(seeds)
     dt = scenario.timing.control_dt
     n_steps = int(round(scenario.duration / dt))
+    from experiments.scenario import MAX_RUN_MEMORY, run_memory
+
+    if run_memory(scenario, n, record) > MAX_RUN_MEMORY:
+        raise ScenarioError(
+            f"{n} runs of {scenario.duration!r} s need about "
+            f"{run_memory(scenario, n, record) / 2**30:.1f} GiB, more than the limit of "
+            f"{MAX_RUN_MEMORY / 2**30:.0f} GiB"
+        )
     n_sub = scenario.timing.plant_substeps
     t_grid = np.arange(n_steps) * dt
 
@@ -389,6 +453,15 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
     history_arg = history if history is not None else np.zeros((0, n, 5))
     ring, cpr = ((np.zeros((1, n, 2)), 0.0) if counts_ring is None
                  else (counts_ring, float(enc.counts_per_rev)))
+    watchdog = scenario.safety.watchdog
+    t_rx = 0.0  # when the command the robot holds reached it, s
+    last_held = None
+    tripped = False
+    watchdog_stops, first_stop = 0, None
+    half, max_err, max_tau = _bounds(scenario, sensing.name)
+    check_every = max(int(round(CHECK_PERIOD / dt)), 1)
+    next_check = check_every
+    outcome, reason, outcome_t = "ok", "", None
     wall0 = time.perf_counter()
     try:
         report_every = max(n_steps // 100, 1)
@@ -411,12 +484,24 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
             if polled and unresolved:
                 unresolved = [c for c in unresolved if c.source is not None]
             held = radio.deliver(t, held)
-            # Robot: the held command until something is due again.
+            if held is not last_held:
+                last_held, t_rx, tripped = held, t, False
+            # Robot: the held command until something is due again; its watchdog stops it
+            # when no new command has arrived for `watchdog` s.
+            if watchdog > 0 and held is not None and t + 1e-12 >= t_rx + watchdog:
+                if not tripped:
+                    tripped = True
+                    watchdog_stops += 1
+                    first_stop = t if first_stop is None else first_stop
+                cmd = stopped
+            else:
+                cmd = held if held is not None else stopped
             k_end = k + 1
             if chunked:
                 due = min(sensing.next_due(), radio.next_arrival())
+                if watchdog > 0 and held is not None and not tripped:
+                    due = min(due, t_rx + watchdog)
                 k_end = min(max(_first_due_step(due, dt), k + 1), n_steps)
-            cmd = held if held is not None else stopped
             if cmd.source is not None:
                 resolve(cmd)
             _hand_over(sensing, observers, rec, k, dt)
@@ -431,11 +516,20 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
             if has_prev:
                 prev_nu_c = prev
             k = k_end
+            if n == 1 and (k >= next_check or k == n_steps):
+                next_check = k + check_every
+                found = _violation(x, acc, half, max_err, max_tau)
+                if n == 1 and found[0][0]:
+                    # A single run ends here, as a recorded failure.
+                    outcome, reason = found[0]
+                    outcome_t = k * dt
+                    break
             if progress is not None and k >= next_report:
                 progress(k, n_steps)
                 next_report = (k // report_every + 1) * report_every
+        n_done = k
         if history is not None:
-            history[n_steps] = x
+            history[n_done] = x
         sensing.finish(history)
         for cmd in unresolved:  # those never delivered (lost, or sent at the end)
             if cmd.source is not None:
@@ -443,7 +537,26 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
     finally:
         if hasattr(sensing, "close"):
             sensing.close()
-    _hand_over(sensing, observers, rec, n_steps, dt)
+    if n_done < n_steps or outcome == "diverged":
+        rec = rec[:, :n_done]
+        if outcome == "diverged" and rec.shape[1]:
+            # Keep the series up to its last finite row.
+            bad = ~np.isfinite(rec).all(axis=(0, 2))
+            if bad.any():
+                rec = rec[:, :int(np.argmax(bad))]
+    _hand_over(sensing, observers, rec, rec.shape[1], dt)
     wall = time.perf_counter() - wall0
+    if n == 1:
+        outcomes = [outcome]
+    else:
+        outcomes = [o or "ok" for o, _ in _violation(x, acc, half, max_err, max_tau)]
+        outcome = outcomes[0]
+    if outcomes[0] == "ok" and watchdog_stops:
+        outcome = outcomes[0] = "failsafe"
+        reason = (f"no command reached the robot for safety.watchdog = {watchdog:g} s "
+                  f"({watchdog_stops} times); it stopped by itself")
+        outcome_t = first_stop
     return SimResult(scenario, seeds, rec if record else None, acc, c, wall, host_log,
-                     sensing.report())
+                     sensing.report(), outcome=outcome, outcome_reason=reason,
+                     outcome_t=outcome_t, outcomes=outcomes, watchdog_stops=watchdog_stops,
+                     t_end=n_done * dt)

@@ -180,6 +180,10 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
     return RunOutcome(result, data, summary_line(scenario, data))
 
 
+#: Exit code of ``wmrlab run`` for each outcome (the run folder is written in every case).
+EXIT_CODES = {"ok": 0, "failsafe": 3, "left_field": 4, "diverged": 5}
+
+
 def summary_line(scenario: Scenario, data: dict) -> str:
     o = data["overall"]
     pos_rms, pos_max = o["position_rms"] * 1000, o["position_max"] * 1000
@@ -192,4 +196,8 @@ def summary_line(scenario: Scenario, data: dict) -> str:
         line += (f"; vision: {100 * v['detection_rate']:.1f} % detected, position RMSE "
                  f"{1000 * v.get('position_rmse', float('nan')):.2f} mm")
     line += f"; {data['real_time_factor']:.1f}x real time"
+    if data.get("outcome", "ok") != "ok":
+        t = data.get("outcome_t")
+        at = f" at t = {t:.3f} s" if t is not None else ""
+        line += f"\noutcome: {data['outcome']}{at}: {data['outcome_reason']}"
     return line

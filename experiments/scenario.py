@@ -93,7 +93,7 @@ class Safety:
     field: str = "auto"
     field_margin: float = 0.5
     max_position_error: float = 10.0
-    max_torque: float = 100.0
+    max_torque: float = 200.0
 
     def __post_init__(self) -> None:
         check_number(self.watchdog, "safety.watchdog", 0.0, high=60.0)

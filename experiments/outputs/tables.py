@@ -43,6 +43,11 @@ def metrics(result: SimResult, run: int = 0) -> dict:
 
     n_win = len(edges) - 1
     return {
+        "outcome": result.outcome,
+        "outcome_reason": result.outcome_reason,
+        "outcome_t": result.outcome_t,
+        "t_end": result.t_end,
+        "watchdog_stops": result.watchdog_stops,
         "scenario": s.name,
         "controller": s.controller,
         "condition": s.condition,
@@ -66,8 +71,24 @@ def write_timeseries(path: Path, result: SimResult, run: int = 0) -> None:
     np.savetxt(path, rows, fmt="%.10g", delimiter=",", header=",".join(COLUMNS), comments="")
 
 
+def strict_json(value):
+    """``value`` with every float that is not finite (NaN, inf) replaced by ``None``, numpy
+    scalars as Python numbers: what ``json.dumps(..., allow_nan=False)`` accepts."""
+    if isinstance(value, dict):
+        return {str(k): strict_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [strict_json(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def write_metrics(path: Path, data: dict) -> None:
-    path.write_text(json.dumps(data, indent=2, allow_nan=True) + "\n")
+    """``metrics.json``: strict JSON, ``null`` for a number that is missing (e.g. the RMS of
+    an empty window) or not finite."""
+    path.write_text(json.dumps(strict_json(data), indent=2, allow_nan=False) + "\n")
 
 
 def write_config(path: Path, config: dict) -> None:
