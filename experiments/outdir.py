@@ -193,10 +193,6 @@ class OutputFolder:
         if self.raw.strip() == "":
             raise OutputError(f"{self.flag} '' is invalid, expected a folder path")
         out = self.out
-        if out.name in ("", ".", ".."):
-            raise OutputError(
-                f"{self.flag} {self.raw!r} does not name a new folder, expected e.g. runs/NAME"
-            )
         try:
             resolved = out.resolve()
             cwd = Path.cwd().resolve()
@@ -206,6 +202,10 @@ class OutputFolder:
             raise OutputError(
                 f"{self.flag} {self.raw!r} is the current folder or one of its parents, expected "
                 "a new folder"
+            )
+        if out.name in ("", ".", ".."):
+            raise OutputError(
+                f"{self.flag} {self.raw!r} does not name a new folder, expected e.g. runs/NAME"
             )
         if out.is_symlink():
             raise OutputError(f"{self.flag} {self.raw!r} is a symbolic link, expected a folder")

@@ -1,0 +1,118 @@
+"""Signals in a real ``wmrlab`` process: SIGTERM like Ctrl-C (exit 143 / 130, one line, no
+output or staging folder left, the render process gone), Ctrl-C during the imports, a double
+Ctrl-C, and the clean-up of what a SIGKILL leaves."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
+
+
+def _start(args, cwd):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen([sys.executable, "-m", "experiments.cli", *args], cwd=cwd, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_staging(folder: Path, proc, timeout=120.0) -> Path:
+    """The staging folder of the run in ``folder`` once it exists (the run has started)."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        found = [p for p in folder.iterdir() if p.name.startswith(".out-")]
+        if found:
+            return found[0]
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    raise AssertionError("the run did not start")
+
+
+def _descendants(pid: int) -> set[int]:
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        for task in Path(f"/proc/{p}/task").glob("*"):
+            try:
+                kids = (task / "children").read_text().split()
+            except OSError:
+                continue
+            for k in map(int, kids):
+                if k not in out:
+                    out.add(k)
+                    todo.append(k)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.parametrize("signum,code,word", [(signal.SIGTERM, 143, "terminated")])
+def test_signal_during_a_camera_run(tmp_path, signum, code, word):
+    proc = _start(["run", "field-round-rectangle", "--duration", "60", "--out", "out",
+                   "--quiet"], tmp_path)
+    _wait_for_staging(tmp_path, proc)
+    time.sleep(1.0)  # into the loop
+    children = _descendants(proc.pid)
+    proc.send_signal(signum)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert lines == [f"wmrlab run: {word}"], err
+    assert os.listdir(tmp_path) == []  # no output, no staging folder
+    t0 = time.monotonic()
+    while any(_alive(c) for c in children) and time.monotonic() - t0 < 10:
+        time.sleep(0.1)
+    assert not any(_alive(c) for c in children)  # the render process is gone too
+
+
+def test_double_ctrl_c_exits_130_with_one_line(tmp_path):
+    proc = _start(["run", "paper-straight", "--duration", "3000", "--out", "out", "--quiet"],
+                  tmp_path)
+    _wait_for_staging(tmp_path, proc)
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert [ln for ln in err.splitlines() if ln.strip()] == ["wmrlab run: interrupted"]
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("delay", [0.3, 0.8])
+def test_ctrl_c_during_imports_is_one_line(tmp_path, delay):
+    proc = _start(["scenarios"], tmp_path)
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the command finished before the signal")  # a very fast machine
+    assert proc.returncode == 130, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "interrupted" in lines[0] and "Traceback" not in err, err
+
+
+def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path):
+    proc = _start(["run", "paper-straight", "--duration", "3000", "--out", "out", "--quiet"],
+                  tmp_path)
+    staging = _wait_for_staging(tmp_path, proc)
+    proc.kill()
+    proc.communicate(timeout=60)
+    assert staging.exists()  # SIGKILL cannot be handled: the hidden folder stays...
+    proc = _start(["run", "paper-straight", "--duration", "0.05", "--out", "out", "--quiet"],
+                  tmp_path)
+    proc.communicate(timeout=120)
+    assert proc.returncode == 0
+    assert os.listdir(tmp_path) == ["out"]  # ...until the next run into the same place
