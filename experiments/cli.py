@@ -98,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; returns its exit code. With ``argv`` given (a call from Python, e.g.
+    a test) the caller's signal handlers are restored afterwards."""
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     _interrupted.clear()
     _finishing[0] = False
     _install_handlers()
@@ -116,19 +119,33 @@ def main(argv: list[str] | None = None) -> int:
             message = f"{message}: {exc.filename}"
         print(f"{command}: error: {message}", file=sys.stderr)
         return 2
+    except SystemError as exc:
+        # An interrupt raised inside compiled code can surface wrapped in a SystemError.
+        inner = exc.__cause__ or exc.__context__
+        if not isinstance(inner, KeyboardInterrupt):
+            raise
+        return _interrupted_exit(command, inner)
     except KeyboardInterrupt as exc:
-        # Ctrl-C or SIGTERM: outputs are staged (the target is never half-written), no
-        # traceback. Further signals are ignored from here on, so a second Ctrl-C cannot
-        # turn the exit into a death by signal.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
-        name = "terminated" if signum == signal.SIGTERM else "interrupted"
-        print(f"{command}: {name}", file=sys.stderr)
-        return 128 + signum
+        return _interrupted_exit(command, exc)
     finally:
         # A signal from here to the interpreter's exit is only noted: the result stands.
         _finishing[0] = True
+        if argv is not None:
+            for sig, handler in previous.items():
+                if handler is not None:
+                    signal.signal(sig, handler)
+
+
+def _interrupted_exit(command: str, exc: KeyboardInterrupt) -> int:
+    """Ctrl-C or SIGTERM: outputs are staged (the target is never half-written), no
+    traceback. Further signals are ignored from here on, so a second Ctrl-C cannot turn the
+    exit into a death by signal."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
+    name = "terminated" if signum == signal.SIGTERM else "interrupted"
+    print(f"{command}: {name}", file=sys.stderr)
+    return 128 + signum
 
 
 if __name__ == "__main__":

@@ -47,6 +47,8 @@ from sim_camera.sensor import SensorSpec
 from vision.camera import Camera, camera_to_toml, default_camera
 
 SCENARIOS = ("", "default")
+#: Largest |--speed| (m/s), |--omega| (rad/s) and |--time| (s) accepted.
+MAX_SPEED, MAX_OMEGA, MAX_TIME = 20.0, 100.0, 1e6
 
 
 def register(sub) -> None:
@@ -198,11 +200,19 @@ def run(args) -> int:
     folder = OutputFolder(args.out, "render", force=args.force)
     folder.check()
     pose = parse_pose(args.pose, args.degrees)
-    for name in ("speed", "omega", "time"):
-        if not math.isfinite(getattr(args, name)):
-            raise ScenarioError(f"--{name} {getattr(args, name)!r} must be a finite number")
+    for name, limit in (("speed", MAX_SPEED), ("omega", MAX_OMEGA), ("time", MAX_TIME)):
+        value = getattr(args, name)
+        if not (math.isfinite(value) and abs(value) <= limit):
+            raise ScenarioError(f"--{name} {value!r} is out of range, expected a number "
+                                f"from -{limit:g} to {limit:g}")
     camera = _camera(args)
     marker = marker_from_args(args)
+    centre_z = float(camera.centre_in_field()[2])
+    if not marker.height < centre_z - 0.1:
+        raise ScenarioError(
+            f"--marker-height {marker.height!r} is not below the camera (its centre is "
+            f"{centre_z:.3f} m above the floor), expected < {centre_z - 0.1:.3f}"
+        )
     scene = Scene(robots=(RobotSpec(id=0, marker=marker),))
     scene.check_poses(pose[None, :])
     noise = not args.no_noise

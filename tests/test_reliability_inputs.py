@@ -294,3 +294,12 @@ def test_locate_batch_goes_on_past_bad_images(tmp_path, capfd):
     assert "30000x30000" in records[3]["error"]
     assert "libpng" not in err  # the decoder's chatter stays off the terminal
     assert err.strip().splitlines() == ["wmrlab locate: error: 4 of 6 images could not be used"]
+
+
+@pytest.mark.parametrize("option,value", [("--speed", "1e300"), ("--omega", "-1e300"),
+                                          ("--time", "1e300"), ("--marker-height", "1e300"),
+                                          ("--marker-height", "2.7")])
+def test_render_values_out_of_range(tmp_path, capsys, option, value):
+    _user_error(capsys, ["render", "--pose", "0,0,0", f"{option}={value}", "--out",
+                         str(tmp_path / "o")], option)
+    assert not (tmp_path / "o").exists()
