@@ -12,7 +12,7 @@ With ``--json`` prints one JSON object per line per image::
 false}``; an image that cannot be used (missing, not an image, corrupt, larger than
 :data:`MAX_IMAGE_PIXELS`) gets ``{"image": PATH, "found": false, "error": MESSAGE}`` and the
 batch goes on; the exit code is then 2 at the end. Without ``--json`` prints one readable line
-per image (``PATH: error: MESSAGE`` for a bad one). The camera file and params file are checked
+per image on stdout, and for a bad one ``wmrlab locate: error: PATH: MESSAGE`` on stderr. The camera file and params file are checked
 before the first line is printed. An image's size is read from its header (PNG, JPEG, BMP,
 PNM) before it is decoded; the decoder's own messages (libpng) are kept off the terminal.
 """
@@ -33,7 +33,7 @@ import numpy as np
 
 from experiments.argtypes import finite_float
 from experiments.errors import ScenarioError
-from experiments.files import load_toml_file
+from experiments.files import load_toml_file, strict_json
 from vision.camera import camera_from_toml
 from vision.errors import VisionError
 from vision.locate import MarkerLocator
@@ -217,7 +217,7 @@ def run(args) -> int:
                 print(json.dumps({"image": str(path), "found": False, "error": str(exc)}),
                       flush=True)
             else:
-                print(f"{path}: error: {exc}", flush=True)
+                print(f"wmrlab locate: error: {path}: {exc}", file=sys.stderr, flush=True)
             continue
         meas = result.measurements.get(marker.id)
         if args.json:
@@ -227,7 +227,7 @@ def run(args) -> int:
                     x=meas.x, y=meas.y, theta=meas.theta,
                     corners_px=[[float(u), float(v)] for u, v in meas.corners_px],
                 )
-            print(json.dumps(record, allow_nan=False), flush=True)
+            print(json.dumps(strict_json(record), allow_nan=False), flush=True)
         elif meas is None:
             print(f"{path}: not found", flush=True)
         else:

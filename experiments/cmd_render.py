@@ -38,7 +38,7 @@ import numpy as np
 from experiments.argtypes import finite_float, finite_nonneg, nonneg_int
 from experiments.cmd_locate import add_marker_arguments, marker_from_args, read_camera
 from experiments.errors import ScenarioError
-from experiments.files import write_atomic
+from experiments.files import strict_json, write_atomic
 from experiments.outdir import OutputFolder
 from sim_camera.motion import constant_twist
 from sim_camera.render import Frame, Renderer
@@ -231,7 +231,7 @@ def run(args) -> int:
     ok, png = cv2.imencode(".png", frame.image)
     if not ok:  # pragma: no cover - PNG encoding of uint8 images does not fail
         raise OSError("PNG encoding failed")
-    truth = json.dumps(truth_dict(frame, camera), indent=2) + "\n"
+    truth = json.dumps(strict_json(truth_dict(frame, camera)), indent=2, allow_nan=False) + "\n"
     toml = camera_to_toml(camera)
 
     out = Path(args.out)

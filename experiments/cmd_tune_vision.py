@@ -41,6 +41,9 @@ from vision.camera import default_camera
 from vision.detect import MarkerDetector, detection_stages
 from vision.params import params_to_toml
 
+#: Most validation frames (kept in memory, about 0.35 MB each at 720x480) and candidates.
+MAX_FRAMES, MAX_CANDIDATES = 5000, 2000
+
 
 def register(sub) -> None:
     p = sub.add_parser("tune-vision", help="tune the detector settings on rendered frames")
@@ -71,6 +74,11 @@ def run(args) -> int:
 
     camera = read_camera(args.camera) if args.camera is not None else default_camera()
     marker = marker_from_args(args)
+    if args.frames > MAX_FRAMES or args.candidates > MAX_CANDIDATES:
+        raise ScenarioError(
+            f"--frames {args.frames} / --candidates {args.candidates} is too many, expected at "
+            f"most {MAX_FRAMES} frames (they are kept in memory) and {MAX_CANDIDATES} candidates"
+        )
     if not 0 <= args.stage_frame < args.frames:
         raise ScenarioError(
             f"--stage-frame {args.stage_frame} is not a frame index, expected 0..{args.frames - 1}"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 import tomllib
@@ -65,6 +66,25 @@ def load_toml_file(path: str | Path, what: str = "file") -> tuple[str, dict]:
     the file."""
     text = read_text_file(path, what)
     return text, parse_toml(text, str(path))
+
+
+def strict_json(value):
+    """``value`` with every float that is not finite (NaN, inf) replaced by ``None``, numpy
+    scalars and arrays as Python numbers and lists: what ``json.dumps(..., allow_nan=False)``
+    accepts (strict JSON; ``null`` for a missing number)."""
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): strict_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [strict_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return strict_json(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def write_atomic(path: Path, data: bytes) -> None:

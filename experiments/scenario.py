@@ -221,6 +221,8 @@ def _condition_dict(c: Condition) -> dict:
 # -- loading and validation -------------------------------------------------------------------
 
 _TOP_KEYS = {f.name for f in fields(Scenario)}
+#: Longest list (windows, parameter changes, conditions, blackouts) accepted in a scenario.
+MAX_LIST = 100
 
 
 def _check_keys(table: dict, allowed: set[str], where: str) -> None:
@@ -297,6 +299,8 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
         w = data["windows"]
         if not isinstance(w, list | tuple):
             raise ScenarioError(f"windows = {w!r} is invalid, expected a list of times (s)")
+        if len(w) > MAX_LIST:
+            raise ScenarioError(f"windows has {len(w)} entries, expected at most {MAX_LIST}")
         kw["windows"] = tuple(float(check_number(v, f"windows[{i}]", 0)) for i, v in enumerate(w))
     if "trajectory_params" in data:
         kw["trajectory_params"] = dict(_table(data["trajectory_params"], "trajectory_params"))
@@ -337,6 +341,8 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
         kw["controllers"] = ctrls
     if "conditions" in data:
         conds = {}
+        if len(_table(data["conditions"], "conditions")) > MAX_LIST:
+            raise ScenarioError(f"conditions has more than {MAX_LIST} entries")
         for name, table in _table(data["conditions"], "conditions").items():
             conds[name] = _condition_from_dict(_table(table, f"conditions.{name}"),
                                                f"conditions.{name}")
@@ -356,9 +362,10 @@ def _condition_from_dict(table: dict, where: str) -> Condition:
     _check_keys(table, {"parameter_changes", "disturbance"}, where)
     changes = []
     changes_list = table.get("parameter_changes", [])
-    if not isinstance(changes_list, list):
+    if not isinstance(changes_list, list) or len(changes_list) > MAX_LIST:
         raise ScenarioError(
-            f"{where}.parameter_changes = {changes_list!r} is invalid, expected a list of tables"
+            f"{where}.parameter_changes = {changes_list!r:.60} is invalid, expected a list of "
+            f"at most {MAX_LIST} tables"
         )
     for i, ch in enumerate(changes_list):
         changes.append(_build(ParameterChange, _table(ch, f"{where}.parameter_changes[{i}]"),

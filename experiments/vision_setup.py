@@ -82,15 +82,15 @@ def true_camera(camera: dict) -> Camera:
 
 def blackouts(camera: dict) -> tuple[tuple[float, float], ...]:
     value = camera.get("blackout", [])
-    ok = isinstance(value, list | tuple) and all(
+    ok = isinstance(value, list | tuple) and len(value) <= 100 and all(
         isinstance(w, list | tuple) and len(w) == 2
         and all(isinstance(v, int | float) and not isinstance(v, bool) for v in w)
         and 0 <= w[0] < w[1] for w in value
     )
     if not ok:
         raise ScenarioError(
-            f"camera.blackout = {value!r} is invalid, expected a list of [t0, t1] with "
-            "0 <= t0 < t1 (s)"
+            f"camera.blackout = {value!r:.80} is invalid, expected a list of at most 100 "
+            "[t0, t1] with 0 <= t0 < t1 (s)"
         )
     return tuple((float(a), float(b)) for a, b in value)
 

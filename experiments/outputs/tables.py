@@ -9,7 +9,10 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
+from experiments.files import strict_json
 from experiments.loop import COLUMNS, SimResult
+
+__all__ = ["strict_json"]  # re-exported: metrics.json goes through it
 
 
 def metrics(result: SimResult, run: int = 0) -> dict:
@@ -69,20 +72,6 @@ def write_timeseries(path: Path, result: SimResult, run: int = 0) -> None:
     """One row per controller step, columns :data:`experiments.loop.COLUMNS`, SI units."""
     rows = result.records[run]
     np.savetxt(path, rows, fmt="%.10g", delimiter=",", header=",".join(COLUMNS), comments="")
-
-
-def strict_json(value):
-    """``value`` with every float that is not finite (NaN, inf) replaced by ``None``, numpy
-    scalars as Python numbers: what ``json.dumps(..., allow_nan=False)`` accepts."""
-    if isinstance(value, dict):
-        return {str(k): strict_json(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [strict_json(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def write_metrics(path: Path, data: dict) -> None:
