@@ -12,9 +12,10 @@ With ``--json`` prints one JSON object per line per image::
 false}``; an image that cannot be used (missing, not an image, corrupt, larger than
 :data:`MAX_IMAGE_PIXELS`) gets ``{"image": PATH, "found": false, "error": MESSAGE}`` and the
 batch goes on; the exit code is then 2 at the end. Without ``--json`` prints one readable line
-per image on stdout, and for a bad one ``wmrlab locate: error: PATH: MESSAGE`` on stderr. The camera file and params file are checked
-before the first line is printed. An image's size is read from its header (PNG, JPEG, BMP,
-PNM) before it is decoded; the decoder's own messages (libpng) are kept off the terminal.
+per image on stdout, and for a bad one ``wmrlab locate: error: PATH: MESSAGE`` on stderr. The
+camera file and params file are checked before the first line is printed. An image's size is
+read from its header (PNG, JPEG, BMP, PNM) before it is decoded; the decoder's own messages
+(libpng) are kept off the terminal.
 """
 
 from __future__ import annotations
@@ -179,17 +180,22 @@ def read_image(path: Path):
         raise OSError(f"image {path} is a folder, expected an image file") from None
     except FileNotFoundError:
         raise OSError(f"image {path} does not exist") from None
+    if not data:
+        raise OSError(f"image {path} is an empty file")
     size = image_size_from_header(data[:65536])
     if size is not None:
         w, h = size
         if w <= 0 or h <= 0 or w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE or (
                 w * h > MAX_IMAGE_PIXELS):
             raise OSError(
-                f"image {path} is {w}x{h} pixels, expected at most {MAX_IMAGE_PIXELS} pixels "
-                f"and {MAX_IMAGE_SIDE} per side"
+                f"image {path} is {w}x{h} pixels, expected 1 to {MAX_IMAGE_SIDE} per side and "
+                f"at most {MAX_IMAGE_PIXELS} pixels"
             )
     with quiet_stderr() as chatter:
-        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        try:
+            image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        except cv2.error:
+            image = None
     if image is None:
         said = " ".join(chatter[0].split()) if chatter and chatter[0].strip() else ""
         detail = f" ({said[:200]})" if said else ""

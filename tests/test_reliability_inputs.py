@@ -279,21 +279,24 @@ def test_locate_batch_goes_on_past_bad_images(tmp_path, capfd):
     huge.write_bytes(_png_header(30000, 30000))
     text = tmp_path / "notes.png"
     text.write_text("not an image")
+    empty = tmp_path / "empty.png"
+    empty.write_bytes(b"")
     capfd.readouterr()
-    images = [corrupt, good, tmp_path / "missing.png", huge, text, good]
+    images = [corrupt, good, tmp_path / "missing.png", huge, text, empty, good]
     code = main(["locate", *map(str, images), "--camera", str(tmp_path / "r" / "camera.toml"),
                  "--json"])
     out, err = capfd.readouterr()
     assert code == 2
     records = [json.loads(line) for line in out.splitlines()]
     assert [r["image"] for r in records] == [str(p) for p in images]
-    assert [("error" in r) for r in records] == [True, False, True, True, True, False]
-    assert records[1]["found"] and records[5]["found"]
+    assert [("error" in r) for r in records] == [True, False, True, True, True, True, False]
+    assert records[1]["found"] and records[6]["found"]
     truth = json.loads((tmp_path / "r" / "truth.json").read_text())["robots"][0]
     assert abs(records[1]["x"] - truth["x"]) < 0.005  # 5 mm: the good ones are still measured
     assert "30000x30000" in records[3]["error"]
     assert "libpng" not in err  # the decoder's chatter stays off the terminal
-    assert err.strip().splitlines() == ["wmrlab locate: error: 4 of 6 images could not be used"]
+    assert "empty" in records[5]["error"]
+    assert err.strip().splitlines() == ["wmrlab locate: error: 5 of 7 images could not be used"]
 
 
 @pytest.mark.parametrize("option,value", [("--speed", "1e300"), ("--omega", "-1e300"),
