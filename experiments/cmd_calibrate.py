@@ -37,6 +37,9 @@ from vision.errors import VisionError
 #: First line of every camera file ``wmrlab calibrate`` writes: how ``--force`` recognises one.
 CALIBRATE_HEADER = "# written by wmrlab calibrate"
 
+#: Most squares per board side accepted (a board of 100000 x 100000 squares ran out of memory).
+MAX_BOARD_SQUARES = 100
+
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
 
 
@@ -75,6 +78,11 @@ def board_from_args(args) -> BoardSpec:
     if len(parts) != 2 or not all(s.strip().isdigit() for s in parts):
         raise VisionError(
             f"--board-squares {args.board_squares!r}: expected COLUMNSxROWS, e.g. 9x7"
+        )
+    if not all(2 <= int(p) <= MAX_BOARD_SQUARES for p in parts):
+        raise VisionError(
+            f"--board-squares {args.board_squares!r}: expected 2 to {MAX_BOARD_SQUARES} squares "
+            "per side"
         )
     return BoardSpec(int(parts[0]), int(parts[1]), args.square_size, args.board_marker_size,
                      args.board_dict, bool(args.legacy_board))

@@ -74,6 +74,20 @@ def marker_from_args(args) -> MarkerSpec:
     )
 
 
+#: Least clearance between the marker plane and the camera centre, m.
+MIN_CAMERA_CLEARANCE = 0.1
+
+
+def check_marker_below(camera, marker: MarkerSpec, where: str = "--marker-height") -> None:
+    """Refuse a marker plane that is not below the camera (no image of it exists)."""
+    centre_z = float(camera.centre_in_field()[2])
+    if not marker.height < centre_z - MIN_CAMERA_CLEARANCE:
+        raise ScenarioError(
+            f"{where} = {marker.height!r} m is not below the camera (its centre is "
+            f"{centre_z:.3f} m above the floor), expected < {centre_z - MIN_CAMERA_CLEARANCE:.3f}"
+        )
+
+
 def read_params(path: Path | None, what: str = "--params file") -> DetectorParams:
     """Detector settings from a params file, or the defaults; every problem one line naming
     the file."""
@@ -210,6 +224,7 @@ def read_image(path: Path):
 def run(args) -> int:
     camera = read_camera(args.camera)
     marker = marker_from_args(args)
+    check_marker_below(camera, marker)
     params = read_params(args.params)
     locator = MarkerLocator(camera, [marker], params)
     failed = 0

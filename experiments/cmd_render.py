@@ -36,7 +36,12 @@ import cv2
 import numpy as np
 
 from experiments.argtypes import finite_float, finite_nonneg, nonneg_int
-from experiments.cmd_locate import add_marker_arguments, marker_from_args, read_camera
+from experiments.cmd_locate import (
+    add_marker_arguments,
+    check_marker_below,
+    marker_from_args,
+    read_camera,
+)
 from experiments.errors import ScenarioError
 from experiments.files import strict_json, write_atomic
 from experiments.outdir import OutputFolder
@@ -207,12 +212,7 @@ def run(args) -> int:
                                 f"from -{limit:g} to {limit:g}")
     camera = _camera(args)
     marker = marker_from_args(args)
-    centre_z = float(camera.centre_in_field()[2])
-    if not marker.height < centre_z - 0.1:
-        raise ScenarioError(
-            f"--marker-height {marker.height!r} is not below the camera (its centre is "
-            f"{centre_z:.3f} m above the floor), expected < {centre_z - 0.1:.3f}"
-        )
+    check_marker_below(camera, marker)
     scene = Scene(robots=(RobotSpec(id=0, marker=marker),))
     scene.check_poses(pose[None, :])
     noise = not args.no_noise

@@ -34,7 +34,12 @@ import numpy as np
 from tqdm import tqdm
 
 from experiments.argtypes import nonneg_int, positive_int
-from experiments.cmd_locate import add_marker_arguments, marker_from_args, read_camera
+from experiments.cmd_locate import (
+    add_marker_arguments,
+    check_marker_below,
+    marker_from_args,
+    read_camera,
+)
 from experiments.errors import ScenarioError
 from experiments.outdir import OutputFolder, unique_default
 from vision.camera import default_camera
@@ -74,6 +79,7 @@ def run(args) -> int:
 
     camera = read_camera(args.camera) if args.camera is not None else default_camera()
     marker = marker_from_args(args)
+    check_marker_below(camera, marker)
     if args.frames > MAX_FRAMES or args.candidates > MAX_CANDIDATES:
         raise ScenarioError(
             f"--frames {args.frames} / --candidates {args.candidates} is too many, expected at "

@@ -57,8 +57,6 @@ def _read_camera(path, what: str) -> Camera:
 MIN_TRACKER_STEP = 1e-3
 #: Longest tracker history accepted, s.
 MAX_TRACKER_HISTORY = 10.0
-#: Least clearance between the marker plane and the camera centre, m.
-MIN_CAMERA_CLEARANCE = 0.1
 
 
 def true_camera(camera: dict) -> Camera:
@@ -139,12 +137,9 @@ def check(scenario) -> None:
             f"tracker.history = {tracker.history!r} s is out of range, expected <= "
             f"{MAX_TRACKER_HISTORY} s"
         )
-    centre_z = float(cam.centre_in_field()[2])
-    if not marker.height < centre_z - MIN_CAMERA_CLEARANCE:
-        raise ScenarioError(
-            f"marker.height = {marker.height!r} m is not below the camera (its centre is "
-            f"{centre_z:.3f} m above the floor), expected < {centre_z - MIN_CAMERA_CLEARANCE:.3f}"
-        )
+    from experiments.cmd_locate import check_marker_below
+
+    check_marker_below(cam, marker, "marker.height")
     detector_params(scenario.vision_params)
 
 

@@ -299,6 +299,24 @@ def test_locate_batch_goes_on_past_bad_images(tmp_path, capfd):
     assert err.strip().splitlines() == ["wmrlab locate: error: 5 of 7 images could not be used"]
 
 
+@pytest.mark.parametrize("argv,needle", [
+    (["tune-vision", "--marker-height", "5", "--frames", "2", "--candidates", "1"],
+     "--marker-height"),
+    (["calibrate", "--board-images", "b", "--floor-image", "f.png", "--board-squares",
+      "100000x100000"], "--board-squares"),
+])
+def test_other_commands_refuse_out_of_range_values(tmp_path, capsys, argv, needle):
+    _user_error(capsys, [*argv, "--out", str(tmp_path / "o")], needle)
+    assert not (tmp_path / "o").exists()
+
+
+def test_locate_refuses_a_marker_above_the_camera(tmp_path, capsys):
+    cam = tmp_path / "cam.toml"
+    cam.write_text(camera_to_toml(default_camera()))
+    _user_error(capsys, ["locate", str(tmp_path / "x.png"), "--camera", str(cam),
+                         "--marker-height", "3"], "--marker-height", "below the camera")
+
+
 @pytest.mark.parametrize("option,value", [("--speed", "1e300"), ("--omega", "-1e300"),
                                           ("--time", "1e300"), ("--marker-height", "1e300"),
                                           ("--marker-height", "2.7")])
