@@ -222,6 +222,12 @@ class OutputFolder:
                     f"{self.flag} {self.raw!r} is not a previous `wmrlab {self.command}` output "
                     f"(no {MARKER} of that command in it); refusing to replace it, --force or not"
                 )
+            if not isinstance((_marker(out) or {}).get("files"), list):
+                raise OutputError(
+                    f"{self.flag} {self.raw!r}: its {MARKER} does not list the files written "
+                    "(an older wmrlab wrote it), so what else is in it is unknown; refusing to "
+                    "replace it, --force or not (remove it yourself if it is yours to lose)"
+                )
             extra = foreign_entries(out)
             if extra:
                 raise OutputError(

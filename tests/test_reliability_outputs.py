@@ -145,3 +145,15 @@ def test_calibrate_force_replaces_only_its_own_camera_files(tmp_path):
         check_out(tmp_path / "folder", force=True)
     with pytest.raises(ScenarioError, match="does not exist"):
         check_out(tmp_path / "no" / "cam.toml", force=True)
+
+
+def test_force_refuses_a_marker_without_its_file_list(tmp_path, capsys):
+    """A marker that does not say what was written (an older wmrlab, or a hand-made one)
+    cannot prove the folder holds nothing else: refused."""
+    out = _user_folder(tmp_path / "r")
+    (out / MARKER).write_text(json.dumps({"command": "run", "created": 0.0}))
+    before = _snapshot(out)
+    assert main(["run", "paper-straight", "--duration", "0.05", "--quiet",
+                 "--out", str(out), "--force"]) == 2
+    assert "does not list the files" in capsys.readouterr().err
+    assert _snapshot(out) == before
