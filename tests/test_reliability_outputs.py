@@ -37,6 +37,7 @@ COMMANDS = {
     "render": ["render", "--pose", "0,0,0"],
     "tune-vision": ["tune-vision", "--frames", "2", "--candidates", "1", "--quiet"],
     "calibrate": ["calibrate", "--board-images", "board", "--floor-image", "floor.png"],
+    "calibration-views": ["calibration-views", "--views", "4"],
 }
 
 
