@@ -208,3 +208,40 @@ def test_fuzz_params_files(tmp_path_factory, doc):
         return
     params = _accept_or_user_error(read_params, _write(tmp, text))
     assert params is None or isinstance(params, DetectorParams)
+
+
+IDEAL_BASES = [n for n in BASES if get_scenario(n).sensing == "ideal"]
+
+
+def _numeric_paths(node, prefix=()):
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _numeric_paths(v, (*prefix, k))
+    elif isinstance(node, int | float) and not isinstance(node, bool):
+        yield prefix
+
+
+@st.composite
+def near_valid_docs(draw):
+    """A resolved ideal-sensing built-in scenario with a few numbers scaled by 0-3x (or
+    negated): mostly plausible values, so the run path is exercised, not only validation."""
+    doc = copy.deepcopy(get_scenario(draw(st.sampled_from(IDEAL_BASES))).to_dict())
+    paths = sorted(_numeric_paths(doc))
+    for _ in range(draw(st.integers(1, 4))):
+        path = draw(st.sampled_from(paths))
+        node = doc
+        for key in path[:-1]:
+            node = node[key]
+        old = node[path[-1]]
+        factor = draw(st.one_of(st.floats(0.0, 3.0), st.sampled_from([-1.0, 0.0, 1e-3, 1e3])))
+        node[path[-1]] = type(old)(old * factor) if isinstance(old, int) else old * factor
+    return doc
+
+
+@FUZZ
+@given(doc=near_valid_docs())
+def test_fuzz_near_valid_scenarios_run_or_are_refused(tmp_path_factory, doc):
+    tmp = tmp_path_factory.mktemp("fuzz")
+    s = _accept_or_user_error(load_scenario_file, _write(tmp, tomli_w.dumps(doc)))
+    if s is not None:
+        _check_run(s)
