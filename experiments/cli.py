@@ -133,6 +133,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def user_error_message(exc: BaseException) -> str:
+    """The one line printed for a user error: its message (with the file name of an OSError),
+    line breaks that came with user-supplied text (a key with a newline in it) escaped."""
+    message = str(exc) or exc.__class__.__name__
+    if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:
+        message = f"{message}: {exc.filename}"
+    return message.strip().replace("\r", "\\r").replace("\n", "\\n")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; returns its exit code. With ``argv`` given (a call from Python, e.g.
     a test) the caller's signal handlers are restored afterwards."""
@@ -150,10 +159,7 @@ def main(argv: list[str] | None = None) -> int:
         command = f"wmrlab {args.command}"
         return int(args.func(args) or 0)
     except USER_ERRORS as exc:
-        message = str(exc) or exc.__class__.__name__
-        if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:
-            message = f"{message}: {exc.filename}"
-        print(f"{command}: error: {message}", file=sys.stderr)
+        print(f"{command}: error: {user_error_message(exc)}", file=sys.stderr)
         return 2
     except SystemError as exc:
         # An interrupt raised inside compiled code can surface wrapped in a SystemError.

@@ -334,7 +334,7 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
         for name, gains in _table(data["controllers"], "controllers").items():
             if name not in CONTROLLERS:
                 raise ScenarioError(
-                    f"unknown controller 'controllers.{name}', expected one of "
+                    f"unknown controller controllers.{name!r}, expected one of "
                     f"{sorted(CONTROLLERS)}"
                 )
             ctrls[name] = dict(_table(gains, f"controllers.{name}"))

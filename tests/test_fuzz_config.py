@@ -22,7 +22,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
-from experiments.cli import USER_ERRORS
+from experiments.cli import USER_ERRORS, user_error_message
 from experiments.cmd_locate import read_camera, read_params
 from experiments.loop import OUTCOMES, simulate
 from experiments.outputs.tables import metrics, strict_json
@@ -92,7 +92,8 @@ def _accept_or_user_error(load, path):
     try:
         result = load(path)
     except USER_ERRORS as exc:
-        assert str(exc).strip() and "\n" not in str(exc).strip(), repr(exc)
+        line = user_error_message(exc)  # what the CLI prints after "wmrlab CMD: error: "
+        assert line and "\n" not in line, repr(exc)
         event("user error")
         return None
     event("accepted")

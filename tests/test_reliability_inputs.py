@@ -324,3 +324,9 @@ def test_render_values_out_of_range(tmp_path, capsys, option, value):
     _user_error(capsys, ["render", "--pose", "0,0,0", f"{option}={value}", "--out",
                          str(tmp_path / "o")], option)
     assert not (tmp_path / "o").exists()
+
+
+def test_key_with_a_line_break_stays_one_line(tmp_path, capsys):
+    """Found by the fuzz suite: a user's key with a newline in it split the error line."""
+    path = _scenario(tmp_path, PAPER_BASE + '[controllers."a\\nb"]\nbeta = 1.0\n')
+    _user_error(capsys, ["run", str(path), "--out", str(tmp_path / "o")], "unknown controller")
