@@ -19,13 +19,17 @@ import sys
 from experiments.errors import signals_received as _interrupted  # light: no heavy imports
 
 _finishing = [False]  # main() has returned: signals are only noted
+# While the heavy modules are imported a signal is only noted and acted on once they are in:
+# an exception raised in the middle of initialising a compiled extension can abort the
+# interpreter (SIGABRT) instead of unwinding.
+_deferring = [True]
 
 
 def _on_signal(signum, frame):
     """SIGINT / SIGTERM: raise :class:`experiments.errors.Interrupted` once; later signals
     (a second Ctrl-C while cleaning up) are noted but do not interrupt the clean-up."""
     _interrupted.append(signum)
-    if len(_interrupted) == 1 and not _finishing[0]:
+    if len(_interrupted) == 1 and not _finishing[0] and not _deferring[0]:
         from experiments.errors import Interrupted
 
         raise Interrupted(signum)
@@ -146,12 +150,15 @@ def main(argv: list[str] | None = None) -> int:
     """Run one command; returns its exit code. With ``argv`` given (a call from Python, e.g.
     a test) the caller's signal handlers are restored afterwards."""
     previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    _interrupted.clear()
     _finishing[0] = False
+    _deferring[0] = True
     _install_handlers()
     command = "wmrlab"
     try:
-        parser = build_parser()
+        parser = build_parser()  # imports every command module
+        _deferring[0] = False
+        if _interrupted:  # a signal while importing
+            return _interrupted_exit(command, Interrupted(_interrupted[0]))
         args = parser.parse_args(sys.argv[1:] if argv is None else argv)
         if getattr(args, "func", None) is None:
             parser.print_help()
@@ -162,9 +169,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{command}: error: {user_error_message(exc)}", file=sys.stderr)
         return 2
     except SystemError as exc:
-        # An interrupt raised inside compiled code can surface wrapped in a SystemError.
-        inner = exc.__cause__ or exc.__context__
-        if not isinstance(inner, KeyboardInterrupt):
+        # An interrupt raised inside compiled code surfaces wrapped in SystemErrors.
+        inner = _wrapped_interrupt(exc)
+        if inner is None:
             raise
         return _interrupted_exit(command, inner)
     except KeyboardInterrupt as exc:
@@ -172,10 +179,38 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         # A signal from here to the interpreter's exit is only noted: the result stands.
         _finishing[0] = True
+        if argv is None and _interrupted:
+            # Interrupted: what C libraries print while being torn down at exit (an encoder
+            # closed mid-stream: "deinit called without sending EOS") stays off the terminal,
+            # so the one line stands alone.
+            _quiet_stderr_from_now()
+        _deferring[0] = False
         if argv is not None:
+            _interrupted.clear()  # the next call from Python starts afresh
             for sig, handler in previous.items():
                 if handler is not None:
                     signal.signal(sig, handler)
+
+
+def _quiet_stderr_from_now() -> None:
+    try:
+        sys.stderr.flush()
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 2)
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+
+
+def _wrapped_interrupt(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt down the cause / context chain of ``exc``, if any."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def _interrupted_exit(command: str, exc: KeyboardInterrupt) -> int:

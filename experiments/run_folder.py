@@ -83,7 +83,7 @@ def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool) ->
 
 #: Seconds after a first Ctrl-C / SIGTERM before the run is interrupted wherever it is (when
 #: the loop has not reached its next safe point by then, e.g. one slow vision step).
-INTERRUPT_GRACE = 2.0
+INTERRUPT_GRACE = 5.0
 
 
 @contextlib.contextmanager
