@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import signal
 import sys
 import threading
@@ -159,6 +160,23 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
         with ctrl_c_at_safe_points() as interrupted:
             result = simulate(scenario, [scenario.seed], record=True, observers=workers,
                               progress=progress)
+    except BaseException:
+        # Interrupted or failed: close the outputs now, with what their C libraries print on
+        # fd 2 (an encoder closed mid-stream: "deinit called without sending EOS") kept off
+        # the terminal; the staging folder holding them is removed by the caller.
+        from experiments.cmd_locate import quiet_stderr
+
+        with quiet_stderr():
+            for worker in workers:
+                with contextlib.suppress(Exception):
+                    worker.close()
+            for ob in observers:
+                with contextlib.suppress(Exception):
+                    ob.close()
+            observers.clear()
+            workers.clear()
+            gc.collect()
+        raise
     finally:
         for worker in workers:
             worker.close()
