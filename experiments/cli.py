@@ -3,21 +3,72 @@
 Each sub-command lives in its own module exposing ``register(subparsers)``, which adds its parser
 and sets ``func(args) -> int``. User mistakes (bad files, names, values) raise one of
 ``USER_ERRORS``; :func:`main` prints them as one line and exits with code 2.
+
+Signals: Ctrl-C (SIGINT) and SIGTERM stop the command at any moment, imports included, with one
+line on stderr and exit code 130 (SIGINT) or 143 (SIGTERM); outputs are staged, so nothing
+half-written is left. The handlers are installed first thing, before the heavy imports below.
 """
 
+# ruff: noqa: E402  (the signal handlers must be installed before anything heavy is imported)
 from __future__ import annotations
 
-import argparse
-import copy
-import importlib
-import importlib.metadata
+import os
+import signal
 import sys
-import tomllib
 
-from control.errors import ControlConfigError
-from experiments.errors import ScenarioError
-from sim_camera.errors import SceneError
-from vision.errors import VisionError
+from experiments.errors import signals_received as _interrupted  # light: no heavy imports
+
+_finishing = [False]  # main() has returned: signals are only noted
+# While the heavy modules are imported a signal is only noted and acted on once they are in:
+# an exception raised in the middle of initialising a compiled extension can abort the
+# interpreter (SIGABRT) instead of unwinding.
+_deferring = [True]
+
+
+def _on_signal(signum, frame):
+    """SIGINT / SIGTERM: raise :class:`experiments.errors.Interrupted` once; later signals
+    (a second Ctrl-C while cleaning up) are noted but do not interrupt the clean-up."""
+    _interrupted.append(signum)
+    if len(_interrupted) == 1 and not _finishing[0] and not _deferring[0]:
+        from experiments.errors import Interrupted
+
+        raise Interrupted(signum)
+
+
+def _install_handlers() -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(sig, _on_signal)
+        except (ValueError, OSError):  # not the main thread (an embedding program)
+            pass
+
+
+def _exit_interrupted(signum: int) -> None:
+    """The one line, then exit 128 + signum without running anything else."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    name = "terminated" if signum == signal.SIGTERM else "interrupted"
+    try:
+        sys.stderr.write(f"wmrlab: {name}\n")
+        sys.stderr.flush()
+    finally:
+        os._exit(128 + signum)
+
+
+_install_handlers()
+try:
+    import argparse
+    import copy
+    import importlib
+    import importlib.metadata
+    import tomllib
+
+    from control.errors import ControlConfigError
+    from experiments.errors import Interrupted, ScenarioError
+    from sim_camera.errors import SceneError
+    from vision.errors import VisionError
+except KeyboardInterrupt:
+    _exit_interrupted(_interrupted[0] if _interrupted else signal.SIGINT)
 
 # What counts as a user mistake (exit code 2, one line). Anything else is a bug and keeps its
 # traceback.
@@ -89,24 +140,92 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def user_error_message(exc: BaseException) -> str:
+    """The one line printed for a user error: its message (with the file name of an OSError),
+    line breaks that came with user-supplied text (a key with a newline in it) escaped."""
+    message = str(exc) or exc.__class__.__name__
+    if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:
+        message = f"{message}: {exc.filename}"
+    return message.strip().replace("\r", "\\r").replace("\n", "\\n")
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    if getattr(args, "func", None) is None:
-        parser.print_help()
-        return 0
+    """Run one command; returns its exit code. With ``argv`` given (a call from Python, e.g.
+    a test) the caller's signal handlers are restored afterwards."""
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    _finishing[0] = False
+    _deferring[0] = True
+    _install_handlers()
+    command = "wmrlab"
     try:
+        parser = build_parser()  # imports every command module
+        _deferring[0] = False
+        if _interrupted:  # a signal while importing
+            return _interrupted_exit(command, Interrupted(_interrupted[0]))
+        args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+        if getattr(args, "func", None) is None:
+            parser.print_help()
+            return 0
+        command = f"wmrlab {args.command}"
         return int(args.func(args) or 0)
     except USER_ERRORS as exc:
-        message = str(exc) or exc.__class__.__name__
-        if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:
-            message = f"{message}: {exc.filename}"
-        print(f"wmrlab {args.command}: error: {message}", file=sys.stderr)
+        print(f"{command}: error: {user_error_message(exc)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        # Ctrl-C: the run folder is not written (``run`` stages its files), no traceback.
-        print(f"wmrlab {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except SystemError as exc:
+        # An interrupt raised inside compiled code surfaces wrapped in SystemErrors.
+        inner = _wrapped_interrupt(exc)
+        if inner is None:
+            raise
+        return _interrupted_exit(command, inner)
+    except KeyboardInterrupt as exc:
+        return _interrupted_exit(command, exc)
+    finally:
+        # A signal from here to the interpreter's exit is only noted: the result stands.
+        _finishing[0] = True
+        if argv is None and _interrupted:
+            # Interrupted: what C libraries print while being torn down at exit (an encoder
+            # closed mid-stream: "deinit called without sending EOS") stays off the terminal,
+            # so the one line stands alone.
+            _quiet_stderr_from_now()
+        _deferring[0] = False
+        if argv is not None:
+            _interrupted.clear()  # the next call from Python starts afresh
+            for sig, handler in previous.items():
+                if handler is not None:
+                    signal.signal(sig, handler)
+
+
+def _quiet_stderr_from_now() -> None:
+    try:
+        sys.stderr.flush()
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 2)
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+
+
+def _wrapped_interrupt(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt down the cause / context chain of ``exc``, if any."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
+def _interrupted_exit(command: str, exc: KeyboardInterrupt) -> int:
+    """Ctrl-C or SIGTERM: outputs are staged (the target is never half-written), no
+    traceback. Further signals are ignored from here on, so a second Ctrl-C cannot turn the
+    exit into a death by signal."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
+    name = "terminated" if signum == signal.SIGTERM else "interrupted"
+    print(f"{command}: {name}", file=sys.stderr)
+    return 128 + signum
 
 
 if __name__ == "__main__":

@@ -47,9 +47,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from experiments.cmd_locate import add_marker_arguments, marker_from_args
+from experiments.argtypes import finite_float, finite_nonneg, nonneg_int
+from experiments.cmd_locate import (
+    add_marker_arguments,
+    check_marker_below,
+    marker_from_args,
+    read_camera,
+)
 from experiments.errors import ScenarioError
-from experiments.files import write_atomic
+from experiments.files import strict_json, write_atomic
 from experiments.outdir import OutputFolder
 from sim_camera.errors import SceneError
 from sim_camera.motion import constant_twist
@@ -57,10 +63,12 @@ from sim_camera.occluders import Occluder
 from sim_camera.render import Frame, Renderer
 from sim_camera.scene import RobotSpec, Scene
 from sim_camera.sensor import SensorSpec
-from vision.camera import Camera, camera_from_toml, camera_to_toml, default_camera
+from vision.camera import Camera, camera_to_toml, default_camera
 from vision.markers import MarkerSpec
 
 SCENARIOS = ("", "default")
+#: Largest |--speed| (m/s), |--omega| (rad/s) and |--time| (s) accepted.
+MAX_SPEED, MAX_OMEGA, MAX_TIME = 20.0, 100.0, 1e6
 
 
 def register(sub) -> None:
@@ -80,40 +88,41 @@ def register(sub) -> None:
         help="robot pose at the frame time: metres, metres, radians",
     )
     p.add_argument("--degrees", action="store_true", help="THETA of --pose is in degrees")
-    p.add_argument("--speed", type=float, default=0.0, help="linear velocity, m/s")
-    p.add_argument("--omega", type=float, default=0.0, help="angular velocity, rad/s")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the noise")
-    p.add_argument("--time", type=float, default=0.0, help="exposure mid-time, s")
+    p.add_argument("--speed", type=finite_float, default=0.0, help="linear velocity, m/s")
+    p.add_argument("--omega", type=finite_float, default=0.0, help="angular velocity, rad/s")
+    p.add_argument("--seed", type=nonneg_int, default=0,
+                   help="random seed of the noise (an integer >= 0)")
+    p.add_argument("--time", type=finite_float, default=0.0, help="exposure mid-time, s")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--force", action="store_true",
                    help="replace --out if it is a previous `wmrlab render` output")
     p.add_argument("--camera", type=Path, help="camera description file (TOML)")
     p.add_argument("--width", type=int, help="image width for the default camera (720)")
     p.add_argument("--height", type=int, help="image height for the default camera (480)")
-    p.add_argument("--fps", type=float, help="frame rate for the default camera (29.97)")
+    p.add_argument("--fps", type=finite_float, help="frame rate for the default camera (29.97)")
     s = SensorSpec()
     p.add_argument(
         "--exposure",
-        type=float,
+        type=finite_nonneg,
         default=s.exposure,
         help="exposure time, s",
     )
     p.add_argument(
         "--read-noise",
-        type=float,
+        type=finite_nonneg,
         default=s.read_noise,
         help="read-noise sigma, DN",
     )
     p.add_argument(
         "--shot-noise-gain",
-        type=float,
+        type=finite_nonneg,
         default=s.shot_noise_gain,
         help="shot-noise variance per DN",
     )
     p.add_argument("--no-noise", action="store_true", help="no sensor noise")
     p.add_argument(
         "--vignetting",
-        type=float,
+        type=finite_nonneg,
         default=0.0,
         help="light lost at the image corners, fraction",
     )
@@ -177,7 +186,7 @@ def _camera(args) -> Camera:
     if args.camera is not None:
         if args.width is not None or args.height is not None or args.fps is not None:
             raise ScenarioError("--camera cannot be combined with --width, --height or --fps")
-        return camera_from_toml(Path(args.camera).read_text(encoding="utf-8"))
+        return read_camera(Path(args.camera))
     width = 720 if args.width is None else args.width
     height = 480 if args.height is None else args.height
     if (args.width is None) != (args.height is None):
@@ -293,10 +302,13 @@ def run(args) -> int:
     folder = OutputFolder(args.out, "render", force=args.force)
     folder.check()
     pose = parse_pose(args.pose, args.degrees)
-    for name in ("speed", "omega", "time"):
-        if not math.isfinite(getattr(args, name)):
-            raise ScenarioError(f"--{name} {getattr(args, name)!r} must be a finite number")
+    for name, limit in (("speed", MAX_SPEED), ("omega", MAX_OMEGA), ("time", MAX_TIME)):
+        value = getattr(args, name)
+        if not (math.isfinite(value) and abs(value) <= limit):
+            raise ScenarioError(f"--{name} {value!r} is out of range, expected a number "
+                                f"from -{limit:g} to {limit:g}")
     camera, marker, sensor = scenario_setup(args)
+    check_marker_below(camera, marker)
     occluders = tuple(parse_occluder(t) for t in args.occluder)
     scene = Scene(robots=(RobotSpec(id=0, marker=marker, occluders=occluders),))
     scene.check_poses(pose[None, :])
@@ -306,7 +318,7 @@ def run(args) -> int:
     ok, png = cv2.imencode(".png", frame.image)
     if not ok:  # pragma: no cover - PNG encoding of uint8 images does not fail
         raise OSError("PNG encoding failed")
-    truth = json.dumps(truth_dict(frame, camera), indent=2) + "\n"
+    truth = json.dumps(strict_json(truth_dict(frame, camera)), indent=2, allow_nan=False) + "\n"
     toml = camera_to_toml(camera)
 
     out = Path(args.out)

@@ -33,13 +33,21 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from experiments.argtypes import positive_int
-from experiments.cmd_locate import add_marker_arguments, marker_from_args, read_camera
+from experiments.argtypes import nonneg_int, positive_int
+from experiments.cmd_locate import (
+    add_marker_arguments,
+    check_marker_below,
+    marker_from_args,
+    read_camera,
+)
 from experiments.errors import ScenarioError
 from experiments.outdir import OutputFolder, unique_default
 from vision.camera import default_camera
 from vision.detect import MarkerDetector, detection_stages
 from vision.params import params_to_toml
+
+#: Most validation frames (kept in memory, about 0.35 MB each at 720x480) and candidates.
+MAX_FRAMES, MAX_CANDIDATES = 5000, 2000
 
 
 def register(sub) -> None:
@@ -48,7 +56,8 @@ def register(sub) -> None:
                    help="validation frames to render")
     p.add_argument("--candidates", type=positive_int, default=48,
                    help="detector settings to evaluate")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--seed", type=nonneg_int, default=0,
+                   help="random seed (an integer >= 0)")
     p.add_argument("--camera", type=Path,
                    help="camera description to render and measure with (default: the "
                    "default camera)")
@@ -70,6 +79,12 @@ def run(args) -> int:
 
     camera = read_camera(args.camera) if args.camera is not None else default_camera()
     marker = marker_from_args(args)
+    check_marker_below(camera, marker)
+    if args.frames > MAX_FRAMES or args.candidates > MAX_CANDIDATES:
+        raise ScenarioError(
+            f"--frames {args.frames} / --candidates {args.candidates} is too many, expected at "
+            f"most {MAX_FRAMES} frames (they are kept in memory) and {MAX_CANDIDATES} candidates"
+        )
     if not 0 <= args.stage_frame < args.frames:
         raise ScenarioError(
             f"--stage-frame {args.stage_frame} is not a frame index, expected 0..{args.frames - 1}"

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import signal
 import sys
 import threading
@@ -24,6 +25,7 @@ import numpy as np
 
 from control import CONTROLLERS
 from experiments import render_worker
+from experiments.errors import Interrupted, signals_received
 from experiments.loop import SimResult, simulate
 from experiments.outputs.background import BackgroundObservers
 from experiments.outputs.figures import plot_run
@@ -80,30 +82,54 @@ def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool) ->
     return out
 
 
+#: Seconds after a first Ctrl-C / SIGTERM before the run is interrupted wherever it is (when
+#: the loop has not reached its next safe point by then, e.g. one slow vision step).
+INTERRUPT_GRACE = 5.0
+
+
 @contextlib.contextmanager
 def ctrl_c_at_safe_points():
-    """While the loop runs, Ctrl-C only sets the event it yields; the loop's progress
-    callback raises KeyboardInterrupt at its next call (every 1 % of the run). A signal that
-    raises at an arbitrary instant can land inside numba's dispatcher, where it surfaces
-    as a SystemError or is lost. A second Ctrl-C raises at once. Off the main thread (no
-    signal handlers there) the event is never set."""
+    """While the loop runs, Ctrl-C (or SIGTERM) only sets the event it yields; the loop's
+    progress callback raises :class:`~experiments.errors.Interrupted` at its next call (every
+    1 % of the run). A signal that raises at an arbitrary instant can land inside numba's
+    dispatcher, where it surfaces as a SystemError or is lost. A second signal, or
+    :data:`INTERRUPT_GRACE` seconds without a safe point, raises at once. Off the main thread
+    (no signal handlers there) the event is never set."""
     event = threading.Event()
     if threading.current_thread() is not threading.main_thread():
         yield event
         return
+    raised = []
 
     def handler(signum, frame):
-        if event.is_set():
-            raise KeyboardInterrupt
-        event.set()
+        signals_received.append(signum)
+        if not event.is_set():
+            event.signum = signum
+            event.set()
+            with contextlib.suppress(AttributeError, OSError, ValueError):
+                signal.setitimer(signal.ITIMER_REAL, INTERRUPT_GRACE)
+        elif not raised:
+            raised.append(True)
+            raise Interrupted(event.signum)
 
-    previous = signal.signal(signal.SIGINT, handler)
+    def late(signum, frame):
+        if event.is_set() and not raised:
+            raised.append(True)
+            raise Interrupted(event.signum)
+
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, handler) for s in sigs}
+    previous_alarm = signal.signal(signal.SIGALRM, late)
     try:
         yield event
     finally:
-        signal.signal(signal.SIGINT, previous)
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous_alarm)
+        for s, h in previous.items():
+            signal.signal(s, h)
     if event.is_set():
-        raise KeyboardInterrupt
+        raise Interrupted(event.signum)
 
 
 def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bool = True,
@@ -121,7 +147,7 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
 
     def progress(done, total):
         if interrupted.is_set():
-            raise KeyboardInterrupt
+            raise Interrupted(getattr(interrupted, "signum", signal.SIGINT))
         if bar is not None:
             bar.n = int(100 * done / total)
             bar.refresh()
@@ -134,6 +160,23 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
         with ctrl_c_at_safe_points() as interrupted:
             result = simulate(scenario, [scenario.seed], record=True, observers=workers,
                               progress=progress)
+    except BaseException:
+        # Interrupted or failed: close the outputs now, with what their C libraries print on
+        # fd 2 (an encoder closed mid-stream: "deinit called without sending EOS") kept off
+        # the terminal; the staging folder holding them is removed by the caller.
+        from experiments.cmd_locate import quiet_stderr
+
+        with quiet_stderr():
+            for worker in workers:
+                with contextlib.suppress(Exception):
+                    worker.close()
+            for ob in observers:
+                with contextlib.suppress(Exception):
+                    ob.close()
+            observers.clear()
+            workers.clear()
+            gc.collect()
+        raise
     finally:
         for worker in workers:
             worker.close()
@@ -159,6 +202,10 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
     return RunOutcome(result, data, summary_line(scenario, data))
 
 
+#: Exit code of ``wmrlab run`` for each outcome (the run folder is written in every case).
+EXIT_CODES = {"ok": 0, "failsafe": 3, "left_field": 4, "diverged": 5}
+
+
 def summary_line(scenario: Scenario, data: dict) -> str:
     o = data["overall"]
     pos_rms, pos_max = o["position_rms"] * 1000, o["position_max"] * 1000
@@ -171,4 +218,8 @@ def summary_line(scenario: Scenario, data: dict) -> str:
         line += (f"; vision: {100 * v['detection_rate']:.1f} % detected, position RMSE "
                  f"{1000 * v.get('position_rmse', float('nan')):.2f} mm")
     line += f"; {data['real_time_factor']:.1f}x real time"
+    if data.get("outcome", "ok") != "ok":
+        t = data.get("outcome_t")
+        at = f" at t = {t:.3f} s" if t is not None else ""
+        line += f"\noutcome: {data['outcome']}{at}: {data['outcome_reason']}"
     return line

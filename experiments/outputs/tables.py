@@ -9,7 +9,10 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
+from experiments.files import strict_json
 from experiments.loop import COLUMNS, SimResult
+
+__all__ = ["strict_json"]  # re-exported: metrics.json goes through it
 
 
 def metrics(result: SimResult, run: int = 0) -> dict:
@@ -43,6 +46,11 @@ def metrics(result: SimResult, run: int = 0) -> dict:
 
     n_win = len(edges) - 1
     return {
+        "outcome": result.outcome,
+        "outcome_reason": result.outcome_reason,
+        "outcome_t": result.outcome_t,
+        "t_end": result.t_end,
+        "watchdog_stops": result.watchdog_stops,
         "scenario": s.name,
         "controller": s.controller,
         "condition": s.condition,
@@ -67,7 +75,9 @@ def write_timeseries(path: Path, result: SimResult, run: int = 0) -> None:
 
 
 def write_metrics(path: Path, data: dict) -> None:
-    path.write_text(json.dumps(data, indent=2, allow_nan=True) + "\n")
+    """``metrics.json``: strict JSON, ``null`` for a number that is missing (e.g. the RMS of
+    an empty window) or not finite."""
+    path.write_text(json.dumps(strict_json(data), indent=2, allow_nan=False) + "\n")
 
 
 def write_config(path: Path, config: dict) -> None:
