@@ -29,7 +29,6 @@ import dataclasses
 
 import numpy as np
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 from experiments.loop import simulate
 from experiments.scenario import get_scenario
 

@@ -24,7 +24,6 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # one core
 
-from experiments import builtin  # noqa: E402,F401
 from experiments.loop import simulate  # noqa: E402
 from experiments.scenario import get_scenario  # noqa: E402
 

@@ -19,7 +19,6 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 import argparse
 
 from control import CONTROLLERS
-from experiments import builtin  # noqa: F401
 from experiments.loop import simulate
 from experiments.outputs.tables import metrics, vision_metrics
 from experiments.scenario import get_scenario

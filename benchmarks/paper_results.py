@@ -22,7 +22,6 @@ import math
 import numpy as np
 
 from control import CONTROLLERS
-from experiments import builtin  # noqa: F401
 from experiments.loop import simulate
 from experiments.outputs.tables import metrics
 from experiments.scenario import get_scenario

@@ -33,7 +33,6 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 from experiments.loop import simulate
 from experiments.scenario import get_scenario
 

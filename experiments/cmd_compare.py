@@ -14,7 +14,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 from experiments.argtypes import nonneg_int, positive_seconds
 from experiments.compare import (
     controller_scenarios,

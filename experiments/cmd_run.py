@@ -19,7 +19,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 from experiments.argtypes import nonneg_int, positive_seconds
 from experiments.outdir import OutputFolder, unique_default
 from experiments.run_folder import EXIT_CODES, start_render_process, write_run

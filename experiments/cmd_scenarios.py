@@ -13,7 +13,6 @@ import shutil
 import textwrap
 
 from control import CONTROLLERS, TRAJECTORIES
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 from experiments.scenario import SCENARIOS, get_scenario
 
 CONTROLLER_TEXT = {

@@ -28,7 +28,6 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 from experiments.loop import COLUMNS
 
 STRAIGHT, RECTANGLE, FIELD = "paper-straight", "paper-round-rectangle", "field-round-rectangle"

@@ -579,3 +579,8 @@ def get_scenario(name: str) -> Scenario:
     if name not in SCENARIOS:
         raise ScenarioError(f"unknown scenario {name!r}, expected one of {sorted(SCENARIOS)}")
     return validate(SCENARIOS[name]())
+
+
+# The built-in scenarios register themselves on import; importing them here fills the registry
+# whenever this module is imported (``experiments.builtin`` needs the names defined above).
+from experiments import builtin  # noqa: E402, F401

@@ -6,7 +6,6 @@ import functools
 
 import pytest
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 from experiments.loop import simulate
 from experiments.scenario import get_scenario
 

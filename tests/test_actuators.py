@@ -10,7 +10,6 @@ import pytest
 from control import ControlConfigError, RobotParams, robot_step
 from control.dynamic import COMPUTED_TORQUE, KINEMATIC_PI, ComputedTorque, KinematicPI
 from control.params import FIELD_DRIVE, GRAVITY
-from experiments import builtin  # noqa: F401
 from experiments.loop import simulate
 from experiments.scenario import get_scenario, scenario_from_dict
 

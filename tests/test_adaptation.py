@@ -9,7 +9,6 @@ import pytest
 
 from control import ASMDC, ControlConfigError, RobotParams, dynamic_step, robot_step
 from control.dynamic import ASMDC_KIND, BOUNDED_SIGMA
-from experiments import builtin  # noqa: F401
 from experiments.errors import ScenarioError
 from experiments.scenario import get_scenario, scenario_from_dict
 

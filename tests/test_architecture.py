@@ -59,3 +59,15 @@ def test_the_rules_see_imports():
     # The walker must find the imports it judges: experiments/cli.py imports our packages.
     found = {m.split(".")[0] for _, m in _imports(ROOT / "experiments" / "cli.py")}
     assert {"control", "vision", "experiments"} <= found
+
+
+def test_scenario_registry_is_filled_by_importing_the_scenario_module():
+    # A user's own script needs no side import to get a built-in scenario.
+    import subprocess
+    import sys
+
+    code = ("from experiments.scenario import SCENARIOS, get_scenario; "
+            "print(get_scenario('paper-straight').name, 'field-round-rectangle' in SCENARIOS)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=ROOT)
+    assert out.stdout.split() == ["paper-straight", "True"]

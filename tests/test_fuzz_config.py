@@ -21,7 +21,6 @@ import tomli_w
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 from experiments.cli import USER_ERRORS, user_error_message
 from experiments.cmd_locate import read_camera, read_params
 from experiments.loop import OUTCOMES, simulate

@@ -12,7 +12,6 @@ import zlib
 
 import pytest
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 from experiments.cli import main
 from experiments.errors import ScenarioError
 from experiments.scenario import get_scenario, load_scenario_file, scenario_from_dict

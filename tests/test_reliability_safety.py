@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 from experiments.cli import main
 from experiments.loop import COLUMNS, simulate
 from experiments.outputs.tables import strict_json

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import pytest
 
-from experiments import builtin  # noqa: F401
 from experiments.scenario import get_scenario
 
 _SPEC = importlib.util.spec_from_file_location(

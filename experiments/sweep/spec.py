@@ -40,7 +40,6 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
 from experiments.errors import ScenarioError, check_number
 from experiments.scenario import Scenario, resolve_scenario, scenario_from_dict
 

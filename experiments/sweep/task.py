@@ -13,8 +13,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
-
 #: Seeds of one ideal-sensing configuration simulated together in one task (at most).
 DEFAULT_BATCH = 32
 
