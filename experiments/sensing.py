@@ -122,7 +122,7 @@ class FrameRecord:
     dropped : bool
         The frame never reached the host's vision step.
     search : str
-        How the marker was searched ("roi", "full", or "" when dropped).
+        How the marker was searched ("roi", "predicted", "full", or "" when dropped).
     """
 
     index: int

@@ -228,7 +228,8 @@ def evaluate(
         res = locator.locate(fr.image, predictions={marker.id: fr.prediction})
         roi_t.append(time.perf_counter() - t0)
         meas = res.measurements.get(marker.id)
-        in_roi += res.searches.get(marker.id) == "roi"
+        # "predicted" (sides fitted from the predicted corners) is a local search too.
+        in_roi += res.searches.get(marker.id) in ("roi", "predicted")
         if meas is not None:
             found += 1
             pos_sq.append((meas.x - fr.pose[0]) ** 2 + (meas.y - fr.pose[1]) ** 2)

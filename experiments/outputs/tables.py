@@ -94,7 +94,7 @@ def write_frames(path: Path, frames) -> None:
     ``t`` exposure mid-time, ``x, y, theta`` the truth then, ``x_est, y_est, theta_est`` the
     vision measurement of that instant (empty when not found), ``found`` 0/1, ``t_available``
     when the result reached the host, s; ``status`` of the tracker, ``dropped`` 0/1,
-    ``search`` "roi" or "full", ``compute_ms`` wall time of the vision step.
+    ``search`` "roi", "predicted" or "full", ``compute_ms`` wall time of the vision step.
     """
     lines = [",".join(FRAME_COLUMNS)]
     for f in frames:
