@@ -73,7 +73,29 @@ def _marker(folder: Path) -> dict | None:
     return data if isinstance(data, dict) else None
 
 
-def _is_marked(folder: Path, command: str) -> bool:
+def check_path(out: Path, raw: str, flag: str, expected: str) -> None:
+    """The checks every command's output path passes, whatever may be in it: not empty, not the
+    current folder or one of its parents, not a symbolic link, not a file. ``expected`` ends the
+    message of the current-folder case ("a new folder", "a sweep folder")."""
+    if raw.strip() == "":
+        raise OutputError(f"{flag} '' is invalid, expected a folder path")
+    try:
+        resolved = out.resolve()
+        cwd = Path.cwd().resolve()
+    except (OSError, RuntimeError) as exc:
+        raise OutputError(f"{flag} {raw!r} cannot be resolved ({exc})") from None
+    if resolved == cwd or resolved in cwd.parents:
+        raise OutputError(
+            f"{flag} {raw!r} is the current folder or one of its parents, expected {expected}"
+        )
+    if out.is_symlink():
+        raise OutputError(f"{flag} {raw!r} is a symbolic link, expected a folder")
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{flag} {raw!r} exists and is not a folder")
+
+
+def is_marked(folder: Path, command: str) -> bool:
+    """Whether ``folder`` carries :data:`MARKER` naming ``command``."""
     data = _marker(folder)
     return data is not None and data.get("command") == command
 
@@ -190,34 +212,19 @@ class OutputFolder:
 
     def check(self) -> None:
         """Raise :class:`OutputError` if the command may not write ``out``."""
-        if self.raw.strip() == "":
-            raise OutputError(f"{self.flag} '' is invalid, expected a folder path")
+        check_path(self.out, self.raw, self.flag, "a new folder")
         out = self.out
-        try:
-            resolved = out.resolve()
-            cwd = Path.cwd().resolve()
-        except (OSError, RuntimeError) as exc:
-            raise OutputError(f"{self.flag} {self.raw!r} cannot be resolved ({exc})") from None
-        if resolved == cwd or resolved in cwd.parents:
-            raise OutputError(
-                f"{self.flag} {self.raw!r} is the current folder or one of its parents, expected "
-                "a new folder"
-            )
         if out.name in ("", ".", ".."):
             raise OutputError(
                 f"{self.flag} {self.raw!r} does not name a new folder, expected e.g. runs/NAME"
             )
-        if out.is_symlink():
-            raise OutputError(f"{self.flag} {self.raw!r} is a symbolic link, expected a folder")
-        if out.exists() and not out.is_dir():
-            raise OutputError(f"{self.flag} {self.raw!r} exists and is not a folder")
         if out.is_dir() and _nonempty(out):
             if not self.force:
                 raise OutputError(
                     f"{self.flag} {self.raw!r} exists and is not empty; use --force to replace a "
                     f"previous `wmrlab {self.command}` output"
                 )
-            if not _is_marked(out, self.command):
+            if not is_marked(out, self.command):
                 raise OutputError(
                     f"{self.flag} {self.raw!r} is not a previous `wmrlab {self.command}` output "
                     f"(no {MARKER} of that command in it); refusing to replace it, --force or not"

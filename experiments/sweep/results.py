@@ -27,7 +27,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from experiments.outdir import MARKER, OutputError
+from experiments.outdir import MARKER, OutputError, check_path, is_marked
 from experiments.sweep.spec import Sweep, canonical_json
 
 COMMAND = "sweep"
@@ -36,30 +36,13 @@ FIXED_AFTER = ("controller", "seed", "condition", "outcome", "wall_time", "error
 
 
 def _is_sweep_output(folder: Path) -> bool:
-    try:
-        data = json.loads((folder / MARKER).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
-    return isinstance(data, dict) and data.get("command") == COMMAND
+    return is_marked(folder, COMMAND)
 
 
 def check_folder(out: Path, raw: str, flag: str = "--out") -> bool:
     """Raise OutputError unless a sweep may write ``out``: a new or empty folder, or a previous
     sweep output (resumed). Returns whether it is a previous sweep output."""
-    if raw.strip() == "":
-        raise OutputError(f"{flag} '' is invalid, expected a folder path")
-    try:
-        resolved = out.resolve()
-        cwd = Path.cwd().resolve()
-    except (OSError, RuntimeError) as exc:
-        raise OutputError(f"{flag} {raw!r} cannot be resolved ({exc})") from None
-    if resolved == cwd or resolved in cwd.parents:
-        raise OutputError(f"{flag} {raw!r} is the current folder or one of its parents, "
-                          "expected a sweep folder")
-    if out.is_symlink():
-        raise OutputError(f"{flag} {raw!r} is a symbolic link, expected a folder")
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{flag} {raw!r} exists and is not a folder")
+    check_path(out, raw, flag, "a sweep folder")
     if out.is_dir():
         if _is_sweep_output(out):
             return True
