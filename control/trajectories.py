@@ -52,10 +52,6 @@ class Trajectory:
     def evaluate(self, t) -> Reference:  # pragma: no cover - interface
         raise NotImplementedError
 
-    def initial_posture(self) -> np.ndarray:
-        """q_r(0), shape (3,)."""
-        return self.evaluate(np.zeros(1)).posture()[0]
-
 
 class PiecewiseArcs(Trajectory):
     """Constant (v, omega) segments, optionally repeated periodically.
