@@ -59,7 +59,7 @@ from sim_camera import (  # noqa: E402
     static_poses,
 )
 from sim_camera.conditions import CONDITIONS, condition_sample  # noqa: E402
-from vision.calibration import BoardSpec, calibrate_camera  # noqa: E402
+from vision.calibration import calibrate_camera  # noqa: E402
 from vision.camera import camera_from_toml, camera_to_toml, default_camera  # noqa: E402
 from vision.locate import MarkerLocator  # noqa: E402
 from vision.markers import MarkerSpec  # noqa: E402
@@ -87,9 +87,7 @@ def calibrate(truth_cam, sensor, n_views, rng):
     views = calibration_views(truth_cam, rng, n_views=n_views, sensor=sensor)
     floor = Renderer(truth_cam, default_scene(0), sensor).render(
         0.0, lambda t: np.zeros((len(t), 0, 3)), rng).image
-    b = views.board
-    board = BoardSpec(b.squares_x, b.squares_y, b.square, b.marker, b.dictionary)
-    result = calibrate_camera(views.images, floor, board, fps=truth_cam.fps)
+    result = calibrate_camera(views.images, floor, views.board, fps=truth_cam.fps)
     # Through the file format, as the CLI would write and read it.
     return camera_from_toml(camera_to_toml(result.camera)), result
 

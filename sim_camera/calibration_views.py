@@ -24,93 +24,35 @@ from sim_camera.errors import SceneError
 from sim_camera.render import _subsample_weights
 from sim_camera.sensor import SensorSpec, lighting_gain, normal_quantile_table, uniform_u16
 from vision.camera import Camera, rodrigues, rotation_to_rvec
-from vision.errors import VisionError
-from vision.markers import aruco_dictionary
+from vision.targets import BoardSpec
 
-__all__ = ["CalibrationViews", "CharucoSpec", "calibration_views", "random_board_poses"]
+__all__ = [
+    "TEXELS_PER_SQUARE",
+    "CalibrationViews",
+    "CharucoSpec",
+    "board_pattern",
+    "calibration_views",
+    "random_board_poses",
+]
 
-# Texels per board square of the pattern image: with marker = 0.75 square and 4x4 markers
-# (6 cells) every pattern edge falls on a texel edge, so texture lookup is exact.
-_TEXELS_PER_SQUARE = 48
+#: Texels per board square of the pattern texture: with marker = 0.75 square and 4x4 markers
+#: (6 cells) every pattern edge falls on a texel edge, so texture lookup is exact.
+TEXELS_PER_SQUARE = 48
 
 
-@dataclass(frozen=True)
-class CharucoSpec:
-    """A ChArUco calibration board.
+#: The old name of :class:`vision.targets.BoardSpec` (the one board definition), kept for
+#: existing scripts.
+CharucoSpec = BoardSpec
 
-    Parameters
-    ----------
-    squares_x, squares_y : int
-        Chessboard squares along x and y.
-    square : float
-        Square side, metres.
-    marker : float
-        Marker side, metres (< square).
-    dictionary : str
-        OpenCV dictionary of the board's markers (ids 0, 1, ... in OpenCV's order).
-    margin : float
-        White margin around the pattern, metres.
-    """
 
-    squares_x: int = 9
-    squares_y: int = 7
-    square: float = 0.08
-    marker: float = 0.06
-    dictionary: str = "DICT_4X4_50"
-    margin: float = 0.04
-
-    def __post_init__(self) -> None:
-        for name in ("squares_x", "squares_y"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 3 <= v <= 40:
-                raise SceneError(f"board {name} = {v!r}, expected an integer 3..40")
-        for name in ("square", "marker", "margin"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise SceneError(f"board {name} = {v!r} must be a finite number")
-        if self.square <= 0 or not 0 < self.marker < self.square or self.margin < 0:
-            raise SceneError(
-                f"board square = {self.square} m and marker = {self.marker} m must satisfy "
-                f"0 < marker < square, margin = {self.margin} m >= 0"
-            )
-        try:
-            d = aruco_dictionary(self.dictionary)
-        except VisionError as exc:
-            raise SceneError(f"board: {exc}") from exc
-        need = (self.squares_x * self.squares_y) // 2
-        if d.bytesList.shape[0] < need:
-            raise SceneError(
-                f"board of {self.squares_x} x {self.squares_y} squares needs {need} markers, "
-                f"{self.dictionary} has {d.bytesList.shape[0]}"
-            )
-
-    @property
-    def size(self) -> tuple[float, float]:
-        """Pattern size (x, y), metres."""
-        return (self.squares_x * self.square, self.squares_y * self.square)
-
-    def cv_board(self) -> cv2.aruco.CharucoBoard:
-        """The equivalent ``cv2.aruco.CharucoBoard`` (for detection and calibration)."""
-        return cv2.aruco.CharucoBoard(
-            (self.squares_x, self.squares_y),
-            self.square,
-            self.marker,
-            aruco_dictionary(self.dictionary),
-        )
-
-    def chessboard_corners(self) -> np.ndarray:
-        """Inner chessboard corners in the board frame, ndarray of shape (n, 3), metres,
-        in OpenCV's ChArUco corner-id order."""
-        return np.asarray(self.cv_board().getChessboardCorners(), dtype=np.float64)
-
-    def pattern(self) -> np.ndarray:
-        """Printed pattern, (squares_y * k, squares_x * k) uint8, k texels per square."""
-        k = _TEXELS_PER_SQUARE
-        board = self.cv_board()
-        img = board.generateImage(
-            (self.squares_x * k, self.squares_y * k), marginSize=0, borderBits=1
-        )
-        return np.ascontiguousarray(img)
+def board_pattern(board: BoardSpec) -> np.ndarray:
+    """The printed pattern as a texture, (squares_y * k, squares_x * k) uint8, ``k`` =
+    ``TEXELS_PER_SQUARE`` texels per board square (0 black ink, 255 white paper)."""
+    k = TEXELS_PER_SQUARE
+    img = board.cv_board().generateImage(
+        (board.squares_x * k, board.squares_y * k), marginSize=0, borderBits=1
+    )
+    return np.ascontiguousarray(img)
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,7 +63,7 @@ class CalibrationViews:
     ----------
     images : tuple of ndarray
         (H, W) uint8 grey images (or (H, W, 3) for BGR sensors).
-    board : CharucoSpec
+    board : BoardSpec
     rvecs, tvecs : ndarray of shape (n_views, 3)
         True "camera from board" poses (OpenCV convention), radians and metres.
     camera : Camera
@@ -129,13 +71,13 @@ class CalibrationViews:
     """
 
     images: tuple[np.ndarray, ...]
-    board: CharucoSpec
+    board: BoardSpec
     rvecs: np.ndarray
     tvecs: np.ndarray
     camera: Camera
 
 
-def _board_corners_3d(board: CharucoSpec, with_margin: bool = True) -> np.ndarray:
+def _board_corners_3d(board: BoardSpec, with_margin: bool = True) -> np.ndarray:
     m = board.margin if with_margin else 0.0
     sx, sy = board.size
     return np.array([[-m, -m, 0], [sx + m, -m, 0], [sx + m, sy + m, 0], [-m, sy + m, 0]])
@@ -143,7 +85,7 @@ def _board_corners_3d(board: CharucoSpec, with_margin: bool = True) -> np.ndarra
 
 def random_board_poses(
     camera: Camera,
-    board: CharucoSpec,
+    board: BoardSpec,
     n_views: int,
     rng: np.random.Generator,
     distance: tuple[float, float] = (0.9, 1.8),
@@ -210,7 +152,7 @@ def calibration_views(
     camera: Camera,
     rng: np.random.Generator,
     n_views: int = 12,
-    board: CharucoSpec | None = None,
+    board: BoardSpec | None = None,
     sensor: SensorSpec | None = None,
     poses: tuple[np.ndarray, np.ndarray] | None = None,
     supersampling: int = 4,
@@ -227,7 +169,7 @@ def calibration_views(
         Draws the board poses (unless given) and the sensor noise.
     n_views : int
         Number of views (ignored when ``poses`` is given).
-    board : CharucoSpec
+    board : BoardSpec
     sensor : SensorSpec
         Noise, lighting and output format (exposure, interlacing, drops and JPEG apply too,
         except motion: the board is still). Default: ``SensorSpec()`` noise.
@@ -246,7 +188,7 @@ def calibration_views(
         raise SceneError(f"camera must be a Camera, got {type(camera).__name__}")
     if not isinstance(rng, np.random.Generator):
         raise SceneError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    board = CharucoSpec() if board is None else board
+    board = BoardSpec() if board is None else board
     sensor = SensorSpec() if sensor is None else sensor
     if poses is None:
         rvecs, tvecs = random_board_poses(camera, board, n_views, rng)
@@ -264,8 +206,8 @@ def calibration_views(
     N = camera.undistort_pixels(np.stack([u.ravel(), v.ravel()], axis=1)).reshape(H + 1, W + 1, 2)
     N = np.ascontiguousarray(N)
     ss_w = _subsample_weights(int(supersampling))
-    tex = board.pattern()
-    texels_per_m = _TEXELS_PER_SQUARE / board.square
+    tex = board_pattern(board)
+    texels_per_m = TEXELS_PER_SQUARE / board.square_size
     sx, sy = board.size
     gain = lighting_gain(W, H, (camera.K[0, 2], camera.K[1, 2]), sensor)
     lut = normal_quantile_table()

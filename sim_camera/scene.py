@@ -16,15 +16,14 @@ import numpy as np
 
 from sim_camera.errors import SceneError
 from sim_camera.occluders import Occluder
-from vision.calibration import default_floor_layout
 from vision.camera import Camera
-from vision.errors import VisionError
 from vision.markers import MarkerSpec, marker_cells
+from vision.targets import FloorMarker, default_floor_layout
 
 __all__ = [
     "BGR",
     "FieldSpec",
-    "FloorMarker",
+    "FloorMarker",  # vision.targets' one definition, re-exported (old import path)
     "RobotAppearance",
     "RobotSpec",
     "Scene",
@@ -142,74 +141,15 @@ class FieldSpec:
         return abs(x) <= self.length / 2 - margin and abs(y) <= self.width / 2 - margin
 
 
-@dataclass(frozen=True)
-class FloorMarker:
-    """A fiducial marker printed on white paper, lying flat on the floor at a known place.
-
-    Its marker frame follows :class:`vision.markers.MarkerSpec`: x-axis at ``yaw`` from field
-    +x, y-axis to its left, z up; so corner c0 is at ``(-s/2, +s/2)`` in that frame.
-
-    Parameters
-    ----------
-    id : int
-        Marker id in ``dictionary``.
-    x, y : float
-        Marker centre, field frame, metres.
-    yaw : float
-        Rotation of the marker x-axis from field +x, radians.
-    size : float
-        Outer black square side, metres.
-    dictionary : str
-        OpenCV dictionary name.
-    margin : float
-        White paper margin around the black square, metres (the detector's quiet zone).
-    """
-
-    id: int
-    x: float
-    y: float
-    yaw: float = 0.0
-    size: float = 0.12
-    dictionary: str = "DICT_4X4_50"
-    margin: float = 0.02
-
-    def __post_init__(self) -> None:
-        try:
-            spec = MarkerSpec(self.dictionary, self.id, self.size, 0.0)
-        except VisionError as exc:
-            raise SceneError(f"floor marker {self.id!r}: {exc}") from exc
-        for name in ("x", "y", "yaw"):
-            _number(f"floor marker {self.id} {name}", getattr(self, name))
-        _number(f"floor marker {self.id} margin", self.margin, 0.0)
-        object.__setattr__(self, "size", spec.size)
-
-    @property
-    def spec(self) -> MarkerSpec:
-        """The marker as a :class:`~vision.markers.MarkerSpec` at height 0."""
-        return MarkerSpec(self.dictionary, self.id, self.size, 0.0)
-
-    @property
-    def pose(self) -> np.ndarray:
-        """``(x, y, yaw)`` as an ndarray of shape (3,)."""
-        return np.array([self.x, self.y, self.yaw])
-
-    def corners_in_field(self) -> np.ndarray:
-        """Corners c0..c3 in the field frame, ndarray of shape (4, 3), metres (z = 0)."""
-        return self.spec.corners_in_field(self.pose)
-
-
 def default_floor_markers(field_spec: FieldSpec | None = None) -> tuple[FloorMarker, ...]:
-    """The documented default floor layout (:func:`vision.calibration.default_floor_layout`,
-    the one source of it): four 0.12 m DICT_4X4_50 markers (ids 40..43) 0.18 m inside each
-    field corner.
+    """The documented default floor layout for ``field_spec``'s size
+    (:func:`vision.targets.default_floor_layout`, the one source of it): four 0.12 m
+    DICT_4X4_50 markers (ids 40..43) 0.18 m inside each field corner.
 
     Order: id 40 at (-x, -y), 41 at (+x, -y), 42 at (+x, +y), 43 at (-x, +y).
     """
     f = field_spec or FieldSpec()
-    return tuple(
-        FloorMarker(m.id, m.x, m.y, yaw=m.yaw, size=m.size, dictionary=m.dictionary)
-        for m in default_floor_layout(f.length, f.width)
-    )
+    return default_floor_layout(f.length, f.width)
 
 
 @dataclass(frozen=True)

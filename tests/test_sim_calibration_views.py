@@ -6,9 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from sim_camera.calibration_views import CharucoSpec, calibration_views, random_board_poses
+from sim_camera.calibration_views import calibration_views, random_board_poses
 from sim_camera.errors import SceneError
 from vision.camera import default_camera
+from vision.targets import BoardSpec
 
 
 @pytest.fixture(scope="module")
@@ -74,17 +75,11 @@ def test_views_are_deterministic():
     assert np.array_equal(a.rvecs, b.rvecs)
 
 
-def test_bad_board_and_poses():
-    with pytest.raises(SceneError, match="marker < square"):
-        CharucoSpec(square=0.05, marker=0.06)
-    with pytest.raises(SceneError, match="unknown marker dictionary"):
-        CharucoSpec(dictionary="DICT_1X1")
-    with pytest.raises(SceneError, match="needs 55 markers"):
-        CharucoSpec(squares_x=11, squares_y=10, dictionary="DICT_4X4_50", square=0.03, marker=0.02)
+def test_bad_board_poses():
     with pytest.raises(SceneError, match="could not place"):
         random_board_poses(
             default_camera(),
-            CharucoSpec(square=0.5, marker=0.4),
+            BoardSpec(square_size=0.5, marker_size=0.4),
             1,
             np.random.default_rng(0),
             distance=(0.5, 0.6),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -19,6 +21,7 @@ from sim_camera.scene import (
     default_scene,
 )
 from vision.camera import Camera, default_camera
+from vision.errors import VisionError
 from vision.markers import MarkerSpec
 
 
@@ -100,11 +103,6 @@ def test_camera_looking_at_the_horizon_is_rejected():
         (lambda: FieldSpec(texture_contrast=0.5), "texture_contrast = 0.5"),
         (lambda: FieldSpec(floor_colour=(0, 0, 300)), "floor_colour must be a BGR triple"),
         (lambda: FieldSpec(centre_circle_radius=2.0), "centre_circle_radius = 2.0"),
-        (lambda: FloorMarker(60, 0.0, 0.0), "floor marker 60: marker id 60 is not in"),
-        (
-            lambda: FloorMarker(1, 0.0, 0.0, dictionary="DICT_9X9"),
-            "unknown marker dictionary 'DICT_9X9'",
-        ),
         (
             lambda: Scene(floor_markers=(FloorMarker(40, 1.45, 0.0),)),
             r"floor marker 40 at \(1.45, 0.0\) m .* is not inside",
@@ -130,6 +128,24 @@ def test_camera_looking_at_the_horizon_is_rejected():
 )
 def test_bad_scene_configuration(make, message):
     with pytest.raises(SceneError, match=message):
+        make()
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: FloorMarker(60, 0.0, 0.0), "floor marker 60: marker id 60 is not in"),
+        (
+            lambda: FloorMarker(1, 0.0, 0.0, dictionary="DICT_9X9"),
+            "unknown marker dictionary 'DICT_9X9'",
+        ),
+        (lambda: FloorMarker(1, math.inf, 0.0), r"floor marker 1 x \(inf\) must be a finite"),
+        (lambda: FloorMarker(1, 0.0, 0.0, margin=-0.1), r"floor marker 1 margin \(-0.1\)"),
+    ],
+)
+def test_bad_floor_marker(make, message):
+    # Floor markers are vision's targets (shared with calibration): they raise VisionError.
+    with pytest.raises(VisionError, match=message):
         make()
 
 

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from sim_camera import (
-    CharucoSpec,
     Renderer,
     SensorSpec,
     calibration_views,
@@ -19,27 +18,25 @@ from sim_camera import (
     static_poses,
 )
 from vision.calibration import (
-    BoardSpec,
-    FloorMarkerPosition,
     calibrate_camera,
     calibrate_extrinsics,
     calibrate_intrinsics,
-    default_floor_layout,
     detect_board,
-    floor_layout_from_toml,
-    floor_layout_to_toml,
     refine_saddle_points,
 )
 from vision.camera import default_camera
 from vision.errors import VisionError
 from vision.locate import MarkerLocator
 from vision.markers import MarkerSpec
+from vision.targets import (
+    BoardSpec,
+    FloorMarker,
+    default_floor_layout,
+    floor_layout_from_toml,
+    floor_layout_to_toml,
+)
 
 SENSOR = SensorSpec(read_noise=3.0, shot_noise_gain=0.0, exposure=0.0)
-
-
-def board_spec(b: CharucoSpec) -> BoardSpec:
-    return BoardSpec(b.squares_x, b.squares_y, b.square, b.marker, b.dictionary)
 
 
 @functools.cache
@@ -55,15 +52,40 @@ def floor_image(seed=1):
                            np.random.default_rng(seed)).image
 
 
-def test_board_spec_defaults_match_the_rendered_board():
-    b = CharucoSpec()
-    assert board_spec(b) == BoardSpec()
+def test_one_board_and_one_floor_marker_definition():
+    # The simulator renders the very objects calibration detects: no conversion in between.
+    import sim_camera
+    import vision.calibration
+
+    assert sim_camera.CharucoSpec is BoardSpec and sim_camera.FloorMarker is FloorMarker
+    assert vision.calibration.FloorMarkerPosition is FloorMarker
+    assert views().board == BoardSpec()
+    assert default_floor_markers() == default_floor_layout()
+    # The layout's documented positions: 0.18 m inside the corners of the 3 m x 2.5 m field.
+    assert [(m.id, m.x, m.y) for m in default_floor_layout()] == [
+        (40, -1.32, -1.07), (41, 1.32, -1.07), (42, 1.32, 1.07), (43, -1.32, 1.07)]
 
 
-def test_default_floor_layout_matches_the_scene():
-    for mine, theirs in zip(default_floor_layout(), default_floor_markers(), strict=True):
-        assert (mine.id, mine.dictionary) == (theirs.id, theirs.dictionary)
-        assert np.allclose(mine.corners_in_field(), theirs.corners_in_field())
+def test_board_chessboard_corners_are_the_square_grid():
+    b = BoardSpec(5, 4, 0.05, 0.03)
+    corners = b.chessboard_corners()
+    gx, gy = np.meshgrid(np.arange(1, 5) * 0.05, np.arange(1, 4) * 0.05)
+    assert np.allclose(corners[:, :2], np.stack([gx.ravel(), gy.ravel()], axis=1), atol=1e-7)
+    assert np.all(corners[:, 2] == 0.0) and b.size == pytest.approx((0.25, 0.2))
+
+
+@pytest.mark.parametrize(("kwargs", "fragment"), [
+    ({"square_size": 0.05, "marker_size": 0.06}, "marker_size (0.06) must be < square_size"),
+    ({"dictionary": "DICT_1X1"}, "unknown marker dictionary"),
+    ({"squares_x": 11, "squares_y": 10}, "needs 55 markers, DICT_4X4_50 has 50"),
+    ({"squares_x": 1}, "squares_x (1) must be an integer >= 2"),
+    ({"square_size": float("nan")}, "square_size (nan) must be a finite number"),
+    ({"margin": -0.01}, "margin (-0.01) must be >= 0"),
+])
+def test_bad_board_is_a_clear_error(kwargs, fragment):
+    with pytest.raises(VisionError) as info:
+        BoardSpec(**kwargs)
+    assert fragment in str(info.value)
 
 
 def test_saddle_refinement_on_a_synthetic_corner():
@@ -86,7 +108,7 @@ def test_charuco_corners_are_accurate():
     cv = views()
     errs = []
     for img, rvec, tvec in zip(cv.images, cv.rvecs, cv.tvecs, strict=True):
-        view = detect_board(img, board_spec(cv.board))
+        view = detect_board(img, cv.board)
         R = cv2.Rodrigues(rvec)[0]
         truth = cv.camera.project_camera(view.object_points @ R.T + tvec)
         errs.append(view.image_points - truth)
@@ -95,7 +117,7 @@ def test_charuco_corners_are_accurate():
 
 def test_intrinsics_from_board_views():
     cv = views()
-    result = calibrate_intrinsics(cv.images, board_spec(cv.board))
+    result = calibrate_intrinsics(cv.images, cv.board)
     true = cv.camera
     assert result.rms_px < 0.08
     assert len(result.views_used) >= 10
@@ -114,7 +136,7 @@ def test_extrinsics_from_floor_markers_with_true_intrinsics():
 
 def test_calibrated_camera_measures_poses_to_a_millimetre():
     cv = views()
-    result = calibrate_camera(cv.images, floor_image(), board_spec(cv.board))
+    result = calibrate_camera(cv.images, floor_image(), cv.board)
     cam = result.camera
     assert (cam.width, cam.height) == (720, 480)
     renderer = Renderer(default_camera(), default_scene(1), SENSOR)
@@ -133,12 +155,12 @@ def test_calibrated_camera_measures_poses_to_a_millimetre():
 def test_too_few_board_views_or_wrong_board_are_clear_errors():
     cv = views()
     with pytest.raises(VisionError, match="board images"):
-        calibrate_intrinsics(cv.images[:2], board_spec(cv.board))
+        calibrate_intrinsics(cv.images[:2], cv.board)
     wrong = BoardSpec(5, 4, 0.08, 0.06, "DICT_6X6_50")
     with pytest.raises(VisionError, match="5x4 DICT_6X6_50"):
         calibrate_intrinsics(cv.images, wrong)
     with pytest.raises(VisionError, match="expected 720x480"):
-        calibrate_intrinsics([*cv.images[:3], np.zeros((240, 320), np.uint8)], board_spec(cv.board))
+        calibrate_intrinsics([*cv.images[:3], np.zeros((240, 320), np.uint8)], cv.board)
 
 
 def test_missing_floor_markers_are_a_clear_error():
@@ -148,7 +170,7 @@ def test_missing_floor_markers_are_a_clear_error():
 
 
 def test_floor_layout_file_round_trip_and_errors():
-    layout = (FloorMarkerPosition(3, 0.5, -0.25, 0.1, 0.1), FloorMarkerPosition(4, -1.0, 1.0))
+    layout = (FloorMarker(3, 0.5, -0.25, 0.1, 0.1), FloorMarker(4, -1.0, 1.0))
     assert floor_layout_from_toml(floor_layout_to_toml(layout)) == layout
     assert floor_layout_from_toml(floor_layout_to_toml(default_floor_layout())) == (
         default_floor_layout())

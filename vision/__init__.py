@@ -4,15 +4,11 @@ Knows nothing of simulation: everything here must work on a real camera's images
 """
 
 from vision.calibration import (
-    BoardSpec,
     CalibrationResult,
     FloorMarkerPosition,
     calibrate_camera,
     calibrate_extrinsics,
     calibrate_intrinsics,
-    default_floor_layout,
-    floor_layout_from_toml,
-    floor_layout_to_toml,
 )
 from vision.camera import Camera, camera_from_toml, camera_to_toml, default_camera
 from vision.detect import DetectionResult, MarkerDetection, MarkerDetector, detection_stages
@@ -27,6 +23,13 @@ from vision.markers import (
 )
 from vision.params import DetectorParams, params_from_toml, params_to_toml
 from vision.pose import MarkerMeasurement, measure_pose
+from vision.targets import (
+    BoardSpec,
+    FloorMarker,
+    default_floor_layout,
+    floor_layout_from_toml,
+    floor_layout_to_toml,
+)
 from vision.tracker import PoseEstimate, PoseTracker, TrackerConfig, VisionTracker
 
 __all__ = [
@@ -44,6 +47,7 @@ __all__ = [
     "CalibrationResult",
     "DetectionResult",
     "DetectorParams",
+    "FloorMarker",
     "FloorMarkerPosition",
     "FrameResult",
     "MarkerDetection",

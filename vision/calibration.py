@@ -2,30 +2,24 @@
 fixed floor markers.
 
 1. :func:`calibrate_intrinsics`: ChArUco corners of several views of a board
-   (:class:`BoardSpec`) feed ``cv2.calibrateCamera``; the RMS reprojection error is reported.
-2. :func:`calibrate_extrinsics`: the floor markers (:class:`FloorMarkerPosition`, at known field
-   positions, :func:`default_floor_layout` or a layout file) are detected in one image of the
-   field, their corners refined by whole-edge line fits in undistorted coordinates, and
-   ``cv2.solvePnP`` gives the camera pose ``camera_from_field``.
+   (:class:`vision.targets.BoardSpec`) feed ``cv2.calibrateCamera``; the RMS reprojection error
+   is reported.
+2. :func:`calibrate_extrinsics`: the floor markers (:class:`vision.targets.FloorMarker`, at
+   known field positions, :func:`~vision.targets.default_floor_layout` or a layout file, see
+   :mod:`vision.targets`) are detected in one image of the field, their corners refined by
+   whole-edge line fits in undistorted coordinates, and ``cv2.solvePnP`` gives the camera pose
+   ``camera_from_field``.
 3. :func:`calibrate_camera` does both and returns a :class:`~vision.camera.Camera`, ready for
-   :func:`~vision.camera.camera_to_toml`.
+   :func:`~vision.camera_file.camera_to_toml`.
 
-The floor-layout file is TOML with one ``[[marker]]`` table per marker::
-
-    [[marker]]
-    id = 40
-    x = -1.32       # centre, field frame, metres
-    y = -1.07
-    yaw = 0.0       # marker x-axis from field +x, radians (optional, default 0)
-    size = 0.12     # black square side, metres (optional, default 0.12)
-    dictionary = "DICT_4X4_50"   # optional
+The targets (board, floor markers, layout file) live in :mod:`vision.targets`; their names are
+re-exported here for existing scripts (``FloorMarkerPosition`` is the old name of
+:class:`~vision.targets.FloorMarker`).
 """
 
 from __future__ import annotations
 
-import math
-import tomllib
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -35,184 +29,41 @@ from vision.camera import Camera, undistort_normalized
 from vision.detect import MarkerDetector, as_gray
 from vision.edges import corners_from_edge_points
 from vision.errors import VisionError
-from vision.markers import MarkerSpec, aruco_dictionary
 from vision.params import DetectorParams
+from vision.targets import (
+    BoardSpec,
+    FloorMarker,
+    default_floor_layout,
+    floor_layout_from_toml,
+    floor_layout_to_toml,
+)
+
+__all__ = [
+    "MIN_BOARD_CORNERS",
+    "MIN_VIEWS",
+    "BoardSpec",
+    "BoardView",
+    "CalibrationResult",
+    "ExtrinsicsResult",
+    "FloorMarker",
+    "FloorMarkerPosition",
+    "IntrinsicsResult",
+    "calibrate_camera",
+    "calibrate_extrinsics",
+    "calibrate_intrinsics",
+    "default_floor_layout",
+    "detect_board",
+    "floor_layout_from_toml",
+    "floor_layout_to_toml",
+    "refine_saddle_points",
+]
+
+#: The old name of :class:`vision.targets.FloorMarker`, kept for existing scripts.
+FloorMarkerPosition = FloorMarker
 
 # Fewest ChArUco corners a view needs to count, and fewest views for a calibration.
 MIN_BOARD_CORNERS = 8
 MIN_VIEWS = 3
-
-
-@dataclass(frozen=True)
-class BoardSpec:
-    """A ChArUco calibration board.
-
-    Parameters
-    ----------
-    squares_x, squares_y : int
-        Chessboard squares along the board's x (columns) and y (rows).
-    square_size : float
-        Chessboard square side, metres.
-    marker_size : float
-        Side of the ArUco markers inside the white squares, metres (< square_size).
-    dictionary : str
-        Dictionary of the board's markers.
-    legacy : bool
-        OpenCV's pre-4.6 pattern for boards with an even number of rows.
-    """
-
-    squares_x: int = 9
-    squares_y: int = 7
-    square_size: float = 0.08
-    marker_size: float = 0.06
-    dictionary: str = "DICT_4X4_50"
-    legacy: bool = False
-
-    def __post_init__(self) -> None:
-        for name in ("squares_x", "squares_y"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 2:
-                raise VisionError(f"board {name} ({v!r}) must be an integer >= 2")
-        for name in ("square_size", "marker_size"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not (
-                math.isfinite(v) and v > 0
-            ):
-                raise VisionError(f"board {name} ({v!r}) must be a positive number of metres")
-        if self.marker_size >= self.square_size:
-            raise VisionError(
-                f"board marker_size ({self.marker_size}) must be < square_size "
-                f"({self.square_size})"
-            )
-        aruco_dictionary(self.dictionary)
-
-    def board(self) -> cv2.aruco.CharucoBoard:
-        """The OpenCV board object."""
-        b = cv2.aruco.CharucoBoard(
-            (self.squares_x, self.squares_y),
-            float(self.square_size),
-            float(self.marker_size),
-            aruco_dictionary(self.dictionary),
-        )
-        b.setLegacyPattern(bool(self.legacy))
-        return b
-
-
-@dataclass(frozen=True)
-class FloorMarkerPosition:
-    """Where a calibration marker lies on the floor (flat, z = 0).
-
-    Parameters
-    ----------
-    id : int
-        Marker id.
-    x, y : float
-        Marker centre, field frame, metres.
-    yaw : float
-        Rotation of the marker x-axis from field +x, radians.
-    size : float
-        Black square side, metres.
-    dictionary : str
-        OpenCV dictionary name.
-    """
-
-    id: int
-    x: float
-    y: float
-    yaw: float = 0.0
-    size: float = 0.12
-    dictionary: str = "DICT_4X4_50"
-
-    def __post_init__(self) -> None:
-        spec = MarkerSpec(self.dictionary, self.id, self.size, 0.0)  # validates id, size
-        for name in ("x", "y", "yaw"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise VisionError(f"floor marker {self.id} {name} ({v!r}) must be a finite number")
-            object.__setattr__(self, name, float(v))
-        object.__setattr__(self, "size", spec.size)
-
-    @property
-    def spec(self) -> MarkerSpec:
-        """The marker as a :class:`~vision.markers.MarkerSpec` at height 0."""
-        return MarkerSpec(self.dictionary, self.id, self.size, 0.0)
-
-    def corners_in_field(self) -> np.ndarray:
-        """Corners c0..c3 in the field frame, ndarray of shape (4, 3), metres (z = 0)."""
-        return self.spec.corners_in_field(np.array([self.x, self.y, self.yaw]))
-
-
-def default_floor_layout(
-    length: float = 3.0, width: float = 2.5
-) -> tuple[FloorMarkerPosition, ...]:
-    """The documented default floor markers: four 0.12 m DICT_4X4_50 markers, ids 40..43,
-    centred 0.18 m inside each field corner, x-axes along field +x.
-
-    Order: 40 at (-x, -y), 41 at (+x, -y), 42 at (+x, +y), 43 at (-x, +y); for the 3 m x 2.5 m
-    field the centres are at x = +-1.32 m, y = +-1.07 m. (The simulated scene's default floor
-    markers are the same.)
-    """
-    dx = length / 2 - 0.18
-    dy = width / 2 - 0.18
-    return (
-        FloorMarkerPosition(40, -dx, -dy),
-        FloorMarkerPosition(41, dx, -dy),
-        FloorMarkerPosition(42, dx, dy),
-        FloorMarkerPosition(43, -dx, dy),
-    )
-
-
-def floor_layout_from_toml(text: str) -> tuple[FloorMarkerPosition, ...]:
-    """Floor markers from layout-file text (``[[marker]]`` tables, see the module docstring).
-
-    Raises
-    ------
-    VisionError
-        If the text is not TOML, has no markers, repeats an id or has an invalid entry.
-    """
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise VisionError(f"floor-marker layout is not valid TOML: {exc}") from exc
-    entries = data.get("marker")
-    if not isinstance(entries, list) or not entries:
-        raise VisionError("floor-marker layout needs at least one [[marker]] table")
-    known = {"id", "x", "y", "yaw", "size", "dictionary"}
-    out = []
-    for i, entry in enumerate(entries):
-        if not isinstance(entry, dict):
-            raise VisionError(f"floor-marker layout entry {i} must be a table")
-        unknown = sorted(set(entry) - known)
-        if unknown:
-            raise VisionError(
-                f"floor-marker layout entry {i}: unknown key(s) {', '.join(unknown)}; "
-                f"expected {', '.join(sorted(known))}"
-            )
-        missing = [k for k in ("id", "x", "y") if k not in entry]
-        if missing:
-            raise VisionError(f"floor-marker layout entry {i}: missing {', '.join(missing)}")
-        out.append(FloorMarkerPosition(**entry))
-    keys = [(m.dictionary, m.id) for m in out]
-    if len(set(keys)) != len(keys):
-        raise VisionError(f"floor-marker layout repeats an id: {[m.id for m in out]}")
-    return tuple(out)
-
-
-def floor_layout_to_toml(layout: Iterable[FloorMarkerPosition]) -> str:
-    """Layout-file text for ``layout``."""
-    lines = ["# wmrlab floor-marker layout: field frame, metres, radians."]
-    for m in layout:
-        lines += [
-            "",
-            "[[marker]]",
-            f"id = {m.id}",
-            f"x = {m.x!r}",
-            f"y = {m.y!r}",
-            f"yaw = {m.yaw!r}",
-            f"size = {m.size!r}",
-            f'dictionary = "{m.dictionary}"',
-        ]
-    return "\n".join(lines) + "\n"
 
 
 @dataclass(frozen=True)
@@ -299,7 +150,7 @@ def detect_board(image: np.ndarray, board: BoardSpec) -> BoardView:
         Empty arrays when the board is not found.
     """
     gray = as_gray(image)
-    b = board.board()
+    b = board.cv_board()
     detector = cv2.aruco.CharucoDetector(b)
     corners, ids, _, _ = detector.detectBoard(gray)
     if corners is None or ids is None or len(ids) == 0:
@@ -432,7 +283,7 @@ def calibrate_extrinsics(
     image: np.ndarray,
     K: np.ndarray,
     dist: np.ndarray,
-    layout: Sequence[FloorMarkerPosition] | None = None,
+    layout: Sequence[FloorMarker] | None = None,
     params: DetectorParams | None = None,
 ) -> ExtrinsicsResult:
     """Camera pose over the field from the fixed floor markers seen in one image.
@@ -445,7 +296,7 @@ def calibrate_extrinsics(
         Intrinsic matrix, pixels.
     dist : ndarray of shape (5,)
         Distortion ``(k1, k2, p1, p2, k3)``.
-    layout : sequence of FloorMarkerPosition, optional
+    layout : sequence of FloorMarker, optional
         Known marker positions (:func:`default_floor_layout` if omitted).
     params : DetectorParams, optional
         Detector settings (the ``"edges"`` refinement is used whatever they say).
@@ -523,7 +374,7 @@ def calibrate_camera(
     board_images: Sequence[np.ndarray],
     floor_image: np.ndarray,
     board: BoardSpec | None = None,
-    layout: Sequence[FloorMarkerPosition] | None = None,
+    layout: Sequence[FloorMarker] | None = None,
     fps: float = 29.97,
     fix_k3: bool = True,
     params: DetectorParams | None = None,
@@ -538,7 +389,7 @@ def calibrate_camera(
         A view of the field with the floor markers, same size as the board views.
     board : BoardSpec, optional
         The board (default :class:`BoardSpec`).
-    layout : sequence of FloorMarkerPosition, optional
+    layout : sequence of FloorMarker, optional
         Floor-marker positions (default :func:`default_floor_layout`).
     fps : float
         Frame rate to record in the camera description, frames per second.
