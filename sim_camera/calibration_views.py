@@ -23,7 +23,8 @@ from sim_camera import kernels
 from sim_camera.errors import SceneError
 from sim_camera.render import _subsample_weights
 from sim_camera.sensor import SensorSpec, lighting_gain, normal_quantile_table, uniform_u16
-from vision.camera import Camera, rodrigues, rotation_to_rvec
+from vision.camera import Camera
+from vision.rotations import rodrigues, rotation_to_rvec
 from vision.targets import BoardSpec
 
 __all__ = [

@@ -10,16 +10,11 @@ import cv2
 import numpy as np
 import pytest
 
-from vision.camera import (
-    CAMERA_KEYS,
-    Camera,
-    camera_from_toml,
-    camera_to_toml,
-    default_camera,
-    rodrigues,
-    rotation_to_rvec,
-)
+from vision.camera import CAMERA_KEYS, Camera, default_camera
+from vision.camera_file import camera_from_toml, camera_to_toml
 from vision.errors import VisionError
+from vision.lens import distort_normalized, radial_profile, undistort_normalized
+from vision.rotations import axis_rotation, rodrigues, rotation_to_rvec
 
 
 def random_camera(rng: np.random.Generator) -> Camera:
@@ -262,3 +257,38 @@ def test_bad_toml_values():
         camera_from_toml(text)
     with pytest.raises(tomllib.TOMLDecodeError):
         camera_from_toml("width = = 3")
+
+
+def test_lens_model_against_opencv_and_its_inverse():
+    # The one distortion polynomial (vision.lens) against cv2.projectPoints with identity
+    # intrinsics and pose, and the Newton inverse back to the start.
+    rng = np.random.default_rng(11)
+    dist = np.array([-0.12, 0.03, 8e-4, -6e-4, -0.004])
+    xy = rng.uniform(-0.6, 0.6, size=(200, 2))
+    ref, _ = cv2.projectPoints(np.c_[xy, np.ones(len(xy))], np.zeros(3), np.zeros(3), np.eye(3),
+                               dist)
+    mine = distort_normalized(xy, dist)
+    assert np.max(np.abs(mine - ref.reshape(-1, 2))) < 1e-12
+    assert np.max(np.abs(undistort_normalized(mine, dist) - xy)) < 1e-12
+    r = np.linalg.norm(xy, axis=1)
+    assert np.allclose(radial_profile(r, dist), r * (1 + dist[0] * r**2 + dist[1] * r**4
+                                                     + dist[4] * r**6), rtol=1e-14)
+
+
+def test_old_import_paths_are_the_new_objects():
+    import vision.camera as old
+    import vision.camera_file
+    import vision.rotations
+
+    assert old.camera_to_toml is vision.camera_file.camera_to_toml
+    assert old.camera_from_toml is vision.camera_file.camera_from_toml
+    assert old.rodrigues is vision.rotations.rodrigues
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        old.nothing  # noqa: B018
+
+
+def test_axis_rotation_matches_rodrigues():
+    for axis in range(3):
+        rvec = np.zeros(3)
+        rvec[axis] = math.radians(25.0)
+        assert np.allclose(axis_rotation(axis, 25.0), rodrigues(rvec), atol=1e-15)

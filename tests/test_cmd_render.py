@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from experiments.cli import main
-from vision.camera import camera_from_toml, camera_to_toml, default_camera
+from vision.camera import default_camera
+from vision.camera_file import camera_from_toml, camera_to_toml
 from vision.markers import MarkerSpec
 
 

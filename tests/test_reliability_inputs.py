@@ -15,7 +15,8 @@ import pytest
 from experiments.cli import main
 from experiments.errors import ScenarioError
 from experiments.scenario import get_scenario, load_scenario_file, scenario_from_dict
-from vision.camera import camera_to_toml, default_camera
+from vision.camera import default_camera
+from vision.camera_file import camera_to_toml
 
 CAMERA_BASE = 'base = "field-round-rectangle"\n'
 PAPER_BASE = 'base = "paper-straight"\n'

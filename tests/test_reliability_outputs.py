@@ -14,7 +14,8 @@ from experiments.cli import main
 from experiments.cmd_calibrate import CALIBRATE_HEADER, check_out
 from experiments.errors import ScenarioError
 from experiments.outdir import MARKER
-from vision.camera import camera_to_toml, default_camera
+from vision.camera import default_camera
+from vision.camera_file import camera_to_toml
 
 FILES = {"thesis.tex": "years of work", "data/log.csv": "1,2,3", ".hidden": "h"}
 

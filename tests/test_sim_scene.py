@@ -85,7 +85,7 @@ def test_camera_looking_at_the_horizon_is_rejected():
     x = np.array([1.0, 0.0, 0.0])
     R = np.stack([x, np.cross(z, x), z])  # rows: camera axes in the field frame
     centre = 0.5 / z[2] * z  # on the axis through the origin, 0.5 m up
-    from vision.camera import rotation_to_rvec
+    from vision.rotations import rotation_to_rvec
 
     low = Camera(720, 480, 29.97, cam.K, cam.dist, rotation_to_rvec(R), -R @ centre)
     tiny = Scene(

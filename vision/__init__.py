@@ -10,7 +10,8 @@ from vision.calibration import (
     calibrate_extrinsics,
     calibrate_intrinsics,
 )
-from vision.camera import Camera, camera_from_toml, camera_to_toml, default_camera
+from vision.camera import Camera, default_camera
+from vision.camera_file import camera_from_toml, camera_to_toml
 from vision.detect import DetectionResult, MarkerDetection, MarkerDetector, detection_stages
 from vision.errors import VisionError
 from vision.locate import FrameResult, MarkerLocator

@@ -25,10 +25,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from vision.camera import Camera, undistort_normalized
+from vision.camera import Camera
 from vision.detect import MarkerDetector, as_gray
 from vision.edges import corners_from_edge_points
 from vision.errors import VisionError
+from vision.lens import undistort_normalized
 from vision.params import DetectorParams
 from vision.targets import (
     BoardSpec,

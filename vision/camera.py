@@ -1,4 +1,8 @@
-"""Pinhole camera with OpenCV lens distortion, mounted above the field, and its description file.
+"""Pinhole camera with OpenCV lens distortion, mounted above the field.
+
+The pieces it builds on have their own modules: :mod:`vision.rotations` (rotation vectors),
+:mod:`vision.lens` (the distortion model) and :mod:`vision.camera_file` (the TOML description
+file). Their public names stay importable from here for existing scripts.
 
 Frames and conventions
 ----------------------
@@ -10,8 +14,9 @@ Frames and conventions
   ``[-0.5, width - 0.5] x [-0.5, height - 0.5]``.
 - Distortion: OpenCV's five-coefficient model ``(k1, k2, p1, p2, k3)``.
 
-The camera description file is TOML with exactly the keys ``width``, ``height``, ``fps``, ``K``
-(3x3 list), ``dist`` (5 values), ``rvec`` (3), ``tvec`` (3, metres); see ``docs/camera.md``.
+The camera description (:meth:`Camera.to_dict`, and the file of :mod:`vision.camera_file`) has
+exactly the keys ``width``, ``height``, ``fps``, ``K`` (3x3 list), ``dist`` (5 values),
+``rvec`` (3), ``tvec`` (3, metres); see ``docs/camera.md``.
 
 Image sizes: width and height must be even integers with ``16 <= width <= 1920`` and
 ``16 <= height <= 1080``. Even sizes are required because interlaced frames consist of two
@@ -22,7 +27,6 @@ dimensions; an odd size is rejected instead of silently cropped.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,6 +34,8 @@ import numpy as np
 from numba import njit
 
 from vision.errors import VisionError
+from vision.lens import distort_normalized, distort_point, radial_profile, undistort_normalized
+from vision.rotations import axis_rotation, rodrigues, rotation_to_rvec
 
 __all__ = [
     "CAMERA_KEYS",
@@ -37,13 +43,25 @@ __all__ = [
     "MAX_WIDTH",
     "MIN_SIZE",
     "Camera",
-    "camera_from_toml",
-    "camera_to_toml",
     "default_camera",
     "distort_normalized",
     "rodrigues",
+    "rotation_to_rvec",
     "undistort_normalized",
 ]
+
+# The file format moved to vision.camera_file, which imports this module: its two functions are
+# served lazily (PEP 562) so that ``from vision.camera import camera_to_toml`` keeps working.
+_FILE_FORMAT_NAMES = ("camera_from_toml", "camera_to_toml")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _FILE_FORMAT_NAMES:
+        from vision import camera_file
+
+        return getattr(camera_file, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 MAX_WIDTH = 1920
 MAX_HEIGHT = 1080
@@ -52,147 +70,6 @@ MAX_FPS = 1000.0
 
 #: Keys of the camera description (dict and TOML file), in file order.
 CAMERA_KEYS = ("width", "height", "fps", "K", "dist", "rvec", "tvec")
-
-
-# --------------------------------------------------------------------------------------------
-# Pure functions
-# --------------------------------------------------------------------------------------------
-
-
-def rodrigues(rvec: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a rotation vector (axis times angle), as ``cv2.Rodrigues``.
-
-    Parameters
-    ----------
-    rvec : ndarray of shape (3,), radians
-
-    Returns
-    -------
-    ndarray of shape (3, 3)
-    """
-    r = np.asarray(rvec, dtype=np.float64).reshape(3)
-    theta = math.sqrt(float(r @ r))
-    if theta < 1e-12:
-        kx = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-        return np.eye(3) + kx
-    k = r / theta
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(theta) * kx + (1.0 - math.cos(theta)) * (kx @ kx)
-
-
-def rotation_to_rvec(R: np.ndarray) -> np.ndarray:
-    """Rotation vector (axis times angle, radians) of a rotation matrix, as ``cv2.Rodrigues``.
-
-    Parameters
-    ----------
-    R : ndarray of shape (3, 3), orthonormal with determinant +1
-
-    Returns
-    -------
-    ndarray of shape (3,)
-    """
-    R = np.asarray(R, dtype=np.float64)
-    cos_t = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
-    theta = math.acos(cos_t)
-    if theta < 1e-12:
-        return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
-    if math.pi - theta < 1e-6:
-        # Near 180 degrees the antisymmetric part vanishes: use the symmetric part.
-        M = (R + np.eye(3)) / 2.0
-        axis = np.sqrt(np.clip(np.diag(M), 0.0, None))
-        i = int(np.argmax(axis))
-        axis = M[i] / axis[i]
-        axis /= np.linalg.norm(axis)
-        return axis * theta
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return w * (theta / (2.0 * math.sin(theta)))
-
-
-def distort_normalized(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """Apply OpenCV's lens distortion to normalised (undistorted) image coordinates.
-
-    Parameters
-    ----------
-    xy : ndarray of shape (N, 2)
-        Undistorted normalised coordinates ``(X/Z, Y/Z)`` in the camera frame.
-    dist : ndarray of shape (5,)
-        ``(k1, k2, p1, p2, k3)``.
-
-    Returns
-    -------
-    ndarray of shape (N, 2)
-        Distorted normalised coordinates (before the intrinsic matrix).
-    """
-    k1, k2, p1, p2, k3 = (float(c) for c in dist)
-    x = xy[:, 0]
-    y = xy[:, 1]
-    r2 = x * x + y * y
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-    return np.stack([xd, yd], axis=1)
-
-
-def undistort_normalized(
-    xy_d: np.ndarray, dist: np.ndarray, iterations: int = 20, tol: float = 1e-15
-) -> np.ndarray:
-    """Invert :func:`distort_normalized` by Newton's method.
-
-    Parameters
-    ----------
-    xy_d : ndarray of shape (N, 2)
-        Distorted normalised coordinates.
-    dist : ndarray of shape (5,)
-        ``(k1, k2, p1, p2, k3)``.
-    iterations : int
-        Maximum number of Newton steps.
-    tol : float
-        Stop when every residual is below this (normalised units).
-
-    Returns
-    -------
-    ndarray of shape (N, 2)
-        Undistorted normalised coordinates; NaN where Newton's method did not converge (the
-        distortion model folds over there).
-    """
-    k1, k2, p1, p2, k3 = (float(c) for c in dist)
-    xy_d = np.ascontiguousarray(np.asarray(xy_d, dtype=np.float64).reshape(-1, 2))
-    out = np.empty_like(xy_d)
-    _undistort_points(xy_d, k1, k2, p1, p2, k3, int(iterations), float(tol), out)
-    return out
-
-
-@njit(cache=True, nogil=True)
-def _undistort_points(xy_d, k1, k2, p1, p2, k3, iterations, tol, out):
-    """Newton's method point by point (compiled; see :func:`undistort_normalized`)."""
-    for i in range(xy_d.shape[0]):
-        xd, yd = xy_d[i, 0], xy_d[i, 1]
-        x, y = xd, yd
-        res = np.inf
-        for _ in range(iterations):
-            r2 = x * x + y * y
-            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            # d radial / d r2
-            dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-            fx = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x) - xd
-            fy = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y - yd
-            res = max(abs(fx), abs(fy))
-            if not res > tol:  # converged (or NaN: stays NaN)
-                break
-            j11 = radial + 2.0 * x * x * dradial + 2.0 * p1 * y + 6.0 * p2 * x
-            j12 = 2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y
-            j21 = j12
-            j22 = radial + 2.0 * y * y * dradial + 6.0 * p1 * y + 2.0 * p2 * x
-            det = j11 * j22 - j12 * j21
-            if det == 0.0:
-                res = np.nan
-                break
-            x = x - (j22 * fx - j12 * fy) / det
-            y = y - (j11 * fy - j21 * fx) / det
-        if res <= 1e-9:
-            out[i, 0], out[i, 1] = x, y
-        else:
-            out[i, 0], out[i, 1] = np.nan, np.nan
 
 
 @njit(cache=True, nogil=True)
@@ -205,11 +82,7 @@ def _project_points(p, R, tvec, fx, fy, cx, cy, k1, k2, p1, p2, k3, out):
         if not Z > 0.0:
             out[i, 0] = out[i, 1] = np.nan
             continue
-        x, y = X / Z, Y / Z
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        xd, yd = distort_point(X / Z, Y / Z, k1, k2, p1, p2, k3)
         out[i, 0] = fx * xd + cx
         out[i, 1] = fy * yd + cy
 
@@ -365,8 +238,7 @@ class Camera:
         # otherwise two rays map to one pixel (the model folds over).
         r_max = float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
         r = np.linspace(0.0, r_max, 257)
-        k1, k2, _, _, k3 = self.dist
-        rd = r * (1.0 + r**2 * (k1 + r**2 * (k2 + r**2 * k3)))
+        rd = radial_profile(r, self.dist)
         if np.any(np.diff(rd) <= 0.0):
             raise VisionError(
                 f"camera dist = {self.dist.tolist()} folds over inside the {w}x{h} image "
@@ -600,64 +472,7 @@ class Camera:
         return self.to_dict() == other.to_dict()
 
     def __hash__(self) -> int:
-        return hash(camera_to_toml(self))
-
-
-def _fmt(x: float) -> str:
-    return repr(float(x))
-
-
-def camera_to_toml(cam: Camera) -> str:
-    """Camera description file text (TOML), floats at full precision.
-
-    Parameters
-    ----------
-    cam : Camera
-
-    Returns
-    -------
-    str
-        TOML text readable by :func:`camera_from_toml`.
-    """
-    K = cam.K
-    lines = [
-        "# wmrlab camera description (see docs/camera.md).",
-        "# Pixels: OpenCV convention. Pose: X_camera = R(rvec) X_field + tvec, metres;",
-        "# field frame: origin at the field centre, x along the 3 m side, z up.",
-        f"width = {int(cam.width)}",
-        f"height = {int(cam.height)}",
-        f"fps = {_fmt(cam.fps)}",
-        "K = [",
-        *(f"    [{_fmt(K[i, 0])}, {_fmt(K[i, 1])}, {_fmt(K[i, 2])}]," for i in range(3)),
-        "]",
-        "# k1, k2, p1, p2, k3",
-        "dist = [" + ", ".join(_fmt(v) for v in cam.dist) + "]",
-        "rvec = [" + ", ".join(_fmt(v) for v in cam.rvec) + "]",
-        "tvec = [" + ", ".join(_fmt(v) for v in cam.tvec) + "]",
-    ]
-    return "\n".join(lines) + "\n"
-
-
-def camera_from_toml(text: str) -> Camera:
-    """Parse a camera description file.
-
-    Parameters
-    ----------
-    text : str
-        TOML text with exactly the keys ``width, height, fps, K, dist, rvec, tvec``.
-
-    Returns
-    -------
-    Camera
-
-    Raises
-    ------
-    tomllib.TOMLDecodeError
-        If the text is not TOML.
-    VisionError
-        If a key is unknown or missing, or a value is invalid.
-    """
-    return Camera.from_dict(tomllib.loads(text))
+        return hash(repr(self.to_dict()))
 
 
 # --------------------------------------------------------------------------------------------
@@ -673,14 +488,6 @@ _DEFAULT_CENTRE = (0.06, -0.16, 2.78)  # camera centre in the field frame, metre
 _DEFAULT_TILT_DEG = -3.0  # optical axis tilted towards +y_field (about camera x)
 _DEFAULT_ROLL_DEG = -1.2  # about camera y
 _DEFAULT_YAW_DEG = 2.0  # image rotated about the optical axis
-
-
-def _rot(axis: int, deg: float) -> np.ndarray:
-    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    R = np.eye(3)
-    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-    return R
 
 
 def default_camera(width: int = 720, height: int = 480, fps: float = 29.97) -> Camera:
@@ -718,7 +525,8 @@ def default_camera(width: int = 720, height: int = 480, fps: float = 29.97) -> C
     # Looking straight down: camera x = field x, camera y = -field y, camera z = -field z.
     R_down = np.diag([1.0, -1.0, -1.0])
     # Small mount errors, applied in the camera frame ("camera from camera_nominal").
-    R_mount = _rot(2, _DEFAULT_YAW_DEG) @ _rot(0, _DEFAULT_TILT_DEG) @ _rot(1, _DEFAULT_ROLL_DEG)
+    R_mount = (axis_rotation(2, _DEFAULT_YAW_DEG) @ axis_rotation(0, _DEFAULT_TILT_DEG)
+               @ axis_rotation(1, _DEFAULT_ROLL_DEG))
     R = R_mount @ R_down
     C = np.array(_DEFAULT_CENTRE)
     tvec = -R @ C
