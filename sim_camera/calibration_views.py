@@ -21,7 +21,7 @@ import numpy as np
 
 from sim_camera import kernels
 from sim_camera.errors import SceneError
-from sim_camera.render import _subsample_weights
+from sim_camera.sampling import subsample_weights
 from sim_camera.sensor import SensorSpec, lighting_gain, normal_quantile_table, uniform_u16
 from vision.camera import Camera
 from vision.rotations import rodrigues, rotation_to_rvec
@@ -206,7 +206,7 @@ def calibration_views(
     v, u = np.meshgrid(np.arange(H + 1) - 0.5, np.arange(W + 1) - 0.5, indexing="ij")
     N = camera.undistort_pixels(np.stack([u.ravel(), v.ravel()], axis=1)).reshape(H + 1, W + 1, 2)
     N = np.ascontiguousarray(N)
-    ss_w = _subsample_weights(int(supersampling))
+    ss_w = subsample_weights(int(supersampling))
     tex = board_pattern(board)
     texels_per_m = TEXELS_PER_SQUARE / board.square_size
     sx, sy = board.size

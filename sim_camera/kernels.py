@@ -10,9 +10,10 @@ from the exact camera model (undistortion by Newton's method, ray-plane intersec
 pixel the kernels interpolate ``A`` and ``G`` bilinearly between the four corners; the
 interpolation error of the lens model over one pixel is below 1e-3 px for the default camera.
 
-Materials returned by :func:`robot_material`: 0 background (floor), 1 marker ink, 2 marker paper,
-3 chassis top (plate), 4 chassis side walls, 5 / 6 left wheel top / side, 7 / 8 right wheel top /
-side.
+Surfaces are small integers with names: ``FLOOR_*`` (:func:`floor_material`) and ``ROBOT_*``
+(:func:`robot_material`); each indexes a row of the colour table handed to the kernels. A
+robot's geometry is one flat tuple of ``GEO_SIZE`` floats whose layout the ``GEO_*`` / ``BOX_*``
+constants name (:func:`robot_geometry` packs it).
 """
 
 from __future__ import annotations
@@ -23,17 +24,114 @@ import numba
 import numpy as np
 
 __all__ = [
+    "FLOOR_MATERIALS",
+    "GEO_SIZE",
+    "ROBOT_MATERIALS",
     "floor_material",
+    "quantize",
     "quantize_with_noise",
+    "render_board",
     "render_floor",
     "render_robot_patch",
+    "robot_geometry",
     "robot_material",
 ]
+
+# Floor surfaces (floor_material); the first four are modulated by the floor texture.
+FLOOR_FIELD = 0
+FLOOR_LINE = 1
+FLOOR_BOUNDARY = 2
+FLOOR_SURROUND = 3
+FLOOR_PAPER = 4
+FLOOR_INK = 5
+#: Floor surface names in index order (rows of render_floor's colour table).
+FLOOR_MATERIALS = ("field", "line", "boundary", "surround", "marker paper", "marker ink")
+TEXTURED_FLOOR_MAX = FLOOR_SURROUND
+
+# Robot surfaces (robot_material); ROBOT_NONE means the ray misses the robot (background).
+ROBOT_NONE = 0
+ROBOT_INK = 1
+ROBOT_PAPER = 2
+ROBOT_PLATE = 3
+ROBOT_SIDE = 4
+ROBOT_LEFT_WHEEL_TOP = 5
+ROBOT_LEFT_WHEEL_SIDE = 6
+ROBOT_RIGHT_WHEEL_TOP = 7
+ROBOT_RIGHT_WHEEL_SIDE = 8
+#: Robot surface names in index order (rows of render_robot_patch's colour table).
+ROBOT_MATERIALS = ("none", "marker ink", "marker paper", "plate", "side", "left wheel top",
+                   "left wheel side", "right wheel top", "right wheel side")
+
+# Layout of a robot's geometry tuple (robot frame, metres). A box is 5 floats at offset BOX_*
+# from its start: x_min, x_max, y_min, y_max, z_top (standing on the floor).
+BOX_X0 = 0
+BOX_X1 = 1
+BOX_Y0 = 2
+BOX_Y1 = 3
+BOX_ZTOP = 4
+BOX_SIZE = 5
+GEO_CHASSIS = 0  # box: the chassis; its top is the plate carrying the marker
+GEO_LEFT_WHEEL = GEO_CHASSIS + BOX_SIZE  # box
+GEO_RIGHT_WHEEL = GEO_LEFT_WHEEL + BOX_SIZE  # box
+GEO_BOUND = GEO_RIGHT_WHEEL + BOX_SIZE  # box bounding the three (early ray rejection only)
+GEO_MARKER = GEO_BOUND + BOX_SIZE  # marker on the plate: 4 floats at offsets MARKER_*
+MARKER_FORWARD = 0  # centre ahead of the axle midpoint
+MARKER_LEFT = 1  # centre left of it
+MARKER_SIZE = 2  # black square side
+MARKER_PAPER_HALF = 3  # half the paper's side (square plus margin)
+GEO_SIZE = GEO_MARKER + 4
+
+
+def robot_geometry(boxes: np.ndarray, marker: tuple[float, float, float, float]) -> tuple:
+    """Pack a robot's geometry into the kernels' flat tuple (layout: the ``GEO_*`` constants).
+
+    Parameters
+    ----------
+    boxes : ndarray of shape (3, 5)
+        Chassis, left wheel, right wheel as ``(x_min, x_max, y_min, y_max, z_top)``, robot
+        frame, metres.
+    marker : tuple of 4 floats
+        Marker centre forward and left of the axle midpoint, black square side, paper half
+        side, metres.
+
+    Returns
+    -------
+    tuple of GEO_SIZE floats
+        A tuple (not an array): numba passes it without reference counting, which keeps the
+        per-ray call cheap.
+    """
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(3, BOX_SIZE)
+    bound = [
+        boxes[:, BOX_X0].min(),
+        boxes[:, BOX_X1].max(),
+        boxes[:, BOX_Y0].min(),
+        boxes[:, BOX_Y1].max(),
+        boxes[:, BOX_ZTOP].max(),
+    ]
+    geo = tuple(float(v) for v in [*boxes.ravel(), *bound, *marker])
+    assert len(geo) == GEO_SIZE
+    return geo
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 # The per-sample sensor kernels only: lets LLVM vectorise; results are still deterministic for
 # one build.
 _JIT_FAST = {**_JIT, "fastmath": True}
+
+
+@numba.njit(**_JIT)
+def corner_lerp(F, r, c, ss_w, q):
+    """Bilinear interpolation of the 2-vector field ``F`` (corner grid, (H + 1, W + 1, 2))
+    inside pixel ``(r, c)`` at subsample ``q``: ``ss_w[q]`` holds the weights of its corners
+    (top-left, top-right, bottom-left, bottom-right). Returns the two components."""
+    w00 = ss_w[q, 0]
+    w01 = ss_w[q, 1]
+    w10 = ss_w[q, 2]
+    w11 = ss_w[q, 3]
+    fx = w00 * F[r, c, 0] + w01 * F[r, c + 1, 0]
+    fx += w10 * F[r + 1, c, 0] + w11 * F[r + 1, c + 1, 0]
+    fy = w00 * F[r, c, 1] + w01 * F[r, c + 1, 1]
+    fy += w10 * F[r + 1, c, 1] + w11 * F[r + 1, c + 1, 1]
+    return fx, fy
 
 
 @numba.njit(**_JIT)
@@ -60,8 +158,8 @@ def _texture(tex, tparams, x, y):
 def floor_material(x, y, fparams, fm, fm_cells, fm_n):
     """Surface of the floor at field point ``(x, y)``.
 
-    Returns 0 field floor, 1 painted line, 2 boundary band, 3 surround, 4 marker paper,
-    5 marker ink.
+    Returns one of ``FLOOR_FIELD``, ``FLOOR_LINE`` (painted line), ``FLOOR_BOUNDARY`` (band),
+    ``FLOOR_SURROUND``, ``FLOOR_PAPER`` and ``FLOOR_INK`` (floor-marker paper and ink).
 
     fparams: half length, half width, line width, centre-circle radius, boundary width.
     fm rows (floor markers): x, y, cos(yaw), sin(yaw), size, paper half size.
@@ -85,8 +183,8 @@ def floor_material(x, y, fparams, fm, fm_cells, fm_n):
                 row = int((half - my) / s * n)
                 col = min(max(col, 0), n - 1)
                 row = min(max(row, 0), n - 1)
-                return 4 if fm_cells[m, row, col] else 5
-            return 4
+                return FLOOR_PAPER if fm_cells[m, row, col] else FLOOR_INK
+            return FLOOR_PAPER
     hx = fparams[0]
     hy = fparams[1]
     lw = fparams[2]
@@ -96,13 +194,13 @@ def floor_material(x, y, fparams, fm, fm_cells, fm_n):
     ay = abs(y)
     if ax <= hx and ay <= hy:
         if ax >= hx - lw or ay >= hy - lw or ax <= 0.5 * lw:
-            return 1
+            return FLOOR_LINE
         if rc > 0.0 and abs(math.sqrt(x * x + y * y) - rc) <= 0.5 * lw:
-            return 1
-        return 0
+            return FLOOR_LINE
+        return FLOOR_FIELD
     if ax <= hx + bw and ay <= hy + bw:
-        return 2
-    return 3
+        return FLOOR_BOUNDARY
+    return FLOOR_SURROUND
 
 
 @numba.njit(**_JIT)
@@ -118,7 +216,8 @@ def render_floor(A, ss_w, fparams, colours, tex, tparams, fm, fm_cells, fm_n, im
         (top-left, top-right, bottom-left, bottom-right).
     fparams, fm, fm_cells, fm_n : see :func:`floor_material`.
     colours : (6, C) float64
-        Colour of each floor material; materials 0..3 are modulated by the texture.
+        Colour of each floor material (rows ``FLOOR_*``); the field, line, boundary and
+        surround are modulated by the texture.
     tex : (n, n) float32
         Periodic multiplicative texture; ``tparams[0]`` texels per metre.
     img : (H, W, C) float32
@@ -147,7 +246,7 @@ def render_floor(A, ss_w, fparams, colours, tex, tparams, fm, fm_cells, fm_n, im
             m = mat[cur, c]
             if m == mat[cur, c + 1] and m == mat[nxt, c] and m == mat[nxt, c + 1]:
                 t = 1.0
-                if m <= 3:
+                if m <= TEXTURED_FLOOR_MAX:
                     x = 0.25 * (A[r, c, 0] + A[r, c + 1, 0] + A[r + 1, c, 0] + A[r + 1, c + 1, 0])
                     y = 0.25 * (A[r, c, 1] + A[r, c + 1, 1] + A[r + 1, c, 1] + A[r + 1, c + 1, 1])
                     t = _texture(tex, tparams, x, y)
@@ -157,16 +256,9 @@ def render_floor(A, ss_w, fparams, colours, tex, tparams, fm, fm_cells, fm_n, im
             for k in range(C):
                 img[r, c, k] = 0.0
             for q in range(S):
-                w00 = ss_w[q, 0]
-                w01 = ss_w[q, 1]
-                w10 = ss_w[q, 2]
-                w11 = ss_w[q, 3]
-                x = w00 * A[r, c, 0] + w01 * A[r, c + 1, 0] + w10 * A[r + 1, c, 0]
-                x += w11 * A[r + 1, c + 1, 0]
-                y = w00 * A[r, c, 1] + w01 * A[r, c + 1, 1] + w10 * A[r + 1, c, 1]
-                y += w11 * A[r + 1, c + 1, 1]
+                x, y = corner_lerp(A, r, c, ss_w, q)
                 mm = floor_material(x, y, fparams, fm, fm_cells, fm_n)
-                t = _texture(tex, tparams, x, y) if mm <= 3 else 1.0
+                t = _texture(tex, tparams, x, y) if mm <= TEXTURED_FLOOR_MAX else 1.0
                 for k in range(C):
                     img[r, c, k] += colours[mm, k] * t / S
 
@@ -207,17 +299,24 @@ def _box_entry(rx, ry, hx, hy, inv_x, inv_y, x0, x1, y0, y1, ztop):
 
 
 @numba.njit(**_JIT)
-def robot_material(ax, ay, gx, gy, px, py, cs, sn, geo, mlo, mhi, ncell):
-    """Material seen along one viewing ray for a robot at ``(px, py)``, heading ``(cs, sn)``.
+def _geo_box_entry(rx, ry, hx, hy, inv_x, inv_y, geo, box):
+    """:func:`_box_entry` for the box starting at index ``box`` of a geometry tuple."""
+    return _box_entry(rx, ry, hx, hy, inv_x, inv_y, geo[box + BOX_X0], geo[box + BOX_X1],
+                      geo[box + BOX_Y0], geo[box + BOX_Y1], geo[box + BOX_ZTOP])
 
-    The ray is ``P(z) = (ax, ay) + (gx, gy) z`` in the field frame. ``geo`` is a tuple of 24
-    floats, robot frame, metres: three boxes standing on the floor ``(x_min, x_max, y_min,
-    y_max, z_top)`` (chassis, left wheel, right wheel), their bounding box (same layout, used
-    only to reject rays early), and the marker on the chassis top ``(offset forward, offset
-    left, size, paper half size)``. A box is hit where the ray is inside its footprint at the
-    greatest height in ``[0, z_top]``; the highest hit wins. ``mlo, mhi`` hold the marker cells
-    as a bit mask (bit ``row * ncell + col``, 1 = white). Scalars and a tuple only: numba
-    passes them without reference counting, which keeps this call cheap.
+
+@numba.njit(**_JIT)
+def robot_material(ax, ay, gx, gy, px, py, cs, sn, geo, mlo, mhi, ncell):
+    """Surface (``ROBOT_*``) seen along one viewing ray for a robot at ``(px, py)``, heading
+    ``(cs, sn)``.
+
+    The ray is ``P(z) = (ax, ay) + (gx, gy) z`` in the field frame. ``geo`` is the robot's
+    geometry tuple (layout: ``GEO_*``, see :func:`robot_geometry`): three boxes standing on the
+    floor (chassis, left wheel, right wheel), their bounding box (used only to reject rays
+    early), and the marker on the chassis top. A box is hit where the ray is inside its
+    footprint at the greatest height in ``[0, z_top]``; the highest hit wins. ``mlo, mhi`` hold
+    the marker cells as a bit mask (bit ``row * ncell + col``, 1 = white). Scalars and a tuple
+    only: numba passes them without reference counting, which keeps this call cheap.
     """
     dx = ax - px
     dy = ay - py
@@ -227,47 +326,56 @@ def robot_material(ax, ay, gx, gy, px, py, cs, sn, geo, mlo, mhi, ncell):
     hx = cs * gx + sn * gy
     hy = -sn * gx + cs * gy
     # Quick reject: the ray's footprint over [0, z_max] misses the robot's bounding box.
-    zb = geo[19]
+    zb = geo[GEO_BOUND + BOX_ZTOP]
     ex = rx + hx * zb
     ey = ry + hy * zb
-    if (rx < geo[15] and ex < geo[15]) or (rx > geo[16] and ex > geo[16]):
-        return 0
-    if (ry < geo[17] and ey < geo[17]) or (ry > geo[18] and ey > geo[18]):
-        return 0
+    bx0 = geo[GEO_BOUND + BOX_X0]
+    bx1 = geo[GEO_BOUND + BOX_X1]
+    by0 = geo[GEO_BOUND + BOX_Y0]
+    by1 = geo[GEO_BOUND + BOX_Y1]
+    if (rx < bx0 and ex < bx0) or (rx > bx1 and ex > bx1):
+        return ROBOT_NONE
+    if (ry < by0 and ey < by0) or (ry > by1 and ey > by1):
+        return ROBOT_NONE
     # The chassis top is the highest surface: a ray through it stops there.
-    z0 = geo[4]
+    z0 = geo[GEO_CHASSIS + BOX_ZTOP]
     qx = rx + hx * z0
     qy = ry + hy * z0
-    if geo[0] <= qx <= geo[1] and geo[2] <= qy <= geo[3]:
-        mx = qx - geo[20]
-        my = qy - geo[21]
-        if abs(mx) <= geo[23] and abs(my) <= geo[23]:
-            s = geo[22]
+    if (geo[GEO_CHASSIS + BOX_X0] <= qx <= geo[GEO_CHASSIS + BOX_X1]
+            and geo[GEO_CHASSIS + BOX_Y0] <= qy <= geo[GEO_CHASSIS + BOX_Y1]):
+        mx = qx - geo[GEO_MARKER + MARKER_FORWARD]
+        my = qy - geo[GEO_MARKER + MARKER_LEFT]
+        half_paper = geo[GEO_MARKER + MARKER_PAPER_HALF]
+        if abs(mx) <= half_paper and abs(my) <= half_paper:
+            s = geo[GEO_MARKER + MARKER_SIZE]
             half = 0.5 * s
             if abs(mx) < half and abs(my) < half:
                 # Marker frame (x forward, y left) -> printed image (column right, row down).
                 col = min(max(int((mx + half) / s * ncell), 0), ncell - 1)
                 row = min(max(int((half - my) / s * ncell), 0), ncell - 1)
-                return 2 if _cell_is_white(mlo, mhi, row * ncell + col) else 1
-            return 2
-        return 3
+                white = _cell_is_white(mlo, mhi, row * ncell + col)
+                return ROBOT_PAPER if white else ROBOT_INK
+            return ROBOT_PAPER
+        return ROBOT_PLATE
     # Otherwise: the chassis side walls, or a wheel (top or side).
     inv_x = 1.0 / hx if hx != 0.0 else 0.0
     inv_y = 1.0 / hy if hy != 0.0 else 0.0
     best_z = -1.0
-    best_m = 0
-    z = _box_entry(rx, ry, hx, hy, inv_x, inv_y, geo[0], geo[1], geo[2], geo[3], geo[4])
+    best_m = ROBOT_NONE
+    z = _geo_box_entry(rx, ry, hx, hy, inv_x, inv_y, geo, GEO_CHASSIS)
     if z >= 0.0:
         best_z = z
-        best_m = 4  # below the top: a side wall
-    z = _box_entry(rx, ry, hx, hy, inv_x, inv_y, geo[5], geo[6], geo[7], geo[8], geo[9])
+        best_m = ROBOT_SIDE  # below the top: a side wall
+    z = _geo_box_entry(rx, ry, hx, hy, inv_x, inv_y, geo, GEO_LEFT_WHEEL)
     if z > best_z:
         best_z = z
-        best_m = 5 if z >= geo[9] else 6
-    z = _box_entry(rx, ry, hx, hy, inv_x, inv_y, geo[10], geo[11], geo[12], geo[13], geo[14])
+        on_top = z >= geo[GEO_LEFT_WHEEL + BOX_ZTOP]
+        best_m = ROBOT_LEFT_WHEEL_TOP if on_top else ROBOT_LEFT_WHEEL_SIDE
+    z = _geo_box_entry(rx, ry, hx, hy, inv_x, inv_y, geo, GEO_RIGHT_WHEEL)
     if z > best_z:
         best_z = z
-        best_m = 7 if z >= geo[14] else 8
+        on_top = z >= geo[GEO_RIGHT_WHEEL + BOX_ZTOP]
+        best_m = ROBOT_RIGHT_WHEEL_TOP if on_top else ROBOT_RIGHT_WHEEL_SIDE
     return best_m
 
 
@@ -304,10 +412,10 @@ def render_robot_patch(
         an interlaced frame).
     poses : (T, 4) float64
         ``x, y, cos(theta), sin(theta)`` at the T time samples of the exposure.
-    geo, mlo, mhi, ncell : see :func:`robot_material`.
+    geo, mlo, mhi, ncell : see :func:`robot_material` and :func:`robot_geometry`.
     colours : (9, C) float32
-        Colour of each material before lighting (row 0 unused: the background comes from
-        ``img``).
+        Colour of each surface (rows ``ROBOT_*``) before lighting (row ``ROBOT_NONE`` unused:
+        the background comes from ``img``).
     ss_w : (S, 4) float64
         Bilinear corner weights of the S subsample positions of a pixel, in the order they are
         handed out to time samples (symmetric pairs, spread out).
@@ -364,7 +472,7 @@ def render_robot_patch(
                 c = c0 + j
                 m = mat[i, j]
                 if m == mat[i, j + 1] and m == mat[i + 1, j] and m == mat[i + 1, j + 1]:
-                    if m == 0:
+                    if m == ROBOT_NONE:
                         for k in range(C):
                             acc[i, j, k] += img[r, c, k]
                     else:
@@ -377,20 +485,10 @@ def render_robot_patch(
                     tmp[k] = 0.0
                 for qi in range(per_t):
                     q = (q0 + qi) % S
-                    w00 = ss_w[q, 0]
-                    w01 = ss_w[q, 1]
-                    w10 = ss_w[q, 2]
-                    w11 = ss_w[q, 3]
-                    ax = w00 * A[r, c, 0] + w01 * A[r, c + 1, 0]
-                    ax += w10 * A[r + 1, c, 0] + w11 * A[r + 1, c + 1, 0]
-                    ay = w00 * A[r, c, 1] + w01 * A[r, c + 1, 1]
-                    ay += w10 * A[r + 1, c, 1] + w11 * A[r + 1, c + 1, 1]
-                    gx = w00 * G[r, c, 0] + w01 * G[r, c + 1, 0]
-                    gx += w10 * G[r + 1, c, 0] + w11 * G[r + 1, c + 1, 0]
-                    gy = w00 * G[r, c, 1] + w01 * G[r, c + 1, 1]
-                    gy += w10 * G[r + 1, c, 1] + w11 * G[r + 1, c + 1, 1]
+                    ax, ay = corner_lerp(A, r, c, ss_w, q)
+                    gx, gy = corner_lerp(G, r, c, ss_w, q)
                     mm = robot_material(ax, ay, gx, gy, px, py, cs, sn, geo, mlo, mhi, ncell)
-                    if mm == 0:
+                    if mm == ROBOT_NONE:
                         n_bg += 1
                     else:
                         for k in range(C):
@@ -487,14 +585,7 @@ def render_board(N, ss_w, R_bc, t_bc, tex, texels_per_m, size_x, size_y, margin,
         for c in range(W):
             acc = 0.0
             for q in range(S):
-                w00 = ss_w[q, 0]
-                w01 = ss_w[q, 1]
-                w10 = ss_w[q, 2]
-                w11 = ss_w[q, 3]
-                x = w00 * N[r, c, 0] + w01 * N[r, c + 1, 0] + w10 * N[r + 1, c, 0]
-                x += w11 * N[r + 1, c + 1, 0]
-                y = w00 * N[r, c, 1] + w01 * N[r, c + 1, 1] + w10 * N[r + 1, c, 1]
-                y += w11 * N[r + 1, c + 1, 1]
+                x, y = corner_lerp(N, r, c, ss_w, q)
                 # Ray (x, y, 1) in the board frame: origin t_bc, direction R_bc (x, y, 1).
                 dz = nx_ * x + ny_ * y + nz_
                 level = levels[2]

@@ -30,7 +30,8 @@ from sim_camera.blur import exposure_times, interleaved_schedule, time_samples_n
 from sim_camera.errors import SceneError
 from sim_camera.motion import PoseAt
 from sim_camera.occluders import draw_occluders
-from sim_camera.scene import RobotSpec, Scene, _cells_stack, check_field_in_view, luminance
+from sim_camera.sampling import subsample_weights
+from sim_camera.scene import RobotSpec, Scene, check_field_in_view, luminance
 from sim_camera.sensor import (
     SensorSpec,
     jpeg_roundtrip,
@@ -39,7 +40,7 @@ from sim_camera.sensor import (
     uniform_u16,
 )
 from vision.camera import Camera
-from vision.markers import MarkerSpec
+from vision.markers import MarkerSpec, marker_cells
 
 __all__ = ["Frame", "RenderQuality", "Renderer", "RobotTruth", "floor_texture"]
 
@@ -174,51 +175,6 @@ def floor_texture(field_spec, texel: float = 0.004, n: int = 1024) -> np.ndarray
     return (1.0 + field_spec.texture_contrast * out).astype(np.float32)
 
 
-def _spread_order(n: int) -> np.ndarray:
-    """Order of the n x n subsample grid for interleaved space-time sampling.
-
-    Positions come in point-symmetric pairs (a position, then its mirror through the pixel
-    centre), the pairs in greedy farthest-point order (toroidal distance). Any run of whole
-    pairs therefore has its centroid exactly at the pixel centre, so the time samples of a
-    moving edge are not correlated with sub-pixel offsets (which would bias the blur
-    extent). For odd ``n`` the centre position comes first, on its own.
-    """
-    pts = np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="ij"), -1).reshape(-1, 2)
-    index = {tuple(p): i for i, p in enumerate(pts)}
-    order: list[int] = []
-    if n % 2:
-        order.append(index[(n // 2, n // 2)])
-    remaining = [i for i in range(len(pts)) if i not in order]
-    chosen: list[int] = []
-    while remaining:
-        if not chosen:
-            k = remaining[0]
-        else:
-            d = np.abs(pts[remaining][:, None, :] - pts[chosen][None, :, :])
-            d = np.minimum(d, n - d)
-            k = remaining[int(np.argmax((d**2).sum(-1).min(1)))]
-        mirror = index[tuple(n - 1 - pts[k])]
-        for q in (k, mirror):
-            order.append(q)
-            chosen.append(q)
-            remaining.remove(q)
-    return np.array(order)
-
-
-def _subsample_weights(n: int) -> np.ndarray:
-    """Bilinear corner weights (tl, tr, bl, br) of n x n stratified subsamples, (n*n, 4).
-
-    Rows are in :func:`_spread_order`."""
-    f = (np.arange(n) + 0.5) / n
-    fv, fu = np.meshgrid(f, f, indexing="ij")
-    order = _spread_order(n)
-    fu = fu.ravel()[order]
-    fv = fv.ravel()[order]
-    return np.stack([(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv], axis=1).astype(
-        np.float64
-    )
-
-
 def _corner_rays(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     """Rays at the pixel corners as floor point ``A`` and slope ``G``, each (H+1, W+1, 2)."""
     H, W = camera.height, camera.width
@@ -247,11 +203,23 @@ def _colour_rows(colours: list, channels: int) -> np.ndarray:
 @dataclass(frozen=True, eq=False)
 class _RobotModel:
     spec: RobotSpec
-    geo: tuple  # 24 floats, see kernels.robot_material
+    geo: tuple  # kernels.GEO_SIZE floats, see kernels.robot_geometry
     mask: tuple  # marker cells as two uint64 bit masks
     ncell: int
-    colours: np.ndarray  # (9, C) float32
+    colours: np.ndarray  # (9, C) float32, rows kernels.ROBOT_*
     hull: np.ndarray  # (24, 3) robot frame
+
+
+def _cells_stack(markers: list[MarkerSpec]) -> tuple[np.ndarray, np.ndarray]:
+    """Cells of several markers padded to one array: (m, n_max, n_max) uint8 and (m,) sizes."""
+    cells = [marker_cells(m.dictionary, m.id) for m in markers]
+    n_max = max((c.shape[0] for c in cells), default=1)
+    out = np.ones((max(len(cells), 1), n_max, n_max), dtype=np.uint8)
+    ns = np.ones(max(len(cells), 1), dtype=np.int64)
+    for i, c in enumerate(cells):
+        out[i, : c.shape[0], : c.shape[1]] = c
+        ns[i] = c.shape[0]
+    return out, ns
 
 
 def _cell_mask(cells: np.ndarray) -> tuple[np.uint64, np.uint64]:
@@ -317,7 +285,7 @@ class Renderer:
         self.sensor = sensor
         self.quality = quality
         self._A, self._G = _corner_rays(camera)
-        self._ss_w = _subsample_weights(quality.supersampling)
+        self._ss_w = subsample_weights(quality.supersampling)
         self._gain = lighting_gain(
             camera.width, camera.height, (camera.K[0, 2], camera.K[1, 2]), sensor
         )
@@ -336,17 +304,16 @@ class Renderer:
         fparams = np.array(
             [f.length / 2, f.width / 2, f.line_width, f.centre_circle_radius, f.boundary_width]
         )
-        colours = _colour_rows(
-            [
-                f.floor_colour,
-                f.line_colour,
-                f.boundary_colour,
-                f.surround_colour,
-                f.marker_paper_colour,
-                f.marker_ink_colour,
-            ],
-            C,
-        ).astype(np.float64)
+        surface = {
+            kernels.FLOOR_FIELD: f.floor_colour,
+            kernels.FLOOR_LINE: f.line_colour,
+            kernels.FLOOR_BOUNDARY: f.boundary_colour,
+            kernels.FLOOR_SURROUND: f.surround_colour,
+            kernels.FLOOR_PAPER: f.marker_paper_colour,
+            kernels.FLOOR_INK: f.marker_ink_colour,
+        }
+        colours = _colour_rows([surface[k] for k in range(len(kernels.FLOOR_MATERIALS))],
+                               C).astype(np.float64)
         texel = 0.004
         tex = floor_texture(f, texel)
         tparams = np.array([1.0 / texel])
@@ -364,33 +331,24 @@ class Renderer:
     def _robot_model(self, spec: RobotSpec) -> _RobotModel:
         a = spec.appearance
         m = spec.marker
-        colours = _colour_rows(
-            [
-                (0.0, 0.0, 0.0),
-                a.ink_colour,
-                a.paper_colour,
-                a.plate_colour,
-                a.side_colour,
-                a.wheel_colour,
-                a.wheel_colour,
-                a.wheel_colour,
-                a.wheel_colour,
-            ],
-            self.sensor.channels,
-        )
-        mk = [m.offset[0], m.offset[1], m.size, m.size / 2 + a.paper_margin]
-        boxes = spec.boxes()
-        bound = [
-            boxes[:, 0].min(),
-            boxes[:, 1].max(),
-            boxes[:, 2].min(),
-            boxes[:, 3].max(),
-            boxes[:, 4].max(),
-        ]
+        surface = {
+            kernels.ROBOT_NONE: (0.0, 0.0, 0.0),  # unused: the background shows there
+            kernels.ROBOT_INK: a.ink_colour,
+            kernels.ROBOT_PAPER: a.paper_colour,
+            kernels.ROBOT_PLATE: a.plate_colour,
+            kernels.ROBOT_SIDE: a.side_colour,
+            kernels.ROBOT_LEFT_WHEEL_TOP: a.wheel_colour,
+            kernels.ROBOT_LEFT_WHEEL_SIDE: a.wheel_colour,
+            kernels.ROBOT_RIGHT_WHEEL_TOP: a.wheel_colour,
+            kernels.ROBOT_RIGHT_WHEEL_SIDE: a.wheel_colour,
+        }
+        colours = _colour_rows([surface[k] for k in range(len(kernels.ROBOT_MATERIALS))],
+                               self.sensor.channels)
+        marker = (m.offset[0], m.offset[1], m.size, m.size / 2 + a.paper_margin)
         cells = m.cells()
         return _RobotModel(
             spec=spec,
-            geo=tuple(float(v) for v in [*boxes.ravel(), *bound, *mk]),
+            geo=kernels.robot_geometry(spec.boxes(), marker),
             mask=_cell_mask(cells),
             ncell=int(cells.shape[0]),
             colours=colours,

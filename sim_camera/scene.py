@@ -17,7 +17,7 @@ import numpy as np
 from sim_camera.errors import SceneError
 from sim_camera.occluders import Occluder
 from vision.camera import Camera
-from vision.markers import MarkerSpec, marker_cells
+from vision.markers import MarkerSpec
 from vision.targets import FloorMarker, default_floor_layout
 
 __all__ = [
@@ -431,15 +431,3 @@ def check_field_in_view(camera: Camera, scene: Scene, margin_px: float = 0.0) ->
                     f"({u:.1f}, {v:.1f}) px, outside the {camera.width}x{camera.height} image"
                     + (f" less a {margin_px} px margin" if margin_px else "")
                 )
-
-
-def _cells_stack(markers: list[MarkerSpec]) -> tuple[np.ndarray, np.ndarray]:
-    """Cells of several markers padded to one array: (m, n_max, n_max) uint8 and (m,) sizes."""
-    cells = [marker_cells(m.dictionary, m.id) for m in markers]
-    n_max = max((c.shape[0] for c in cells), default=1)
-    out = np.ones((max(len(cells), 1), n_max, n_max), dtype=np.uint8)
-    ns = np.ones(max(len(cells), 1), dtype=np.int64)
-    for i, c in enumerate(cells):
-        out[i, : c.shape[0], : c.shape[1]] = c
-        ns[i] = c.shape[0]
-    return out, ns
