@@ -13,16 +13,10 @@ from sim_camera.render import Renderer
 from sim_camera.scene import default_scene
 from sim_camera.sensor import SensorSpec
 from vision.camera import default_camera
+from vision.ekf import FilterState, TrackerConfig, predict, update_pose
 from vision.errors import VisionError
 from vision.markers import MarkerSpec
-from vision.tracker import (
-    FilterState,
-    PoseTracker,
-    TrackerConfig,
-    VisionTracker,
-    predict,
-    update_pose,
-)
+from vision.tracker import PoseTracker, VisionTracker
 
 V, W, TH0 = 0.5, 0.8, 0.3
 FPS = 30.0
