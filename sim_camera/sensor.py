@@ -143,17 +143,6 @@ class SensorSpec:
         """Whether any noise is added."""
         return self.read_noise > 0.0 or self.shot_noise_gain > 0.0
 
-    def noise_sigma(self, signal: np.ndarray | float) -> np.ndarray:
-        """Noise standard deviation before rounding for a lit signal level, DN.
-
-        Parameters
-        ----------
-        signal : float or ndarray
-            ``gain * clean``, DN.
-        """
-        s = np.maximum(np.asarray(signal, dtype=np.float64), 0.0)
-        return np.sqrt(self.read_noise**2 + self.shot_noise_gain * s)
-
     def field_offsets(self, fps: float) -> tuple[float, float]:
         """Exposure mid-times of the (even-row, odd-row) fields relative to the frame time.
 

@@ -188,44 +188,6 @@ def _fit_lines(points, reject_sigma):
     return lines, rms
 
 
-def sample_edge_points(
-    gray: np.ndarray,
-    corners_px: np.ndarray,
-    n_samples: int,
-    margin: float,
-    half_width: float,
-    min_contrast: float,
-) -> np.ndarray:
-    """Sub-pixel points on the four sides of a dark square on a light background.
-
-    Parameters
-    ----------
-    gray : ndarray of shape (H, W), uint8
-        The image.
-    corners_px : ndarray of shape (4, 2), pixels
-        Current corner estimates in order around the square (either sense of rotation).
-        Side ``k`` runs from corner ``k`` to corner ``k + 1``.
-    n_samples : int
-        Profiles per side, evenly spaced.
-    margin : float
-        Fraction of each side left out at both ends.
-    half_width : float
-        Half length of each profile across the edge, pixels.
-    min_contrast : float
-        Profiles whose light minus dark level is below this (grey levels) give no point.
-
-    Returns
-    -------
-    ndarray of shape (4, n_samples, 2), pixels
-        Edge points of each side; NaN where the profile was rejected (too little contrast, or
-        the transition not inside the profile).
-    """
-    return _sample_edges(
-        np.ascontiguousarray(gray), np.ascontiguousarray(corners_px, dtype=np.float64),
-        int(n_samples), float(margin), float(half_width), float(min_contrast), PROFILE_STEP_PX,
-    )
-
-
 def fit_lines(points: np.ndarray, reject_sigma: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
     """Total-least-squares lines through sets of points, with one pass of outlier rejection.
 
