@@ -18,8 +18,10 @@ ALLOWED = {
     "sim_camera": {"sim_camera", "vision"},
     "experiments": set(PACKAGES),
 }
-# sim_camera builds on vision's geometry only, never on detection, pose or tracking.
-SIM_CAMERA_FORBIDDEN_VISION = {"detect", "edges", "pose", "tracker", "locate", "params"}
+# sim_camera builds on vision's geometry only (the camera and its lens, rotations, markers,
+# the calibration targets), never on detection, pose, tracking or calibration. An allow-list:
+# a new vision module is out of bounds for the simulator until it is added here on purpose.
+SIM_CAMERA_VISION_MODULES = {"camera", "errors", "lens", "markers", "rotations", "targets"}
 
 
 def _imports(path: Path):
@@ -49,10 +51,26 @@ def test_packages_import_only_what_the_layering_allows(package):
             if top in PACKAGES and top not in ALLOWED[package]:
                 bad.append(f"{path.relative_to(ROOT)}:{line} imports {module}")
             parts = module.split(".")
-            if (package == "sim_camera" and top == "vision" and len(parts) > 1
-                    and parts[1] in SIM_CAMERA_FORBIDDEN_VISION):
-                bad.append(f"{path.relative_to(ROOT)}:{line} imports {module}")
+            if package == "sim_camera" and top == "vision" and (
+                    len(parts) < 2 or parts[1] not in SIM_CAMERA_VISION_MODULES):
+                allowed = ", ".join(sorted(SIM_CAMERA_VISION_MODULES))
+                bad.append(f"{path.relative_to(ROOT)}:{line} imports {module} (sim_camera may "
+                           f"import only vision.{{{allowed}}})")
     assert not bad, "\n".join(bad)
+
+
+def test_the_simulator_loads_no_vision_beyond_its_geometry():
+    # The import statements are not the whole story: a package __init__ could pull detection in.
+    # In a fresh interpreter, importing the whole simulator loads only the allowed modules.
+    import subprocess
+    import sys
+
+    code = ("import sys, sim_camera; "
+            "print(' '.join(sorted(m for m in sys.modules if m.startswith('vision.'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=ROOT)
+    loaded = {m.split(".")[1] for m in out.stdout.split()}
+    assert loaded and loaded <= SIM_CAMERA_VISION_MODULES, sorted(loaded)
 
 
 def test_the_rules_see_imports():
