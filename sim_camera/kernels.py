@@ -299,13 +299,6 @@ def _box_entry(rx, ry, hx, hy, inv_x, inv_y, x0, x1, y0, y1, ztop):
 
 
 @numba.njit(**_JIT)
-def _geo_box_entry(rx, ry, hx, hy, inv_x, inv_y, geo, box):
-    """:func:`_box_entry` for the box starting at index ``box`` of a geometry tuple."""
-    return _box_entry(rx, ry, hx, hy, inv_x, inv_y, geo[box + BOX_X0], geo[box + BOX_X1],
-                      geo[box + BOX_Y0], geo[box + BOX_Y1], geo[box + BOX_ZTOP])
-
-
-@numba.njit(**_JIT)
 def robot_material(ax, ay, gx, gy, px, py, cs, sn, geo, mlo, mhi, ncell):
     """Surface (``ROBOT_*``) seen along one viewing ray for a robot at ``(px, py)``, heading
     ``(cs, sn)``.
@@ -362,16 +355,31 @@ def robot_material(ax, ay, gx, gy, px, py, cs, sn, geo, mlo, mhi, ncell):
     inv_y = 1.0 / hy if hy != 0.0 else 0.0
     best_z = -1.0
     best_m = ROBOT_NONE
-    z = _geo_box_entry(rx, ry, hx, hy, inv_x, inv_y, geo, GEO_CHASSIS)
+    z = _box_entry(
+        rx, ry, hx, hy, inv_x, inv_y,
+        geo[GEO_CHASSIS + BOX_X0], geo[GEO_CHASSIS + BOX_X1],
+        geo[GEO_CHASSIS + BOX_Y0], geo[GEO_CHASSIS + BOX_Y1],
+        geo[GEO_CHASSIS + BOX_ZTOP],
+    )
     if z >= 0.0:
         best_z = z
         best_m = ROBOT_SIDE  # below the top: a side wall
-    z = _geo_box_entry(rx, ry, hx, hy, inv_x, inv_y, geo, GEO_LEFT_WHEEL)
+    z = _box_entry(
+        rx, ry, hx, hy, inv_x, inv_y,
+        geo[GEO_LEFT_WHEEL + BOX_X0], geo[GEO_LEFT_WHEEL + BOX_X1],
+        geo[GEO_LEFT_WHEEL + BOX_Y0], geo[GEO_LEFT_WHEEL + BOX_Y1],
+        geo[GEO_LEFT_WHEEL + BOX_ZTOP],
+    )
     if z > best_z:
         best_z = z
         on_top = z >= geo[GEO_LEFT_WHEEL + BOX_ZTOP]
         best_m = ROBOT_LEFT_WHEEL_TOP if on_top else ROBOT_LEFT_WHEEL_SIDE
-    z = _geo_box_entry(rx, ry, hx, hy, inv_x, inv_y, geo, GEO_RIGHT_WHEEL)
+    z = _box_entry(
+        rx, ry, hx, hy, inv_x, inv_y,
+        geo[GEO_RIGHT_WHEEL + BOX_X0], geo[GEO_RIGHT_WHEEL + BOX_X1],
+        geo[GEO_RIGHT_WHEEL + BOX_Y0], geo[GEO_RIGHT_WHEEL + BOX_Y1],
+        geo[GEO_RIGHT_WHEEL + BOX_ZTOP],
+    )
     if z > best_z:
         best_z = z
         on_top = z >= geo[GEO_RIGHT_WHEEL + BOX_ZTOP]
