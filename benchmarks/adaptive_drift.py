@@ -67,8 +67,7 @@ def main() -> None:
     print(f"{args.scenario} [asmdc, {args.condition}, seed {args.seed}], camera in the loop, "
           f"{args.duration:g} s")
     for label, options, *robot in (VARIANTS[v] for v in chosen):
-        gains = {**base.controllers.get("asmdc", {}), **options}
-        s = dataclasses.replace(base, controllers={**base.controllers, "asmdc": gains},
+        s = dataclasses.replace(base, controllers=base.controllers.with_gains("asmdc", **options),
                                 robot=dataclasses.replace(base.robot, **(robot or [{}])[0]))
         s = s.with_options(controller="asmdc", condition=args.condition,
                            duration=args.duration, seed=args.seed, windows=(5.0, late))

@@ -51,8 +51,8 @@ def soak_run(controller: str, condition: str, duration: float, seed: int = 0,
     """
     s = get_scenario(scenario)
     if adaptation is not None:
-        gains = {**s.controllers.get("asmdc", {}), "adaptation": adaptation}
-        s = dataclasses.replace(s, controllers={**s.controllers, "asmdc": gains})
+        s = dataclasses.replace(
+            s, controllers=s.controllers.with_gains("asmdc", adaptation=adaptation))
     s = s.with_options(controller=controller, condition=condition, duration=duration,
                        seed=seed)
     wall0 = time.perf_counter()

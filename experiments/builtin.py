@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import math
 
-from control import ParameterChange, RandomDisturbance, RobotParams
+from control import ASMDC, ParameterChange, RandomDisturbance, RobotParams
 from control.encoders import EncoderSpec
 from control.params import FIELD_DRIVE
 from experiments.links import LatencyModel, RadioLink
-from experiments.scenario import Condition, Scenario, register
+from experiments.scenario import Condition, Controllers, Scenario, register
 
 
 def paper_conditions(bound: float) -> dict[str, Condition]:
@@ -97,9 +97,10 @@ def field_robot() -> RobotParams:
     return RobotParams(**FIELD_DRIVE)
 
 
-def field_controllers() -> dict:
-    """Controller options of the field scenarios: the ASMDC's bounded adaptation."""
-    return {"asmdc": {"adaptation": "bounded"}}
+def field_controllers() -> Controllers:
+    """Controller gains of the field scenarios: the defaults, with the ASMDC's bounded
+    adaptation."""
+    return Controllers(asmdc=ASMDC(adaptation="bounded"))
 
 
 @register("field-round-rectangle-ideal")

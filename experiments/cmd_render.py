@@ -268,10 +268,6 @@ def scenario_setup(args) -> tuple[Camera, MarkerSpec, SensorSpec]:
     """The camera, robot marker and sensor of the frame: from ``SCENARIO`` or the defaults."""
     if args.scenario in SCENARIOS:
         return _camera(args), marker_from_args(args), _sensor_from_args(args, SensorSpec())
-    from experiments import (
-        builtin,  # noqa: F401  (registers the built-in scenarios)
-        vision_setup,
-    )
     from experiments.scenario import SCENARIOS as BUILTIN
     from experiments.scenario import resolve_scenario
 
@@ -289,12 +285,10 @@ def scenario_setup(args) -> tuple[Camera, MarkerSpec, SensorSpec]:
             f"--camera, --width, --height and --fps cannot be combined with scenario "
             f"{args.scenario!r} (it brings its camera)"
         )
-    vision_setup.check(scenario)
-    camera = vision_setup.true_camera(scenario.camera)
-    marker = _marker_from_args(args, vision_setup._construct(MarkerSpec, scenario.marker,
-                                                             "marker"))
-    sensor = _sensor_from_args(args, vision_setup._construct(SensorSpec, scenario.sensor,
-                                                             "sensor"))
+    # The scenario's tables were parsed and checked (camera files read) when it was loaded.
+    camera = scenario.camera.true
+    marker = _marker_from_args(args, scenario.marker)
+    sensor = _sensor_from_args(args, scenario.sensor)
     return camera, marker, sensor
 
 

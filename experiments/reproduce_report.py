@@ -321,8 +321,8 @@ def write_report(out: Path, plan: Plan, results: dict, wall_time: float,
         fs = build(spec(FIELD, "asmdc"))
         L += [
             f"- Field experiment: `{FIELD}` with the overhead camera and the vision pipeline in "
-            f"the loop ({fs.camera.get('width', 720)}x{fs.camera.get('height', 480)} at "
-            f"{fs.camera.get('fps', 29.97)} fps, vision latency, radio latency and losses), "
+            f"the loop ({fs.camera.true.width}x{fs.camera.true.height} at "
+            f"{fs.camera.true.fps} fps, vision latency, radio latency and losses), "
             f"nominal, {plan.field_duration:g} s for the figures (seed {plan.seeds[0]}); the "
             f"field claim is measured on {FIELD_TRANSIENT:g}-{plan.claim_duration:g} s of "
             "every seed's run (a longer run's start is the same run: the random streams do "

@@ -60,13 +60,12 @@ def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool) ->
     """The outputs that consume camera frames while the run goes."""
     if scenario.sensing != "camera" or not (video or rerun):
         return []
-    from experiments import vision_setup
     from experiments.outputs.recording import RerunRecorder
     from experiments.outputs.video import OverlayVideo
     from sim_camera import FieldSpec
 
-    camera = vision_setup.true_camera(scenario.camera)
-    height = vision_setup.resolved(scenario)["marker"]["height"]
+    camera = scenario.camera.true
+    height = scenario.marker.height
     traj = scenario.make_trajectory()
     ref = traj.evaluate(np.linspace(0.0, scenario.duration, max(int(scenario.duration * 50), 2)))
     ref_xy = np.column_stack([ref.x, ref.y])

@@ -16,10 +16,15 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 from control import (
+    ASMDC,
     COMMAND_RATE_MODES,
     CONTROLLERS,
+    SMDC,
+    ComputedTorque,
     ControlConfigError,
+    Ideal,
     KanayamaGains,
+    KinematicPI,
     ParameterChange,
     RandomDisturbance,
     RobotParams,
@@ -29,10 +34,14 @@ from control import (
 from control.dynamic import DynamicController
 from control.encoders import EncoderSpec
 from control.trajectories import Trajectory
-from experiments import vision_setup
+from experiments import vision_config
 from experiments.errors import ScenarioError, check_finite_tree, check_number
 from experiments.files import MAX_TOML_DEPTH, load_toml_file
 from experiments.links import LatencyModel, RadioLink
+from experiments.vision_config import CameraConfig, VisionParams, spec_dict
+from sim_camera.sensor import SensorSpec
+from vision.markers import MarkerSpec
+from vision.tracker import TrackerConfig
 
 SENSING_MODES = ("ideal", "camera")
 
@@ -107,6 +116,67 @@ class Safety:
         check_number(self.max_torque, "safety.max_torque", 0.0, strict_low=True, high=1e6)
 
 
+def _attr(name: str) -> str:
+    """The :class:`Controllers` field of a registered controller name."""
+    return name.replace("-", "_")
+
+
+@dataclass(frozen=True)
+class Controllers:
+    """The ``[controllers]`` table: every registered dynamic controller with its gains.
+
+    Each field is the controller itself (a frozen dataclass of its gains, see
+    :mod:`control.dynamic`); index by the registered name: ``controllers["kinematic-pi"]``.
+    """
+
+    ideal: Ideal = field(default_factory=Ideal)
+    kinematic_pi: KinematicPI = field(default_factory=KinematicPI)
+    computed_torque: ComputedTorque = field(default_factory=ComputedTorque)
+    smdc: SMDC = field(default_factory=SMDC)
+    asmdc: ASMDC = field(default_factory=ASMDC)
+
+    def __post_init__(self) -> None:
+        for name, cls in CONTROLLERS.items():
+            if type(getattr(self, _attr(name))) is not cls:
+                raise TypeError(
+                    f"Controllers.{_attr(name)} = {getattr(self, _attr(name))!r}, expected a "
+                    f"{cls.__name__}"
+                )
+
+    def __getitem__(self, name: str) -> DynamicController:
+        if name not in CONTROLLERS:
+            raise KeyError(name)
+        return getattr(self, _attr(name))
+
+    def with_gains(self, name: str, **gains) -> Controllers:
+        """A copy with some gains of controller ``name`` changed (the others kept);
+        ScenarioError naming the gain if one is unknown or invalid."""
+        return controllers_from_table({name: gains}, self)
+
+    def to_dict(self) -> dict:
+        """Every registered controller with all its gains, by name (for TOML)."""
+        return {name: self[name].gains() for name in sorted(CONTROLLERS)}
+
+
+def controllers_from_table(table: dict, base: Controllers | None = None) -> Controllers:
+    """The ``[controllers]`` table: gains given for a controller merge into ``base``'s (a file
+    setting rho keeps the base's adaptation); controllers not named keep ``base``'s."""
+    base = Controllers() if base is None else base
+    changed = {}
+    for name, gains in _table(table, "controllers").items():
+        if name not in CONTROLLERS:
+            raise ScenarioError(
+                f"unknown controller controllers.{name!r}, expected one of {sorted(CONTROLLERS)}"
+            )
+        gains = _table(gains, f"controllers.{name}")
+        merged = {**_dataclass_dict(base[name]), **gains}
+        try:
+            changed[_attr(name)] = make_controller(name, **merged)
+        except ControlConfigError as exc:
+            raise ScenarioError(str(exc)) from None
+    return replace(base, **changed)
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -124,19 +194,30 @@ class Scenario:
     windows: tuple[float, ...] | None = None
     robot: RobotParams = field(default_factory=RobotParams)
     kinematic: KanayamaGains = field(default_factory=KanayamaGains)
-    controllers: dict = field(default_factory=dict)
+    controllers: Controllers = field(default_factory=Controllers)
     conditions: dict = field(default_factory=lambda: {"nominal": Condition()})
     timing: Timing = field(default_factory=Timing)
     encoders: EncoderSpec = field(default_factory=lambda: EncoderSpec(counts_per_rev=0))
     radio: RadioLink = field(default_factory=RadioLink)
     processing: LatencyModel = field(default_factory=LatencyModel)
     latency_compensation: bool = True
-    camera: dict = field(default_factory=dict)
-    sensor: dict = field(default_factory=dict)
-    marker: dict = field(default_factory=dict)
-    tracker: dict = field(default_factory=dict)
-    vision_params: str = ""
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    sensor: SensorSpec = field(default_factory=SensorSpec)
+    marker: MarkerSpec = field(default_factory=MarkerSpec)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    vision_params: VisionParams = field(default_factory=VisionParams)
     safety: Safety = field(default_factory=Safety)
+
+    def __post_init__(self) -> None:
+        # Tables are parsed at the boundary (scenario_from_dict, with_options); a raw dict
+        # here is a programming error, caught before it reaches a run.
+        for f in fields(self):
+            expected = _TABLE_TYPES.get(f.name)
+            if expected is not None and not isinstance(getattr(self, f.name), expected):
+                raise TypeError(
+                    f"Scenario.{f.name} = {getattr(self, f.name)!r:.60} is not a "
+                    f"{expected.__name__}; parse tables with scenario_from_dict or with_options"
+                )
 
     # -- derived objects -------------------------------------------------------------------
     def make_trajectory(self) -> Trajectory:
@@ -144,7 +225,7 @@ class Scenario:
 
     def make_controller(self, name: str | None = None) -> DynamicController:
         name = self.controller if name is None else name
-        return make_controller(name, **self.controllers.get(name, {}))
+        return self.controllers[name]
 
     def selected_condition(self) -> Condition:
         return self.conditions[self.condition]
@@ -158,8 +239,19 @@ class Scenario:
         return [0.0, *sorted(inner), self.duration]
 
     def with_options(self, **changes) -> Scenario:
-        """A copy with top-level fields changed (``None`` values are ignored), re-validated."""
+        """A copy with top-level fields changed (``None`` values are ignored), re-validated.
+
+        A table may be given typed (e.g. ``marker=MarkerSpec(id=2)``) or as its TOML form
+        (``marker={"id": 2}``, ``controllers={"asmdc": {"rho": [10, 10]}}``,
+        ``vision_params="params.toml"``): the TOML form is parsed as in a scenario file and
+        replaces the whole table. Files of the tables not changed are not read again.
+        """
         changes = {k: v for k, v in changes.items() if v is not None}
+        sensing = changes.get("sensing", self.sensing)
+        for key, value in changes.items():
+            expected = _TABLE_TYPES.get(key)
+            if expected is not None and not isinstance(value, expected):
+                changes[key] = _parse_table(key, value, sensing, self.name)
         return validate(replace(self, **changes))
 
     # -- serialisation -----------------------------------------------------------------------
@@ -191,14 +283,14 @@ class Scenario:
         out["latency_compensation"] = self.latency_compensation
         out["safety"] = _dataclass_dict(self.safety)
         if self.sensing == "camera":
-            out["vision_params"] = self.vision_params
-            out.update(vision_setup.resolved(self))
+            out["vision_params"] = self.vision_params.file
+            out["camera"] = self.camera.to_dict()
+            out["sensor"] = spec_dict(self.sensor)
+            out["marker"] = spec_dict(self.marker)
+            out["tracker"] = spec_dict(self.tracker)
         # Every registered controller with its gains, so switching --controller on a rerun
         # of this file stays reproducible too.
-        out["controllers"] = {
-            name: make_controller(name, **self.controllers.get(name, {})).gains()
-            for name in sorted(CONTROLLERS)
-        }
+        out["controllers"] = self.controllers.to_dict()
         out["conditions"] = {name: _condition_dict(c) for name, c in self.conditions.items()}
         return out
 
@@ -254,6 +346,47 @@ def _build(cls, table: dict, where: str):
         raise
     except (TypeError, ValueError) as exc:  # a value of the wrong type for the field
         raise ScenarioError(f"{where}: invalid value ({exc})") from None
+
+
+#: Type of every typed table of a scenario, by key.
+_TABLE_TYPES: dict[str, type] = {
+    "robot": RobotParams, "kinematic": KanayamaGains, "timing": Timing, "encoders": EncoderSpec,
+    "radio": RadioLink, "processing": LatencyModel, "safety": Safety, "controllers": Controllers,
+    "camera": CameraConfig, "sensor": SensorSpec, "marker": MarkerSpec, "tracker": TrackerConfig,
+    "vision_params": VisionParams,
+}
+_CONFIG_CLASSES = {"robot": RobotParams, "kinematic": KanayamaGains, "timing": Timing,
+                   "encoders": EncoderSpec, "radio": RadioLink, "processing": LatencyModel,
+                   "safety": Safety}
+_VISION_PARSERS = {"camera": vision_config.camera_from_table,
+                   "sensor": vision_config.sensor_from_table,
+                   "marker": vision_config.marker_from_table,
+                   "tracker": vision_config.tracker_from_table}
+
+
+def _parse_table(key: str, value, sensing: str, name: str):
+    """The typed form of table ``key`` from its TOML form (no base to merge into); files it
+    names are read here. ``sensing`` and ``name`` are the scenario's (vision_params needs
+    camera sensing)."""
+    if key in _CONFIG_CLASSES:
+        return _build(_CONFIG_CLASSES[key], _table(value, key), key)
+    if key == "controllers":
+        return controllers_from_table(_table(value, key))
+    if key in _VISION_PARSERS:
+        return _VISION_PARSERS[key](_table(value, key))
+    if key == "vision_params":
+        if not isinstance(value, str):
+            raise ScenarioError(f"vision_params = {value!r} is invalid, expected a file path")
+        if value and sensing != "camera":
+            # Checked before the file is read: a params file on an ideal run is the mistake.
+            raise ScenarioError(_params_without_camera(value, name, sensing))
+        return vision_config.vision_params_from_path(value)
+    raise KeyError(key)
+
+
+def _params_without_camera(path: str, name: str, sensing: str) -> str:
+    return (f"vision_params (--params) = {path!r} is only used with camera sensing; "
+            f"scenario {name!r} has sensing = {sensing!r}")
 
 
 def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
@@ -314,19 +447,13 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
     if "kinematic" in data:
         kw["kinematic"] = _build(KanayamaGains, _table(data["kinematic"], "kinematic"),
                                  "kinematic")
-    for key, cls in (("timing", Timing), ("encoders", EncoderSpec), ("radio", RadioLink),
-                     ("processing", LatencyModel), ("safety", Safety)):
+    sensing = kw.get("sensing", base.sensing if base is not None else "ideal")
+    name = kw.get("name", base.name if base is not None else "")
+    for key in ("timing", "encoders", "radio", "processing", "safety",
+                "camera", "sensor", "marker", "tracker", "vision_params"):
+        # The camera tables replace the base's as a whole; their files are read here, once.
         if key in data:
-            kw[key] = _build(cls, _table(data[key], key), key)
-    for key in ("camera", "sensor", "marker", "tracker"):
-        if key in data:
-            kw[key] = dict(_table(data[key], key))
-    if "vision_params" in data:
-        if not isinstance(data["vision_params"], str):
-            raise ScenarioError(
-                f"vision_params = {data['vision_params']!r} is invalid, expected a file path"
-            )
-        kw["vision_params"] = data["vision_params"]
+            kw[key] = _parse_table(key, data[key], sensing, name)
     if "latency_compensation" in data:
         if not isinstance(data["latency_compensation"], bool):
             raise ScenarioError(
@@ -335,16 +462,8 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
             )
         kw["latency_compensation"] = data["latency_compensation"]
     if "controllers" in data:
-        ctrls = dict(base.controllers) if base else {}
-        for name, gains in _table(data["controllers"], "controllers").items():
-            if name not in CONTROLLERS:
-                raise ScenarioError(
-                    f"unknown controller controllers.{name!r}, expected one of "
-                    f"{sorted(CONTROLLERS)}"
-                )
-            # Keys merge into the base's (a file setting rho keeps the base's adaptation).
-            ctrls[name] = {**ctrls.get(name, {}), **_table(gains, f"controllers.{name}")}
-        kw["controllers"] = ctrls
+        kw["controllers"] = controllers_from_table(
+            data["controllers"], base.controllers if base is not None else None)
     if "conditions" in data:
         conds = {}
         if len(_table(data["conditions"], "conditions")) > MAX_LIST:
@@ -384,7 +503,12 @@ def _condition_from_dict(table: dict, where: str) -> Condition:
 
 
 def validate(s: Scenario) -> Scenario:
-    """Check cross-field consistency; returns the scenario unchanged or raises ScenarioError."""
+    """Check cross-field consistency; returns the scenario unchanged or raises ScenarioError.
+
+    The tables are already typed and checked on their own (files read) when parsed; this
+    checks what depends on several of them (timing against duration, the marker against the
+    camera, the reference over the run) and reads no file, so ``with_options`` is cheap.
+    """
     if s.controller not in CONTROLLERS:
         raise ScenarioError(
             f"unknown controller {s.controller!r}, expected one of {sorted(CONTROLLERS)}"
@@ -430,17 +554,14 @@ def validate(s: Scenario) -> Scenario:
         check_number(v, f"start[{i}]", -1e3, high=1e3)
     _check_plant(s)
     if s.sensing == "camera":
-        vision_setup.check(s)
-    elif s.vision_params:
-        raise ScenarioError(
-            f"vision_params (--params) = {s.vision_params!r} is only used with camera sensing; "
-            f"scenario {s.name!r} has sensing = {s.sensing!r}"
-        )
-    try:
-        for name, gains in s.controllers.items():
-            make_controller(name, **gains)
-    except ControlConfigError as exc:
-        raise ScenarioError(str(exc)) from None
+        # The marker plane must lie below the camera (cross-table; the files were read when
+        # the tables were parsed).
+        from experiments.cmd_locate import check_marker_below
+
+        check_marker_below(s.camera.true, s.marker, "marker.height")
+        vision_config.check_tracker(s.tracker)
+    elif s.vision_params.file:
+        raise ScenarioError(_params_without_camera(s.vision_params.file, s.name, s.sensing))
     _check_trajectory(s)
     return s
 

@@ -5,16 +5,11 @@ projection, distortion, the camera file and the marker frame). Computation only:
 reads or writes files.
 """
 
-from sim_camera.calibration_views import (
-    CalibrationViews,
-    CharucoSpec,
-    calibration_views,
-    random_board_poses,
-)
+import importlib
+
 from sim_camera.errors import SceneError
 from sim_camera.motion import PoseAt, constant_twist, static_poses
 from sim_camera.occluders import Occluder
-from sim_camera.render import Frame, Renderer, RenderQuality, RobotTruth
 from sim_camera.scene import (
     FieldSpec,
     FloorMarker,
@@ -51,3 +46,17 @@ __all__ = [
     "random_board_poses",
     "static_poses",
 ]
+
+# The renderer and the calibration views built on it load on first use (PEP 562), so code that
+# only needs the specs (a scenario's [sensor] table is a SensorSpec) does not import them.
+_LAZY = {
+    **dict.fromkeys(("Frame", "Renderer", "RenderQuality", "RobotTruth"), "sim_camera.render"),
+    **dict.fromkeys(("CalibrationViews", "CharucoSpec", "calibration_views",
+                     "random_board_poses"), "sim_camera.calibration_views"),
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'sim_camera' has no attribute {name!r}")

@@ -142,7 +142,6 @@ def test_camera_compare_streams_and_outputs(camera_compare):
 
 
 def test_composite_draws_the_robot_over_the_empty_field(camera_compare):
-    from experiments import vision_setup
     from experiments.outputs.composite import composite_image
     from experiments.scenario import load_scenario_file
 
@@ -151,7 +150,7 @@ def test_composite_draws_the_robot_over_the_empty_field(camera_compare):
     rec = _ts(out / "asmdc" / "timeseries.csv")
     img = composite_image(s, rec, "asmdc", count=6).astype(int)
     empty = composite_image(s, rec, "asmdc", count=0).astype(int)  # field and reference only
-    cam = vision_setup.true_camera(s.camera)
+    cam = s.camera.true
     changed = np.abs(img - empty).sum(axis=2) > 30
     assert changed[40:].mean() < 0.05  # only the robots changed (the label bar is on top)
     # The robot's pixels lie around its true positions: project the first instant's position.

@@ -10,7 +10,6 @@ truth is the renderer's pose at the exposure mid-time.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
@@ -272,8 +271,8 @@ def test_render_rejects_a_bad_occluder(tmp_path, capsys, text):
 def test_scenario_marker_family_reaches_renderer_and_tracker(family):
     from experiments import vision_setup
 
-    scenario = dataclasses.replace(get_scenario("field-round-rectangle"),
-                                   marker={"dictionary": family, "id": 2})
+    scenario = get_scenario("field-round-rectangle").with_options(
+        marker={"dictionary": family, "id": 2})
     sensing = vision_setup.build(scenario, run_generator(0, "camera"),
                                  run_generator(0, "vision"))
     assert sensing.renderer.scene.robots[0].marker.dictionary == family

@@ -63,16 +63,9 @@ def composite_image(scenario, records: np.ndarray, label: str,
     count : int
         Number of robot instants.
     """
-    from experiments import vision_setup
-    from sim_camera import Renderer, RobotSpec, Scene, SceneError, SensorSpec
-    from vision import MarkerSpec
+    from sim_camera import Renderer, RobotSpec, Scene, SceneError
 
-    camera = vision_setup.true_camera(scenario.camera)
-    tables = vision_setup.resolved(scenario)
-    sensor = SensorSpec(**{k: tuple(v) if isinstance(v, list) else v
-                           for k, v in tables["sensor"].items()})
-    marker = MarkerSpec(**{k: tuple(v) if isinstance(v, list) else v
-                           for k, v in tables["marker"].items()})
+    camera, sensor, marker = scenario.camera.true, scenario.sensor, scenario.marker
     renderer = Renderer(camera, Scene(robots=(RobotSpec(marker=marker),)), sensor)
     empty = np.asarray(renderer.background, np.float32)
     out = empty.copy()
