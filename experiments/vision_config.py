@@ -93,11 +93,13 @@ class CameraConfig:
     vision: Camera = field(default=None, compare=False, repr=False)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        for key, low, high, integer in (("width", 16, 8192, True), ("height", 16, 8192, True),
-                                        ("fps", 0.1, 1000.0, False)):
+        for key, low, high, integer in (
+            ("width", 16, 8192, True),
+            ("height", 16, 8192, True),
+            ("fps", 0.1, 1000.0, False),
+        ):
             if getattr(self, key) is not None:
-                check_number(getattr(self, key), f"camera.{key}", low, high=high,
-                             integer=integer)
+                check_number(getattr(self, key), f"camera.{key}", low, high=high, integer=integer)
         object.__setattr__(self, "blackout", _blackouts(self.blackout))
         for key in ("file", "vision_file"):
             if not isinstance(getattr(self, key), str):
@@ -108,10 +110,15 @@ class CameraConfig:
             raise ScenarioError("camera: give either file or width/height/fps, not both")
         try:
             if self.true is None:
-                true = (_read_camera(self.file, "camera.file") if self.file else default_camera(
-                    720 if self.width is None else self.width,
-                    480 if self.height is None else self.height,
-                    29.97 if self.fps is None else self.fps))
+                true = (
+                    _read_camera(self.file, "camera.file")
+                    if self.file
+                    else default_camera(
+                        720 if self.width is None else self.width,
+                        480 if self.height is None else self.height,
+                        29.97 if self.fps is None else self.fps,
+                    )
+                )
                 object.__setattr__(self, "true", true)
         except VisionError as exc:
             raise ScenarioError(f"camera: {exc}") from None
@@ -145,10 +152,16 @@ class CameraConfig:
 
 
 def _blackouts(value) -> tuple[tuple[float, float], ...]:
-    ok = isinstance(value, list | tuple) and len(value) <= MAX_BLACKOUTS and all(
-        isinstance(w, list | tuple) and len(w) == 2
-        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in w)
-        and 0 <= w[0] < w[1] for w in value
+    ok = (
+        isinstance(value, list | tuple)
+        and len(value) <= MAX_BLACKOUTS
+        and all(
+            isinstance(w, list | tuple)
+            and len(w) == 2
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in w)
+            and 0 <= w[0] < w[1]
+            for w in value
+        )
     )
     if not ok:
         raise ScenarioError(

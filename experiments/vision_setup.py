@@ -25,12 +25,19 @@ def build(scenario, rng_camera, rng_vision):
     camera = scenario.camera
     marker = scenario.marker
     try:
-        renderer = Renderer(camera.true, Scene(robots=(RobotSpec(marker=marker),)),
-                            scenario.sensor)
-        tracker = VisionTracker(camera.vision, [marker], scenario.vision_params.params,
-                                scenario.tracker)
+        renderer = Renderer(camera.true, Scene(robots=(RobotSpec(marker=marker),)), scenario.sensor)
+        tracker = VisionTracker(
+            camera.vision, [marker], scenario.vision_params.params, scenario.tracker
+        )
     except (SceneError, VisionError) as exc:
         raise ScenarioError(f"camera setup: {exc}") from None
-    return CameraSensing(renderer, tracker, marker.id, scenario.processing, rng_camera,
-                         rng_vision, scenario.timing.control_dt,
-                         camera.blackout_intervals())
+    return CameraSensing(
+        renderer,
+        tracker,
+        marker.id,
+        scenario.processing,
+        rng_camera,
+        rng_vision,
+        scenario.timing.control_dt,
+        camera.blackout_intervals(),
+    )
