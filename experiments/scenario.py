@@ -136,12 +136,11 @@ class Controllers:
     asmdc: ASMDC = field(default_factory=ASMDC)
 
     def __post_init__(self) -> None:
+        # A controller registered in control.CONTROLLERS needs its field here too.
         for name, cls in CONTROLLERS.items():
-            if type(getattr(self, _attr(name))) is not cls:
-                raise TypeError(
-                    f"Controllers.{_attr(name)} = {getattr(self, _attr(name))!r}, expected a "
-                    f"{cls.__name__}"
-                )
+            value = getattr(self, _attr(name), None)
+            if type(value) is not cls:
+                raise TypeError(f"Controllers.{_attr(name)} = {value!r}, expected a {cls.__name__}")
 
     def __getitem__(self, name: str) -> DynamicController:
         if name not in CONTROLLERS:
