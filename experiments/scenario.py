@@ -1,5 +1,10 @@
 """Scenarios: frozen dataclasses, loaded from TOML and validated once, registered by name.
 
+Every table is typed (the camera tables are in :mod:`experiments.vision_config`) and parsed,
+files read, at one boundary: :func:`scenario_from_dict` (and :func:`load_scenario_file`) or
+:meth:`Scenario.with_options` for a table given in its TOML form. :func:`validate` checks what
+spans tables and reads no file.
+
 A scenario says what to run: the reference, the robot's start, its parameters, the kinematic
 gains, the gains of every dynamic controller (one of them selected), the conditions (parameter
 changes and disturbances, one selected), the timing and the metric windows. ``to_dict`` gives

@@ -6,6 +6,8 @@ reads or writes files.
 """
 
 import importlib
+import sys
+import types
 
 from sim_camera.errors import SceneError
 from sim_camera.motion import PoseAt, constant_twist, static_poses
@@ -60,3 +62,15 @@ def __getattr__(name: str):
     if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'sim_camera' has no attribute {name!r}")
+
+
+class _Package(types.ModuleType):
+    # Importing the submodule sim_camera.calibration_views binds it on the package, over the
+    # function of the same name: keep the function there, as the eager import always did.
+    def __setattr__(self, name, value):
+        if name == "calibration_views" and isinstance(value, types.ModuleType):
+            value = value.calibration_views
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
