@@ -457,20 +457,10 @@ def render_robot_patch(
         sn = poses[t, 3]
         for i in range(h + 1):
             for j in range(w + 1):
-                mat[i, j] = robot_material(
-                    A[r0 + i, c0 + j, 0],
-                    A[r0 + i, c0 + j, 1],
-                    G[r0 + i, c0 + j, 0],
-                    G[r0 + i, c0 + j, 1],
-                    px,
-                    py,
-                    cs,
-                    sn,
-                    geo,
-                    mlo,
-                    mhi,
-                    ncell,
-                )
+                ri = r0 + i
+                cj = c0 + j
+                mat[i, j] = robot_material(A[ri, cj, 0], A[ri, cj, 1], G[ri, cj, 0], G[ri, cj, 1],
+                                           px, py, cs, sn, geo, mlo, mhi, ncell)
         q0 = (t * per_t) % S
         for i in range(h):
             r = r0 + i
