@@ -40,8 +40,8 @@ def test_subsamples_are_the_stratified_grid_in_symmetric_pairs(n):
     if start:
         assert (fu[0], fv[0]) == pytest.approx((0.5, 0.5))
     # Each following pair is point-symmetric about the pixel centre.
-    assert np.allclose(fu[start::2] + fu[start + 1::2], 1.0)
-    assert np.allclose(fv[start::2] + fv[start + 1::2], 1.0)
+    assert np.allclose(fu[start::2] + fu[start + 1 :: 2], 1.0)
+    assert np.allclose(fv[start::2] + fv[start + 1 :: 2], 1.0)
 
 
 def test_robot_geometry_layout_and_surfaces_seen_straight_down():
@@ -74,7 +74,8 @@ def test_robot_geometry_layout_and_surfaces_seen_straight_down():
     # A vertical ray outside the plate but over a wheel sees the wheel's top.
     assert seen(0.0, a.wheel_track / 2 + a.wheel_width / 2 - 1e-3) == kernels.ROBOT_LEFT_WHEEL_TOP
     assert seen(0.0, -(a.wheel_track / 2 + a.wheel_width / 2 - 1e-3)) == (
-        kernels.ROBOT_RIGHT_WHEEL_TOP)
+        kernels.ROBOT_RIGHT_WHEEL_TOP
+    )
     assert seen(a.plate_front + 0.05, 0.0) == kernels.ROBOT_NONE
     assert len(kernels.ROBOT_MATERIALS) == kernels.ROBOT_RIGHT_WHEEL_SIDE + 1
 

@@ -91,25 +91,44 @@ class TrackerConfig:
 
     def __post_init__(self) -> None:
         for name in (
-            "accel_psd", "alpha_psd", "lateral_psd", "position_sigma", "heading_sigma",
-            "speed_sigma", "turn_rate_sigma", "initial_speed_sigma", "initial_turn_rate_sigma",
-            "fresh_time", "coast_time", "gate", "history", "max_step",
+            "accel_psd",
+            "alpha_psd",
+            "lateral_psd",
+            "position_sigma",
+            "heading_sigma",
+            "speed_sigma",
+            "turn_rate_sigma",
+            "initial_speed_sigma",
+            "initial_turn_rate_sigma",
+            "fresh_time",
+            "coast_time",
+            "gate",
+            "history",
+            "max_step",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise VisionError(f"tracker {name} ({value!r}) must be a number")
             if not math.isfinite(value) or value < 0:
                 raise VisionError(f"tracker {name} ({value!r}) must be finite and >= 0")
-        for name in ("position_sigma", "heading_sigma", "speed_sigma", "turn_rate_sigma",
-                     "max_step", "gate"):
+        for name in (
+            "position_sigma",
+            "heading_sigma",
+            "speed_sigma",
+            "turn_rate_sigma",
+            "max_step",
+            "gate",
+        ):
             if getattr(self, name) <= 0:
                 raise VisionError(f"tracker {name} ({getattr(self, name)!r}) must be > 0")
         if self.coast_time < self.fresh_time:
             raise VisionError(
                 f"tracker coast_time ({self.coast_time}) must be >= fresh_time ({self.fresh_time})"
             )
-        if isinstance(self.reinit_after, bool) or not isinstance(self.reinit_after, int) or (
-            self.reinit_after < 1
+        if (
+            isinstance(self.reinit_after, bool)
+            or not isinstance(self.reinit_after, int)
+            or (self.reinit_after < 1)
         ):
             raise VisionError(f"tracker reinit_after ({self.reinit_after!r}) must be an int >= 1")
 
@@ -265,13 +284,23 @@ def predict(state: FilterState, t: float, cfg: TrackerConfig) -> FilterState:
         return FilterState(float(t), state.mean, state.cov, state.last_pose_t, state.n_gated)
     n = max(1, int(math.ceil(dt / cfg.max_step)))
     h = dt / n
-    mean, cov = _predict_steps(state.mean, state.cov, h, n, float(cfg.accel_psd),
-                               float(cfg.alpha_psd), float(cfg.lateral_psd))
+    mean, cov = _predict_steps(
+        state.mean,
+        state.cov,
+        h,
+        n,
+        float(cfg.accel_psd),
+        float(cfg.alpha_psd),
+        float(cfg.lateral_psd),
+    )
     return FilterState(float(t), mean, cov, state.last_pose_t, state.n_gated)
 
 
 def initialise(
-    t: float, pose: np.ndarray, sigma: np.ndarray, cfg: TrackerConfig,
+    t: float,
+    pose: np.ndarray,
+    sigma: np.ndarray,
+    cfg: TrackerConfig,
     velocity: np.ndarray | None = None,
 ) -> FilterState:
     """A state from a first camera pose.
@@ -293,8 +322,10 @@ def initialise(
     mean = np.concatenate([np.asarray(pose, dtype=np.float64), vel])
     cov = np.diag(
         np.concatenate(
-            [np.asarray(sigma, dtype=np.float64) ** 2,
-             [cfg.initial_speed_sigma**2, cfg.initial_turn_rate_sigma**2]]
+            [
+                np.asarray(sigma, dtype=np.float64) ** 2,
+                [cfg.initial_speed_sigma**2, cfg.initial_turn_rate_sigma**2],
+            ]
         )
     )
     return FilterState(float(t), mean, cov, float(t), 0)
@@ -347,8 +378,9 @@ def update_pose(
     S = H @ prior.cov @ H.T + R
     d2 = float(innov @ np.linalg.solve(S, innov))
     if d2 > cfg.gate**2:
-        return FilterState(prior.t, prior.mean, prior.cov, prior.last_pose_t,
-                           prior.n_gated + 1), False
+        return FilterState(
+            prior.t, prior.mean, prior.cov, prior.last_pose_t, prior.n_gated + 1
+        ), False
     mean, cov, _ = _kalman(prior.mean, prior.cov, H, innov, R)
     return FilterState(float(t), mean, cov, float(t), 0), True
 
@@ -375,8 +407,17 @@ def update_odometry(
 def estimate_from_state(state: FilterState, cfg: TrackerConfig) -> PoseEstimate:
     """The :class:`PoseEstimate` of a state (its time, pose, covariance and status)."""
     if not state.initialised:
-        return PoseEstimate(state.t, math.nan, math.nan, math.nan, math.nan, math.nan,
-                            np.full((3, 3), np.nan), "uninitialised", math.inf)
+        return PoseEstimate(
+            state.t,
+            math.nan,
+            math.nan,
+            math.nan,
+            math.nan,
+            math.nan,
+            np.full((3, 3), np.nan),
+            "uninitialised",
+            math.inf,
+        )
     age = math.inf if state.last_pose_t is None else state.t - state.last_pose_t
     if age <= cfg.fresh_time:
         status = "tracking"
@@ -385,5 +426,14 @@ def estimate_from_state(state: FilterState, cfg: TrackerConfig) -> PoseEstimate:
     else:
         status = "lost"
     m = state.mean
-    return PoseEstimate(state.t, float(m[0]), float(m[1]), float(wrap_angle(m[2])),
-                        float(m[3]), float(m[4]), state.cov[:3, :3].copy(), status, age)
+    return PoseEstimate(
+        state.t,
+        float(m[0]),
+        float(m[1]),
+        float(wrap_angle(m[2])),
+        float(m[3]),
+        float(m[4]),
+        state.cov[:3, :3].copy(),
+        status,
+        age,
+    )

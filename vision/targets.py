@@ -100,8 +100,7 @@ class BoardSpec:
                 raise VisionError(f"board {name} ({v!r}) must be a positive number of metres")
         if self.marker_size >= self.square_size:
             raise VisionError(
-                f"board marker_size ({self.marker_size}) must be < square_size "
-                f"({self.square_size})"
+                f"board marker_size ({self.marker_size}) must be < square_size ({self.square_size})"
             )
         if _finite("board margin", self.margin) < 0:
             raise VisionError(f"board margin ({self.margin!r}) must be >= 0 metres")
@@ -180,8 +179,9 @@ class FloorMarker:
         except VisionError as exc:
             raise VisionError(f"floor marker {self.id!r}: {exc}") from None
         for name in ("x", "y", "yaw"):
-            object.__setattr__(self, name, _finite(f"floor marker {self.id} {name}",
-                                                   getattr(self, name)))
+            object.__setattr__(
+                self, name, _finite(f"floor marker {self.id} {name}", getattr(self, name))
+            )
         if _finite(f"floor marker {self.id} margin", self.margin) < 0:
             raise VisionError(f"floor marker {self.id} margin ({self.margin!r}) must be >= 0")
         object.__setattr__(self, "size", spec.size)
