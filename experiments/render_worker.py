@@ -181,6 +181,12 @@ class RenderProcess:
     :meth:`receive` returns the frames in the order submitted. The generator belongs to the
     render process from then on: do not draw from it here. :meth:`close` hands the process
     back to the pool.
+
+    The renderer (about 14 MB pickled for a 720 x 480 camera: its ray tables) is handed over
+    on a background thread: the render process reads it only once it has imported the
+    rendering code and loaded its kernels, and meanwhile the loop's process goes on setting
+    up the run (and loading its own compiled kernels). The first :meth:`submit` waits for the
+    hand-over.
     """
 
     def __init__(self, renderer, rng: np.random.Generator):
@@ -190,24 +196,47 @@ class RenderProcess:
         try:
             self._slots = _Slots(fd, shape, SLOTS)
             self._server = _acquire()
-            try:
-                self._start(renderer, rng, fd, shape)
-            except OSError:  # the idle process died meanwhile: take a fresh one
-                self._server.kill()
-                self._server = _Server()
-                self._start(renderer, rng, fd, shape)
-        finally:
+        except BaseException:
             os.close(fd)
+            raise
         self._free = threading.Semaphore(SLOTS)
         self._submitted = 0
         self._received = 0
+        self._start_error: BaseException | None = None
+        self._starter = threading.Thread(target=self._start, args=(renderer, rng, fd, shape),
+                                         name="wmrlab-render-start", daemon=True)
+        self._starter.start()
 
     def _start(self, renderer, rng, fd, shape) -> None:
+        """Send the run to the render process (on the starter thread); an idle process that
+        died meanwhile is replaced by a fresh one."""
+        try:
+            try:
+                self._send_run(renderer, rng, fd, shape)
+            except OSError:
+                self._server.kill()
+                self._server = _Server()
+                self._send_run(renderer, rng, fd, shape)
+        except BaseException as exc:  # noqa: BLE001  (re-raised by submit on the loop's thread)
+            self._start_error = exc
+        finally:
+            os.close(fd)
+
+    def _send_run(self, renderer, rng, fd, shape) -> None:
         conn = self._server.conn
         conn.send(("run", renderer, rng, shape, SLOTS))
         send_handle(conn, fd, self._server.proc.pid)
 
+    def _started(self) -> None:
+        """Wait for the hand-over of the run; re-raise its error."""
+        if self._starter is not None:
+            self._starter.join()
+            self._starter = None
+        if self._start_error is not None:
+            raise self._start_error
+
     def submit(self, t_mid: float, pose_at: TrueTrajectory) -> None:
+        self._started()
         self._free.acquire()
         self._submitted += 1  # first: a send broken off leaves the counts unequal (see close)
         self._server.conn.send(("frame", t_mid, pose_at))
@@ -232,11 +261,15 @@ class RenderProcess:
     def close(self) -> None:
         """End the run: the process goes back to the pool (or is stopped if the run broke
         off with frames in flight). Idempotent."""
-        server, self._server = self._server, None
-        if server is None:
+        if self._server is None:
             return
+        if self._starter is not None:
+            self._starter.join()
+            self._starter = None
+        server, self._server = self._server, None
         self._slots.close()
-        if self._received != self._submitted or not server.alive():
+        if (self._received != self._submitted or self._start_error is not None
+                or not server.alive()):
             server.kill()
             return
         try:
