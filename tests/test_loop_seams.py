@@ -1,0 +1,140 @@
+"""The loop's seams: the compiled ideal-sensing run against the general event loop, the
+event schedule, the frame clock, the watchdog and the sensing-stage protocol."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from experiments.loop import make_sensing, run_generator, simulate
+from experiments.radio import Command, Watchdog
+from experiments.scenario import get_scenario, scenario_from_dict
+from experiments.schedule import Schedule, first_due_step
+from experiments.sensing import FrameTiming, IdealSensing, SensingStage
+
+
+class _EventIdeal(IdealSensing):
+    """Ideal sensing as a stage of its own kind: the loop then takes its general event
+    path (Python host, one compiled call per period) instead of ``step.ideal_run``."""
+
+
+def _both(scenario, seeds=(0,)):
+    every = scenario.timing.host_every()
+    compiled = simulate(scenario, list(seeds))
+    events = simulate(scenario, list(seeds), sensing=_EventIdeal(every))
+    return compiled, events
+
+
+def _assert_same(a, b):
+    np.testing.assert_array_equal(a.records, b.records)
+    for name in ("count", "pos_sq", "pos_max", "head_sq", "head_max", "tau_peak"):
+        np.testing.assert_array_equal(getattr(a.acc, name), getattr(b.acc, name))
+    np.testing.assert_array_equal(a.final_c, b.final_c)
+    assert (a.outcome, a.outcome_reason, a.outcome_t, a.t_end) == \
+        (b.outcome, b.outcome_reason, b.outcome_t, b.t_end)
+    assert a.outcomes == b.outcomes
+    assert a.host.t_sent == b.host.t_sent and a.host.stop == b.host.stop
+    np.testing.assert_array_equal(a.host.t_arrival, b.host.t_arrival)
+
+
+@pytest.mark.parametrize("tables", [
+    # The paper's run: ASMDC, mass change and disturbance (3 s of it).
+    {"base": "paper-round-rectangle", "condition": "disturbed", "duration": 3.0},
+    # Encoders, a filtered-difference command rate and a 5 ms host period.
+    {"base": "field-round-rectangle-ideal", "controller": "smdc", "duration": 1.0,
+     "encoders": {"counts_per_rev": 40000, "window": 5}, "command_rate": "filtered-difference",
+     "timing": {"host_period": 0.005}},
+    # The zero command rate and a computed-torque controller.
+    {"base": "paper-straight", "controller": "computed-torque", "command_rate": "zero",
+     "duration": 1.0},
+])
+def test_compiled_ideal_run_equals_the_event_loop(tables):
+    _assert_same(*_both(scenario_from_dict(tables)))
+
+
+def test_compiled_ideal_batch_equals_the_event_loop():
+    s = scenario_from_dict({"base": "paper-round-rectangle", "condition": "disturbed",
+                            "duration": 26.0})
+    compiled, events = _both(s, seeds=(0, 1, 2))
+    _assert_same(compiled, events)
+    # The disturbance (from 25 s) is drawn per seed: the runs differ.
+    assert not np.array_equal(compiled.records[0], compiled.records[1])
+
+
+@pytest.mark.parametrize("tables, outcome", [
+    ({"base": "paper-straight", "safety": {"field": "on"}}, "left_field"),
+    ({"base": "paper-straight", "safety": {"max_torque": 1.0}}, "diverged"),
+    ({"base": "paper-straight", "kinematic": {"k1": 1e6, "k2": 1e6, "k3": 1e6}}, "diverged"),
+])
+def test_compiled_ideal_run_stops_where_the_event_loop_does(tables, outcome):
+    compiled, events = _both(scenario_from_dict(tables))
+    assert compiled.outcome == outcome
+    assert compiled.t_end < 40.0
+    _assert_same(compiled, events)
+
+
+def test_progress_is_reported_every_percent_and_at_the_end():
+    s = scenario_from_dict({"base": "paper-straight", "duration": 1.0})
+    seen = []
+    simulate(s, [0], progress=lambda k, total: seen.append((k, total)))
+    assert seen == [(10 * (i + 1), 1000) for i in range(100)]
+
+
+@given(st.floats(0.0, 50.0), st.sampled_from([0.001, 0.002, 0.0005, 1 / 3000]))
+def test_first_due_step_is_the_first_period_at_or_after_due(due, dt):
+    k = first_due_step(due, dt)
+    assert k * dt + 1e-12 >= due
+    assert k == 0 or (k - 1) * dt + 1e-12 < due
+
+
+def test_schedule_counts_checks_and_reports():
+    sched = Schedule(0.001, 250, check=True)
+    assert (sched.check_every, sched.report_every) == (10, 2)
+    assert not sched.check_due(9) and sched.check_due(10) and not sched.check_due(15)
+    assert sched.check_due(20) and sched.check_due(250)
+    assert sched.stretch_end(5, math.inf) == 250
+    assert sched.stretch_end(5, 0.0) == 6  # at least one period
+    assert sched.stretch_end(5, 0.0123) == 13
+    assert not Schedule(0.001, 250, check=False).check_due(250)
+
+
+def test_frame_timing_is_the_documented_clock():
+    # 29.97 fps, 1/60 s exposure, progressive: frame i is exposed over [i / fps, i / fps +
+    # 1/60], complete at its end.
+    timing = FrameTiming.of(30000 / 1001, 1 / 60, (0.0,))
+    for i in (0, 1, 57):
+        t_i = i * 1001 / 30000 + 1 / 120
+        assert timing.mid_time(i) == pytest.approx(t_i, abs=1e-15)
+        assert timing.ready_time(i) == pytest.approx(t_i + 1 / 120, abs=1e-15)
+        assert timing.first_shown(t_i) == pytest.approx(t_i - 1 / 120, abs=1e-15)
+        assert timing.available(t_i, 0.03) == pytest.approx(t_i + 1 / 120 + 0.03, abs=1e-15)
+    # Interlaced: fields at -/+ 1/120 s; the image is complete at the later field's end.
+    inter = FrameTiming.of(30000 / 1001, 1 / 240, (-1 / 120, 1 / 120))
+    assert inter.ready_after == pytest.approx(1 / 120 + 1 / 480)
+    assert inter.shows_from == pytest.approx(-1 / 120 - 1 / 480)
+
+
+def test_watchdog_stops_after_its_timeout_and_rearms_on_a_new_command():
+    stopped = Command(0.0, np.zeros((1, 2)), np.zeros((1, 2)), stop=True)
+    wd = Watchdog(0.1, stopped)
+    a = Command(0.0, np.ones((1, 2)), np.zeros((1, 2)))
+    assert wd.command(0.0, None) is stopped and wd.next_due() == math.inf
+    assert wd.command(0.0, a) is a and wd.next_due() == pytest.approx(0.1)
+    assert wd.command(0.0999, a) is a
+    assert wd.command(0.1, a) is stopped and wd.command(0.2, a) is stopped
+    assert (wd.stops, wd.first_stop, wd.next_due()) == (1, 0.1, math.inf)
+    b = Command(0.25, np.ones((1, 2)), np.zeros((1, 2)))
+    assert wd.command(0.25, b) is b and wd.next_due() == pytest.approx(0.35)
+    assert Watchdog(0.0, stopped).command(100.0, a) is a  # 0: never stops
+
+
+def test_every_sensing_stage_follows_the_protocol():
+    assert isinstance(IdealSensing(1), SensingStage)
+    s = get_scenario("field-round-rectangle").with_options(duration=0.1)
+    camera = make_sensing(s, [0], run_generator)
+    try:
+        assert isinstance(camera, SensingStage)
+    finally:
+        camera.close()
