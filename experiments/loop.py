@@ -31,62 +31,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from control import ParameterSchedule, kanayama_command
-from control.encoders import wheel_counts
+from control import kanayama_command
 from experiments import step
 from experiments.errors import ScenarioError
 from experiments.links import IDEAL_RADIO
 from experiments.radio import Command, HostLog, Radio, Watchdog
+from experiments.run_tables import (  # noqa: F401  (re-exported: the loop's public names)
+    STREAMS,
+    Accumulator,
+    RunTables,
+    check_memory,
+    run_generator,
+    set_up,
+)
 from experiments.scenario import Scenario
 from experiments.schedule import CHECK_PERIOD, Schedule  # noqa: F401  (CHECK_PERIOD: re-exported)
 from experiments.sensing import IdealSensing, SensingStage
-
-#: Columns of ``timeseries.csv`` (SI units: m, rad, m/s, rad/s, N m, nu' units for d).
-#: ``tau_r, tau_l`` are the motor torques applied (after the actuator limit); ``sat_r, sat_l``
-#: are 1 where that wheel's torque was limited in the period, else 0; ``tau_f_r, tau_f_l`` the
-#: friction torque on each wheel, N m (negative when it brakes forward rotation).
-COLUMNS = (
-    "t", "x", "y", "theta", "x_r", "y_r", "theta_r", "e1", "e2", "e3",
-    "v", "omega", "v_c", "omega_c", "tau_r", "tau_l", "c1", "c2",
-    "s1", "s2", "dv_c", "domega_c", "d_v", "d_omega", "m_true", "I_true",
-    "sat_r", "sat_l", "tau_f_r", "tau_f_l",
-)
+from experiments.step import COLUMNS  # noqa: F401  (re-exported)
 
 #: Outcomes of a run, in increasing severity.
 OUTCOMES = ("ok", "failsafe", "left_field", "diverged")
 #: The field the ``left_field`` bound refers to: 3 m x 2.5 m centred on the origin.
 FIELD_HALF = (1.5, 1.25)
-
-#: Child index of each consumer's random stream in ``SeedSequence(seed).spawn``.
-STREAMS = {"disturbance": 0, "camera": 1, "vision": 2, "radio": 3}
-
-
-def run_generator(seed: int, stream: str) -> np.random.Generator:
-    """The generator of one consumer (``STREAMS``) of the run with this seed."""
-    child = np.random.SeedSequence(seed).spawn(len(STREAMS))[STREAMS[stream]]
-    return np.random.default_rng(child)
-
-
-@dataclass
-class Accumulator:
-    """Running error and torque statistics of N runs over W windows (plus one "overall").
-
-    Index W (the last) of each window axis is the whole run.
-    """
-
-    edges: np.ndarray  # (W + 1,) window edges, s
-    count: np.ndarray  # (W + 1,) samples per window
-    pos_sq: np.ndarray  # (N, W + 1) sum of squared position error, m^2
-    pos_max: np.ndarray  # (N, W + 1) m
-    head_sq: np.ndarray  # (N, W + 1) rad^2
-    head_max: np.ndarray  # (N, W + 1) rad
-    tau_peak: np.ndarray  # (N, W + 1, 2) peak |tau| per wheel, N m
-
-    @classmethod
-    def zeros(cls, n: int, edges) -> Accumulator:
-        w = len(edges)  # W windows + overall
-        return cls(np.asarray(edges, float), np.zeros(w), np.zeros((n, w)), np.zeros((n, w)),
-                   np.zeros((n, w)), np.zeros((n, w)), np.zeros((n, w, 2)))
 
 
 @dataclass
@@ -118,107 +84,6 @@ class SimResult:
     def column(self, name: str) -> np.ndarray:
         """One column of every run, shape (N, T)."""
         return self.records[:, :, COLUMNS.index(name)]
-
-
-@dataclass
-class RunTables:
-    """The compiled step's records of a run, set up from the scenario (pure: no I/O).
-
-    ``history`` is ``outputs.history`` when the sensing stage needs the true states (else
-    None); ``acc`` views the metric sums of ``outputs``.
-    """
-
-    robot: step.Robot
-    inputs: step.Inputs
-    state: step.State
-    outputs: step.Outputs
-    acc: Accumulator
-    history: np.ndarray | None
-    trajectory: object  # control.Trajectory: the reference at any t, for latency compensation
-
-
-def check_memory(scenario: Scenario, n: int, record: bool) -> None:
-    """Refuse a batch whose tables would not fit (ScenarioError)."""
-    from experiments.scenario import MAX_RUN_MEMORY, run_memory
-
-    need = run_memory(scenario, n, record)
-    if need > MAX_RUN_MEMORY:
-        raise ScenarioError(
-            f"{n} runs of {scenario.duration!r} s need about {need / 2**30:.1f} GiB, more "
-            f"than the limit of {MAX_RUN_MEMORY / 2**30:.0f} GiB"
-        )
-
-
-def _inputs(scenario: Scenario, seeds: list[int], t_grid: np.ndarray, trajectory) -> step.Inputs:
-    """The per-period tables: reference, true mass and inertia, disturbance, window."""
-    ref = trajectory.evaluate(t_grid)
-    ref_table = np.ascontiguousarray(
-        np.column_stack([ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.dv, ref.domega])
-    )
-    condition = scenario.selected_condition()
-    m_true, I_true = ParameterSchedule(scenario.robot, condition.parameter_changes).sample(t_grid)
-    dist = condition.disturbance
-    if dist is not None:
-        tables = np.stack([dist.sample(run_generator(s, "disturbance"), scenario.duration)
-                           for s in seeds])
-        d_index = np.array([dist.index(t) for t in t_grid])
-    else:
-        tables = np.zeros((len(seeds), 1, 2))
-        d_index = np.full(len(t_grid), -1)
-    edges = np.asarray(scenario.window_edges())
-    window = np.clip(np.searchsorted(edges, t_grid, side="right") - 1, 0, len(edges) - 2)
-    return step.Inputs(ref_table, np.ascontiguousarray(m_true, float),
-                       np.ascontiguousarray(I_true, float), np.ascontiguousarray(tables, float),
-                       d_index.astype(np.int64), window.astype(np.int64))
-
-
-def _robot(scenario: Scenario, controller) -> step.Robot:
-    nom, enc = scenario.robot, scenario.encoders
-    return step.Robot(
-        int(controller.kind), np.ascontiguousarray(controller.packed(nom), float),
-        float(nom.m), float(nom.I), float(nom.R), float(nom.r),
-        np.ascontiguousarray(nom.drive(), float), int(scenario.timing.plant_substeps),
-        float(scenario.timing.control_dt), 0.0 if enc.ideal else float(enc.counts_per_rev),
-        int(enc.window), step.RATE_CODES[scenario.command_rate],
-        float(scenario.command_rate_time_constant),
-    )
-
-
-def _state(scenario: Scenario, controller, n: int) -> step.State:
-    x = np.zeros((n, 5))
-    x[:, :3] = scenario.start
-    init = controller.initial_state(n)
-    arc = np.zeros(n)  # travelled arc length, m (for the encoders)
-    enc = scenario.encoders
-    if enc.ideal:
-        ring = np.zeros((1, n, 2))
-    else:
-        ring = np.repeat(wheel_counts(arc, x[:, 2], enc, scenario.robot)[None],
-                         enc.window + 1, axis=0).astype(float)
-    return step.State(x, np.array(init.integral, float), np.array(init.c, float), arc,
-                      np.ascontiguousarray(ring), np.zeros((n, 2)), np.zeros((n, 2)),
-                      np.zeros(1, np.int64))
-
-
-def set_up(scenario: Scenario, seeds: list[int], record: bool,
-           needs_history: bool) -> RunTables:
-    """Every table and record of a run of the scenario for these seeds."""
-    n = len(seeds)
-    dt = scenario.timing.control_dt
-    n_steps = int(round(scenario.duration / dt))
-    t_grid = np.arange(n_steps) * dt
-    trajectory = scenario.make_trajectory()
-    inputs = _inputs(scenario, seeds, t_grid, trajectory)
-    controller = scenario.make_controller()
-    acc = Accumulator.zeros(n, scenario.window_edges())
-    history = np.zeros((n_steps + 1, n, 5)) if needs_history else None
-    outputs = step.Outputs(
-        np.zeros((n, n_steps if record else 0, len(COLUMNS))),
-        history if history is not None else np.zeros((0, n, 5)),
-        acc.count, acc.pos_sq, acc.pos_max, acc.head_sq, acc.head_max, acc.tau_peak,
-    )
-    return RunTables(_robot(scenario, controller), inputs, _state(scenario, controller, n),
-                     outputs, acc, history, trajectory)
 
 
 def _hand_over(sensing, observers, rec, k: int, dt: float) -> None:
@@ -267,11 +132,11 @@ def _violation(x, acc, half, max_err, max_tau) -> list[tuple[str, str]]:
 class _Ending:
     """How the periods of a run ended: ``n_done`` periods, and the outcome if stopped."""
 
-    n_done: int
+    n_done: int = 0
     outcome: str = "ok"
     reason: str = ""
     t: float | None = None
-    watchdog: Watchdog | None = None
+    stopped: bool = False  # ended early by the bounds
 
 
 class _HostLaw:
@@ -313,113 +178,131 @@ class _HostLaw:
         self.log.stop[cmd.log_index] = cmd.stop
 
 
-def _compiled_ideal(scenario: Scenario, sensing) -> bool:
-    """Whether the whole run can go in :func:`experiments.step.ideal_run`: ideal sensing
-    (the radio is then ideal too) and a watchdog that cannot trip between two commands."""
-    if type(sensing) is not IdealSensing:
-        return False
-    wd, every = scenario.safety.watchdog, sensing.host_every
-    return wd <= 0 or wd > every * scenario.timing.control_dt + 1e-9
+class _Driver:
+    """Runs the periods of one run up to a period asked for (the part the two drivers
+    share: the schedule, the bounds and the ending)."""
+
+    def __init__(self, scenario: Scenario, tables: RunTables, sensing, log: HostLog):
+        self.scenario, self.tables, self.sensing, self.log = scenario, tables, sensing, log
+        self.dt = scenario.timing.control_dt
+        self.sched = Schedule(self.dt, tables.inputs.ref.shape[0],
+                              check=tables.state.x.shape[0] == 1)
+        self.end = _Ending()
+        self.watchdog: Watchdog | None = None
+
+    def _crossed(self, k: int) -> bool:
+        """Check the bounds of a single run k periods in; record the ending if crossed."""
+        found = _violation(self.tables.state.x, self.tables.acc,
+                           *_bounds(self.scenario, self.sensing.name))
+        if found[0][0]:
+            self.end.outcome, self.end.reason = found[0]
+            self.end.t = k * self.dt
+            self.end.stopped = True
+        return self.end.stopped
+
+    def _report(self, k: int, progress) -> None:
+        if progress is not None and self.sched.report_due(k):
+            progress(k, self.sched.n_steps)
 
 
-def _run_ideal(scenario: Scenario, tables: RunTables, sensing: IdealSensing, log: HostLog,
-               progress) -> _Ending:
-    """An ideal-sensing run in compiled stretches (one per progress report)."""
-    n = tables.state.x.shape[0]
-    dt = scenario.timing.control_dt
-    sched = Schedule(dt, tables.inputs.ref.shape[0], check=n == 1)
-    kg = scenario.kinematic
-    host = step.Host(int(sensing.host_every), float(kg.k1), float(kg.k2), float(kg.k3),
-                     scenario.command_rate == "analytic")
-    half, max_err, max_tau = _bounds(scenario, sensing.name)
-    half = half if half is not None else (math.inf, math.inf)
-    bounds = step.Bounds(sched.check_every if sched.check else 0, float(half[0]),
-                         float(half[1]), float(max_err), float(max_tau))
-    held_nu, held_dnu = np.zeros((n, 2)), np.zeros((n, 2))
-    end = _Ending(0)
-    k = 0
-    while k < sched.n_steps:
-        k_end = min(sched.next_report, sched.n_steps) if progress is not None else sched.n_steps
-        k, crossed = step.ideal_run(k, k_end, host, tables.robot, tables.inputs, tables.state,
-                                    tables.outputs, held_nu, held_dnu, bounds)
-        if crossed:
-            found = _violation(tables.state.x, tables.acc, *_bounds(scenario, sensing.name))
-            if found[0][0]:
-                end.outcome, end.reason = found[0]
-                end.t = k * dt
+class _IdealDriver(_Driver):
+    """An ideal-sensing run in compiled stretches (:func:`experiments.step.ideal_run`; one
+    stretch per progress report)."""
+
+    def __init__(self, scenario, tables, sensing: IdealSensing, log):
+        super().__init__(scenario, tables, sensing, log)
+        n = tables.state.x.shape[0]
+        kg = scenario.kinematic
+        self.host = step.Host(int(sensing.host_every), float(kg.k1), float(kg.k2),
+                              float(kg.k3), scenario.command_rate == "analytic")
+        half, max_err, max_tau = _bounds(scenario, sensing.name)
+        half = half if half is not None else (math.inf, math.inf)
+        self.bounds = step.Bounds(self.sched.check_every if self.sched.check else 0,
+                                  float(half[0]), float(half[1]), float(max_err),
+                                  float(max_tau))
+        self.held = (np.zeros((n, 2)), np.zeros((n, 2)))
+
+    def run_to(self, k_stop: int, progress=None) -> None:
+        t, k = self.tables, self.end.n_done
+        while k < k_stop and not self.end.stopped:
+            k_end = k_stop
+            if progress is not None:  # back to Python at each progress report
+                k_end = min(max(self.sched.next_report, k + 1), k_stop)
+            k, crossed = step.ideal_run(k, k_end, self.host, t.robot, t.inputs, t.state,
+                                        t.outputs, *self.held, self.bounds)
+            self.end.n_done = k
+            if crossed and self._crossed(k):
                 break
-        if progress is not None and sched.report_due(k):
-            progress(k, sched.n_steps)
-    end.n_done = k
-    # The host sent one command every `host_every` periods, each delivered at once.
-    log.t_sent = [j * dt for j in range(0, k, sensing.host_every)]
-    log.t_arrival = list(log.t_sent)
-    log.stop = [False] * len(log.t_sent)
-    return end
+            self._report(k, progress)
+
+    def finish(self) -> None:
+        # The host sent one command every `host_every` periods, each delivered at once.
+        every = self.sensing.host_every
+        self.log.t_sent = [j * self.dt for j in range(0, self.end.n_done, every)]
+        self.log.t_arrival = list(self.log.t_sent)
+        self.log.stop = [False] * len(self.log.t_sent)
+        self.sensing.finish(None)
 
 
-def _send(polled, k: int, t: float, radio: Radio, host: _HostLaw, held, unresolved: list):
-    """The host: each observation that has reached it produces one command, sent at once.
-    Returns the command the robot holds (a new one when the link is ideal)."""
-    for obs in polled:
-        cmd = Command(t, None, None, source=obs, k=k, log_index=len(host.log.stop))
-        now = radio.send(cmd, host.log)
-        if now is not None:
-            held = now
-            host.resolve(cmd)
-        else:
-            unresolved.append(cmd)
-    if polled and unresolved:
-        unresolved[:] = [c for c in unresolved if c.source is not None]
-    return held
-
-
-def _run_events(scenario: Scenario, tables: RunTables, sensing: SensingStage, radio: Radio,
-                host: _HostLaw, observers, progress) -> _Ending:
+class _EventDriver(_Driver):
     """The general loop: at each period where something is due (:mod:`experiments.schedule`)
     the sensing stage, the host and the radio act; then the robot runs until the next such
-    period in one compiled call."""
-    st, history = tables.state, tables.history
-    dt = scenario.timing.control_dt
-    sched = Schedule(dt, tables.inputs.ref.shape[0], check=st.x.shape[0] == 1)
-    watchdog = Watchdog(scenario.safety.watchdog, host.stopped)
-    end = _Ending(0, watchdog=watchdog)
-    held: Command | None = None
-    unresolved: list[Command] = []  # sent, content not computed yet
-    k = 0
-    while k < sched.n_steps:
-        t = k * dt
-        if history is not None:
-            history[k] = st.x  # the camera renders from the truth up to now
-        held = _send(sensing.poll(k, t, st.x, history), k, t, radio, host, held, unresolved)
-        held = radio.deliver(t, held)
-        # Robot: the held command until something is due again (or its watchdog's stop).
-        cmd = watchdog.command(t, held)
-        k_end = sched.stretch_end(k, min(sensing.next_due(), radio.next_arrival(),
-                                         watchdog.next_due()))
-        if cmd.source is not None:
-            host.resolve(cmd)
-        _hand_over(sensing, observers, tables.outputs.rec, k, dt)
-        step.advance(k, k_end, tables.robot, tables.inputs, st, tables.outputs, cmd.nu_c,
-                     cmd.dnu_c)
-        k = k_end
-        if sched.check_due(k):
-            found = _violation(st.x, tables.acc, *_bounds(scenario, sensing.name))
-            if found[0][0]:
-                # A single run ends here, as a recorded failure.
-                end.outcome, end.reason = found[0]
-                end.t = k * dt
-                break
-        if progress is not None and sched.report_due(k):
-            progress(k, sched.n_steps)
-    end.n_done = k
-    if history is not None:
-        history[k] = st.x
-    sensing.finish(history)
-    for cmd in unresolved:  # those never delivered (lost, or sent at the end)
-        if cmd.source is not None:
-            host.resolve(cmd)
-    return end
+    period in one compiled call (:func:`experiments.step.advance`)."""
+
+    def __init__(self, scenario, tables, sensing: SensingStage, log, radio: Radio, observers):
+        super().__init__(scenario, tables, sensing, log)
+        n = tables.state.x.shape[0]
+        stopped = Command(0.0, np.zeros((n, 2)), np.zeros((n, 2)), stop=True)
+        self.host = _HostLaw(scenario, tables, sensing.name, log, stopped)
+        self.radio, self.observers = radio, observers
+        self.watchdog = Watchdog(scenario.safety.watchdog, stopped)
+        self.held: Command | None = None
+        self.unresolved: list[Command] = []  # sent, content not computed yet
+
+    def _send(self, polled, k: int, t: float) -> None:
+        """The host: each observation that has reached it produces one command, sent at
+        once (held at once when the link is ideal)."""
+        for obs in polled:
+            cmd = Command(t, None, None, source=obs, k=k, log_index=len(self.log.stop))
+            now = self.radio.send(cmd, self.log)
+            if now is not None:
+                self.held = now
+                self.host.resolve(cmd)
+            else:
+                self.unresolved.append(cmd)
+        if polled and self.unresolved:
+            self.unresolved = [c for c in self.unresolved if c.source is not None]
+
+    def run_to(self, k_stop: int, progress=None) -> None:
+        st, history, t = self.tables.state, self.tables.history, self.tables
+        k = self.end.n_done
+        while k < k_stop and not self.end.stopped:
+            tk = k * self.dt
+            if history is not None:
+                history[k] = st.x  # the camera renders from the truth up to now
+            self._send(self.sensing.poll(k, tk, st.x, history), k, tk)
+            self.held = self.radio.deliver(tk, self.held)
+            # Robot: the held command until something is due again (or its watchdog's stop).
+            cmd = self.watchdog.command(tk, self.held)
+            due = min(self.sensing.next_due(), self.radio.next_arrival(),
+                      self.watchdog.next_due())
+            k_end = min(self.sched.stretch_end(k, due), k_stop)
+            if cmd.source is not None:
+                self.host.resolve(cmd)
+            _hand_over(self.sensing, self.observers, t.outputs.rec, k, self.dt)
+            step.advance(k, k_end, t.robot, t.inputs, st, t.outputs, cmd.nu_c, cmd.dnu_c)
+            k = self.end.n_done = k_end
+            if self.sched.check_due(k) and self._crossed(k):
+                break  # a single run ends here, as a recorded failure
+            self._report(k, progress)
+
+    def finish(self) -> None:
+        if self.tables.history is not None:
+            self.tables.history[self.end.n_done] = self.tables.state.x
+        self.sensing.finish(self.tables.history)
+        for cmd in self.unresolved:  # those never delivered (lost, or sent at the end)
+            if cmd.source is not None:
+                self.host.resolve(cmd)
 
 
 def make_sensing(scenario: Scenario, seeds, rng_for) -> SensingStage:
@@ -436,6 +319,141 @@ def make_sensing(scenario: Scenario, seeds, rng_for) -> SensingStage:
     return build(scenario, rng_for(seeds[0], "camera"), rng_for(seeds[0], "vision"))
 
 
+def _compiled_ideal(scenario: Scenario, sensing) -> bool:
+    """Whether the whole run can go in :func:`experiments.step.ideal_run`: ideal sensing
+    (the radio is then ideal too) and a watchdog that cannot trip between two commands."""
+    if type(sensing) is not IdealSensing:
+        return False
+    wd, every = scenario.safety.watchdog, sensing.host_every
+    return wd <= 0 or wd > every * scenario.timing.control_dt + 1e-9
+
+
+@dataclass
+class StepInfo:
+    """Where an :class:`Experiment` is after :meth:`~Experiment.reset` or
+    :meth:`~Experiment.step`.
+
+    Attributes
+    ----------
+    k : int
+        Controller periods done.
+    t : float
+        Simulated time, s (k dt).
+    x : ndarray of shape (N, 5)
+        True plant states at t (x, y, theta in the field frame, m and rad; v, omega in m/s,
+        rad/s), a copy.
+    done : bool
+        The run has reached its duration or was stopped by its bounds.
+    outcome : str
+        "ok", or the outcome that stopped it ("left_field", "diverged").
+    """
+
+    k: int
+    t: float
+    x: np.ndarray
+    done: bool
+    outcome: str = "ok"
+
+
+class Experiment:
+    """One run (or a batch of runs) of a scenario, driven period by period from your code.
+
+    ``reset(seed)`` sets the run up, ``step(periods)`` advances it, ``result()`` ends it and
+    gives the same :class:`SimResult` as :func:`simulate` (stepping in any stretches gives
+    the same numbers as one call, unless a bound stops the run: the bounds are checked at
+    the end of every stretch that passes a 10 ms check point, so that is when it stops).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    record : bool
+        Keep the full time series.
+    observers : sequence
+        Outputs fed with the camera frames (see :func:`simulate`).
+    """
+
+    def __init__(self, scenario: Scenario, record: bool = True, observers=()):
+        self.scenario, self.record, self.observers = scenario, record, observers
+        self._driver: _Driver | None = None
+
+    def reset(self, seed=None, sensing: SensingStage | None = None) -> StepInfo:
+        """Set up a run with this seed (an int, or a sequence for a batch; default the
+        scenario's), with ``sensing`` or the scenario's own stage. Ends a run in progress."""
+        self.close()
+        seed = self.scenario.seed if seed is None else seed
+        seeds = [int(s) for s in (seed if np.ndim(seed) else [seed])]
+        n = len(seeds)
+        check_memory(self.scenario, n, self.record)
+        sensing = make_sensing(self.scenario, seeds, run_generator) if sensing is None \
+            else sensing
+        try:
+            tables = set_up(self.scenario, seeds, self.record, sensing.needs_history)
+            link = self.scenario.radio if sensing.name != "ideal" else IDEAL_RADIO
+            radio = Radio(link, run_generator(seeds[0], "radio") if n == 1 else None)
+            if not radio.ideal and n != 1:
+                raise ScenarioError("a lossy or delayed radio link is simulated one seed at "
+                                    "a time")
+            log = HostLog()
+            if _compiled_ideal(self.scenario, sensing):
+                self._driver = _IdealDriver(self.scenario, tables, sensing, log)
+            else:
+                self._driver = _EventDriver(self.scenario, tables, sensing, log, radio,
+                                            self.observers)
+        except BaseException:
+            sensing.close()
+            raise
+        self.seeds, self.wall_time = seeds, 0.0
+        return self._info()
+
+    def _info(self) -> StepInfo:
+        d = self._driver
+        k = d.end.n_done
+        return StepInfo(k, k * d.dt, d.tables.state.x.copy(),
+                        d.end.stopped or k >= d.sched.n_steps, d.end.outcome)
+
+    def step(self, periods: int = 1, progress=None) -> StepInfo:
+        """Advance ``periods`` controller periods (fewer at the end or when stopped).
+
+        ``progress(k_done, k_total)`` is called every 1 % of the run, as in :func:`simulate`.
+        """
+        d = self._driver
+        if d is None:
+            raise RuntimeError("Experiment.step before reset")
+        wall0 = time.perf_counter()
+        try:
+            d.run_to(min(d.end.n_done + int(periods), d.sched.n_steps), progress)
+        except BaseException:
+            self.close()
+            raise
+        self.wall_time += time.perf_counter() - wall0
+        return self._info()
+
+    def result(self) -> SimResult:
+        """End the run (collect what is in flight, release the workers): its result."""
+        d = self._driver
+        if d is None:
+            raise RuntimeError("Experiment.result before reset")
+        wall0 = time.perf_counter()
+        try:
+            d.finish()
+        finally:
+            self.close()
+        end, tables = d.end, d.tables
+        rec = _trimmed(tables.outputs.rec, end, d.sched.n_steps)
+        _hand_over(d.sensing, self.observers, rec, rec.shape[1], d.dt)
+        self.wall_time += time.perf_counter() - wall0
+        outcome, reason, outcome_t, outcomes, stops = _outcomes(self.scenario, d)
+        return SimResult(self.scenario, self.seeds, rec if self.record else None, tables.acc,
+                         tables.state.c, self.wall_time, d.log, d.sensing.report(),
+                         outcome=outcome, outcome_reason=reason, outcome_t=outcome_t,
+                         outcomes=outcomes, watchdog_stops=stops, t_end=end.n_done * d.dt)
+
+    def close(self) -> None:
+        """Release the sensing stage's workers (idempotent; :meth:`result` does it)."""
+        if self._driver is not None:
+            self._driver.sensing.close()
+
+
 def _trimmed(rec: np.ndarray, end: _Ending, n_steps: int) -> np.ndarray:
     """The time series of the periods done (up to its last finite row when diverged)."""
     if end.n_done < n_steps or end.outcome == "diverged":
@@ -447,21 +465,22 @@ def _trimmed(rec: np.ndarray, end: _Ending, n_steps: int) -> np.ndarray:
     return rec
 
 
-def _outcomes(scenario: Scenario, tables: RunTables, end: _Ending, sensing_name: str):
+def _outcomes(scenario: Scenario, d: _Driver):
     """(outcome of run 0, its reason and time, every run's outcome, watchdog stops)."""
+    end, tables = d.end, d.tables
     outcome, reason, t = end.outcome, end.reason, end.t
     if tables.state.x.shape[0] == 1:
         outcomes = [outcome]
     else:
-        found = _violation(tables.state.x, tables.acc, *_bounds(scenario, sensing_name))
+        found = _violation(tables.state.x, tables.acc, *_bounds(scenario, d.sensing.name))
         outcomes = [o or "ok" for o, _ in found]
         outcome = outcomes[0]
-    stops = end.watchdog.stops if end.watchdog is not None else 0
+    stops = d.watchdog.stops if d.watchdog is not None else 0
     if outcomes[0] == "ok" and stops:
         outcome = outcomes[0] = "failsafe"
         reason = (f"no command reached the robot for safety.watchdog = "
                   f"{scenario.safety.watchdog:g} s ({stops} times); it stopped by itself")
-        t = end.watchdog.first_stop
+        t = d.watchdog.first_stop
     return outcome, reason, t, outcomes, stops
 
 
@@ -484,34 +503,7 @@ def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
         is processed (the outputs: video, recording); the computation never calls an output
         otherwise.
     """
-    seeds = [int(s) for s in seeds]
-    n = len(seeds)
-    check_memory(scenario, n, record)
-    if sensing is None:
-        sensing = make_sensing(scenario, seeds, run_generator)
-    log = HostLog()
-    try:
-        tables = set_up(scenario, seeds, record, sensing.needs_history)
-        radio = Radio(scenario.radio if sensing.name != "ideal" else IDEAL_RADIO,
-                      run_generator(seeds[0], "radio") if n == 1 else None)
-        if not radio.ideal and n != 1:
-            raise ScenarioError("a lossy or delayed radio link is simulated one seed at a time")
-        wall0 = time.perf_counter()
-        if _compiled_ideal(scenario, sensing):
-            end = _run_ideal(scenario, tables, sensing, log, progress)
-            sensing.finish(None)
-        else:
-            stopped = Command(0.0, np.zeros((n, 2)), np.zeros((n, 2)), stop=True)
-            host = _HostLaw(scenario, tables, sensing.name, log, stopped)
-            end = _run_events(scenario, tables, sensing, radio, host, observers, progress)
-    finally:
-        sensing.close()
-    dt = scenario.timing.control_dt
-    rec = _trimmed(tables.outputs.rec, end, tables.inputs.ref.shape[0])
-    _hand_over(sensing, observers, rec, rec.shape[1], dt)
-    wall = time.perf_counter() - wall0
-    outcome, reason, outcome_t, outcomes, stops = _outcomes(scenario, tables, end, sensing.name)
-    return SimResult(scenario, seeds, rec if record else None, tables.acc, tables.state.c, wall,
-                     log, sensing.report(), outcome=outcome, outcome_reason=reason,
-                     outcome_t=outcome_t, outcomes=outcomes, watchdog_stops=stops,
-                     t_end=end.n_done * dt)
+    experiment = Experiment(scenario, record, observers)
+    experiment.reset([int(s) for s in seeds], sensing)
+    experiment.step(1 << 62, progress)
+    return experiment.result()

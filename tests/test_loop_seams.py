@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from experiments.loop import make_sensing, run_generator, simulate
+from experiments.loop import Experiment, make_sensing, run_generator, simulate
 from experiments.radio import Command, Watchdog
 from experiments.scenario import get_scenario, scenario_from_dict
 from experiments.schedule import Schedule, first_due_step
@@ -138,3 +138,48 @@ def test_every_sensing_stage_follows_the_protocol():
         assert isinstance(camera, SensingStage)
     finally:
         camera.close()
+
+
+@pytest.mark.parametrize("name, duration, stretch", [
+    ("paper-round-rectangle", 2.0, 137),  # compiled ideal-sensing stretches
+    ("field-round-rectangle", 0.6, 23),  # camera, render process, radio: the event loop
+])
+def test_stepping_an_experiment_to_the_end_is_simulate(name, duration, stretch):
+    s = get_scenario(name).with_options(duration=duration)
+    expected = simulate(s, [3])
+    exp = Experiment(s)
+    info = exp.reset(3)
+    assert (info.k, info.t, info.done) == (0, 0.0, False)
+    np.testing.assert_array_equal(info.x[0, :3], s.start)
+    steps = 0
+    while not info.done:
+        info = exp.step(stretch)
+        steps += 1
+    n = int(round(duration / s.timing.control_dt))
+    assert info.k == n and steps == -(-n // stretch) and info.outcome == "ok"
+    result = exp.result()
+    _assert_same(result, expected)
+    if name.startswith("field"):
+        for fa, fb in zip(result.sensing["frame_records"], expected.sensing["frame_records"],
+                          strict=True):
+            assert fa.t_available == fb.t_available
+            np.testing.assert_array_equal(fa.estimate, fb.estimate)
+
+
+def test_an_experiment_mid_run_state_is_the_series_next_row():
+    s = get_scenario("paper-round-rectangle").with_options(duration=1.0)
+    full = simulate(s, [0])
+    exp = Experiment(s)
+    exp.reset(0)
+    info = exp.step(250)
+    assert info.t == pytest.approx(0.25) and not info.done
+    # Row 250 of the time series holds the state at t = 0.25 s.
+    np.testing.assert_array_equal(info.x[0, :3], full.records[0, 250, 1:4])
+    np.testing.assert_array_equal(info.x[0, 3:5], full.records[0, 250, 10:12])
+    exp.close()
+
+
+def test_an_experiment_must_be_reset_first():
+    exp = Experiment(get_scenario("paper-straight"))
+    with pytest.raises(RuntimeError, match="before reset"):
+        exp.step(1)

@@ -1,0 +1,154 @@
+"""The run's tables, set up from a scenario before the loop starts (pure: no I/O).
+
+:func:`set_up` builds the four records the compiled step works on (:mod:`experiments.step`):
+the robot, the per-period inputs (reference, true mass and inertia, disturbance, metric
+window), the initial state and the outputs (time series, true-state history, metric sums).
+
+Random streams: each run's generator comes from ``SeedSequence(seed)`` with a fixed child per
+consumer (:func:`run_generator`), so a run's numbers do not depend on the batch it is in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from control import ParameterSchedule
+from control.encoders import wheel_counts
+from experiments import step
+from experiments.errors import ScenarioError
+from experiments.scenario import Scenario
+from experiments.step import COLUMNS
+
+#: Child index of each consumer's random stream in ``SeedSequence(seed).spawn``.
+STREAMS = {"disturbance": 0, "camera": 1, "vision": 2, "radio": 3}
+
+
+def run_generator(seed: int, stream: str) -> np.random.Generator:
+    """The generator of one consumer (``STREAMS``) of the run with this seed."""
+    child = np.random.SeedSequence(seed).spawn(len(STREAMS))[STREAMS[stream]]
+    return np.random.default_rng(child)
+
+
+@dataclass
+class Accumulator:
+    """Running error and torque statistics of N runs over W windows (plus one "overall").
+
+    Index W (the last) of each window axis is the whole run.
+    """
+
+    edges: np.ndarray  # (W + 1,) window edges, s
+    count: np.ndarray  # (W + 1,) samples per window
+    pos_sq: np.ndarray  # (N, W + 1) sum of squared position error, m^2
+    pos_max: np.ndarray  # (N, W + 1) m
+    head_sq: np.ndarray  # (N, W + 1) rad^2
+    head_max: np.ndarray  # (N, W + 1) rad
+    tau_peak: np.ndarray  # (N, W + 1, 2) peak |tau| per wheel, N m
+
+    @classmethod
+    def zeros(cls, n: int, edges) -> Accumulator:
+        w = len(edges)  # W windows + overall
+        return cls(np.asarray(edges, float), np.zeros(w), np.zeros((n, w)), np.zeros((n, w)),
+                   np.zeros((n, w)), np.zeros((n, w)), np.zeros((n, w, 2)))
+
+
+@dataclass
+class RunTables:
+    """The compiled step's records of a run, set up from the scenario (pure: no I/O).
+
+    ``history`` is ``outputs.history`` when the sensing stage needs the true states (else
+    None); ``acc`` views the metric sums of ``outputs``.
+    """
+
+    robot: step.Robot
+    inputs: step.Inputs
+    state: step.State
+    outputs: step.Outputs
+    acc: Accumulator
+    history: np.ndarray | None
+    trajectory: object  # control.Trajectory: the reference at any t, for latency compensation
+
+
+def check_memory(scenario: Scenario, n: int, record: bool) -> None:
+    """Refuse a batch whose tables would not fit (ScenarioError)."""
+    from experiments.scenario import MAX_RUN_MEMORY, run_memory
+
+    need = run_memory(scenario, n, record)
+    if need > MAX_RUN_MEMORY:
+        raise ScenarioError(
+            f"{n} runs of {scenario.duration!r} s need about {need / 2**30:.1f} GiB, more "
+            f"than the limit of {MAX_RUN_MEMORY / 2**30:.0f} GiB"
+        )
+
+
+def _inputs(scenario: Scenario, seeds: list[int], t_grid: np.ndarray, trajectory) -> step.Inputs:
+    """The per-period tables: reference, true mass and inertia, disturbance, window."""
+    ref = trajectory.evaluate(t_grid)
+    ref_table = np.ascontiguousarray(
+        np.column_stack([ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.dv, ref.domega])
+    )
+    condition = scenario.selected_condition()
+    m_true, I_true = ParameterSchedule(scenario.robot, condition.parameter_changes).sample(t_grid)
+    dist = condition.disturbance
+    if dist is not None:
+        tables = np.stack([dist.sample(run_generator(s, "disturbance"), scenario.duration)
+                           for s in seeds])
+        d_index = np.array([dist.index(t) for t in t_grid])
+    else:
+        tables = np.zeros((len(seeds), 1, 2))
+        d_index = np.full(len(t_grid), -1)
+    edges = np.asarray(scenario.window_edges())
+    window = np.clip(np.searchsorted(edges, t_grid, side="right") - 1, 0, len(edges) - 2)
+    return step.Inputs(ref_table, np.ascontiguousarray(m_true, float),
+                       np.ascontiguousarray(I_true, float), np.ascontiguousarray(tables, float),
+                       d_index.astype(np.int64), window.astype(np.int64))
+
+
+def _robot(scenario: Scenario, controller) -> step.Robot:
+    nom, enc = scenario.robot, scenario.encoders
+    return step.Robot(
+        int(controller.kind), np.ascontiguousarray(controller.packed(nom), float),
+        float(nom.m), float(nom.I), float(nom.R), float(nom.r),
+        np.ascontiguousarray(nom.drive(), float), int(scenario.timing.plant_substeps),
+        float(scenario.timing.control_dt), 0.0 if enc.ideal else float(enc.counts_per_rev),
+        int(enc.window), step.RATE_CODES[scenario.command_rate],
+        float(scenario.command_rate_time_constant),
+    )
+
+
+def _state(scenario: Scenario, controller, n: int) -> step.State:
+    x = np.zeros((n, 5))
+    x[:, :3] = scenario.start
+    init = controller.initial_state(n)
+    arc = np.zeros(n)  # travelled arc length, m (for the encoders)
+    enc = scenario.encoders
+    if enc.ideal:
+        ring = np.zeros((1, n, 2))
+    else:
+        ring = np.repeat(wheel_counts(arc, x[:, 2], enc, scenario.robot)[None],
+                         enc.window + 1, axis=0).astype(float)
+    return step.State(x, np.array(init.integral, float), np.array(init.c, float), arc,
+                      np.ascontiguousarray(ring), np.zeros((n, 2)), np.zeros((n, 2)),
+                      np.zeros(1, np.int64))
+
+
+def set_up(scenario: Scenario, seeds: list[int], record: bool,
+           needs_history: bool) -> RunTables:
+    """Every table and record of a run of the scenario for these seeds."""
+    n = len(seeds)
+    dt = scenario.timing.control_dt
+    n_steps = int(round(scenario.duration / dt))
+    t_grid = np.arange(n_steps) * dt
+    trajectory = scenario.make_trajectory()
+    inputs = _inputs(scenario, seeds, t_grid, trajectory)
+    controller = scenario.make_controller()
+    acc = Accumulator.zeros(n, scenario.window_edges())
+    history = np.zeros((n_steps + 1, n, 5)) if needs_history else None
+    outputs = step.Outputs(
+        np.zeros((n, n_steps if record else 0, len(COLUMNS))),
+        history if history is not None else np.zeros((0, n, 5)),
+        acc.count, acc.pos_sq, acc.pos_max, acc.head_sq, acc.head_max, acc.tau_peak,
+    )
+    return RunTables(_robot(scenario, controller), inputs, _state(scenario, controller, n),
+                     outputs, acc, history, trajectory)
