@@ -138,6 +138,14 @@ def start_server() -> None:
         _POOL.append(server)
 
 
+def shutdown_pool() -> None:
+    """Stop the idle render processes (the next run starts a fresh one)."""
+    with _POOL_LOCK:
+        servers, _POOL[:] = list(_POOL), []
+    for server in servers:
+        server.kill()
+
+
 #: Frames a render process may have in flight (rendered or being rendered, not yet taken).
 SLOTS = 4
 
