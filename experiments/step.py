@@ -113,7 +113,7 @@ class Bounds(NamedTuple):
     max_tau: float  # N m
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _accumulate(out, e, tau, window):
     """Add one period's errors and torques to the metric sums of its window and "overall"."""
     n = e.shape[0]
@@ -133,7 +133,7 @@ def _accumulate(out, e, tau, window):
             out.tau_peak[i, w, 1] = max(out.tau_peak[i, w, 1], abs(tau[i, 1]))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def record_step(out, k, x, ref, nu_c, dnu_c, step, d, m, I, dt, window):
     """Write row k of the time series (if ``out.rec`` has rows) and accumulate metrics.
 
@@ -168,7 +168,7 @@ def record_step(out, k, x, ref, nu_c, dnu_c, step, d, m, I, dt, window):
         r[28], r[29] = tau_f[i, 0], tau_f[i, 1]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _command_rate(robot, st, nu_c, dnu_held):
     """The rate nu_c' the dynamic controller uses in this period (``Robot.rate_mode``)."""
     if robot.rate_mode == 0:
@@ -183,7 +183,7 @@ def _command_rate(robot, st, nu_c, dnu_held):
     return np.zeros(nu_c.shape)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def robot_period(k, robot, inp, st, out, nu_c, dnu_held):
     """Period k (t_k = k dt) with the command ``nu_c`` (N, 2) and its rate ``dnu_held``
     held: encoders, dynamic controller, actuators and plant (:func:`control.robot_step`),
@@ -236,7 +236,7 @@ class Host(NamedTuple):
     analytic: bool  # compute the command's rate analytically (else zero)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def out_of_bounds(x, out, bounds):
     """Whether the single run (row 0) is beyond its failure bounds now: the same tests, in
     the same order, as ``experiments.loop._violation``, which then words the reason."""
