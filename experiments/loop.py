@@ -12,6 +12,13 @@ controller period ``dt`` (default 1 ms):
 
 Metrics are accumulated while the loop runs, so a large batch needs no full time series.
 
+The parts: the run's tables are set up first (:mod:`experiments.run_tables`); the periods run
+in compiled stretches (:mod:`experiments.step`) between the events of the schedule
+(:mod:`experiments.schedule`: sensing, radio, watchdog, checks, progress), where the host turns
+observations into commands sent over the radio (:mod:`experiments.radio`). An ideal-sensing
+run has the host in compiled code too. :class:`Experiment` offers the same loop one stretch at
+a time (``reset(seed)``, ``step(periods)``, ``result()``); :func:`simulate` runs it to the end.
+
 Safety (the scenario's ``[safety]`` table, :class:`experiments.scenario.Safety`): the robot
 stops by itself (zero command) when no new command has reached it for ``watchdog`` s; a single
 run ends early, as a recorded failure, when the robot leaves the field (``"left_field"``) or
@@ -20,7 +27,8 @@ its true position error, a wheel torque or the state go beyond the bounds or sto
 watchdog stopped the robot, ``"left_field"``, ``"diverged"``); the time series then ends at
 the last period before the run was stopped.
 Random streams: each run's generator comes from ``SeedSequence(seed)`` with a fixed child per
-consumer (:func:`run_generator`), so a run's numbers do not depend on the batch it is in.
+consumer (:func:`experiments.run_tables.run_generator`), so a run's numbers do not depend on
+the batch it is in.
 """
 
 from __future__ import annotations

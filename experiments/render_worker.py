@@ -27,6 +27,7 @@ import dataclasses
 import math
 import mmap
 import os
+import pickle
 import signal
 import socket
 import subprocess
@@ -306,7 +307,9 @@ def _serve(conn: Connection) -> None:
     while True:
         try:
             msg = conn.recv()
-        except (EOFError, OSError):
+        except (EOFError, OSError, pickle.UnpicklingError):
+            # The loop's process is gone (a message it was sending when it ended, e.g. at
+            # Ctrl-C, arrives cut off): nothing more to serve, and nothing to say.
             return
         if msg[0] == "run":
             _, renderer, rng, shape, count = msg
