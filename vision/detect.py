@@ -29,6 +29,7 @@ from vision.markers import aruco_dictionary
 from vision.params import DetectorParams
 from vision.robust import (
     decode_quad,
+    dedupe_quads,
     estimate_smear,
     marker_codes,
     quad_candidates,
@@ -286,7 +287,7 @@ class MarkerDetector:
             if not smear <= p.smear_threshold_px:
                 # Smeared by motion (or not measurable): the whole-edge profiles are too short
                 # for the ramp; fit the swept square instead.
-                return self._refine_robust(gray, marker_id, quad)
+                return self._refine_robust(gray, marker_id, quad, polish=False)
         try:
             corners, edges, rms = refine_corners_by_edges(
                 gray,
@@ -361,12 +362,17 @@ class MarkerDetector:
                 return []
         out: list[MarkerDetection] = []
         codes = self.codes(sorted(missing))
+        tried: list[np.ndarray] = []
         # Two thresholds: a wide window keeps a smeared marker one dark blob, ArUco's own
         # largest window separates a marker from a nearby dark object.
         for window, constant in ((p.robust_window, p.robust_threshold_constant),
                                  (p.adaptive_window_max, p.adaptive_constant)):
             quads = quad_candidates(prepared, window, constant, lo, hi)
-            for q in quads:
+            # Most of the second threshold's quads are the first's again (within a pixel):
+            # they have been decoded already.
+            fresh = dedupe_quads(quads, tried) if tried else quads
+            tried.extend(quads)
+            for q in fresh:
                 quad = q + offset
                 side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
 
@@ -387,7 +393,7 @@ class MarkerDetector:
         return out
 
     def _refine_robust(
-        self, gray: np.ndarray, marker_id: int, quad: np.ndarray
+        self, gray: np.ndarray, marker_id: int, quad: np.ndarray, polish: bool = True
     ) -> MarkerDetection | None:
         p = self.params
         side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
@@ -398,7 +404,43 @@ class MarkerDetector:
         if not self.verify(gray, marker_id, corners):
             return None
         side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
+        if polish and p.corner_refinement == "edges":
+            polished = self._polish(gray, corners, side)
+            if polished is not None:
+                corners, edges, rms = polished
+                side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners,
+                                                    axis=1)))
         return MarkerDetection(marker_id, corners, quad, edges, rms, side)
+
+    def _polish(self, gray, corners, side):
+        """The whole-edge fit started from consensus corners, for a marker that is not smeared.
+
+        The consensus fit locates each profile's 50 % crossing on the bilinear interpolation
+        of the pixels. For a sharp (pixel-wide) edge that crossing depends on where the edge
+        falls within its pixel, by up to about 0.1 px; the whole-edge fit's area measure does
+        not. It needs corners within about a third of a cell to start from, which ArUco's
+        polygon corners of a small-celled marker (3 px cells) often miss by a pixel, but the
+        consensus corners meet. Returns ``(corners, edge_points, rms)``, or None when the
+        marker is smeared (the consensus fit is the model then), the fit fails, or it moves a
+        corner by more than ``robust_tolerance_px`` (profiles an occluder spoils that the
+        consensus fit had rejected).
+        """
+        p = self.params
+        cell = side / self.cells
+        smear = estimate_smear(gray, corners, cell, p.min_contrast)
+        if not smear <= p.smear_threshold_px:
+            return None
+        try:
+            new, edges, rms = refine_corners_by_edges(
+                gray, corners, cell_px=cell, n_samples=p.edge_samples, margin=p.edge_margin,
+                half_width=p.edge_half_width, iterations=p.edge_iterations,
+                min_contrast=p.min_contrast,
+            )
+        except VisionError:
+            return None
+        if np.max(np.linalg.norm(new - corners, axis=1)) > p.robust_tolerance_px:
+            return None
+        return new, edges, rms
 
     def _set_rates(self, size_px: int) -> None:
         # ArUco's perimeter limits are rates of the larger image side; ours are pixels.

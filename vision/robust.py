@@ -65,6 +65,7 @@ def quad_candidates(
     min_perimeter: float,
     max_perimeter: float,
     min_cover: float = 0.5,
+    despeckle: bool = True,
 ) -> list[np.ndarray]:
     """Quadrilaterals made of four straight runs of the threshold image's contours.
 
@@ -79,6 +80,8 @@ def quad_candidates(
         Accepted quad perimeter, pixels.
     min_cover : float
         Smallest fraction of the quad's perimeter covered by the four segments.
+    despeckle : bool
+        Remove isolated specks (3 x 3 median) from the threshold image before tracing.
 
     Returns
     -------
@@ -87,16 +90,25 @@ def quad_candidates(
     """
     thr = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
                                 window | 1, constant)
-    contours, _ = cv2.findContours(thr, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+    if despeckle:
+        # Sensor noise leaves thousands of one-pixel specks in the threshold image of a plain
+        # floor (a 720x480 frame: about 4000 contours with a 15 px window), and tracing them
+        # is most of the search's time. A 3 x 3 majority vote removes them (about 50 contours
+        # remain), which finds the blobs of a marker's size; their contours are then traced
+        # in the threshold image itself, in a box around each blob, because the vote also
+        # rounds a smeared marker's thin chamfered corners that the straight runs need.
+        contours = []
+        for u0, v0, u1, v1 in _blob_boxes(cv2.medianBlur(thr, 3), min_perimeter,
+                                          max_perimeter):
+            found, _ = cv2.findContours(thr[v0:v1, u0:u1], cv2.RETR_LIST,
+                                        cv2.CHAIN_APPROX_SIMPLE, offset=(u0, v0))
+            contours.extend(found)
+    else:
+        contours, _ = cv2.findContours(thr, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
     contours = [c for c in contours if len(c) >= 4]
     if not contours:
         return []
-    # Bounding boxes of all contours at once (a Python call per contour costs more).
-    sizes = np.array([len(c) for c in contours])
-    pts = np.concatenate(contours).reshape(-1, 2)
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    lo = np.minimum.reduceat(pts, starts, axis=0)
-    hi = np.maximum.reduceat(pts, starts, axis=0)
+    lo, hi = _bounding_boxes(contours)
     span = hi - lo + 1
     keep = (2 * span.sum(axis=1) >= 0.8 * min_perimeter) & (span.max(axis=1) <= max_perimeter / 2)
     out: list[np.ndarray] = []
@@ -110,7 +122,47 @@ def quad_candidates(
         quads, n = _quads_from_polygon(poly.reshape(-1, 2).astype(np.float64), min_side,
                                        min_perimeter, max_perimeter, min_cover, _MAX_SEGMENTS)
         out.extend(np.ascontiguousarray(quads[k]) for k in range(n))
-    return _dedupe(out)
+    return dedupe_quads(out)
+
+
+def _bounding_boxes(contours) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest and largest (u, v) of each contour, two (N, 2) int arrays (one numpy pass:
+    a Python call per contour costs more)."""
+    sizes = np.array([len(c) for c in contours])
+    pts = np.concatenate(contours).reshape(-1, 2)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    return np.minimum.reduceat(pts, starts, axis=0), np.maximum.reduceat(pts, starts, axis=0)
+
+
+# Margin around a despeckled blob in which its contours are traced, pixels: the threshold
+# image's own blob reaches a pixel or two beyond the vote's.
+_BLOB_PAD = 4
+
+
+def _blob_boxes(clean: np.ndarray, min_perimeter: float, max_perimeter: float):
+    """Boxes ``(u0, v0, u1, v1)`` (half-open, pixels) around the blobs of a despeckled
+    threshold image that could be a marker, none inside another."""
+    contours, _ = cv2.findContours(clean, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+    contours = [c for c in contours if len(c) >= 2]
+    if not contours:
+        return []
+    lo, hi = _bounding_boxes(contours)
+    span = hi - lo + 1
+    # Looser than the contour filter: the vote shaves a pixel off each side.
+    keep = ((2 * span.sum(axis=1) >= 0.6 * min_perimeter)
+            & (span.max(axis=1) <= max_perimeter / 2 + 2 * _BLOB_PAD))
+    h, w = clean.shape
+    lo = np.maximum(lo[keep] - _BLOB_PAD, 0)
+    hi = np.minimum(hi[keep] + _BLOB_PAD + 1, [w, h])
+    # A blob inside a kept one (a marker on a dark plate, a marker's white bits) is traced
+    # with it.
+    inside = ((lo[:, None, :] >= lo[None, :, :]) & (hi[:, None, :] <= hi[None, :, :])).all(-1)
+    np.fill_diagonal(inside, False)
+    same = (lo[:, None, :] == lo[None, :, :]).all(-1) & (hi[:, None, :] == hi[None, :, :]).all(-1)
+    inside &= ~same | (np.arange(len(lo))[:, None] > np.arange(len(lo))[None, :])
+    outer = ~inside.any(axis=1)
+    return [(int(a[0]), int(a[1]), int(b[0]), int(b[1]))
+            for a, b in zip(lo[outer], hi[outer], strict=True)]
 
 
 @njit(cache=True, nogil=True)
@@ -225,20 +277,37 @@ def _quads_from_polygon(poly, min_side, min_perimeter, max_perimeter, min_cover,
     return out, n
 
 
-def _dedupe(quads: list[np.ndarray], tol: float = 1.5) -> list[np.ndarray]:
-    out: list[np.ndarray] = []
-    centres: list[np.ndarray] = []
-    for q in quads:
-        c = q.mean(axis=0)
-        if not any(np.max(np.abs(c - p)) < tol and _same_quad(q, out[i], tol)
-                   for i, p in enumerate(centres)):
-            out.append(q)
-            centres.append(c)
-    return out
+def dedupe_quads(quads: list[np.ndarray], seen: list[np.ndarray] = (),
+                 tol: float = 1.5) -> list[np.ndarray]:
+    """The quads without repeats.
 
+    A quad is dropped when one of ``seen`` or an earlier one of ``quads`` has every corner
+    within ``tol`` pixels of its own, in some cyclic order of the corners.
 
-def _same_quad(q: np.ndarray, p: np.ndarray, tol: float) -> bool:
-    return any(np.max(np.abs(np.roll(q, k, axis=0) - p)) < tol for k in range(4))
+    Parameters
+    ----------
+    quads, seen : list of ndarray of shape (4, 2), pixels
+    tol : float
+        Pixels.
+
+    Returns
+    -------
+    list of ndarray of shape (4, 2)
+        The kept quads of ``quads``, in their order.
+    """
+    if not len(quads) or (len(quads) < 2 and not len(seen)):
+        return list(quads)
+    ref = np.stack(list(seen) + list(quads))  # (M, 4, 2)
+    q = np.stack(quads)  # (N, 4, 2)
+    # Every cyclic order of every quad against every reference quad at once: (N, M, 4).
+    rolled = np.stack([np.roll(q, k, axis=1) for k in range(4)], axis=1)  # (N, 4, 4, 2)
+    same = (np.abs(rolled[:, None] - ref[None, :, None]).max(axis=(3, 4)) < tol).any(axis=2)
+    n_seen = len(seen)
+    keep: list[int] = []
+    for i in range(len(quads)):
+        if not same[i, :n_seen].any() and not any(same[i, n_seen + k] for k in keep):
+            keep.append(i)
+    return [quads[i] for i in keep]
 
 
 # --------------------------------------------------------------------------------------------
@@ -331,8 +400,37 @@ def _smear_matrix(cells, du, dv):
     return A
 
 
+_TABLES: dict[tuple, tuple[list[int], np.ndarray, np.ndarray]] = {}
+
+
+def _code_table(codes: dict[int, np.ndarray]) -> tuple[list[int], np.ndarray, np.ndarray]:
+    """The wanted codes in every rotation, built once per set of codes.
+
+    Returns ``(ids, bits, padded)``: ``ids`` of the ``K`` codes in order; ``bits`` of shape
+    (4 K, n * n), float, row ``k K + j`` = code ``j`` turned back by ``k`` quarter turns (what
+    the sampled grid shows when the corners must be rolled by ``k``); ``padded`` of shape
+    (4 K, (n + 4)**2), the same with the black border and a ring of white quiet zone around it
+    (the smear model's printed cells).
+    """
+    key = tuple((i, c.shape[0], c.tobytes()) for i, c in codes.items())
+    table = _TABLES.get(key)
+    if table is None:
+        ids = list(codes)
+        n = next(iter(codes.values())).shape[0]
+        rows = [np.rot90(codes[i], -k) for k in range(4) for i in ids]
+        bits = np.array([r.ravel() for r in rows], dtype=np.float64)
+        padded = np.zeros((len(rows), n + 4, n + 4))
+        padded[:, 0, :] = padded[:, -1, :] = padded[:, :, 0] = padded[:, :, -1] = 1.0
+        padded[:, 2:-2, 2:-2] = np.array(rows, dtype=np.float64)
+        table = (ids, bits, padded.reshape(len(rows), -1))
+        if len(_TABLES) > 256:  # a bound, for callers that keep changing the wanted ids
+            _TABLES.clear()
+        _TABLES[key] = table
+    return table
+
+
 def _match_smeared(inner, dark, light, codes, d0, d1, max_errors):
-    """Best (errors, id, k) of the wanted codes predicted through the smear, or None.
+    """Best (rms, id, k) of the wanted codes predicted through the smear, or None.
 
     A smear near two cells wipes out alternating bit patterns, so the bits cannot be solved
     for; but each wanted code (in each rotation, for both motion directions the ramps allow)
@@ -340,23 +438,21 @@ def _match_smeared(inner, dark, light, codes, d0, d1, max_errors):
     A cell counts as an error where the prediction misses by more than a third of the
     contrast.
     """
-    n = inner.shape[0]
+    ids, _, padded = _code_table(codes)
     obs = ((inner - dark) / (light - dark)).ravel()
-    pattern = np.zeros((n + 4, n + 4))
-    pattern[0, :] = pattern[-1, :] = pattern[:, 0] = pattern[:, -1] = 1.0  # quiet zone
     best = None
     # Sides 0/2 run along the marker's rows: their ramps measure the motion along the
     # columns (dv); sides 1/3 measure du.
     for sign in (1.0, -1.0):
-        A = _smear_matrix(n, float(sign * d1), float(d0))
-        for k in range(4):
-            for marker_id, code in codes.items():
-                pattern[2:-2, 2:-2] = np.rot90(code, -k)
-                resid = obs - A @ pattern.ravel()
-                errors = int(np.count_nonzero(np.abs(resid) > 1.0 / 3.0))
-                rms = float(np.sqrt(np.mean(resid**2)))
-                if errors <= max_errors and rms < 0.25 and (best is None or rms < best[0]):
-                    best = (rms, marker_id, k)
+        A = _smear_matrix(inner.shape[0], float(sign * d1), float(d0))
+        resid = obs[None, :] - padded @ A.T  # every code in every rotation at once
+        errors = np.count_nonzero(np.abs(resid) > 1.0 / 3.0, axis=1)
+        rms = np.sqrt(np.mean(resid**2, axis=1))
+        ok = np.nonzero((errors <= max_errors) & (rms < 0.25))[0]
+        if len(ok):
+            r = int(ok[np.argmin(rms[ok])])  # the first of equal ones, as a loop would
+            if best is None or rms[r] < best[0]:
+                best = (float(rms[r]), ids[r % len(ids)], r // len(ids))
     return best
 
 
@@ -409,14 +505,14 @@ def decode_quad(
     thr = 0.5 * (dark + light)
     best = None
     if np.mean(border < thr) >= 0.85:
-        bits = inner > thr
-        for k in range(4):
-            # Rolling the corners by k turns the sampled grid by k quarter turns.
-            b = np.rot90(bits, k)
-            for marker_id, code in codes.items():
-                errors = int(np.count_nonzero(b != code))
-                if errors <= max_errors and (best is None or errors < best[0]):
-                    best = (errors, marker_id, k)
+        # Rolling the corners by k turns the sampled grid by k quarter turns: compare the
+        # bits with every code turned back by k, all at once.
+        ids, table, _ = _code_table(codes)
+        bits = (inner > thr).ravel()
+        errors = np.count_nonzero(table != bits[None, :], axis=1)
+        r = int(np.argmin(errors))  # the first of equal ones, as a loop would
+        if errors[r] <= max_errors:
+            best = (int(errors[r]), ids[r % len(ids)], r // len(ids))
     side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
     if best is not None or smear_px is None:
         pass
