@@ -169,6 +169,30 @@ def test_several_ids_and_id_filter():
     assert det.detect(both, ids={5}).markers == ()
 
 
+@pytest.mark.parametrize("dictionary", ["DICT_4X4_50", "DICT_APRILTAG_36h11"])
+def test_wanted_ids_give_the_same_markers_as_the_whole_dictionary(dictionary):
+    # With ids given, ArUco decodes against those entries alone: the same markers with the
+    # same corners; the other ids' markers are among the rejected candidates.
+    rng = np.random.default_rng(8)
+    img = render_marker((240, 320), square(80, 80, 36, 0.3), marker_id=3, noise=2, rng=rng,
+                        dictionary=dictionary)
+    img2 = render_marker((240, 320), square(230, 150, 36, -0.8), marker_id=17, noise=2,
+                         rng=rng, dictionary=dictionary)
+    both = np.where(np.abs(img.astype(int) - 90) > np.abs(img2.astype(int) - 90), img, img2)
+    det = MarkerDetector(dictionary, DetectorParams(robust_fallback=False))
+    every = {m.marker_id: m for m in det.detect(both).markers}
+    assert sorted(every) == [3, 17]
+    for wanted in (3, 17):
+        result = det.detect(both, ids={wanted})
+        assert [m.marker_id for m in result.markers] == [wanted]
+        assert np.array_equal(result.markers[0].corners_px, every[wanted].corners_px)
+        # ArUco reports one quad per nested group of candidates it could not decode.
+        other = every[20 - wanted].corners_px.mean(axis=0)
+        assert any(np.linalg.norm(r.mean(axis=0) - other) < 3.0 for r in result.rejected_px)
+    assert det.detect(both, ids={5}).markers == ()
+    assert sorted(m.marker_id for m in det.detect(both, ids={3, 17}).markers) == [3, 17]
+
+
 def test_wrong_dictionary_finds_nothing():
     rng = np.random.default_rng(7)
     img = render_marker((240, 320), square(150, 120, 40, 0.1), dictionary="DICT_6X6_50",

@@ -30,7 +30,14 @@ from vision.errors import VisionError
 from vision.locate import MarkerLocator
 from vision.markers import MARKER_FAMILIES, MarkerSpec
 from vision.params import DetectorParams
-from vision.robust import decode_quad, estimate_smear, quad_candidates, refine_robust, side_ramps
+from vision.robust import (
+    decode_quad,
+    dedupe_quads,
+    estimate_smear,
+    quad_candidates,
+    refine_robust,
+    side_ramps,
+)
 from vision.tracker import VisionTracker
 
 CAM = default_camera()
@@ -185,6 +192,62 @@ def test_candidates_survive_a_cable_touching_the_border():
     best = min(min(np.max(np.abs(np.roll(q, k, axis=0) - truth)) for k in range(4))
                for q in quads)
     assert best < 2.0
+
+
+def test_candidates_without_the_noise_specks_still_find_hard_markers():
+    # The contours are traced only around blobs of a marker's size in the despeckled
+    # threshold image; a smeared 36h11 marker (smear about two cells) and a clipped corner
+    # still give a quad within 2 px of the truth, as tracing the whole image does.
+    rng = np.random.default_rng(21)
+    for condition, family in (("fast", "DICT_APRILTAG_36h11"), ("corner", "DICT_4X4_50"),
+                              ("cable", "DICT_APRILTAG_25h9")):
+        marker = MarkerSpec(family, 0, 0.15, 0.12)
+        for _ in range(3):
+            frame = render(condition_sample(condition, rng, marker), rng)
+            truth = frame.truth[0].corners_px
+            for despeckle in (True, False):
+                quads = quad_candidates(frame.image, 23, 10.0, 40.0, 1200.0,
+                                        despeckle=despeckle)
+                quads += quad_candidates(frame.image, 15, 7.0, 40.0, 1200.0,
+                                         despeckle=despeckle)
+                best = min(min(np.max(np.abs(np.roll(q, k, axis=0) - truth)) for k in range(4))
+                           for q in quads)
+                assert best < 2.0, (condition, family, despeckle)
+
+
+def test_dedupe_quads_drops_repeats_in_any_corner_order():
+    q = np.array([[10.0, 10.0], [30.0, 10.0], [30.0, 30.0], [10.0, 30.0]])
+    again = np.roll(q, 1, axis=0) + 1.0  # the same quad, other start corner, 1 px off
+    other = q + 2.0
+    assert len(dedupe_quads([q, again, other])) == 2
+    assert dedupe_quads([q, again, other])[1] is other
+    assert dedupe_quads([again, other], [q]) == [other]
+    assert dedupe_quads([], [q]) == []
+
+
+def test_sharp_marker_fitted_by_consensus_is_finished_by_the_whole_edge_fit():
+    # 25h9 at the default camera has 3 px cells, where ArUco's polygon corners often miss by
+    # a pixel and the whole-edge fit cannot start. The consensus fit takes each profile's
+    # 50 % crossing, which for a pixel-sharp edge depends on where the edge falls within its
+    # pixel (up to about 0.1 px); finishing with the whole-edge fit removes that.
+    family = "DICT_APRILTAG_25h9"
+    marker = MarkerSpec(family, 0, 0.15, 0.12)
+    det = MarkerDetector(family)
+    rng = np.random.default_rng(5)
+    consensus, finished = [], []
+    for _ in range(12):
+        frame = render(condition_sample("clean", rng, marker), rng)
+        truth = frame.truth[0].corners_px
+        start = truth + rng.uniform(-1.0, 1.0, truth.shape)
+        plain = det._refine_robust(frame.image, 0, start, polish=False)
+        done = det._refine_robust(frame.image, 0, start)
+        assert plain is not None and done is not None
+        consensus.append(np.linalg.norm(plain.corners_px - truth, axis=1))
+        finished.append(np.linalg.norm(done.corners_px - truth, axis=1))
+    consensus, finished = np.concatenate(consensus), np.concatenate(finished)
+    # Measured with this seed: RMS 0.049 px -> 0.037 px, worst corner 0.14 px -> 0.08 px.
+    assert np.sqrt(np.mean(finished**2)) < 0.85 * np.sqrt(np.mean(consensus**2))
+    assert finished.max() < 0.15
 
 
 def test_predicted_corners_keep_an_occluded_marker_and_check_its_code():

@@ -177,6 +177,9 @@ class MarkerDetector:
         self.cells = int(self.dictionary.markerSize) + 2  # bits + one border cell each side
         self._aruco_params = _aruco_parameters(self.params)
         self._aruco = cv2.aruco.ArucoDetector(self.dictionary, self._aruco_params)
+        # ArUco detectors whose dictionary holds only some wanted ids, with those ids in
+        # dictionary order (see _aruco_for).
+        self._wanted: dict[frozenset[int], tuple[cv2.aruco.ArucoDetector, np.ndarray]] = {}
         self._codes: dict[int, np.ndarray] = {}
         # Bit errors the fallback decoder accepts (as ArUco: correction bits times the rate).
         self.max_bit_errors = int(
@@ -199,7 +202,8 @@ class MarkerDetector:
         roi : tuple of int, optional
             ``(u0, v0, u1, v1)``, half-open pixel box to search; clipped to the image.
         ids : set of int, optional
-            Only these ids are returned; other decoded markers are dropped (wrong ids). The
+            Only these ids are returned; ArUco then decodes against these ids alone (same
+            markers, faster), so markers of other ids end up among ``rejected_px``. The
             fallback for smeared or occluded markers (``robust_fallback``) only runs for
             given ids.
         perimeter_px : tuple of float, optional
@@ -228,8 +232,11 @@ class MarkerDetector:
             return DetectionResult((), (), None if roi is None else (u0, v0, u1, v1))
         sub = gray[v0:v1, u0:u1]
         prepared = _prefilter(sub, self.params)
-        self._set_rates(max(sub.shape))
-        corners, found_ids, rejected = self._aruco.detectMarkers(prepared)
+        aruco, id_map = self._aruco_for(ids)
+        self._set_rates(aruco, max(sub.shape))
+        corners, found_ids, rejected = aruco.detectMarkers(prepared)
+        if found_ids is not None and id_map is not None:
+            found_ids = id_map[found_ids.ravel()]
         offset = np.array([u0, v0], dtype=np.float64)
         markers: list[MarkerDetection] = []
         rejected_px = [np.asarray(r, dtype=np.float64).reshape(4, 2) + offset for r in rejected]
@@ -442,12 +449,42 @@ class MarkerDetector:
             return None
         return new, edges, rms
 
-    def _set_rates(self, size_px: int) -> None:
+    def _aruco_for(self, ids) -> tuple[cv2.aruco.ArucoDetector, np.ndarray | None]:
+        """The ArUco detector to search for ``ids`` with, and the ids of its dictionary's
+        entries (None: the whole dictionary, entry = id).
+
+        ArUco compares every candidate's bits with every entry of its dictionary in the four
+        rotations, which for AprilTag 36h11 (587 entries) is a good part of a full-frame
+        search. Given wanted ids, a dictionary of those entries alone gives the same
+        markers: the accepted bit errors (``error_correction_rate`` times the full
+        dictionary's correction bits, kept) are fewer than half the distance between any two
+        entries, so a candidate within them of a wanted entry is nearest to it in the full
+        dictionary too. Markers of other ids are then among the rejected candidates.
+        """
+        if not ids:
+            return self._aruco, None
+        key = frozenset(int(i) for i in ids)
+        entry = self._wanted.get(key)
+        if entry is None:
+            n = int(self.dictionary.bytesList.shape[0])
+            wanted = np.array(sorted(key), dtype=np.int64)
+            if wanted.min() < 0 or wanted.max() >= n:
+                return self._aruco, None  # ids the dictionary does not have: as given
+            small = cv2.aruco.Dictionary(self.dictionary.bytesList[wanted],
+                                         int(self.dictionary.markerSize),
+                                         int(self.dictionary.maxCorrectionBits))
+            entry = (cv2.aruco.ArucoDetector(small, self._aruco_params), wanted)
+            if len(self._wanted) >= 16:  # a bound, for callers that keep changing the ids
+                self._wanted.clear()
+            self._wanted[key] = entry
+        return entry
+
+    def _set_rates(self, aruco: cv2.aruco.ArucoDetector, size_px: int) -> None:
         # ArUco's perimeter limits are rates of the larger image side; ours are pixels.
         p = self._aruco_params
         p.minMarkerPerimeterRate = float(self.params.min_perimeter_px) / size_px
         p.maxMarkerPerimeterRate = float(self.params.max_perimeter_px) / size_px
-        self._aruco.setDetectorParameters(p)
+        aruco.setDetectorParameters(p)
 
 
 def refine_corners_robust(gray, quad, cell_px, params: DetectorParams):
