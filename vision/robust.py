@@ -81,29 +81,39 @@ def quad_candidates(
     min_cover : float
         Smallest fraction of the quad's perimeter covered by the four segments.
     despeckle : bool
-        Remove isolated specks (3 x 3 median) from the threshold image before tracing.
+        Find the blobs of a marker's size in a despeckled half-size threshold first and trace
+        the full-size threshold only around them (much faster on a noisy frame; the same
+        contours there). False traces the whole threshold image.
 
     Returns
     -------
     list of ndarray of shape (4, 2), pixels
         Corners in image-clockwise order (u right, v down), best-covered first per contour.
     """
-    thr = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
-                                window | 1, constant)
-    if despeckle:
+    window = int(window) | 1
+    if despeckle and min(gray.shape) >= 4 * window:
         # Sensor noise leaves thousands of one-pixel specks in the threshold image of a plain
         # floor (a 720x480 frame: about 4000 contours with a 15 px window), and tracing them
-        # is most of the search's time. A 3 x 3 majority vote removes them (about 50 contours
-        # remain), which finds the blobs of a marker's size; their contours are then traced
-        # in the threshold image itself, in a box around each blob, because the vote also
-        # rounds a smeared marker's thin chamfered corners that the straight runs need.
+        # was most of the search's time. So the blobs of a marker's size are found first in
+        # a despeckled threshold of the image at half size (a 2 x 2 average halves the noise,
+        # a 3 x 3 majority vote removes what specks remain: about 50 contours), and the
+        # threshold image is then made and traced at full size only in a box around each.
+        # Full size, and no vote there: the vote would round off the thin chamfered corners
+        # of a marker smeared by two cells that the straight runs need.
         contours = []
-        for u0, v0, u1, v1 in _blob_boxes(cv2.medianBlur(thr, 3), min_perimeter,
+        h, w = gray.shape
+        m = window // 2 + 1  # the box threshold equals the whole image's beyond this margin
+        for u0, v0, u1, v1 in _blob_boxes(gray, window, constant, min_perimeter,
                                           max_perimeter):
-            found, _ = cv2.findContours(thr[v0:v1, u0:u1], cv2.RETR_LIST,
+            a0, b0, a1, b1 = max(u0 - m, 0), max(v0 - m, 0), min(u1 + m, w), min(v1 + m, h)
+            thr = cv2.adaptiveThreshold(gray[b0:b1, a0:a1], 255, cv2.ADAPTIVE_THRESH_MEAN_C,
+                                        cv2.THRESH_BINARY_INV, window, constant)
+            found, _ = cv2.findContours(thr[v0 - b0:v1 - b0, u0 - a0:u1 - a0], cv2.RETR_LIST,
                                         cv2.CHAIN_APPROX_SIMPLE, offset=(u0, v0))
             contours.extend(found)
     else:
+        thr = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
+                                    cv2.THRESH_BINARY_INV, window, constant)
         contours, _ = cv2.findContours(thr, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
     contours = [c for c in contours if len(c) >= 4]
     if not contours:
@@ -134,35 +144,49 @@ def _bounding_boxes(contours) -> tuple[np.ndarray, np.ndarray]:
     return np.minimum.reduceat(pts, starts, axis=0), np.maximum.reduceat(pts, starts, axis=0)
 
 
-# Margin around a despeckled blob in which its contours are traced, pixels: the threshold
-# image's own blob reaches a pixel or two beyond the vote's.
-_BLOB_PAD = 4
+# Margin around a despeckled half-size blob in which its contours are traced, full-size
+# pixels: the full-size threshold's own blob reaches a pixel or two beyond it.
+_BLOB_PAD = 5
 
 
-def _blob_boxes(clean: np.ndarray, min_perimeter: float, max_perimeter: float):
-    """Boxes ``(u0, v0, u1, v1)`` (half-open, pixels) around the blobs of a despeckled
-    threshold image that could be a marker, none inside another."""
-    contours, _ = cv2.findContours(clean, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+def _blob_boxes(gray: np.ndarray, window: int, constant: float, min_perimeter: float,
+                max_perimeter: float) -> list[tuple[int, int, int, int]]:
+    """Boxes ``(u0, v0, u1, v1)`` (half-open, full-size pixels) around the blobs of a
+    despeckled half-size threshold image that could be a marker, none inside another."""
+    small = cv2.resize(gray, (gray.shape[1] // 2, gray.shape[0] // 2),
+                       interpolation=cv2.INTER_AREA)
+    thr = cv2.adaptiveThreshold(small, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
+                                cv2.THRESH_BINARY_INV, (window // 2) | 1, constant)
+    contours, _ = cv2.findContours(cv2.medianBlur(thr, 3), cv2.RETR_LIST,
+                                   cv2.CHAIN_APPROX_SIMPLE)
     contours = [c for c in contours if len(c) >= 2]
     if not contours:
         return []
     lo, hi = _bounding_boxes(contours)
+    lo, hi = 2 * lo, 2 * hi + 1  # full-size pixels
     span = hi - lo + 1
-    # Looser than the contour filter: the vote shaves a pixel off each side.
+    # Looser than the contour filter: the vote and the half size shave a pixel or two off.
     keep = ((2 * span.sum(axis=1) >= 0.6 * min_perimeter)
             & (span.max(axis=1) <= max_perimeter / 2 + 2 * _BLOB_PAD))
-    h, w = clean.shape
-    lo = np.maximum(lo[keep] - _BLOB_PAD, 0)
-    hi = np.minimum(hi[keep] + _BLOB_PAD + 1, [w, h])
-    # A blob inside a kept one (a marker on a dark plate, a marker's white bits) is traced
-    # with it.
-    inside = ((lo[:, None, :] >= lo[None, :, :]) & (hi[:, None, :] <= hi[None, :, :])).all(-1)
-    np.fill_diagonal(inside, False)
-    same = (lo[:, None, :] == lo[None, :, :]).all(-1) & (hi[:, None, :] == hi[None, :, :]).all(-1)
-    inside &= ~same | (np.arange(len(lo))[:, None] > np.arange(len(lo))[None, :])
-    outer = ~inside.any(axis=1)
-    return [(int(a[0]), int(a[1]), int(b[0]), int(b[1]))
-            for a, b in zip(lo[outer], hi[outer], strict=True)]
+    h, w = gray.shape
+    boxes = [[max(int(a[0]) - _BLOB_PAD, 0), max(int(a[1]) - _BLOB_PAD, 0),
+              min(int(b[0]) + _BLOB_PAD + 1, w), min(int(b[1]) + _BLOB_PAD + 1, h)]
+             for a, b in zip(lo[keep], hi[keep], strict=True)]
+    # Overlapping boxes are merged: at half size a marker can fall apart into pieces (a
+    # clipped corner, its white bits), and a box must hold the marker's whole contour. A
+    # blob inside another (a marker on a dark plate) is traced with it.
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(boxes)):
+            for j in range(len(boxes) - 1, i, -1):
+                a, b = boxes[i], boxes[j]
+                if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
+                    boxes[i] = [min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]),
+                                max(a[3], b[3])]
+                    del boxes[j]
+                    merged = True
+    return [tuple(b) for b in boxes]
 
 
 @njit(cache=True, nogil=True)
