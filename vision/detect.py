@@ -31,8 +31,8 @@ from vision.robust import (
     decode_quad,
     dedupe_quads,
     estimate_smear,
+    iter_quad_candidates,
     marker_codes,
-    quad_candidates,
     refine_robust,
     side_ramps,
 )
@@ -374,30 +374,42 @@ class MarkerDetector:
         # largest window separates a marker from a nearby dark object.
         for window, constant in ((p.robust_window, p.robust_threshold_constant),
                                  (p.adaptive_window_max, p.adaptive_constant)):
-            quads = quad_candidates(prepared, window, constant, lo, hi)
-            # Most of the second threshold's quads are the first's again (within a pixel):
-            # they have been decoded already.
-            fresh = dedupe_quads(quads, tried) if tried else quads
-            tried.extend(quads)
-            for q in fresh:
-                quad = q + offset
-                side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
-
-                def ramps(quad=quad, side=side):
-                    return side_ramps(gray, quad, side / self.cells, p.min_contrast)
-
-                dec = decode_quad(gray, quad, codes, self.max_bit_errors, p.min_contrast, ramps)
-                if dec is None:
-                    continue
-                mid, corners = dec
-                det = self._refine_robust(gray, mid, corners)
-                if det is None:
-                    continue
-                out.append(det)
-                codes.pop(mid, None)
+            first = not tried
+            seen = list(tried)
+            # One blob's quads at a time, decoded before the next blob is traced: the search
+            # stops at the wanted marker.
+            for quads in iter_quad_candidates(prepared, window, constant, lo, hi):
+                # Most of the second threshold's quads are the first's again (within a
+                # pixel): they have been decoded already.
+                fresh = quads if first else dedupe_quads(quads, seen)
+                tried.extend(quads)
+                self._decode_candidates(gray, fresh, offset, codes, out)
                 if not codes:
                     return out
         return out
+
+    def _decode_candidates(self, gray, quads, offset, codes, out) -> None:
+        """Decode and fit candidate quads (ROI pixels, ``+ offset``); each marker found is
+        appended to ``out`` and its id popped from ``codes``."""
+        p = self.params
+        for q in quads:
+            if not codes:
+                break
+            quad = q + offset
+            side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
+
+            def ramps(quad=quad, side=side):
+                return side_ramps(gray, quad, side / self.cells, p.min_contrast)
+
+            dec = decode_quad(gray, quad, codes, self.max_bit_errors, p.min_contrast, ramps)
+            if dec is None:
+                continue
+            mid, corners = dec
+            det = self._refine_robust(gray, mid, corners)
+            if det is None:
+                continue
+            out.append(det)
+            codes.pop(mid, None)
 
     def _refine_robust(
         self, gray: np.ndarray, marker_id: int, quad: np.ndarray, polish: bool = True

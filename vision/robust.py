@@ -90,6 +90,30 @@ def quad_candidates(
     list of ndarray of shape (4, 2), pixels
         Corners in image-clockwise order (u right, v down), best-covered first per contour.
     """
+    out: list[np.ndarray] = []
+    for group in iter_quad_candidates(gray, window, constant, min_perimeter, max_perimeter,
+                                      min_cover, despeckle):
+        out.extend(group)
+    return dedupe_quads(out)
+
+
+def iter_quad_candidates(
+    gray: np.ndarray,
+    window: int,
+    constant: float,
+    min_perimeter: float,
+    max_perimeter: float,
+    min_cover: float = 0.5,
+    despeckle: bool = True,
+):
+    """:func:`quad_candidates` one blob's box at a time, for a caller that stops at the
+    first that decodes (the boxes do not overlap, so their quads are distinct).
+
+    Yields
+    ------
+    list of ndarray of shape (4, 2), pixels
+        The quads of one box (of the whole image when not ``despeckle``), without repeats.
+    """
     window = int(window) | 1
     if despeckle and min(gray.shape) >= 4 * window:
         # Sensor noise leaves thousands of one-pixel specks in the threshold image of a plain
@@ -100,7 +124,6 @@ def quad_candidates(
         # threshold image is then made and traced at full size only in a box around each.
         # Full size, and no vote there: the vote would round off the thin chamfered corners
         # of a marker smeared by two cells that the straight runs need.
-        contours = []
         h, w = gray.shape
         m = window // 2 + 1  # the box threshold equals the whole image's beyond this margin
         for u0, v0, u1, v1 in _blob_boxes(gray, window, constant, min_perimeter,
@@ -110,11 +133,20 @@ def quad_candidates(
                                         cv2.THRESH_BINARY_INV, window, constant)
             found, _ = cv2.findContours(thr[v0 - b0:v1 - b0, u0 - a0:u1 - a0], cv2.RETR_LIST,
                                         cv2.CHAIN_APPROX_SIMPLE, offset=(u0, v0))
-            contours.extend(found)
+            quads = _contour_quads(found, min_perimeter, max_perimeter, min_cover)
+            if quads:
+                yield quads
     else:
         thr = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
                                     cv2.THRESH_BINARY_INV, window, constant)
         contours, _ = cv2.findContours(thr, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+        quads = _contour_quads(contours, min_perimeter, max_perimeter, min_cover)
+        if quads:
+            yield quads
+
+
+def _contour_quads(contours, min_perimeter, max_perimeter, min_cover) -> list[np.ndarray]:
+    """The candidate quads of some contours (see :func:`quad_candidates`), without repeats."""
     contours = [c for c in contours if len(c) >= 4]
     if not contours:
         return []
