@@ -28,7 +28,9 @@ and one view of the field's floor markers (pose), exactly as ``wmrlab calibrate`
                                 [--hard-runs N] [--families NAME,...] [--hard-only]
 
 Timings are wall clock on one thread of a machine that may be shared: read them as upper
-bounds.
+bounds. The thread CPU time of the same repeats is printed next to them; it leaves out the
+time the thread waited for a core while other processes ran, so on a loaded machine it is
+the closer figure for a quiet one (cache and memory contention still count in it).
 """
 
 from __future__ import annotations
@@ -112,13 +114,21 @@ def rms(values):
 REPEATS = 3
 
 
-def best_of(call, *args):
-    """Least wall-clock time of ``REPEATS`` calls ``call(*args)``, ms."""
-    best = math.inf
+def best_of(call, *args, cpu=None):
+    """Least wall-clock time of ``REPEATS`` calls ``call(*args)``, ms.
+
+    If ``cpu`` is a list, the least thread CPU time of the same calls (ms) is appended to
+    it: on a machine shared with other processes the wall clock also counts the time the
+    thread waited for a core, the CPU time does not (the search is single-threaded)."""
+    best = best_cpu = math.inf
     for _ in range(REPEATS):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         call(*args)
         best = min(best, time.perf_counter() - t0)
+        best_cpu = min(best_cpu, time.thread_time() - c0)
+    if cpu is not None:
+        cpu.append(1e3 * best_cpu)
     return 1e3 * best
 
 
@@ -136,7 +146,7 @@ class RendererCache:
         return self.cache[key].with_robots(scene.robots)
 
 
-def summary(found, pos, head, ms):
+def summary(found, pos, head, ms, cpu=None):
     n = len(found)
     rate = 100.0 * sum(found) / max(n, 1)
     pe = np.array(pos) * 1e3
@@ -145,35 +155,37 @@ def summary(found, pos, head, ms):
     def fmt(a, f):
         return f"{f(a):6.3f}" if len(a) else "     -"
 
+    cpu_text = f" {np.median(cpu):6.2f} ms cpu" if cpu else ""
     return rate, pe, he, (f"{rate:6.1f} %  {fmt(pe, np.mean)} {fmt(pe, np.max)} mm  "
                           f"{fmt(he, np.mean)} {fmt(he, np.max)} deg  "
-                          f"{np.median(ms):6.2f} ms")
+                          f"{np.median(ms):6.2f} ms{cpu_text}")
 
 
 def hard_single(cam, families, n, rng, figures):
     cache = RendererCache(cam)
     print(f"\nhard conditions, single images (locate, no prior, true camera), {n} frames each "
-          f"(ms: least of {REPEATS} repeats, median over frames):")
+          f"(ms: least of {REPEATS} repeats, median over frames; wall clock, then thread CPU "
+          "time):")
     print(f"  {'condition':14s} {'family':20s} {'found':>8s}  {'pos mean / max':>17s}  "
-          f"{'heading mean / max':>19s}  {'median':>9s}")
+          f"{'heading mean / max':>19s}  {'median':>9s} {'cpu':>9s}")
     verdicts = []
     for cond in CONDITIONS:
         for fam in families:
             marker = MarkerSpec(fam, 0, 0.15, 0.12)
             loc = MarkerLocator(cam, [marker])
             sub = np.random.default_rng(rng.integers(2**63))
-            found, pos, head, ms = [], [], [], []
+            found, pos, head, ms, cpu = [], [], [], [], []
             for _ in range(n):
                 cs = condition_sample(cond, sub, marker)
                 frame = cache.get(cs.scene, cs.sensor).render(0.0, cs.motion, sub)
                 meas = loc.locate(frame.image).measurements.get(marker.id)
-                ms.append(best_of(loc.locate, frame.image))
+                ms.append(best_of(loc.locate, frame.image, cpu=cpu))
                 found.append(meas is not None)
                 if meas is not None:
                     e = errors(meas, frame.truth[0].pose)
                     pos.append(e[0])
                     head.append(e[1])
-            rate, pe, he, line = summary(found, pos, head, ms)
+            rate, pe, he, line = summary(found, pos, head, ms, cpu)
             goal = HARD_GOALS.get(cond, DEFAULT_HARD_GOAL)
             ok = rate >= goal[0] and (not len(pe) or (pe.max() <= goal[1] and he.max() <= goal[2]))
             verdicts.append(ok)
@@ -317,7 +329,7 @@ def main() -> None:
     n_frames = 30
     dt = 1.0 / truth_cam.fps
     pos, head, roi_ms, full_ms, searches = [], [], [], [], []
-    roi_min, full_min = [], []
+    roi_min, full_min, roi_cpu, full_cpu = [], [], [], []
     found = total = 0
     full_locator = MarkerLocator(cam, [marker])
     for _ in range(args.runs):
@@ -334,14 +346,16 @@ def main() -> None:
                 # The ROI search the tracker is about to make, repeated: its least time is
                 # the machine's speed without other processes' interference.
                 preds = tracker.predictions(frame.t)
-                roi_min.append(best_of(tracker.locator.locate, frame.image, frame.t, preds))
+                roi_min.append(best_of(tracker.locator.locate, frame.image, frame.t, preds,
+                                       cpu=roi_cpu))
             t0 = time.perf_counter()
             result = tracker.process(frame.image, frame.t)
             elapsed = time.perf_counter() - t0
             t0 = time.perf_counter()
             full_locator.locate(frame.image)
             full_ms.append(1e3 * (time.perf_counter() - t0))
-            full_min.append(min(full_ms[-1], best_of(full_locator.locate, frame.image)))
+            full_min.append(min(full_ms[-1], best_of(full_locator.locate, frame.image,
+                                                     cpu=full_cpu)))
             if k > 0:  # the first frame of a run has no prediction yet
                 roi_ms.append(1e3 * elapsed)
                 searches.append(result.searches[marker.id])
@@ -369,6 +383,8 @@ def main() -> None:
           f"{np.median(full_ms):.3f} ms (p90 {np.percentile(full_ms, 90):.3f})")
     print(f"  least of {REPEATS} repeats per frame, median over frames (the goal figures): ROI "
           f"{np.median(roi_min):.3f} ms, full frame {np.median(full_min):.3f} ms")
+    print(f"  thread CPU time of the same repeats (least, median over frames): ROI "
+          f"{np.median(roi_cpu):.3f} ms, full frame {np.median(full_cpu):.3f} ms")
 
     # ---------------------------------------------------------------- hard conditions
     if args.hard > 0:
