@@ -204,7 +204,8 @@ def _corner_occluder(marker, rng):
 
 def hard_loop(cam, families, runs, rng, figures):
     print(f"\nhard conditions in the loop (tracker, ROI + predicted corners), {runs} runs x 30 "
-          "frames, frames after the first:")
+          "frames, frames after the first (ms: median over frames of one call, wall clock, "
+          "then thread CPU time):")
     n_frames = 30
     dt = 1.0 / cam.fps
     cache = RendererCache(cam)
@@ -218,7 +219,7 @@ def hard_loop(cam, families, runs, rng, figures):
         for fam in families:
             marker = MarkerSpec(fam, 0, 0.15, 0.12)
             sub = np.random.default_rng(rng.integers(2**63))
-            found, pos, head, ms, how = [], [], [], [], []
+            found, pos, head, ms, how, cpu = [], [], [], [], [], []
             for _ in range(runs):
                 for _attempt in range(1000):
                     start, omega = random_pose(sub), sub.uniform(-max_omega, max_omega)
@@ -232,12 +233,15 @@ def hard_loop(cam, families, runs, rng, figures):
                 tracker = VisionTracker(cam, [marker])
                 for k in range(n_frames):
                     frame = renderer.render(k * dt, motion, sub)
+                    c0 = time.thread_time()
                     t0 = time.perf_counter()
                     result = tracker.process(frame.image, frame.t)
                     elapsed = 1e3 * (time.perf_counter() - t0)
+                    elapsed_cpu = 1e3 * (time.thread_time() - c0)
                     if k == 0:
                         continue
                     ms.append(elapsed)
+                    cpu.append(elapsed_cpu)
                     meas = result.measurements.get(marker.id)
                     found.append(meas is not None)
                     how.append(result.searches.get(marker.id, "-"))
@@ -245,7 +249,7 @@ def hard_loop(cam, families, runs, rng, figures):
                         e = errors(meas, frame.truth[0].pose)
                         pos.append(e[0])
                         head.append(e[1])
-            rate, pe, he, line = summary(found, pos, head, ms)
+            rate, pe, he, line = summary(found, pos, head, ms, cpu)
             goal = HARD_GOALS["fast" if name == "fast" else "cable"]
             ok = rate >= goal[0] and (not len(pe) or (pe.max() <= goal[1] and he.max() <= goal[2]))
             verdicts.append(ok)
