@@ -29,7 +29,6 @@ from vision.markers import aruco_dictionary
 from vision.params import DetectorParams
 from vision.robust import (
     decode_quad,
-    dedupe_quads,
     estimate_smear,
     iter_quad_candidates,
     marker_codes,
@@ -369,21 +368,16 @@ class MarkerDetector:
                 return []
         out: list[MarkerDetection] = []
         codes = self.codes(sorted(missing))
-        tried: list[np.ndarray] = []
         # Two thresholds: a wide window keeps a smeared marker one dark blob, ArUco's own
-        # largest window separates a marker from a nearby dark object.
+        # largest window separates a marker from a nearby dark object. (The second's quads
+        # are often the first's again within a pixel, but a pixel can make a smeared marker
+        # decode: they are all decoded.)
         for window, constant in ((p.robust_window, p.robust_threshold_constant),
                                  (p.adaptive_window_max, p.adaptive_constant)):
-            first = not tried
-            seen = list(tried)
             # One blob's quads at a time, decoded before the next blob is traced: the search
             # stops at the wanted marker.
             for quads in iter_quad_candidates(prepared, window, constant, lo, hi):
-                # Most of the second threshold's quads are the first's again (within a
-                # pixel): they have been decoded already.
-                fresh = quads if first else dedupe_quads(quads, seen)
-                tried.extend(quads)
-                self._decode_candidates(gray, fresh, offset, codes, out)
+                self._decode_candidates(gray, quads, offset, codes, out)
                 if not codes:
                     return out
         return out

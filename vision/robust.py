@@ -115,7 +115,8 @@ def iter_quad_candidates(
         The quads of one box (of the whole image when not ``despeckle``), without repeats.
     """
     window = int(window) | 1
-    if despeckle and min(gray.shape) >= 4 * window:
+    # Only worth it (and only used) for a large image: a region of interest is traced whole.
+    if despeckle and min(gray.shape) >= 8 * window:
         # Sensor noise leaves thousands of one-pixel specks in the threshold image of a plain
         # floor (a 720x480 frame: about 4000 contours with a 15 px window), and tracing them
         # was most of the search's time. So the blobs of a marker's size are found first in
