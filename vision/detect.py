@@ -30,8 +30,8 @@ from vision.params import DetectorParams
 from vision.robust import (
     decode_quad,
     estimate_smear,
+    iter_quad_candidates,
     marker_codes,
-    quad_candidates,
     refine_robust,
     side_ramps,
 )
@@ -176,6 +176,9 @@ class MarkerDetector:
         self.cells = int(self.dictionary.markerSize) + 2  # bits + one border cell each side
         self._aruco_params = _aruco_parameters(self.params)
         self._aruco = cv2.aruco.ArucoDetector(self.dictionary, self._aruco_params)
+        # ArUco detectors whose dictionary holds only some wanted ids, with those ids in
+        # dictionary order (see _aruco_for).
+        self._wanted: dict[frozenset[int], tuple[cv2.aruco.ArucoDetector, np.ndarray]] = {}
         self._codes: dict[int, np.ndarray] = {}
         # Bit errors the fallback decoder accepts (as ArUco: correction bits times the rate).
         self.max_bit_errors = int(
@@ -198,7 +201,8 @@ class MarkerDetector:
         roi : tuple of int, optional
             ``(u0, v0, u1, v1)``, half-open pixel box to search; clipped to the image.
         ids : set of int, optional
-            Only these ids are returned; other decoded markers are dropped (wrong ids). The
+            Only these ids are returned; ArUco then decodes against these ids alone (same
+            markers, faster), so markers of other ids end up among ``rejected_px``. The
             fallback for smeared or occluded markers (``robust_fallback``) only runs for
             given ids.
         perimeter_px : tuple of float, optional
@@ -227,8 +231,11 @@ class MarkerDetector:
             return DetectionResult((), (), None if roi is None else (u0, v0, u1, v1))
         sub = gray[v0:v1, u0:u1]
         prepared = _prefilter(sub, self.params)
-        self._set_rates(max(sub.shape))
-        corners, found_ids, rejected = self._aruco.detectMarkers(prepared)
+        aruco, id_map = self._aruco_for(ids)
+        self._set_rates(aruco, max(sub.shape))
+        corners, found_ids, rejected = aruco.detectMarkers(prepared)
+        if found_ids is not None and id_map is not None:
+            found_ids = id_map[found_ids.ravel()]
         offset = np.array([u0, v0], dtype=np.float64)
         markers: list[MarkerDetection] = []
         rejected_px = [np.asarray(r, dtype=np.float64).reshape(4, 2) + offset for r in rejected]
@@ -286,7 +293,7 @@ class MarkerDetector:
             if not smear <= p.smear_threshold_px:
                 # Smeared by motion (or not measurable): the whole-edge profiles are too short
                 # for the ramp; fit the swept square instead.
-                return self._refine_robust(gray, marker_id, quad)
+                return self._refine_robust(gray, marker_id, quad, polish=False)
         try:
             corners, edges, rms = refine_corners_by_edges(
                 gray,
@@ -362,32 +369,44 @@ class MarkerDetector:
         out: list[MarkerDetection] = []
         codes = self.codes(sorted(missing))
         # Two thresholds: a wide window keeps a smeared marker one dark blob, ArUco's own
-        # largest window separates a marker from a nearby dark object.
+        # largest window separates a marker from a nearby dark object. (The second's quads
+        # are often the first's again within a pixel, but a pixel can make a smeared marker
+        # decode: they are all decoded.)
         for window, constant in ((p.robust_window, p.robust_threshold_constant),
                                  (p.adaptive_window_max, p.adaptive_constant)):
-            quads = quad_candidates(prepared, window, constant, lo, hi)
-            for q in quads:
-                quad = q + offset
-                side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
-
-                def ramps(quad=quad, side=side):
-                    return side_ramps(gray, quad, side / self.cells, p.min_contrast)
-
-                dec = decode_quad(gray, quad, codes, self.max_bit_errors, p.min_contrast, ramps)
-                if dec is None:
-                    continue
-                mid, corners = dec
-                det = self._refine_robust(gray, mid, corners)
-                if det is None:
-                    continue
-                out.append(det)
-                codes.pop(mid, None)
+            # One blob's quads at a time, decoded before the next blob is traced: the search
+            # stops at the wanted marker.
+            for quads in iter_quad_candidates(prepared, window, constant, lo, hi):
+                self._decode_candidates(gray, quads, offset, codes, out)
                 if not codes:
                     return out
         return out
 
+    def _decode_candidates(self, gray, quads, offset, codes, out) -> None:
+        """Decode and fit candidate quads (ROI pixels, ``+ offset``); each marker found is
+        appended to ``out`` and its id popped from ``codes``."""
+        p = self.params
+        for q in quads:
+            if not codes:
+                break
+            quad = q + offset
+            side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
+
+            def ramps(quad=quad, side=side):
+                return side_ramps(gray, quad, side / self.cells, p.min_contrast)
+
+            dec = decode_quad(gray, quad, codes, self.max_bit_errors, p.min_contrast, ramps)
+            if dec is None:
+                continue
+            mid, corners = dec
+            det = self._refine_robust(gray, mid, corners)
+            if det is None:
+                continue
+            out.append(det)
+            codes.pop(mid, None)
+
     def _refine_robust(
-        self, gray: np.ndarray, marker_id: int, quad: np.ndarray
+        self, gray: np.ndarray, marker_id: int, quad: np.ndarray, polish: bool = True
     ) -> MarkerDetection | None:
         p = self.params
         side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
@@ -398,14 +417,80 @@ class MarkerDetector:
         if not self.verify(gray, marker_id, corners):
             return None
         side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
+        if polish and p.corner_refinement == "edges":
+            polished = self._polish(gray, corners, side)
+            if polished is not None:
+                corners, edges, rms = polished
+                side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners,
+                                                    axis=1)))
         return MarkerDetection(marker_id, corners, quad, edges, rms, side)
 
-    def _set_rates(self, size_px: int) -> None:
+    def _polish(self, gray, corners, side):
+        """The whole-edge fit started from consensus corners, for a marker that is not smeared.
+
+        The consensus fit locates each profile's 50 % crossing on the bilinear interpolation
+        of the pixels. For a sharp (pixel-wide) edge that crossing depends on where the edge
+        falls within its pixel, by up to about 0.1 px; the whole-edge fit's area measure does
+        not. It needs corners within about a third of a cell to start from, which ArUco's
+        polygon corners of a small-celled marker (3 px cells) often miss by a pixel, but the
+        consensus corners meet. Returns ``(corners, edge_points, rms)``, or None when the
+        marker is smeared (the consensus fit is the model then), the fit fails, or it moves a
+        corner by more than ``robust_tolerance_px`` (profiles an occluder spoils that the
+        consensus fit had rejected).
+        """
+        p = self.params
+        cell = side / self.cells
+        smear = estimate_smear(gray, corners, cell, p.min_contrast)
+        if not smear <= p.smear_threshold_px:
+            return None
+        try:
+            new, edges, rms = refine_corners_by_edges(
+                gray, corners, cell_px=cell, n_samples=p.edge_samples, margin=p.edge_margin,
+                half_width=p.edge_half_width, iterations=p.edge_iterations,
+                min_contrast=p.min_contrast,
+            )
+        except VisionError:
+            return None
+        if np.max(np.linalg.norm(new - corners, axis=1)) > p.robust_tolerance_px:
+            return None
+        return new, edges, rms
+
+    def _aruco_for(self, ids) -> tuple[cv2.aruco.ArucoDetector, np.ndarray | None]:
+        """The ArUco detector to search for ``ids`` with, and the ids of its dictionary's
+        entries (None: the whole dictionary, entry = id).
+
+        ArUco compares every candidate's bits with every entry of its dictionary in the four
+        rotations, which for AprilTag 36h11 (587 entries) is a good part of a full-frame
+        search. Given wanted ids, a dictionary of those entries alone gives the same
+        markers: the accepted bit errors (``error_correction_rate`` times the full
+        dictionary's correction bits, kept) are fewer than half the distance between any two
+        entries, so a candidate within them of a wanted entry is nearest to it in the full
+        dictionary too. Markers of other ids are then among the rejected candidates.
+        """
+        if not ids:
+            return self._aruco, None
+        key = frozenset(int(i) for i in ids)
+        entry = self._wanted.get(key)
+        if entry is None:
+            n = int(self.dictionary.bytesList.shape[0])
+            wanted = np.array(sorted(key), dtype=np.int64)
+            if wanted.min() < 0 or wanted.max() >= n:
+                return self._aruco, None  # ids the dictionary does not have: as given
+            small = cv2.aruco.Dictionary(self.dictionary.bytesList[wanted],
+                                         int(self.dictionary.markerSize),
+                                         int(self.dictionary.maxCorrectionBits))
+            entry = (cv2.aruco.ArucoDetector(small, self._aruco_params), wanted)
+            if len(self._wanted) >= 16:  # a bound, for callers that keep changing the ids
+                self._wanted.clear()
+            self._wanted[key] = entry
+        return entry
+
+    def _set_rates(self, aruco: cv2.aruco.ArucoDetector, size_px: int) -> None:
         # ArUco's perimeter limits are rates of the larger image side; ours are pixels.
         p = self._aruco_params
         p.minMarkerPerimeterRate = float(self.params.min_perimeter_px) / size_px
         p.maxMarkerPerimeterRate = float(self.params.max_perimeter_px) / size_px
-        self._aruco.setDetectorParameters(p)
+        aruco.setDetectorParameters(p)
 
 
 def refine_corners_robust(gray, quad, cell_px, params: DetectorParams):

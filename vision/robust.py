@@ -65,6 +65,7 @@ def quad_candidates(
     min_perimeter: float,
     max_perimeter: float,
     min_cover: float = 0.5,
+    despeckle: bool = True,
 ) -> list[np.ndarray]:
     """Quadrilaterals made of four straight runs of the threshold image's contours.
 
@@ -79,24 +80,78 @@ def quad_candidates(
         Accepted quad perimeter, pixels.
     min_cover : float
         Smallest fraction of the quad's perimeter covered by the four segments.
+    despeckle : bool
+        Find the blobs of a marker's size in a despeckled half-size threshold first and trace
+        the full-size threshold only around them (much faster on a noisy frame; the same
+        contours there). False traces the whole threshold image.
 
     Returns
     -------
     list of ndarray of shape (4, 2), pixels
         Corners in image-clockwise order (u right, v down), best-covered first per contour.
     """
-    thr = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
-                                window | 1, constant)
-    contours, _ = cv2.findContours(thr, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+    out: list[np.ndarray] = []
+    for group in iter_quad_candidates(gray, window, constant, min_perimeter, max_perimeter,
+                                      min_cover, despeckle):
+        out.extend(group)
+    return dedupe_quads(out)
+
+
+def iter_quad_candidates(
+    gray: np.ndarray,
+    window: int,
+    constant: float,
+    min_perimeter: float,
+    max_perimeter: float,
+    min_cover: float = 0.5,
+    despeckle: bool = True,
+):
+    """:func:`quad_candidates` one blob's box at a time, for a caller that stops at the
+    first that decodes (the boxes do not overlap, so their quads are distinct).
+
+    Yields
+    ------
+    list of ndarray of shape (4, 2), pixels
+        The quads of one box (of the whole image when not ``despeckle``), without repeats.
+    """
+    window = int(window) | 1
+    # Only worth it (and only used) for a large image: a region of interest is traced whole.
+    if despeckle and min(gray.shape) >= 8 * window:
+        # Sensor noise leaves thousands of one-pixel specks in the threshold image of a plain
+        # floor (a 720x480 frame: about 4000 contours with a 15 px window), and tracing them
+        # was most of the search's time. So the blobs of a marker's size are found first in
+        # a despeckled threshold of the image at half size (a 2 x 2 average halves the noise,
+        # a 3 x 3 majority vote removes what specks remain: about 50 contours), and the
+        # threshold image is then made and traced at full size only in a box around each.
+        # Full size, and no vote there: the vote would round off the thin chamfered corners
+        # of a marker smeared by two cells that the straight runs need.
+        h, w = gray.shape
+        m = window // 2 + 1  # the box threshold equals the whole image's beyond this margin
+        for u0, v0, u1, v1 in _blob_boxes(gray, window, constant, min_perimeter,
+                                          max_perimeter):
+            a0, b0, a1, b1 = max(u0 - m, 0), max(v0 - m, 0), min(u1 + m, w), min(v1 + m, h)
+            thr = cv2.adaptiveThreshold(gray[b0:b1, a0:a1], 255, cv2.ADAPTIVE_THRESH_MEAN_C,
+                                        cv2.THRESH_BINARY_INV, window, constant)
+            found, _ = cv2.findContours(thr[v0 - b0:v1 - b0, u0 - a0:u1 - a0], cv2.RETR_LIST,
+                                        cv2.CHAIN_APPROX_SIMPLE, offset=(u0, v0))
+            quads = _contour_quads(found, min_perimeter, max_perimeter, min_cover)
+            if quads:
+                yield quads
+    else:
+        thr = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
+                                    cv2.THRESH_BINARY_INV, window, constant)
+        contours, _ = cv2.findContours(thr, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+        quads = _contour_quads(contours, min_perimeter, max_perimeter, min_cover)
+        if quads:
+            yield quads
+
+
+def _contour_quads(contours, min_perimeter, max_perimeter, min_cover) -> list[np.ndarray]:
+    """The candidate quads of some contours (see :func:`quad_candidates`), without repeats."""
     contours = [c for c in contours if len(c) >= 4]
     if not contours:
         return []
-    # Bounding boxes of all contours at once (a Python call per contour costs more).
-    sizes = np.array([len(c) for c in contours])
-    pts = np.concatenate(contours).reshape(-1, 2)
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    lo = np.minimum.reduceat(pts, starts, axis=0)
-    hi = np.maximum.reduceat(pts, starts, axis=0)
+    lo, hi = _bounding_boxes(contours)
     span = hi - lo + 1
     keep = (2 * span.sum(axis=1) >= 0.8 * min_perimeter) & (span.max(axis=1) <= max_perimeter / 2)
     out: list[np.ndarray] = []
@@ -110,7 +165,61 @@ def quad_candidates(
         quads, n = _quads_from_polygon(poly.reshape(-1, 2).astype(np.float64), min_side,
                                        min_perimeter, max_perimeter, min_cover, _MAX_SEGMENTS)
         out.extend(np.ascontiguousarray(quads[k]) for k in range(n))
-    return _dedupe(out)
+    return dedupe_quads(out)
+
+
+def _bounding_boxes(contours) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest and largest (u, v) of each contour, two (N, 2) int arrays (one numpy pass:
+    a Python call per contour costs more)."""
+    sizes = np.array([len(c) for c in contours])
+    pts = np.concatenate(contours).reshape(-1, 2)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    return np.minimum.reduceat(pts, starts, axis=0), np.maximum.reduceat(pts, starts, axis=0)
+
+
+# Margin around a despeckled half-size blob in which its contours are traced, full-size
+# pixels: the full-size threshold's own blob reaches a pixel or two beyond it.
+_BLOB_PAD = 5
+
+
+def _blob_boxes(gray: np.ndarray, window: int, constant: float, min_perimeter: float,
+                max_perimeter: float) -> list[tuple[int, int, int, int]]:
+    """Boxes ``(u0, v0, u1, v1)`` (half-open, full-size pixels) around the blobs of a
+    despeckled half-size threshold image that could be a marker, none inside another."""
+    small = cv2.resize(gray, (gray.shape[1] // 2, gray.shape[0] // 2),
+                       interpolation=cv2.INTER_AREA)
+    thr = cv2.adaptiveThreshold(small, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
+                                cv2.THRESH_BINARY_INV, (window // 2) | 1, constant)
+    contours, _ = cv2.findContours(cv2.medianBlur(thr, 3), cv2.RETR_LIST,
+                                   cv2.CHAIN_APPROX_SIMPLE)
+    contours = [c for c in contours if len(c) >= 2]
+    if not contours:
+        return []
+    lo, hi = _bounding_boxes(contours)
+    lo, hi = 2 * lo, 2 * hi + 1  # full-size pixels
+    span = hi - lo + 1
+    # Looser than the contour filter: the vote and the half size shave a pixel or two off.
+    keep = ((2 * span.sum(axis=1) >= 0.6 * min_perimeter)
+            & (span.max(axis=1) <= max_perimeter / 2 + 2 * _BLOB_PAD))
+    h, w = gray.shape
+    boxes = [[max(int(a[0]) - _BLOB_PAD, 0), max(int(a[1]) - _BLOB_PAD, 0),
+              min(int(b[0]) + _BLOB_PAD + 1, w), min(int(b[1]) + _BLOB_PAD + 1, h)]
+             for a, b in zip(lo[keep], hi[keep], strict=True)]
+    # Overlapping boxes are merged: at half size a marker can fall apart into pieces (a
+    # clipped corner, its white bits), and a box must hold the marker's whole contour. A
+    # blob inside another (a marker on a dark plate) is traced with it.
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(boxes)):
+            for j in range(len(boxes) - 1, i, -1):
+                a, b = boxes[i], boxes[j]
+                if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
+                    boxes[i] = [min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]),
+                                max(a[3], b[3])]
+                    del boxes[j]
+                    merged = True
+    return [tuple(b) for b in boxes]
 
 
 @njit(cache=True, nogil=True)
@@ -225,20 +334,37 @@ def _quads_from_polygon(poly, min_side, min_perimeter, max_perimeter, min_cover,
     return out, n
 
 
-def _dedupe(quads: list[np.ndarray], tol: float = 1.5) -> list[np.ndarray]:
-    out: list[np.ndarray] = []
-    centres: list[np.ndarray] = []
-    for q in quads:
-        c = q.mean(axis=0)
-        if not any(np.max(np.abs(c - p)) < tol and _same_quad(q, out[i], tol)
-                   for i, p in enumerate(centres)):
-            out.append(q)
-            centres.append(c)
-    return out
+def dedupe_quads(quads: list[np.ndarray], seen: list[np.ndarray] = (),
+                 tol: float = 1.5) -> list[np.ndarray]:
+    """The quads without repeats.
 
+    A quad is dropped when one of ``seen`` or an earlier one of ``quads`` has every corner
+    within ``tol`` pixels of its own, in some cyclic order of the corners.
 
-def _same_quad(q: np.ndarray, p: np.ndarray, tol: float) -> bool:
-    return any(np.max(np.abs(np.roll(q, k, axis=0) - p)) < tol for k in range(4))
+    Parameters
+    ----------
+    quads, seen : list of ndarray of shape (4, 2), pixels
+    tol : float
+        Pixels.
+
+    Returns
+    -------
+    list of ndarray of shape (4, 2)
+        The kept quads of ``quads``, in their order.
+    """
+    if not len(quads) or (len(quads) < 2 and not len(seen)):
+        return list(quads)
+    ref = np.stack(list(seen) + list(quads))  # (M, 4, 2)
+    q = np.stack(quads)  # (N, 4, 2)
+    # Every cyclic order of every quad against every reference quad at once: (N, M, 4).
+    rolled = np.stack([np.roll(q, k, axis=1) for k in range(4)], axis=1)  # (N, 4, 4, 2)
+    same = (np.abs(rolled[:, None] - ref[None, :, None]).max(axis=(3, 4)) < tol).any(axis=2)
+    n_seen = len(seen)
+    keep: list[int] = []
+    for i in range(len(quads)):
+        if not same[i, :n_seen].any() and not any(same[i, n_seen + k] for k in keep):
+            keep.append(i)
+    return [quads[i] for i in keep]
 
 
 # --------------------------------------------------------------------------------------------
@@ -331,8 +457,37 @@ def _smear_matrix(cells, du, dv):
     return A
 
 
+_TABLES: dict[tuple, tuple[list[int], np.ndarray, np.ndarray]] = {}
+
+
+def _code_table(codes: dict[int, np.ndarray]) -> tuple[list[int], np.ndarray, np.ndarray]:
+    """The wanted codes in every rotation, built once per set of codes.
+
+    Returns ``(ids, bits, padded)``: ``ids`` of the ``K`` codes in order; ``bits`` of shape
+    (4 K, n * n), float, row ``k K + j`` = code ``j`` turned back by ``k`` quarter turns (what
+    the sampled grid shows when the corners must be rolled by ``k``); ``padded`` of shape
+    (4 K, (n + 4)**2), the same with the black border and a ring of white quiet zone around it
+    (the smear model's printed cells).
+    """
+    key = tuple((i, c.shape[0], c.tobytes()) for i, c in codes.items())
+    table = _TABLES.get(key)
+    if table is None:
+        ids = list(codes)
+        n = next(iter(codes.values())).shape[0]
+        rows = [np.rot90(codes[i], -k) for k in range(4) for i in ids]
+        bits = np.array([r.ravel() for r in rows], dtype=np.float64)
+        padded = np.zeros((len(rows), n + 4, n + 4))
+        padded[:, 0, :] = padded[:, -1, :] = padded[:, :, 0] = padded[:, :, -1] = 1.0
+        padded[:, 2:-2, 2:-2] = np.array(rows, dtype=np.float64)
+        table = (ids, bits, padded.reshape(len(rows), -1))
+        if len(_TABLES) > 256:  # a bound, for callers that keep changing the wanted ids
+            _TABLES.clear()
+        _TABLES[key] = table
+    return table
+
+
 def _match_smeared(inner, dark, light, codes, d0, d1, max_errors):
-    """Best (errors, id, k) of the wanted codes predicted through the smear, or None.
+    """Best (rms, id, k) of the wanted codes predicted through the smear, or None.
 
     A smear near two cells wipes out alternating bit patterns, so the bits cannot be solved
     for; but each wanted code (in each rotation, for both motion directions the ramps allow)
@@ -340,23 +495,21 @@ def _match_smeared(inner, dark, light, codes, d0, d1, max_errors):
     A cell counts as an error where the prediction misses by more than a third of the
     contrast.
     """
-    n = inner.shape[0]
+    ids, _, padded = _code_table(codes)
     obs = ((inner - dark) / (light - dark)).ravel()
-    pattern = np.zeros((n + 4, n + 4))
-    pattern[0, :] = pattern[-1, :] = pattern[:, 0] = pattern[:, -1] = 1.0  # quiet zone
     best = None
     # Sides 0/2 run along the marker's rows: their ramps measure the motion along the
     # columns (dv); sides 1/3 measure du.
     for sign in (1.0, -1.0):
-        A = _smear_matrix(n, float(sign * d1), float(d0))
-        for k in range(4):
-            for marker_id, code in codes.items():
-                pattern[2:-2, 2:-2] = np.rot90(code, -k)
-                resid = obs - A @ pattern.ravel()
-                errors = int(np.count_nonzero(np.abs(resid) > 1.0 / 3.0))
-                rms = float(np.sqrt(np.mean(resid**2)))
-                if errors <= max_errors and rms < 0.25 and (best is None or rms < best[0]):
-                    best = (rms, marker_id, k)
+        A = _smear_matrix(inner.shape[0], float(sign * d1), float(d0))
+        resid = obs[None, :] - padded @ A.T  # every code in every rotation at once
+        errors = np.count_nonzero(np.abs(resid) > 1.0 / 3.0, axis=1)
+        rms = np.sqrt(np.mean(resid**2, axis=1))
+        ok = np.nonzero((errors <= max_errors) & (rms < 0.25))[0]
+        if len(ok):
+            r = int(ok[np.argmin(rms[ok])])  # the first of equal ones, as a loop would
+            if best is None or rms[r] < best[0]:
+                best = (float(rms[r]), ids[r % len(ids)], r // len(ids))
     return best
 
 
@@ -409,14 +562,14 @@ def decode_quad(
     thr = 0.5 * (dark + light)
     best = None
     if np.mean(border < thr) >= 0.85:
-        bits = inner > thr
-        for k in range(4):
-            # Rolling the corners by k turns the sampled grid by k quarter turns.
-            b = np.rot90(bits, k)
-            for marker_id, code in codes.items():
-                errors = int(np.count_nonzero(b != code))
-                if errors <= max_errors and (best is None or errors < best[0]):
-                    best = (errors, marker_id, k)
+        # Rolling the corners by k turns the sampled grid by k quarter turns: compare the
+        # bits with every code turned back by k, all at once.
+        ids, table, _ = _code_table(codes)
+        bits = (inner > thr).ravel()
+        errors = np.count_nonzero(table != bits[None, :], axis=1)
+        r = int(np.argmin(errors))  # the first of equal ones, as a loop would
+        if errors[r] <= max_errors:
+            best = (int(errors[r]), ids[r % len(ids)], r // len(ids))
     side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
     if best is not None or smear_px is None:
         pass
