@@ -372,7 +372,8 @@ def test_failures_are_recorded_and_the_sweep_goes_on(cluster, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_ctrl_c_keeps_completed_results_and_the_same_command_resumes(cluster, tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_ctrl_c_keeps_completed_results_and_the_same_command_resumes(cluster, tmp_path, signum):
     path = write(tmp_path / "many.toml", """\
 base = "paper-straight"
 duration = 3.0
@@ -387,9 +388,9 @@ seeds = 30
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(list((out / "parts").glob("part-*"))) < 3:
         time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stdout + stderr
+    assert proc.returncode == 128 + signum, stdout + stderr
     assert "interrupted" in stdout and "Traceback" not in stderr
     kept = rows_of(out)
     assert 3 <= len(kept) < 30, len(kept)

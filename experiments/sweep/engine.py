@@ -18,7 +18,6 @@ import logging
 import os
 import signal
 import sys
-import threading
 import time
 import warnings
 from dataclasses import dataclass
@@ -74,9 +73,30 @@ def _sigint_ignored():
         signal.signal(signal.SIGINT, previous)
 
 
+#: Dask settings of the local cluster's workers (set while it starts: each nanny copies the
+#: configuration into its worker process). docs/sweep.md says what to set on your own cluster.
+#:
+#: - ``MALLOC_TRIM_THRESHOLD_``: a nanny sets it to 65536 in every worker's environment by
+#:   default (``distributed.nanny.pre-spawn-environ``), and the render process a worker starts
+#:   inherits it. An explicit trim threshold turns off glibc's dynamic mmap threshold, so every
+#:   buffer of 128 KiB or more (each 720x480 frame and the images derived from it) is a fresh
+#:   mmap whose pages fault in one by one: measured, 3.0x the minor page faults of the loop
+#:   process and 38x those of the render process per camera run, and 25 % more CPU time per
+#:   run in the two together. None: the variable is not set (glibc's defaults).
+#: - ``distributed.worker.profile.enabled``: the statistical profiler walks the task thread's
+#:   stack every 10 ms on the worker's event loop, taking the GIL from the simulation; its
+#:   profiles are only shown on the dashboard, which the local cluster does not serve.
+LOCAL_WORKER_CONFIG = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    "distributed.worker.profile.enabled": False,
+}
+
+
 @contextlib.contextmanager
-def connect(scheduler: str | None, workers: int | None):
-    """A :class:`distributed.Client`: to ``scheduler``, or to a new local cluster."""
+def connect(scheduler: str | None, workers: int | None,
+            worker_config: dict | None = None):
+    """A :class:`distributed.Client`: to ``scheduler``, or to a new local cluster whose workers
+    get ``worker_config`` (Dask settings; None: :data:`LOCAL_WORKER_CONFIG`)."""
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -89,8 +109,11 @@ def connect(scheduler: str | None, workers: int | None):
         with client:
             yield client
         return
+    import dask
+
     n = workers or os.cpu_count() or 1
-    with _sigint_ignored(), warnings.catch_warnings():
+    with _sigint_ignored(), warnings.catch_warnings(), dask.config.set(
+            LOCAL_WORKER_CONFIG if worker_config is None else worker_config):
         # The scheduler's HTTP server (health checks; no dashboard) binds 127.0.0.1 and takes
         # another port if 8787 is taken, with a warning the user cannot act on.
         warnings.filterwarnings("ignore", message="Port .* is already in use")
@@ -117,38 +140,23 @@ def _error_rows(task: Task, message: str) -> list[dict]:
              "error": message, "metrics": {}} for r in task.runs]
 
 
-@contextlib.contextmanager
-def _ctrl_c_flag():
-    """While the sweep waits for results, Ctrl-C only sets the event it yields (the loop below
-    checks it between results): a KeyboardInterrupt raised wherever the signal lands can be
-    swallowed, e.g. inside a Dask future's ``__del__``. A second Ctrl-C raises at once. Off
-    the main thread (no signal handlers there) the event is never set."""
-    event = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
-        yield event
-        return
-
-    def handler(signum, frame):
-        if event.is_set():
-            raise KeyboardInterrupt
-        event.set()
-
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
-        yield event
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 def execute(client, tasks: list[Task], store: ResultStore, keep_dir: str | None = None,
             progress: bool = True) -> Counts:
     """Submit ``tasks``, record each one's rows as it completes; show a progress bar.
 
-    On Ctrl-C (KeyboardInterrupt) the outstanding tasks are cancelled and KeyboardInterrupt is
-    raised: every completed task's rows are already recorded.
+    On Ctrl-C or SIGTERM the outstanding tasks are cancelled and
+    :class:`~experiments.errors.Interrupted` (a KeyboardInterrupt) is raised: every completed
+    task's rows are already recorded. The signals are those of ``wmrlab run``'s loop
+    (:func:`experiments.run_folder.ctrl_c_at_safe_points`): the first only sets a flag, which
+    is checked between results (a KeyboardInterrupt raised wherever the signal lands can be
+    swallowed, e.g. inside a Dask future's ``__del__``); a second one, or none of those checks
+    within the grace time, interrupts at once.
     """
     from distributed import as_completed
     from tqdm import tqdm
+
+    from experiments.errors import Interrupted
+    from experiments.run_folder import ctrl_c_at_safe_points
 
     counts = Counts(submitted=sum(len(t.runs) for t in tasks))
     futures = {}
@@ -160,11 +168,11 @@ def execute(client, tasks: list[Task], store: ResultStore, keep_dir: str | None 
                file=sys.stderr, dynamic_ncols=True)
     bar.set_postfix_str("failed 0")
     try:
-        with _ctrl_c_flag() as interrupted:
+        with ctrl_c_at_safe_points() as interrupted:
             pending = as_completed(list(futures))
             while not pending.is_empty():
                 if interrupted.is_set():
-                    raise KeyboardInterrupt
+                    raise Interrupted(interrupted.signum)
                 batch = pending.next_batch(block=False)
                 if not batch:
                     time.sleep(0.05)
@@ -181,8 +189,6 @@ def execute(client, tasks: list[Task], store: ResultStore, keep_dir: str | None 
                     counts.failed += sum(r["outcome"] == "error" for r in rows)
                     bar.update(len(rows))
                     bar.set_postfix_str(f"failed {counts.failed}")
-            if interrupted.is_set():
-                raise KeyboardInterrupt
     except BaseException:
         client.cancel(list(futures))
         raise
