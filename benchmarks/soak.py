@@ -15,6 +15,10 @@ Goal for the ASMDC (default law): last-60-s position RMS within 1.5x of the 5-60
 most 5 mm, torques within the actuator limit, gains bounded (below the projection bound).
 
     python benchmarks/soak.py [--duration S] [--jobs N] [--seed N] [--paper-law both|nominal|none]
+                              [--controllers LIST] [--conditions LIST]
+
+``--controllers`` / ``--conditions`` (comma-separated) run a subset, e.g.
+``--controllers asmdc --conditions disturbed --paper-law none`` for the default ASMDC alone.
 """
 
 from __future__ import annotations
@@ -126,17 +130,31 @@ def main() -> None:
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (processes)")
     p.add_argument("--paper-law", choices=("both", "nominal", "none"), default="both",
                    help="conditions in which the ASMDC also runs with the paper's law")
+    p.add_argument("--controllers", default="kinematic-pi,smdc,asmdc",
+                   help="comma-separated subset of kinematic-pi,smdc,asmdc")
+    p.add_argument("--conditions", default="nominal,disturbed",
+                   help="comma-separated subset of nominal,disturbed")
     args = p.parse_args()
+    controllers = [c.strip() for c in args.controllers.split(",")]
+    conditions = [c.strip() for c in args.conditions.split(",")]
+    for c in controllers:
+        if c not in ("kinematic-pi", "smdc", "asmdc"):
+            p.error(f"--controllers {args.controllers!r}: {c!r} is not one of "
+                    "kinematic-pi, smdc, asmdc")
+    for c in conditions:
+        if c not in ("nominal", "disturbed"):
+            p.error(f"--conditions {args.conditions!r}: {c!r} is not one of nominal, disturbed")
     if not (args.duration > 60.0 and np.isfinite(args.duration)):
         p.error(f"--duration {args.duration!r}: expected a number of seconds > 60")
     if args.jobs < 1:
         p.error(f"--jobs {args.jobs!r}: expected an integer >= 1")
     paper_in = {"both": ("nominal", "disturbed"), "nominal": ("nominal",), "none": ()}
     runs = [(ctrl, cond, args.duration, args.seed, law)
-            for cond in ("nominal", "disturbed")
+            for cond in ("nominal", "disturbed") if cond in conditions
             for ctrl, law in (("kinematic-pi", None), ("smdc", None), ("asmdc", None),
                               *((("asmdc", "paper"),) if cond in paper_in[args.paper_law]
-                                else ()))]
+                                else ()))
+            if ctrl in controllers]
     print(f"field-round-rectangle, camera in the loop, {args.duration:g} s per run, seed "
           f"{args.seed}; position RMS in mm, torque in N m, gains (c1 m/s^2, c2 rad/s^2)")
     head = (f"{'controller':20s} {'condition':9s} {'RMS 5-60':>9s} {'RMS last60':>10s} "

@@ -13,8 +13,10 @@ Laws (docs/model.md, "Dynamic laws"), with e_c = nu_c - nu and S = e_c + beta * 
   ``adaptation``: ``"paper"``, c_i' = rho_i s_i sat(s_i, eps) (the paper's law); ``"bounded"``,
   the same with a dead zone (c_i' = 0 while |s_i| <= eps), sigma-leakage towards the design
   value (- sigma (c_i - c0_i)), projection of c_i onto [0, c_max_i], c_max_i derived from
-  the torque limit, and no change of c while a wheel is at its torque limit (applied in
-  :mod:`control.robot`; see :class:`ASMDC`). The first three can also be set on their own.
+  the torque limit, no change of c while a wheel is at its torque limit, and a torque demand
+  beyond the limit scaled as a whole (both wheels by one factor) instead of clipped wheel by
+  wheel (the last two applied in :mod:`control.robot`; see :class:`ASMDC`). The first three
+  can also be set on their own.
 - ``kinematic-pi``: a PI loop per wheel on wheel speed, tau = kp e_w + ki integral(e_w).
 - ``ideal``: the robot's velocity equals the command exactly (the plant's velocity is
   overwritten); the reported torque is the nominal E^-1 nu_c', for information.
@@ -40,8 +42,8 @@ IDEAL, KINEMATIC_PI, COMPUTED_TORQUE, SMDC_KIND, ASMDC_KIND = 0, 1, 2, 3, 4
 # Layout of the packed gain vector passed to the kernel.
 _G_BETA, _G_EPS, _G_K1, _G_K2, _G_RHO1, _G_RHO2 = 0, 1, 2, 3, 4, 5
 _G_SIGMA, _G_CMAX, _G_DEADZONE, _G_KP, _G_KI = 6, 7, 8, 9, 10
-_G_CMAX2, _G_C01, _G_C02, _G_FREEZE = 11, 12, 13, 14
-_G_SIZE = 15
+_G_CMAX2, _G_C01, _G_C02, _G_FREEZE, _G_SCALE = 11, 12, 13, 14, 15
+_G_SIZE = 16
 
 #: Adaptation laws of the ASMDC (``[controllers.asmdc] adaptation``).
 ADAPTATION_LAWS = ("paper", "bounded")
@@ -300,8 +302,10 @@ class ASMDC(DynamicController):
       torque limit).
 
     The bounded law also holds c while a wheel's torque is at its limit (the error then comes
-    from the clipped torque, not from too small a gain). ``c0`` is c(0) (nu' units, m/s^2 and
-    rad/s^2).
+    from the clipped torque, not from too small a gain), and scales a torque demand beyond the
+    limits of the measured wheel speeds as a whole (:func:`control.robot.scale_to_limits`:
+    a turning demand then turns at the limit instead of braking the robot). ``c0`` is c(0)
+    (nu' units, m/s^2 and rad/s^2).
     """
 
     name = "asmdc"
@@ -379,6 +383,8 @@ class ASMDC(DynamicController):
         g[_G_DEADZONE] = self.eps if law["dead_zone"] else 0.0
         # Adaptation hold while a wheel's torque is limited (applied in control.robot).
         g[_G_FREEZE] = 1.0 if self.adaptation == "bounded" else 0.0
+        # Direction-preserving torque scaling at the limit (applied in control.robot).
+        g[_G_SCALE] = 1.0 if self.adaptation == "bounded" else 0.0
         return g
 
     def initial_state(self, n: int) -> DynamicState:

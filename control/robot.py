@@ -16,6 +16,10 @@ Drive model (parameters in :class:`control.params.RobotParams`, packed by its ``
   eigenvalue of the wheels' inverse inertia matrix) so one period cannot reverse a wheel.
 
 Torque and friction are held over the period (zero-order hold), like the controller's output.
+
+With the ASMDC's bounded law the controller also knows the drive's limits: before the plant's
+clip, a demand outside the range of the wheel speeds it measures is scaled as a whole
+(:func:`scale_to_limits`), so the plant's clip then has (almost) nothing left to cut.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from control.dynamic import _G_FREEZE, IDEAL, dynamic_step
+from control.dynamic import _G_FREEZE, _G_SCALE, IDEAL, dynamic_step
 from control.model import plant_step
 from control.params import GRAVITY
 
@@ -59,6 +63,47 @@ def wheel_friction(x, m, I, R, r, drive, dt):
                 dry = tc * wj / ws
             out[i, j] = -dry - b * wj
     return out
+
+
+@njit(cache=True)
+def scale_to_limits(tau, nu_meas, tau_max, w0, R, r, sat):
+    """Scale each robot's torque pair, in place, so both wheels stay within their limits.
+
+    The controller's side of the actuator limit: with the wheel speeds it measures
+    (``nu_meas`` (N, 2), m/s and rad/s, from the encoders) it computes each wheel's available
+    range [lo_j, hi_j] (the drive's torque limit and back-EMF, see the module docstring) and,
+    when ``tau`` (N, 2), N m, leaves it, multiplies both wheels' torques by the largest
+    k in (0, 1] that brings them inside. Both torques scaled by one factor keep the ratio of the
+    forward and turning parts of E^-1 u: a turning demand beyond the limit turns at the
+    limit instead of braking (clipped alone, the outer wheel would lose its forward share at
+    a corner entry while the inner wheel keeps its braking torque). Where the demand left its
+    range, ``sat`` (N, 2) is set to 1. A wheel beyond its no-load speed (no range holds zero)
+    is left to the plant's clip.
+    """
+    if not tau_max < np.inf:
+        return
+    n = tau.shape[0]
+    for i in range(n):
+        k = 1.0
+        for j in range(2):
+            hi, lo = tau_max, -tau_max
+            if w0 < np.inf:
+                wj = ((nu_meas[i, 0] + R * nu_meas[i, 1]) / r if j == 0
+                      else (nu_meas[i, 0] - R * nu_meas[i, 1]) / r)
+                hi = min(tau_max, tau_max * (1.0 - wj / w0))
+                lo = max(-tau_max, -tau_max * (1.0 + wj / w0))
+            if hi <= 0.0 or lo >= 0.0:
+                k = -1.0
+                break
+            if tau[i, j] > hi:
+                k = min(k, hi / tau[i, j])
+                sat[i, j] = 1.0
+            elif tau[i, j] < lo:
+                k = min(k, lo / tau[i, j])
+                sat[i, j] = 1.0
+        if k > 0.0:
+            tau[i, 0] *= k
+            tau[i, 1] *= k
 
 
 @njit(cache=True)
@@ -105,6 +150,8 @@ def robot_step(kind, g, nu_c, dnu_c, nu_meas, x, integral, c, d, dt,
     n = x.shape[0]
     tau_max, w0 = drive[_D_TAU_MAX], drive[_D_W0]
     sat = np.zeros((n, 2))
+    if g[_G_SCALE] > 0.0:
+        scale_to_limits(tau, nu_meas, tau_max, w0, R, r, sat)
     for i in range(n):
         for j in range(2):
             hi, lo = tau_max, -tau_max

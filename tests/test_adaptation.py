@@ -9,6 +9,7 @@ import pytest
 
 from control import ASMDC, ControlConfigError, RobotParams, dynamic_step, robot_step
 from control.dynamic import ASMDC_KIND, BOUNDED_SIGMA
+from control.robot import scale_to_limits
 from experiments.errors import ScenarioError
 from experiments.scenario import get_scenario, scenario_from_dict
 
@@ -133,3 +134,52 @@ def test_bad_adaptation_options_are_rejected(gains, word):
     with pytest.raises(ScenarioError, match=word):
         scenario_from_dict({"base": "field-round-rectangle",
                             "controllers": {"asmdc": gains}})
+
+
+def _torque_at_limit(law: str, nu_meas, nu_c, p: RobotParams) -> tuple[np.ndarray, np.ndarray]:
+    """Applied torque and saturation flags of one ASMDC period, plant at the measured speed."""
+    ctrl = ASMDC(adaptation=law)
+    x = np.array([[0.0, 0.0, 0.0, *nu_meas]])
+    nu = np.array([nu_meas], float)
+    _, tau, _, _, _, sat, _ = robot_step(
+        ASMDC_KIND, ctrl.packed(p), np.array([nu_c], float), np.zeros((1, 2)), nu, x,
+        np.zeros((1, 2)), np.array([ctrl.c0], float), np.zeros((1, 2)), DT, p.m, p.I, p.R,
+        p.r, p.m, p.I, p.drive(), 1)
+    return tau[0], sat[0]
+
+
+def test_scale_to_limits_keeps_the_direction_of_the_demand():
+    # (3, -1) N m against +-2.5: one factor k = 2.5 / 3 for both wheels.
+    tau = np.array([[3.0, -1.0], [1.0, -2.0], [-4.0, -5.0]])
+    sat = np.zeros((3, 2))
+    scale_to_limits(tau, np.zeros((3, 2)), 2.5, np.inf, P.R, P.r, sat)
+    np.testing.assert_allclose(tau, [[2.5, -2.5 / 3.0], [1.0, -2.0], [-2.0, -2.5]],
+                               rtol=1e-15)
+    np.testing.assert_array_equal(sat, [[1, 0], [0, 0], [1, 1]])
+
+
+def test_scale_to_limits_uses_the_measured_wheel_speeds_back_emf():
+    # Forward at 0.3 m/s: both wheels at w = 10 rad/s, so the forward torque available is
+    # 2.5 (1 - 10 / 50) = 2 N m and the braking torque 2.5 N m.
+    p = RobotParams(tau_max=2.5, no_load_speed=50.0)
+    tau = np.array([[2.46, -2.46]])
+    sat = np.zeros((1, 2))
+    scale_to_limits(tau, np.array([[0.3, 0.0]]), 2.5, 50.0, p.R, p.r, sat)
+    np.testing.assert_allclose(tau, [[2.0, -2.0]], rtol=1e-14)
+    np.testing.assert_array_equal(sat, [[1, 0]])
+
+
+def test_bounded_law_turns_at_the_limit_instead_of_braking():
+    # A pure turning demand at a corner entry (omega error 2 rad/s, v on its command):
+    # u = (0, beta 2 + c0 sat(2, eps)) = (0, 12), tau = a12 (12, -12) = (3, -3) N m, beyond
+    # the (2, -2.5) N m available at 0.3 m/s. The bounded law scales both wheels by 2/3 (the
+    # forward torque stays 0); the paper's law is clipped wheel by wheel to (2, -2.5): a net
+    # braking torque of 0.5 N m at a corner entry.
+    p = RobotParams(tau_max=2.5, no_load_speed=50.0)
+    bounded, sat_b = _torque_at_limit("bounded", (0.3, 0.0), (0.3, 2.0), p)
+    paper, sat_p = _torque_at_limit("paper", (0.3, 0.0), (0.3, 2.0), p)
+    assert bounded[0] == pytest.approx(2.0, rel=1e-12)
+    assert bounded[0] + bounded[1] == pytest.approx(0.0, abs=1e-12)
+    assert paper[0] == pytest.approx(2.0, rel=1e-12) and paper[1] == pytest.approx(-2.5)
+    np.testing.assert_array_equal(sat_b, [1, 1])
+    np.testing.assert_array_equal(sat_p, [1, 1])
