@@ -10,7 +10,15 @@ Printed:
 
 - runs per minute with 1 and 2 workers, and their ratio (goal: 2 workers >= 1.7x of 1);
 - the engine's overhead per run: (1-worker sweep time per run - direct time per run) / direct
-  time per run, each repeat's direct runs right after its sweep (goal: < 5 %).
+  time per run, each repeat's direct runs right after its sweep (goal: < 5 %);
+- the same overhead in CPU time: the CPU seconds (user + system) of this process and all its
+  descendants (scheduler and client here, the worker processes, every render process) over
+  the sweep, against those of the direct runs (this process without its idle Dask threads,
+  and its render process). Unlike wall time it hardly depends on what else the machine is
+  doing, so it is the figure to trust on a loaded machine.
+
+``--dask-defaults`` starts the local cluster with Dask's own worker settings instead of the
+engine's (:data:`experiments.sweep.engine.LOCAL_WORKER_CONFIG`), to measure what those cost.
 
 Each cluster is started and warmed up (one run per worker: numba kernels loaded, render
 process started) before the timed sweeps; the direct runs are warmed up the same way. Figures
@@ -18,7 +26,7 @@ are min and median over ``--repeats`` repetitions. A camera run uses two process
 and its render process), so on a 2-core machine two workers share the cores with two render
 processes; the figures also depend on what else the machine is doing.
 
-    python benchmarks/sweep.py [--duration S] [--seeds N] [--repeats N]
+    python benchmarks/sweep.py [--duration S] [--seeds N] [--repeats N] [--dask-defaults]
 """
 
 from __future__ import annotations
@@ -31,9 +39,11 @@ from pathlib import Path
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
 import argparse
+import os
 import shutil
 import statistics
 import tempfile
+import threading
 import time
 
 GRID = """\
@@ -45,6 +55,43 @@ seeds = {seeds}
 controller = ["kinematic-pi", "asmdc"]
 "processing.mean" = [0.01, 0.06]
 """
+
+
+def tree_cpu() -> float:
+    """CPU seconds (user + system) so far of this process and all its descendants."""
+    import psutil  # a dependency of distributed
+
+    me = psutil.Process()
+    total = 0.0
+    for p in [me, *me.children(recursive=True)]:
+        try:
+            t = p.cpu_times()
+        except psutil.NoSuchProcess:
+            continue
+        total += t.user + t.system
+    return total
+
+
+def direct_cpu(exclude_pids: set[int], dask_threads: set[int]) -> float:
+    """CPU seconds so far of what a direct run uses: this process without the Dask threads
+    running in it (the local cluster's scheduler, nannies and client, idle meanwhile), and its
+    render process; the cluster's worker processes (``exclude_pids``) and theirs left out."""
+    import psutil
+
+    me = psutil.Process()
+    t = me.cpu_times()
+    total = t.user + t.system
+    total -= sum(th.user_time + th.system_time for th in me.threads() if th.id in dask_threads)
+    for p in me.children():
+        if p.pid in exclude_pids:
+            continue
+        try:
+            for q in [p, *p.children(recursive=True)]:
+                c = q.cpu_times()
+                total += c.user + c.system
+        except psutil.NoSuchProcess:
+            continue
+    return total
 
 
 def timed_sweep(client, sweep, folder: Path) -> float:
@@ -66,7 +113,13 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=2.0, help="simulated s per run")
     ap.add_argument("--seeds", type=int, default=2, help="seeds per configuration")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--dask-defaults", action="store_true",
+                    help="local cluster with Dask's default worker settings (not the engine's)")
     args = ap.parse_args()
+    for name in ("duration", "seeds", "repeats"):
+        value = getattr(args, name)
+        if not (value > 0 and value < float("inf")):
+            ap.error(f"--{name} {value!r}: expected a number > 0")
 
     from experiments.scenario import scenario_from_dict
     from experiments.sweep.engine import connect
@@ -88,32 +141,45 @@ def main() -> None:
     start_render_process(scen[0])
     _simulate_metrics(scen[0], [sweep.runs[0].seed])  # warm-up of the direct runs
 
-    def direct() -> float:
-        """The same runs one after the other in this process; s per run."""
-        t0 = time.perf_counter()
+    def direct(workers_pids: set[int], dask_threads: set[int]) -> tuple[float, float]:
+        """The same runs one after the other in this process; wall s and CPU s per run."""
+        c0, t0 = direct_cpu(workers_pids, dask_threads), time.perf_counter()
         for s, r in zip(scen, sweep.runs, strict=True):
             _simulate_metrics(s, [r.seed])
-        return (time.perf_counter() - t0) / n
+        return ((time.perf_counter() - t0) / n,
+                (direct_cpu(workers_pids, dask_threads) - c0) / n)
 
     per_minute: dict[int, list[float]] = {}
     overhead: list[float] = []
+    cpu_overhead: list[float] = []
+    worker_config = {} if args.dask_defaults else None
+    print("local cluster: " + ("Dask's default worker settings" if args.dask_defaults
+                               else "the engine's worker settings (LOCAL_WORKER_CONFIG)"))
     for workers in (1, 2):
-        with connect(None, workers) as client:
+        with connect(None, workers, worker_config) as client:
             warm = sweep.runs[0]
             # One warm-up run on every worker (loads the kernels, starts its render process).
             futs = [client.submit(run_task, warm.config, [warm.seed], [warm.run_id],
                                   pure=False, workers=[w])
                     for w in client.scheduler_info()["workers"]]
             client.gather(futs)
+            worker_pids = set(client.run(os.getpid).values())
+            dask_threads = {t.native_id for t in threading.enumerate()
+                            if t is not threading.main_thread()
+                            and not t.name.startswith("wmrlab")}
             walls = []
             for k in range(args.repeats):
+                c0 = tree_cpu()
                 walls.append(timed_sweep(client, sweep, tmp / f"w{workers}-{k}"))
                 if workers == 1:
+                    ec = (tree_cpu() - c0) / n
                     # Right after the engine's sweep, so both see about the same machine load.
-                    d = direct()
+                    d, dc = direct(worker_pids, dask_threads)
                     e = walls[-1] / n
                     overhead.append((e - d) / d)
-                    print(f"  repeat {k}: engine {e:.3f} s per run, direct {d:.3f} s per run")
+                    cpu_overhead.append((ec - dc) / dc)
+                    print(f"  repeat {k}: engine {e:.3f} s per run ({ec:.3f} s CPU), direct "
+                          f"{d:.3f} s per run ({dc:.3f} s CPU)")
         per_minute[workers] = [60.0 * n / w for w in walls]
         print(f"{workers} worker{'s' if workers > 1 else ' '}: runs per minute min "
               f"{min(per_minute[workers]):.1f}, median {statistics.median(per_minute[workers]):.1f}"
@@ -122,6 +188,9 @@ def main() -> None:
     print(f"2 workers / 1 worker (medians): {ratio:.2f}x   (goal >= 1.7x)")
     print(f"engine overhead per run vs direct: min {100 * min(overhead):+.1f} %, median "
           f"{100 * statistics.median(overhead):+.1f} %   (goal < 5 %)")
+    print(f"engine overhead per run vs direct, CPU time of all processes: min "
+          f"{100 * min(cpu_overhead):+.1f} %, median "
+          f"{100 * statistics.median(cpu_overhead):+.1f} %")
     shutil.rmtree(tmp, ignore_errors=True)
 
 
