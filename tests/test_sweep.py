@@ -492,3 +492,30 @@ controller = ["smdc", "asmdc"]
     assert main(["sweep", str(other), "--workers", "1", "--quiet"]) == 0
     assert "skipped 0 already in runs/sweep-keep-2;" in capsys.readouterr().out
     assert rows_of(out) == rows
+
+
+def _worker_settings(dask_worker=None):
+    import os
+
+    import dask
+
+    return (os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+            dask.config.get("distributed.worker.profile.enabled"),
+            "profile" in dask_worker.periodic_callbacks)
+
+
+@pytest.mark.slow
+def test_local_workers_run_without_the_malloc_trim_threshold_and_the_profiler(monkeypatch):
+    # Dask's nanny would set MALLOC_TRIM_THRESHOLD_=65536 in each worker (and so in its
+    # render process), and the worker would sample the task's stack every 10 ms.
+    import dask
+    import distributed  # noqa: F401  (loads Dask's distributed defaults)
+
+    from experiments.sweep.engine import connect
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    assert dask.config.get("distributed.nanny.pre-spawn-environ")["MALLOC_TRIM_THRESHOLD_"]
+    with connect(None, 1) as client:
+        assert list(client.run(_worker_settings).values()) == [(None, False, False)]
+    with connect(None, 1, worker_config={}) as client:  # Dask's defaults, for comparison
+        assert list(client.run(_worker_settings).values()) == [("65536", True, True)]
