@@ -13,15 +13,19 @@ Printed:
   time per run, each repeat's direct runs right after its sweep (goal: < 5 %);
 - the same overhead in CPU time: the CPU seconds (user + system) of this process and all its
   descendants (scheduler and client here, the worker processes, every render process) over
-  the sweep, against those of the direct runs (this process without its idle Dask threads,
-  and its render process). Unlike wall time it hardly depends on what else the machine is
+  the sweep, against those of the direct runs (their process and its render process). Unlike
+  wall time it hardly depends on what else the machine is
   doing, so it is the figure to trust on a loaded machine.
 
 ``--dask-defaults`` starts the local cluster with Dask's own worker settings instead of the
 engine's (:data:`experiments.sweep.engine.LOCAL_WORKER_CONFIG`), to measure what those cost.
 
 Each cluster is started and warmed up (one run per worker: numba kernels loaded, render
-process started) before the timed sweeps; the direct runs are warmed up the same way. Figures
+process started) before the timed sweeps; the direct runs are warmed up the same way. The
+direct runs are made in a fresh process without Dask (``--direct``, started by this script),
+as ``wmrlab run`` makes them: in this process they would share the interpreter with the local
+cluster's scheduler, nannies and client, whose event loop competes with them for the GIL
+(measured: 5-20 % more CPU time per direct run than in a process of their own). Figures
 are min and median over ``--repeats`` repetitions. A camera run uses two processes (the loop
 and its render process), so on a 2-core machine two workers share the cores with two render
 processes; the figures also depend on what else the machine is doing.
@@ -39,11 +43,9 @@ from pathlib import Path
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
 import argparse
-import os
 import shutil
 import statistics
 import tempfile
-import threading
 import time
 
 GRID = """\
@@ -72,26 +74,32 @@ def tree_cpu() -> float:
     return total
 
 
-def direct_cpu(exclude_pids: set[int], dask_threads: set[int]) -> float:
-    """CPU seconds so far of what a direct run uses: this process without the Dask threads
-    running in it (the local cluster's scheduler, nannies and client, idle meanwhile), and its
-    render process; the cluster's worker processes (``exclude_pids``) and theirs left out."""
-    import psutil
+def direct_child(path: Path) -> None:
+    """``--direct GRID``: the grid's runs called directly, one after the other, in this fresh
+    process without Dask (after one warm-up run); prints ``wall_s cpu_s`` per run."""
+    from experiments.run_folder import start_render_process
+    from experiments.scenario import scenario_from_dict
+    from experiments.sweep.spec import load_sweep
+    from experiments.sweep.task import _simulate_metrics, single_threaded
 
-    me = psutil.Process()
-    t = me.cpu_times()
-    total = t.user + t.system
-    total -= sum(th.user_time + th.system_time for th in me.threads() if th.id in dask_threads)
-    for p in me.children():
-        if p.pid in exclude_pids:
-            continue
-        try:
-            for q in [p, *p.children(recursive=True)]:
-                c = q.cpu_times()
-                total += c.user + c.system
-        except psutil.NoSuchProcess:
-            continue
-    return total
+    runs = load_sweep(path).runs
+    single_threaded()  # as the local cluster's workers are
+    scen = [scenario_from_dict(r.config) for r in runs]
+    start_render_process(scen[0])
+    _simulate_metrics(scen[0], [runs[0].seed])  # warm-up: kernels loaded, render process up
+    c0, t0 = tree_cpu(), time.perf_counter()
+    for sc, r in zip(scen, runs, strict=True):
+        _simulate_metrics(sc, [r.seed])
+    print(f"{(time.perf_counter() - t0) / len(runs)} {(tree_cpu() - c0) / len(runs)}")
+
+
+def direct(path: Path) -> tuple[float, float]:
+    """Wall s and CPU s per run of the grid's runs called directly (:func:`direct_child`)."""
+    import subprocess
+
+    out = subprocess.run([sys.executable, __file__, "--direct", str(path)], check=True,
+                         capture_output=True, text=True).stdout.split()
+    return float(out[-2]), float(out[-1])
 
 
 def timed_sweep(client, sweep, folder: Path) -> float:
@@ -115,16 +123,19 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dask-defaults", action="store_true",
                     help="local cluster with Dask's default worker settings (not the engine's)")
+    ap.add_argument("--direct", type=Path, metavar="GRID", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.direct is not None:
+        direct_child(args.direct)
+        return
     for name in ("duration", "seeds", "repeats"):
         value = getattr(args, name)
         if not (value > 0 and value < float("inf")):
             ap.error(f"--{name} {value!r}: expected a number > 0")
 
-    from experiments.scenario import scenario_from_dict
     from experiments.sweep.engine import connect
     from experiments.sweep.spec import load_sweep
-    from experiments.sweep.task import _simulate_metrics, run_task, single_threaded
+    from experiments.sweep.task import run_task
 
     tmp = Path(tempfile.mkdtemp(prefix="wmrlab-bench-sweep-"))
     path = tmp / "grid.toml"
@@ -133,21 +144,6 @@ def main() -> None:
     n = len(sweep.runs)
     print(f"grid: {n} camera runs of {args.duration} s (field-round-rectangle, 2 controllers x "
           f"2 processing latencies x {args.seeds} seeds); {args.repeats} repeats")
-
-    from experiments.run_folder import start_render_process
-
-    single_threaded()  # as the local cluster's workers are
-    scen = [scenario_from_dict(r.config) for r in sweep.runs]
-    start_render_process(scen[0])
-    _simulate_metrics(scen[0], [sweep.runs[0].seed])  # warm-up of the direct runs
-
-    def direct(workers_pids: set[int], dask_threads: set[int]) -> tuple[float, float]:
-        """The same runs one after the other in this process; wall s and CPU s per run."""
-        c0, t0 = direct_cpu(workers_pids, dask_threads), time.perf_counter()
-        for s, r in zip(scen, sweep.runs, strict=True):
-            _simulate_metrics(s, [r.seed])
-        return ((time.perf_counter() - t0) / n,
-                (direct_cpu(workers_pids, dask_threads) - c0) / n)
 
     per_minute: dict[int, list[float]] = {}
     overhead: list[float] = []
@@ -163,10 +159,6 @@ def main() -> None:
                                   pure=False, workers=[w])
                     for w in client.scheduler_info()["workers"]]
             client.gather(futs)
-            worker_pids = set(client.run(os.getpid).values())
-            dask_threads = {t.native_id for t in threading.enumerate()
-                            if t is not threading.main_thread()
-                            and not t.name.startswith("wmrlab")}
             walls = []
             for k in range(args.repeats):
                 c0 = tree_cpu()
@@ -174,7 +166,7 @@ def main() -> None:
                 if workers == 1:
                     ec = (tree_cpu() - c0) / n
                     # Right after the engine's sweep, so both see about the same machine load.
-                    d, dc = direct(worker_pids, dask_threads)
+                    d, dc = direct(path)
                     e = walls[-1] / n
                     overhead.append((e - d) / d)
                     cpu_overhead.append((ec - dc) / dc)

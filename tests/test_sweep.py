@@ -501,13 +501,15 @@ def _worker_settings(dask_worker=None):
 
     return (os.environ.get("MALLOC_TRIM_THRESHOLD_"),
             dask.config.get("distributed.worker.profile.enabled"),
-            "profile" in dask_worker.periodic_callbacks)
+            "profile" in dask_worker.periodic_callbacks,
+            dask_worker.periodic_callbacks["tick"].callback_time)  # ms
 
 
 @pytest.mark.slow
 def test_local_workers_run_without_the_malloc_trim_threshold_and_the_profiler(monkeypatch):
     # Dask's nanny would set MALLOC_TRIM_THRESHOLD_=65536 in each worker (and so in its
-    # render process), and the worker would sample the task's stack every 10 ms.
+    # render process), the worker would sample the task's stack every 10 ms and check its
+    # event loop every 20 ms.
     import dask
     import distributed  # noqa: F401  (loads Dask's distributed defaults)
 
@@ -516,6 +518,6 @@ def test_local_workers_run_without_the_malloc_trim_threshold_and_the_profiler(mo
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
     assert dask.config.get("distributed.nanny.pre-spawn-environ")["MALLOC_TRIM_THRESHOLD_"]
     with connect(None, 1) as client:
-        assert list(client.run(_worker_settings).values()) == [(None, False, False)]
+        assert list(client.run(_worker_settings).values()) == [(None, False, False, 1000)]
     with connect(None, 1, worker_config={}) as client:  # Dask's defaults, for comparison
-        assert list(client.run(_worker_settings).values()) == [("65536", True, True)]
+        assert list(client.run(_worker_settings).values()) == [("65536", True, True, 20)]

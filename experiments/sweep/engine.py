@@ -73,8 +73,9 @@ def _sigint_ignored():
         signal.signal(signal.SIGINT, previous)
 
 
-#: Dask settings of the local cluster's workers (set while it starts: each nanny copies the
-#: configuration into its worker process). docs/sweep.md says what to set on your own cluster.
+#: Dask settings of the local cluster (set while it starts: the scheduler and nannies read them,
+#: and each nanny copies them into its worker process). docs/sweep.md says what to set on your
+#: own cluster.
 #:
 #: - ``MALLOC_TRIM_THRESHOLD_``: a nanny sets it to 65536 in every worker's environment by
 #:   default (``distributed.nanny.pre-spawn-environ``), and the render process a worker starts
@@ -86,9 +87,18 @@ def _sigint_ignored():
 #: - ``distributed.worker.profile.enabled``: the statistical profiler walks the task thread's
 #:   stack every 10 ms on the worker's event loop, taking the GIL from the simulation; its
 #:   profiles are only shown on the dashboard, which the local cluster does not serve.
+#: - the event loops' periodic measurements: the tick that detects a blocked loop (every
+#:   20 ms), the system monitor (CPU, memory, network every 500 ms) and the memory monitor
+#:   (every 100 ms) run at a second or more instead. With a busy task, the worker's other
+#:   threads then take 0.4 % of a core instead of 2.0 % (2.6 % with Dask's defaults), and the
+#:   scheduler, nanny and client in the sweep's own process 0.6 % instead of 2.6 %; a task's
+#:   memory is still checked every second.
 LOCAL_WORKER_CONFIG = {
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
     "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
 }
 
 
