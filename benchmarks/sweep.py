@@ -74,9 +74,25 @@ def tree_cpu() -> float:
     return total
 
 
+def tree_faults(pid: int | None = None) -> int:
+    """Minor page faults so far of process ``pid`` (None: this one) and its descendants (Linux:
+    /proc; 0 elsewhere). A worker calls it on itself: its render process is its child."""
+    import psutil
+
+    me = psutil.Process(pid)
+    total = 0
+    for p in [me, *me.children(recursive=True)]:
+        try:
+            stat = Path(f"/proc/{p.pid}/stat").read_text()
+        except OSError:
+            continue
+        total += int(stat.rsplit(")", 1)[1].split()[7])  # field 10: minflt
+    return total
+
+
 def direct_child(path: Path) -> None:
     """``--direct GRID``: the grid's runs called directly, one after the other, in this fresh
-    process without Dask (after one warm-up run); prints ``wall_s cpu_s`` per run."""
+    process without Dask (after one warm-up run); prints ``wall_s cpu_s faults`` per run."""
     from experiments.run_folder import start_render_process
     from experiments.scenario import scenario_from_dict
     from experiments.sweep.spec import load_sweep
@@ -87,19 +103,21 @@ def direct_child(path: Path) -> None:
     scen = [scenario_from_dict(r.config) for r in runs]
     start_render_process(scen[0])
     _simulate_metrics(scen[0], [runs[0].seed])  # warm-up: kernels loaded, render process up
-    c0, t0 = tree_cpu(), time.perf_counter()
+    f0, c0, t0 = tree_faults(), tree_cpu(), time.perf_counter()
     for sc, r in zip(scen, runs, strict=True):
         _simulate_metrics(sc, [r.seed])
-    print(f"{(time.perf_counter() - t0) / len(runs)} {(tree_cpu() - c0) / len(runs)}")
+    n = len(runs)
+    print(f"{(time.perf_counter() - t0) / n} {(tree_cpu() - c0) / n} {(tree_faults() - f0) / n}")
 
 
-def direct(path: Path) -> tuple[float, float]:
-    """Wall s and CPU s per run of the grid's runs called directly (:func:`direct_child`)."""
+def direct(path: Path) -> tuple[float, float, float]:
+    """Wall s, CPU s and minor page faults per run of the grid's runs called directly
+    (:func:`direct_child`)."""
     import subprocess
 
     out = subprocess.run([sys.executable, __file__, "--direct", str(path)], check=True,
                          capture_output=True, text=True).stdout.split()
-    return float(out[-2]), float(out[-1])
+    return float(out[-3]), float(out[-2]), float(out[-1])
 
 
 def timed_sweep(client, sweep, folder: Path) -> float:
@@ -162,16 +180,19 @@ def main() -> None:
             walls = []
             for k in range(args.repeats):
                 c0 = tree_cpu()
+                f0 = sum(client.run(tree_faults).values())
                 walls.append(timed_sweep(client, sweep, tmp / f"w{workers}-{k}"))
                 if workers == 1:
                     ec = (tree_cpu() - c0) / n
+                    ef = (sum(client.run(tree_faults).values()) - f0) / n
                     # Right after the engine's sweep, so both see about the same machine load.
-                    d, dc = direct(path)
+                    d, dc, df = direct(path)
                     e = walls[-1] / n
                     overhead.append((e - d) / d)
                     cpu_overhead.append((ec - dc) / dc)
-                    print(f"  repeat {k}: engine {e:.3f} s per run ({ec:.3f} s CPU), direct "
-                          f"{d:.3f} s per run ({dc:.3f} s CPU)")
+                    print(f"  repeat {k}: engine {e:.3f} s per run ({ec:.3f} s CPU, {ef:,.0f} "
+                          f"minor page faults in the worker and its render process), direct "
+                          f"{d:.3f} s per run ({dc:.3f} s CPU, {df:,.0f} faults)")
         per_minute[workers] = [60.0 * n / w for w in walls]
         print(f"{workers} worker{'s' if workers > 1 else ' '}: runs per minute min "
               f"{min(per_minute[workers]):.1f}, median {statistics.median(per_minute[workers]):.1f}"
