@@ -81,7 +81,7 @@ def _sigint_ignored():
 #:   default (``distributed.nanny.pre-spawn-environ``), and the render process a worker starts
 #:   inherits it. An explicit trim threshold turns off glibc's dynamic mmap threshold, so every
 #:   buffer of 128 KiB or more (each 720x480 frame and the images derived from it) is a fresh
-#:   mmap whose pages fault in one by one: measured, 3.0x the minor page faults of the loop
+#:   mmap whose pages fault in one by one: measured, 2.9x the minor page faults of the loop
 #:   process and 38x those of the render process per camera run, and 25 % more CPU time per
 #:   run in the two together. None: the variable is not set (glibc's defaults).
 #: - ``distributed.worker.profile.enabled``: the statistical profiler walks the task thread's
