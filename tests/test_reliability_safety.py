@@ -121,14 +121,14 @@ def test_camera_run_with_every_frame_dropped_writes_strict_json(tmp_path):
 
 def test_reported_unstable_camera_loop_is_left_field(tmp_path):
     """processing.mean = 2 s and radio.latency = 2 s: the loop goes unstable and the robot
-    leaves the field; the run says so (it exited 0 before)."""
+    leaves the field (at 14.4 s with seed 0); the run says so (it exited 0 before)."""
     path = tmp_path / "s.toml"
-    path.write_text('base = "field-round-rectangle"\nduration = 12.0\n'
+    path.write_text('base = "field-round-rectangle"\nduration = 20.0\n'
                     "[processing]\nmean = 2.0\n[radio]\nlatency = 2.0\n")
     assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--no-video",
                  "--no-rerun"]) == 4
     m = _strict_load(tmp_path / "o" / "metrics.json")
-    assert m["outcome"] == "left_field" and m["t_end"] < 12.0
+    assert m["outcome"] == "left_field" and m["t_end"] < 20.0
 
 
 def test_reported_lossy_radio_is_failsafe(tmp_path):
