@@ -43,10 +43,14 @@ from pathlib import Path
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
 import argparse
+import os
 import shutil
 import statistics
 import tempfile
 import time
+
+#: This process's environment when it started (see :func:`direct`).
+START_ENV = dict(os.environ)
 
 GRID = """\
 base = "field-round-rectangle"
@@ -115,8 +119,10 @@ def direct(path: Path) -> tuple[float, float, float]:
     (:func:`direct_child`)."""
     import subprocess
 
+    # The environment this script started with: a nanny of the local cluster puts its
+    # pre-spawn variables (MALLOC_TRIM_THRESHOLD_ with Dask's defaults) into this process's.
     out = subprocess.run([sys.executable, __file__, "--direct", str(path)], check=True,
-                         capture_output=True, text=True).stdout.split()
+                         capture_output=True, text=True, env=START_ENV).stdout.split()
     return float(out[-3]), float(out[-2]), float(out[-1])
 
 
