@@ -96,7 +96,8 @@ def tree_faults(pid: int | None = None) -> int:
 
 def direct_child(path: Path) -> None:
     """``--direct GRID``: the grid's runs called directly, one after the other, in this fresh
-    process without Dask (after one warm-up run); prints ``wall_s cpu_s faults`` per run."""
+    process without Dask (after a warm-up pass over them); prints ``wall_s cpu_s faults`` per
+    run."""
     from experiments.run_folder import start_render_process
     from experiments.scenario import scenario_from_dict
     from experiments.sweep.spec import load_sweep
@@ -106,7 +107,11 @@ def direct_child(path: Path) -> None:
     single_threaded()  # as the local cluster's workers are
     scen = [scenario_from_dict(r.config) for r in runs]
     start_render_process(scen[0])
-    _simulate_metrics(scen[0], [runs[0].seed])  # warm-up: kernels loaded, render process up
+    # Warm-up: kernels loaded, render process up, and the heap grown as a worker's is after its
+    # warm-up and earlier sweeps (measured: a worker's runs fault in 3,500-6,000 pages each,
+    # those of a fresh process after a single warm-up run about 12,600).
+    for sc, r in zip(scen, runs, strict=True):
+        _simulate_metrics(sc, [r.seed])
     f0, c0, t0 = tree_faults(), tree_cpu(), time.perf_counter()
     for sc, r in zip(scen, runs, strict=True):
         _simulate_metrics(sc, [r.seed])
