@@ -107,9 +107,9 @@ def direct_child(path: Path) -> None:
     single_threaded()  # as the local cluster's workers are
     scen = [scenario_from_dict(r.config) for r in runs]
     start_render_process(scen[0])
-    # Warm-up: kernels loaded, render process up, and the heap grown as a worker's is after its
-    # warm-up and earlier sweeps (measured: a worker's runs fault in 3,500-6,000 pages each,
-    # those of a fresh process after a single warm-up run about 12,600).
+    # Warm-up: kernels loaded, render process up, each configuration run once (the worker has
+    # had its warm-up run and the earlier repeats). A worker's runs still fault in fewer pages
+    # (about 6,000 against 12,000 per run, measured): its render process is not a fresh one.
     for sc, r in zip(scen, runs, strict=True):
         _simulate_metrics(sc, [r.seed])
     f0, c0, t0 = tree_faults(), tree_cpu(), time.perf_counter()
