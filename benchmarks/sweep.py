@@ -109,7 +109,7 @@ def direct_child(path: Path) -> None:
     start_render_process(scen[0])
     # Warm-up: kernels loaded, render process up, each configuration run once (the worker has
     # had its warm-up run and the earlier repeats). A worker's runs still fault in fewer pages
-    # (about 6,000 against 12,000 per run, measured): its render process is not a fresh one.
+    # (about 6,000 against 12,000 per run, measured; why was not investigated).
     for sc, r in zip(scen, runs, strict=True):
         _simulate_metrics(sc, [r.seed])
     f0, c0, t0 = tree_faults(), tree_cpu(), time.perf_counter()
