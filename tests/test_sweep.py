@@ -372,7 +372,8 @@ def test_failures_are_recorded_and_the_sweep_goes_on(cluster, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_ctrl_c_keeps_completed_results_and_the_same_command_resumes(cluster, tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_ctrl_c_keeps_completed_results_and_the_same_command_resumes(cluster, tmp_path, signum):
     path = write(tmp_path / "many.toml", """\
 base = "paper-straight"
 duration = 3.0
@@ -387,9 +388,9 @@ seeds = 30
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(list((out / "parts").glob("part-*"))) < 3:
         time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stdout + stderr
+    assert proc.returncode == 128 + signum, stdout + stderr
     assert "interrupted" in stdout and "Traceback" not in stderr
     kept = rows_of(out)
     assert 3 <= len(kept) < 30, len(kept)
@@ -491,3 +492,32 @@ controller = ["smdc", "asmdc"]
     assert main(["sweep", str(other), "--workers", "1", "--quiet"]) == 0
     assert "skipped 0 already in runs/sweep-keep-2;" in capsys.readouterr().out
     assert rows_of(out) == rows
+
+
+def _worker_settings(dask_worker=None):
+    import os
+
+    import dask
+
+    return (os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+            dask.config.get("distributed.worker.profile.enabled"),
+            "profile" in dask_worker.periodic_callbacks,
+            dask_worker.periodic_callbacks["tick"].callback_time)  # ms
+
+
+@pytest.mark.slow
+def test_local_workers_run_without_the_malloc_trim_threshold_and_the_profiler(monkeypatch):
+    # Dask's nanny would set MALLOC_TRIM_THRESHOLD_=65536 in each worker (and so in its
+    # render process), the worker would sample the task's stack every 10 ms and check its
+    # event loop every 20 ms.
+    import dask
+    import distributed  # noqa: F401  (loads Dask's distributed defaults)
+
+    from experiments.sweep.engine import connect
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    assert dask.config.get("distributed.nanny.pre-spawn-environ")["MALLOC_TRIM_THRESHOLD_"]
+    with connect(None, 1) as client:
+        assert list(client.run(_worker_settings).values()) == [(None, False, False, 1000)]
+    with connect(None, 1, worker_config={}) as client:  # Dask's defaults, for comparison
+        assert list(client.run(_worker_settings).values()) == [("65536", True, True, 20)]
