@@ -1,8 +1,11 @@
 """The ``wmrlab`` command line.
 
 Each sub-command lives in its own module exposing ``register(subparsers)``, which adds its parser
-and sets ``func(args) -> int``. User mistakes (bad files, names, values) raise one of
-``USER_ERRORS``; :func:`main` prints them as one line and exits with code 2.
+and sets ``func(args) -> int``. Only the module of the command being run is imported (its
+imports are what a command costs at start-up); ``wmrlab --help`` lists every command with the
+one-line help of :data:`COMMANDS` without importing any of them. User mistakes (bad files,
+names, values) raise one of ``USER_ERRORS``; :func:`main` prints them as one line and exits
+with code 2.
 
 Signals: Ctrl-C (SIGINT) and SIGTERM stop the command at any moment, imports included, with one
 line on stderr and exit code 130 (SIGINT) or 143 (SIGTERM); outputs are staged, so nothing
@@ -60,40 +63,68 @@ try:
     import argparse
     import copy
     import importlib
-    import importlib.metadata
     import tomllib
 
-    from control.errors import ControlConfigError
-    from experiments.errors import Interrupted, ScenarioError
-    from sim_camera.errors import SceneError
-    from vision.errors import VisionError
+    from experiments.errors import Interrupted
 except KeyboardInterrupt:
     _exit_interrupted(_interrupted[0] if _interrupted else signal.SIGINT)
 
-# What counts as a user mistake (exit code 2, one line). Anything else is a bug and keeps its
-# traceback.
-USER_ERRORS = (
-    ScenarioError,
-    ControlConfigError,
-    VisionError,
-    SceneError,
-    OSError,
-    tomllib.TOMLDecodeError,
+# What counts as a user mistake (exit code 2, one line), as (module, class name): anything else
+# is a bug and keeps its traceback. Named, not imported: ``control.errors`` and the others load
+# their whole package (numba, OpenCV), which ``wmrlab --help`` or ``wmrlab scenarios`` do not
+# need. An error class whose module was never imported cannot have been raised, so
+# :func:`user_errors` only looks at the loaded ones.
+_USER_ERROR_NAMES = (
+    ("experiments.errors", "ScenarioError"),
+    ("control.errors", "ControlConfigError"),
+    ("vision.errors", "VisionError"),
+    ("sim_camera.errors", "SceneError"),
 )
 
-# Modules that provide sub-commands, in the order ``wmrlab --help`` lists them.
-COMMAND_MODULES = [
-    "experiments.cmd_scenarios",
-    "experiments.cmd_run",
-    "experiments.cmd_compare",
-    "experiments.cmd_reproduce",
-    "experiments.cmd_render",
-    "experiments.cmd_locate",
-    "experiments.cmd_calibrate",
-    "experiments.cmd_calibration_views",
-    "experiments.cmd_tune_vision",
-    "experiments.cmd_sweep",
-]
+
+def user_errors(*, load: bool = False) -> tuple[type[BaseException], ...]:
+    """The user-mistake exception classes (see ``_USER_ERROR_NAMES``), with :class:`OSError`
+    and :class:`tomllib.TOMLDecodeError`: those of the modules already imported, or all of
+    them with ``load=True`` (imports the packages)."""
+    found: list[type[BaseException]] = [OSError, tomllib.TOMLDecodeError]
+    for module, name in _USER_ERROR_NAMES:
+        mod = importlib.import_module(module) if load else sys.modules.get(module)
+        if mod is not None:
+            found.append(getattr(mod, name))
+    return tuple(found)
+
+
+def __getattr__(name: str):
+    # ``USER_ERRORS`` for callers that catch what the CLI reports (the config fuzz test): all
+    # of them, importing the packages on first use.
+    if name == "USER_ERRORS":
+        return user_errors(load=True)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+#: The sub-commands in the order ``wmrlab --help`` lists them: name -> (module, one-line help).
+#: The help is repeated here so that the listing needs no import; a test checks it equals the
+#: help each module registers.
+COMMANDS = {
+    "scenarios": ("experiments.cmd_scenarios",
+                  "list scenarios, conditions, controllers, trajectories"),
+    "run": ("experiments.cmd_run", "run a scenario and write its outputs"),
+    "compare": ("experiments.cmd_compare",
+                "run several controllers on the same seed and compare"),
+    "reproduce": ("experiments.cmd_reproduce",
+                  "regenerate the paper's figures and check its claims"),
+    "render": ("experiments.cmd_render", "render one synthetic camera frame with ground truth"),
+    "locate": ("experiments.cmd_locate", "measure the robot's pose in images"),
+    "calibrate": ("experiments.cmd_calibrate",
+                  "calibrate the camera from board and floor images"),
+    "calibration-views": ("experiments.cmd_calibration_views",
+                          "render ChArUco board views and the floor-marker view for "
+                          "`wmrlab calibrate`"),
+    "tune-vision": ("experiments.cmd_tune_vision",
+                    "tune the detector settings on rendered frames"),
+    "sweep": ("experiments.cmd_sweep", "run a grid of scenario values and seeds on Dask"),
+}
+COMMAND_MODULES = [module for module, _ in COMMANDS.values()]
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
@@ -118,22 +149,60 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
 
 def version() -> str:
     """The installed package's version (``pip install -e .`` records it), else the source's."""
+    import importlib.metadata
+
     try:
         return importlib.metadata.version("wmrlab")
     except importlib.metadata.PackageNotFoundError:
         return "unknown (not installed)"
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_in(argv: list[str]) -> str | None:
+    """The sub-command ``argv`` names: its first word not starting with ``-`` (the top-level
+    parser has only flags), or None."""
+    for arg in argv:
+        if arg == "--":
+            return None
+        if not arg.startswith("-"):
+            return arg
+    return None
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: the version is looked up when asked for (``importlib.metadata`` takes
+    0.1 s to import, which every other command would pay)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,
+                 help="show program's version number and exit"):
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0,
+                         help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser._print_message(f"wmrlab {version()}\n", sys.stdout)
+        parser.exit()
+
+
+#: :func:`build_parser`'s default: register every command.
+ALL = "*"
+
+
+def build_parser(only: str | None = ALL) -> argparse.ArgumentParser:
+    """The ``wmrlab`` parser. With ``only`` the name of a command, only that command's module
+    is imported and registered; the others are listed by name and help (a typo still gets
+    argparse's "invalid choice" with the full list); with None, no module is imported. By
+    default every module is registered."""
     parser = argparse.ArgumentParser(
         prog="wmrlab",
         description="Vision-guided control experiments with wheeled mobile robots.",
         formatter_class=HelpFormatter,
     )
-    parser.add_argument("--version", action="version", version=f"wmrlab {version()}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+    for name, (module, help_line) in COMMANDS.items():
+        if only in (ALL, name):
+            importlib.import_module(module).register(sub)
+        else:
+            sub.add_parser(name, help=help_line, add_help=False)
     # One formatter for every sub-command, set here so no command module has to remember it.
     for p in sub.choices.values():
         p.formatter_class = HelpFormatter
@@ -158,22 +227,23 @@ def main(argv: list[str] | None = None) -> int:
     _install_handlers()
     command = "wmrlab"
     try:
-        parser = build_parser()  # imports every command module
+        args_in = sys.argv[1:] if argv is None else argv
+        parser = build_parser(only=command_in(args_in))  # imports that command's module
         _deferring[0] = False
         if _interrupted:  # a signal while importing
             return _interrupted_exit(command, Interrupted(_interrupted[0]))
-        args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+        args = parser.parse_args(args_in)
         if getattr(args, "func", None) is None:
             parser.print_help()
             return 0
         command = f"wmrlab {args.command}"
         return int(args.func(args) or 0)
-    except USER_ERRORS as exc:
-        print(f"{command}: error: {user_error_message(exc)}", file=sys.stderr)
-        return 2
-    except SystemError as exc:
+    except Exception as exc:
+        if isinstance(exc, user_errors()):
+            print(f"{command}: error: {user_error_message(exc)}", file=sys.stderr)
+            return 2
         # An interrupt raised inside compiled code surfaces wrapped in SystemErrors.
-        inner = _wrapped_interrupt(exc)
+        inner = _wrapped_interrupt(exc) if isinstance(exc, SystemError) else None
         if inner is None:
             raise
         return _interrupted_exit(command, inner)

@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 
 from experiments.argtypes import nonneg_int, positive_seconds
-from experiments.outdir import OutputFolder, unique_default
-from experiments.run_folder import EXIT_CODES, start_render_process, write_run
-from experiments.scenario import resolve_scenario
+
+# The simulation's modules (numba, OpenCV, matplotlib) are imported by run() only: `wmrlab run
+# --help` and the other commands do not pay for them.
 
 DEFAULT_SCENARIO = "field-round-rectangle"
 
@@ -52,6 +52,8 @@ def register(sub) -> None:
 
 
 def default_out_dir(scenario) -> Path:
+    from experiments.outdir import unique_default
+
     stamp = time.strftime("%Y%m%d-%H%M%S")
     return unique_default(
         Path("runs"), f"{stamp}-{scenario.name}-{scenario.controller}-{scenario.condition}"
@@ -59,6 +61,10 @@ def default_out_dir(scenario) -> Path:
 
 
 def run(args) -> int:
+    from experiments.outdir import OutputFolder
+    from experiments.run_folder import EXIT_CODES, start_render_process, write_run
+    from experiments.scenario import resolve_scenario
+
     scenario = resolve_scenario(args.scenario).with_options(
         controller=args.controller, condition=args.condition, seed=args.seed,
         duration=args.duration,

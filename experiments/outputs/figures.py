@@ -22,11 +22,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from matplotlib.transforms import blended_transform_factory
 
 from experiments.loop import COLUMNS, SimResult
+
+# matplotlib (0.4-0.8 s to import) is imported by plot_panels, when a figure is drawn: importing
+# this module for its colours or Curves costs nothing.
 
 #: At most this many samples per curve: the figure is about 500 px wide per panel, and
 #: drawing every 1 kHz sample of a long run costs seconds for nothing visible.
@@ -116,6 +116,9 @@ def plot_panels(path: Path, curves: list[Curves], events: list[tuple[float, str]
     rows = 5 if zoom_after is not None else 4
     # Headless: a bare Agg figure, no pyplot state, no window. A fixed grid layout (the panels
     # never change) instead of constrained layout, which costs more than the drawing.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(13, 3.45 * rows + 0.9))
     FigureCanvasAgg(fig)
     grid = fig.add_gridspec(rows, 6, left=0.075, right=0.985, bottom=0.035,
@@ -261,6 +264,8 @@ def _curve(ax, t, y, **style) -> None:
 
 
 def _finish(ax, title: str, ylabel: str, events, legend: bool, xlim=None) -> None:
+    from matplotlib.transforms import blended_transform_factory
+
     trans = blended_transform_factory(ax.transData, ax.transAxes)
     for te, label in events:
         ax.axvline(te, color="0.4", lw=0.8, ls=":")

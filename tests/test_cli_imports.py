@@ -1,0 +1,89 @@
+"""The command line imports only what the command it runs needs (start-up time)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from experiments import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+HEAVY = ("numba", "matplotlib", "scipy", "cv2", "rerun", "av", "importlib.metadata")
+
+
+def _modules_after(argv: list[str]) -> tuple[int, set[str]]:
+    """Exit code and imported module names of ``wmrlab ARGV`` in a fresh interpreter."""
+    code = ("import json, sys, experiments.cli as c\n"
+            "try:\n"
+            f"    rc = c.main({argv!r})\n"
+            "except SystemExit as e:\n"
+            "    rc = e.code or 0\n"
+            "sys.stdout.flush()\n"
+            "sys.stderr.write(json.dumps([rc, sorted(sys.modules)]))\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          cwd=ROOT)
+    rc, modules = json.loads(done.stderr.strip().splitlines()[-1])
+    return rc, set(modules)
+
+
+def test_help_lists_every_command_without_importing_any():
+    rc, modules = _modules_after(["--help"])
+    assert rc == 0
+    assert not {m for m in modules if m.startswith("experiments.cmd_")}
+    assert not {m for m in modules if m.split(".")[0] in HEAVY or m in HEAVY}
+
+
+def test_run_help_imports_only_its_own_module_and_nothing_heavy():
+    rc, modules = _modules_after(["run", "--help"])
+    assert rc == 0
+    assert {m for m in modules if m.startswith("experiments.cmd_")} == {"experiments.cmd_run"}
+    assert not {m for m in modules if m.split(".")[0] in HEAVY or m in HEAVY}
+
+
+def test_scenarios_does_not_import_matplotlib_or_the_outputs():
+    rc, modules = _modules_after(["scenarios"])
+    assert rc == 0
+    assert "experiments.cmd_run" not in modules and "experiments.cmd_sweep" not in modules
+    assert "matplotlib" not in modules and "rerun" not in modules and "av" not in modules
+
+
+def test_listed_help_is_what_each_module_registers():
+    full = next(a for a in cli.build_parser()._actions if a.dest == "command")
+    listed = next(a for a in cli.build_parser(only=None)._actions if a.dest == "command")
+    assert list(listed.choices) == list(full.choices) == list(cli.COMMANDS)
+    for real, stub in zip(full._choices_actions, listed._choices_actions, strict=True):
+        assert (stub.dest, stub.help) == (real.dest, real.help)
+
+
+@pytest.mark.parametrize(("argv", "name"), [(["run", "x"], "run"), (["--version"], None),
+                                            (["-h", "sweep"], "sweep"), (["--", "run"], None),
+                                            ([], None)])
+def test_command_in(argv, name):
+    assert cli.command_in(argv) == name
+
+
+def test_user_errors_lists_every_package_error():
+    from control.errors import ControlConfigError
+    from experiments.errors import ScenarioError
+    from sim_camera.errors import SceneError
+    from vision.errors import VisionError
+
+    errors = cli.USER_ERRORS
+    for cls in (ControlConfigError, ScenarioError, SceneError, VisionError, OSError):
+        assert cls in errors
+    assert set(cli.user_errors()) == set(errors)  # all loaded now
+
+
+def test_version_prints_the_package_version(capsys):
+    import importlib.metadata
+
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out == f"wmrlab {importlib.metadata.version('wmrlab')}\n"
