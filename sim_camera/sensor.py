@@ -23,10 +23,10 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import cv2
 import numpy as np
-from scipy.special import ndtri
 
 from sim_camera.errors import SceneError
 
@@ -184,7 +184,10 @@ def normal_quantile_table() -> np.ndarray:
     ndarray of shape (65536,), float32 (read-only)
     """
     k = np.arange(65536, dtype=np.float64)
-    z = ndtri((k + 0.5) / 65536.0)
+    # The standard library's quantile: the same table as scipy's ndtri to the last float32 bit
+    # (a test checks), without importing scipy.special (0.3-0.8 s); this loop takes 0.04 s.
+    inv_cdf = NormalDist().inv_cdf
+    z = np.array([inv_cdf(p) for p in ((k + 0.5) / 65536.0).tolist()])
     z /= math.sqrt(float(np.mean(z * z)))
     out = z.astype(np.float32)
     out.setflags(write=False)

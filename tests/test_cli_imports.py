@@ -87,3 +87,20 @@ def test_version_prints_the_package_version(capsys):
         cli.main(["--version"])
     assert exc.value.code == 0
     assert capsys.readouterr().out == f"wmrlab {importlib.metadata.version('wmrlab')}\n"
+
+
+def test_noise_table_without_scipy_equals_scipy_ndtri():
+    """The sensor's quantile table (built with the standard library) is bit for bit the one
+    built with scipy's ndtri."""
+    import math
+
+    import numpy as np
+    from scipy.special import ndtri
+
+    from sim_camera.sensor import normal_quantile_table
+
+    z = ndtri((np.arange(65536, dtype=np.float64) + 0.5) / 65536.0)
+    z /= math.sqrt(float(np.mean(z * z)))
+    table = normal_quantile_table()
+    assert table.dtype == np.float32 and table.shape == (65536,)
+    assert np.array_equal(table, z.astype(np.float32))
