@@ -30,6 +30,7 @@ from experiments.loop import SimResult, simulate
 from experiments.outputs.background import BackgroundObservers
 from experiments.outputs.figures import plot_run
 from experiments.outputs.tables import (
+    TimeseriesWriter,
     metrics,
     vision_metrics,
     write_config,
@@ -57,9 +58,14 @@ def start_render_process(scenario: Scenario) -> None:
 
 
 def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool) -> list:
-    """The outputs that consume camera frames while the run goes."""
-    if scenario.sensing != "camera" or not (video or rerun):
+    """The outputs that consume camera frames while the run goes: ``timeseries.csv`` (written
+    as the run goes, see :class:`~experiments.outputs.tables.TimeseriesWriter`), the video and
+    the recording."""
+    if scenario.sensing != "camera":
         return []
+    out: list = [TimeseriesWriter(folder / "timeseries.csv")]
+    if not (video or rerun):
+        return out
     from experiments import vision_setup
     from experiments.outputs.recording import RerunRecorder
     from experiments.outputs.video import OverlayVideo
@@ -71,7 +77,6 @@ def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool) ->
     ref = traj.evaluate(np.linspace(0.0, scenario.duration, max(int(scenario.duration * 50), 2)))
     ref_xy = np.column_stack([ref.x, ref.y])
     label = f"{scenario.controller}, {scenario.condition}"
-    out = []
     if video:
         adaptive = "c0" in {f.name for f in dataclasses.fields(CONTROLLERS[scenario.controller])}
         out.append(OverlayVideo(folder / "overlay.mp4", camera, ref_xy, height, label,
@@ -153,7 +158,8 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
             bar.refresh()
 
     observers = observers_for(scenario, folder, video, rerun)
-    # One worker thread per output: the video and the recording encode in parallel.
+    # One worker thread per output: the video and the recording encode in parallel, the
+    # time series is formatted while the loop waits for camera frames.
     workers = [BackgroundObservers([ob]) for ob in observers]
     wall0 = time.perf_counter()
     try:
@@ -196,7 +202,8 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
     data["real_time_factor"] = scenario.duration / data["wall_time_with_outputs"]
 
     write_config(folder / "config.toml", scenario.to_dict())
-    write_timeseries(folder / "timeseries.csv", result)
+    if not any(isinstance(ob, TimeseriesWriter) for ob in observers):
+        write_timeseries(folder / "timeseries.csv", result)
     write_metrics(folder / "metrics.json", data)
     plot_run(folder / "figure.png", result)
     return RunOutcome(result, data, summary_line(scenario, data))

@@ -68,10 +68,73 @@ def metrics(result: SimResult, run: int = 0) -> dict:
     }
 
 
+#: Rows formatted per ``%`` operation: small enough that a background writer holds the Python
+#: lock for about a millisecond at a time, large enough to save the per-row overhead.
+_CSV_CHUNK = 64
+
+
+def format_rows(rows: np.ndarray) -> str:
+    """``rows`` (k, C) as CSV lines, ``%.10g`` per value: the bytes ``numpy.savetxt(fmt="%.10g",
+    delimiter=",")`` writes, about a quarter faster (one ``%`` per chunk of rows, not per row).
+    """
+    if rows.size == 0:
+        return ""
+    line = ",".join(["%.10g"] * rows.shape[1]) + "\n"
+    parts = []
+    for i in range(0, len(rows), _CSV_CHUNK):
+        chunk = rows[i:i + _CSV_CHUNK]
+        parts.append((line * len(chunk)) % tuple(chunk.ravel().tolist()))
+    return "".join(parts)
+
+
 def write_timeseries(path: Path, result: SimResult, run: int = 0) -> None:
     """One row per controller step, columns :data:`experiments.loop.COLUMNS`, SI units."""
     rows = result.records[run]
-    np.savetxt(path, rows, fmt="%.10g", delimiter=",", header=",".join(COLUMNS), comments="")
+    with open(path, "w") as fh:
+        fh.write(",".join(COLUMNS) + "\n")
+        fh.write(format_rows(rows))
+
+
+class TimeseriesWriter:
+    """``timeseries.csv`` written while the run goes: an observer (``on_frame(record,
+    series)``, the rows up to the frame, which are final) that formats the new rows of each
+    frame, then :meth:`finish` writes the rest from the result. The bytes are those of
+    :func:`write_timeseries`; formatting (the slow part) is spread over the run, where it
+    overlaps the rendering, instead of added at its end. Run 0 only.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._fh = open(path, "w")
+        self._fh.write(",".join(COLUMNS) + "\n")
+        self._written = 0
+        self._last: np.ndarray | None = None  # the last row written, checked at the end
+
+    def on_frame(self, record, series: np.ndarray) -> None:
+        self._write(series)
+
+    def _write(self, rows: np.ndarray) -> None:
+        if len(rows) > self._written:
+            self._fh.write(format_rows(rows[self._written:]))
+            self._written = len(rows)
+            self._last = rows[-1].copy()
+
+    def finish(self, result: SimResult) -> None:
+        rows = result.records[0]
+        streamed = self._written
+        if streamed and (len(rows) < streamed or not np.array_equal(
+                rows[streamed - 1], self._last, equal_nan=True)):
+            # The result's series is not a continuation of what was written (a run cut short
+            # and trimmed): write it again from the start.
+            self._fh.seek(0)
+            self._fh.truncate()
+            self._fh.write(",".join(COLUMNS) + "\n")
+            self._written = 0
+        self._write(rows)
+        self.close()
+
+    def close(self) -> None:
+        self._fh.close()
 
 
 def write_metrics(path: Path, data: dict) -> None:
