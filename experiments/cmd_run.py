@@ -2,6 +2,7 @@
 
     wmrlab run [SCENARIO|FILE.toml] [--controller NAME] [--condition NAME] [--seed N]
                [--duration S] [--out DIR] [--params FILE] [--no-video] [--no-rerun]
+               [--rerun-codec h264|av1]
 
 Outputs: ``config.toml`` (fully resolved: ``wmrlab run DIR/config.toml`` reproduces the run),
 ``timeseries.csv``, ``metrics.json``, ``figure.png``; with the camera in the loop also
@@ -47,6 +48,11 @@ def register(sub) -> None:
                    help="detector settings file (from `wmrlab tune-vision`) for the vision step")
     p.add_argument("--no-video", action="store_true", help="do not write overlay.mp4")
     p.add_argument("--no-rerun", action="store_true", help="do not write recording.rrd")
+    p.add_argument("--rerun-codec", choices=("h264", "av1"), default="h264",
+                   help="video codec of recording.rrd's camera view: h264 logs overlay.mp4's "
+                        "frames (one encode; the native Rerun viewer needs ffmpeg to play "
+                        "it), av1 encodes the raw camera frames a second time (the viewer "
+                        "decodes it by itself)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -76,7 +82,8 @@ def run(args) -> int:
     start_render_process(scenario)
     with folder.staging() as staging:
         outcome = write_run(scenario, staging, video=not args.no_video,
-                            rerun=not args.no_rerun, progress_bar=not args.quiet)
+                            rerun=not args.no_rerun, progress_bar=not args.quiet,
+                            rerun_codec=args.rerun_codec)
     print(outcome.summary)
     print(f"-> {out}")
     # A recorded failure is a result (the folder is written) with its own exit code.

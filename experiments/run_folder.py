@@ -57,10 +57,12 @@ def start_render_process(scenario: Scenario) -> None:
         render_worker.start_server()
 
 
-def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool) -> list:
+def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool,
+                  rerun_codec: str = "h264") -> list:
     """The outputs that consume camera frames while the run goes: ``timeseries.csv`` (written
     as the run goes, see :class:`~experiments.outputs.tables.TimeseriesWriter`), the video and
-    the recording."""
+    the recording. With both the video and an H.264 recording, the recording logs the video's
+    encoded packets (one encode for both files)."""
     if scenario.sensing != "camera":
         return []
     out: list = [TimeseriesWriter(folder / "timeseries.csv")]
@@ -77,13 +79,20 @@ def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool) ->
     ref = traj.evaluate(np.linspace(0.0, scenario.duration, max(int(scenario.duration * 50), 2)))
     ref_xy = np.column_stack([ref.x, ref.y])
     label = f"{scenario.controller}, {scenario.condition}"
+    shared = video and rerun and rerun_codec == "h264"
+    recorder = None
+    if rerun:
+        recorder = RerunRecorder(folder / "recording.rrd", camera, FieldSpec().corners(),
+                                 ref_xy, height, codec=rerun_codec, encode=not shared)
     if video:
         adaptive = "c0" in {f.name for f in dataclasses.fields(CONTROLLERS[scenario.controller])}
+        # The video comes before the recording: it is closed first, so its last packets have
+        # reached the recording before that is closed.
         out.append(OverlayVideo(folder / "overlay.mp4", camera, ref_xy, height, label,
-                                adaptive_gains=adaptive))
-    if rerun:
-        out.append(RerunRecorder(folder / "recording.rrd", camera, FieldSpec().corners(),
-                                 ref_xy, height))
+                                adaptive_gains=adaptive,
+                                packet_sink=recorder.add_sample if shared else None))
+    if recorder is not None:
+        out.append(recorder)
     return out
 
 
@@ -138,8 +147,11 @@ def ctrl_c_at_safe_points():
 
 
 def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bool = True,
-              progress_bar: bool = True) -> RunOutcome:
+              progress_bar: bool = True, rerun_codec: str = "h264") -> RunOutcome:
     """Simulate ``scenario`` (its own seed) and write every output file into ``folder``.
+
+    ``rerun_codec`` ("h264" or "av1") is the video codec of ``recording.rrd``'s camera view
+    (see :mod:`experiments.outputs.recording`).
 
     ``folder`` must exist; callers pass a staging folder (see :mod:`experiments.outdir`).
     """
@@ -157,7 +169,7 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
             bar.n = int(100 * done / total)
             bar.refresh()
 
-    observers = observers_for(scenario, folder, video, rerun)
+    observers = observers_for(scenario, folder, video, rerun, rerun_codec)
     # One worker thread per output: the video and the recording encode in parallel, the
     # time series is formatted while the loop waits for camera frames.
     workers = [BackgroundObservers([ob]) for ob in observers]

@@ -54,3 +54,102 @@ def test_streamed_timeseries_rewritten_when_the_result_is_cut_shorter(tmp_path):
     writer.on_frame(None, rows[:250])
     writer.finish(SimpleNamespace(records=rows[None, :200]))  # trimmed (a diverged run)
     assert path.read_bytes() == _savetxt(rows[:200])
+
+
+# -- recording.rrd's video stream: one encode shared with overlay.mp4, or its own -------------
+
+ON_PATH = 'base = "field-round-rectangle"\nstart = [0.0, -0.95, 0.0]\nduration = 2.0\n'
+
+
+def _rrd_video(path):
+    """(codec name, samples, keyframe flags, times in ns) of ``camera/image`` in an .rrd."""
+    from rerun.chunk import RrdReader
+
+    samples, keys, times, codec = [], [], [], None
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path != "/camera/image":
+            continue
+        batch = chunk.to_record_batch()
+        if chunk.is_static:
+            codec = batch.column("VideoStream:codec").to_pylist()[0][0]
+            continue
+        samples += [bytes(x[0]) for x in batch.column("VideoStream:sample").to_pylist()]
+        keys += [x[0] for x in batch.column("VideoStream:is_keyframe").to_pylist()]
+        times += batch.column("sim_time").cast("int64").to_pylist()
+    return codec, samples, keys, times
+
+
+def _decode(codec: str, samples):
+    import av
+
+    cc = av.CodecContext.create(codec, "r")
+    frames = []
+    for s in samples:
+        frames += [f.to_ndarray(format="gray") for f in cc.decode(av.Packet(s))]
+    frames += [f.to_ndarray(format="gray") for f in cc.decode(None)]
+    return frames
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    from experiments.cli import main
+
+    tmp = tmp_path_factory.mktemp("rrd")
+    scenario = tmp / "s.toml"
+    scenario.write_text(ON_PATH)
+    out = {}
+    for name, flags in (("shared", []), ("own", ["--no-video"]),
+                        ("av1", ["--no-video", "--rerun-codec", "av1", "--duration", "0.5"])):
+        assert main(["run", str(scenario), "--out", str(tmp / name), "--quiet", *flags]) == 0
+        out[name] = tmp / name
+    return out
+
+
+def _frame_times(folder):
+    import csv
+
+    with open(folder / "frames.csv") as fh:
+        return [float(r["t"]) for r in csv.DictReader(fh) if r["dropped"] == "0"]
+
+
+def test_rrd_logs_the_overlay_videos_packets(runs):
+    import av
+    import rerun as rr
+
+    codec, samples, keys, times = _rrd_video(runs["shared"] / "recording.rrd")
+    assert codec == rr.VideoCodec.H264.value
+    t = _frame_times(runs["shared"])
+    assert len(samples) == len(t) == 60
+    # Timestamps: each frame's exposure time (ns on the sim_time timeline).
+    np.testing.assert_allclose(np.array(times) * 1e-9, t, atol=1e-9)
+    # Keyframes carry their SPS (NAL type 7) in Annex B form: a viewer can start there.
+    assert keys[0] and all(s.startswith((b"\x00\x00\x00\x01", b"\x00\x00\x01")) for s in samples)
+    assert all((b"\x00\x00\x00\x01\x67" in s) == k for s, k in zip(samples, keys, strict=True))
+    decoded = _decode("h264", samples)
+    with av.open(str(runs["shared"] / "overlay.mp4")) as c:
+        mp4 = [f.to_ndarray(format="gray") for f in c.decode(video=0)]
+    # The same encoded frames: decoded, identical to the MP4's pixel for pixel.
+    assert len(decoded) == len(mp4) == 60
+    assert all(np.array_equal(a, b) for a, b in zip(decoded, mp4, strict=True))
+
+
+def test_rrd_without_video_encodes_the_camera_frames_in_h264(runs):
+    codec, samples, keys, times = _rrd_video(runs["own"] / "recording.rrd")
+    assert not (runs["own"] / "overlay.mp4").exists()
+    t = _frame_times(runs["own"])
+    assert len(samples) == len(t) == 60
+    np.testing.assert_allclose(np.array(times) * 1e-9, t, atol=1e-9)
+    assert sum(keys) == 2  # a keyframe every second (30 frames) of the 2 s run
+    decoded = _decode("h264", samples)
+    assert len(decoded) == 60
+    assert decoded[0].shape == (480, 720)  # the raw camera view: no band below, no overlays
+
+
+def test_rrd_av1_switch(runs):
+    import rerun as rr
+
+    codec, samples, keys, _ = _rrd_video(runs["av1"] / "recording.rrd")
+    assert codec == rr.VideoCodec.AV1.value
+    n = len(_frame_times(runs["av1"]))
+    assert len(samples) == n == 15 and keys[0]
+    assert len(_decode("libdav1d", samples)) == n

@@ -2,9 +2,14 @@
 
 Timeline ``sim_time`` (simulated seconds). Entities:
 
-- ``camera/image``: the camera frames as an AV1 video stream (``rr.VideoStream``), encoded with
-  SVT-AV1 in low-delay mode (no frame reordering). AV1 because the native Rerun viewer decodes
-  it by itself, while H.264 would need a system ffmpeg; the web viewer plays both.
+- ``camera/image``: the camera view as a video stream (``rr.VideoStream``). By default H.264
+  (Annex B samples, no frame reordering): when ``overlay.mp4`` is written too, its encoded
+  packets are logged as they are (one encode serves both files, see ``encode=False``), so the
+  view shows the overlay video's frames (overlays and text panel drawn in); otherwise the raw
+  camera frames are encoded here with libx264. The native Rerun viewer decodes H.264 with the
+  system's ``ffmpeg``; with ``codec="av1"`` the raw camera frames are encoded here with
+  SVT-AV1 in low-delay mode, which the native viewer decodes by itself (a second encode, about
+  twice the cost of x264). The web viewer plays both.
 - ``camera/reference``, ``camera/truth``, ``camera/estimate``, ``camera/marker``: overlays in
   pixel coordinates (reference path, true and estimated positions with heading arrows, the
   detected marker outline).
@@ -12,8 +17,9 @@ Timeline ``sim_time`` (simulated seconds). Entities:
 - ``errors/...``, ``velocity/...``, ``torque/...``, ``gains/...``: the controller's time series
   (decimated to ``series_rate`` Hz); ``vision/...``: per-frame vision error against the truth.
 
-Frames are encoded as they come; all per-frame entities are sent as columns when the run ends,
-then the file is closed (footer written) by :meth:`close`.
+Video samples are sent as they come, in columns of :data:`SAMPLES_PER_SEND` (the memory held
+does not grow with the run's length); the other per-frame entities are sent as columns when the
+run ends, then the file is closed (footer written) by :meth:`close`.
 """
 
 from __future__ import annotations
@@ -53,21 +59,35 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-class _Av1Encoder:
-    """Frames in, AV1 low-overhead-bitstream samples out (one per frame, no reordering)."""
+#: Video codecs of ``camera/image``.
+CODECS = ("h264", "av1")
+#: Video samples sent to the file per ``send_columns``.
+SAMPLES_PER_SEND = 128
 
-    def __init__(self, width: int, height: int, fps: float):
+
+class _Encoder:
+    """Frames in, video samples out, one per frame, no reordering: ``encode`` and ``flush``
+    return ``(index, sample, keyframe)`` with ``index`` the frame's count from 0."""
+
+    def __init__(self, codec: str, width: int, height: int, fps: float):
         av.logging.set_level(av.logging.ERROR)
-        os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1's own logger: errors only
-        self.cc = av.CodecContext.create("libsvtav1", "w")
+        rate = frame_rate(fps)
+        if codec == "av1":
+            os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1's own logger: errors only
+            self.cc = av.CodecContext.create("libsvtav1", "w")
+            self.cc.options = {"preset": "12", "crf": "35",
+                               "svtav1-params": "pred-struct=1:rtc=1:lp=1"}
+        else:
+            # A bare codec context (no MP4 muxer asking for global headers): x264 repeats SPS
+            # and PPS in each keyframe and writes Annex B, the form rr.VideoStream takes.
+            self.cc = av.CodecContext.create("libx264", "w")
+            self.cc.options = {"preset": "ultrafast", "crf": "23"}
+            self.cc.thread_count = 1
         self.cc.width, self.cc.height = width, height
         self.cc.pix_fmt = "yuv420p"
-        rate = frame_rate(fps)
         self.cc.time_base = 1 / rate
         self.cc.framerate = rate
         self.cc.gop_size = max(int(round(fps)), 1)  # a keyframe every second: seekable
-        self.cc.options = {"preset": "12", "crf": "35",
-                           "svtav1-params": "pred-struct=1:rtc=1:lp=1"}
         self.n = 0
         self._chroma = None
 
@@ -83,32 +103,65 @@ class _Av1Encoder:
         frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
         frame.pts = self.n
         self.n += 1
-        return [bytes(p) for p in self.cc.encode(frame)]
+        return self._samples(self.cc.encode(frame))
 
-    def flush(self) -> list[bytes]:
-        return [bytes(p) for p in self.cc.encode(None)]
+    def flush(self) -> list[tuple[int, bytes, bool]]:
+        return self._samples(self.cc.encode(None))
+
+    @staticmethod
+    def _samples(packets) -> list[tuple[int, bytes, bool]]:
+        return [(int(p.pts), bytes(p), bool(p.is_keyframe)) for p in packets]
 
 
 class RerunRecorder:
-    """Log the run to an ``.rrd`` file: frames as they come, the time series at the end."""
+    """Log the run to an ``.rrd`` file: video samples as they come, the rest at the end.
+
+    Parameters
+    ----------
+    path : Path
+        Output ``.rrd``.
+    camera : vision.Camera
+        Projects the field overlays into the image (pixels).
+    field_corners : ndarray of shape (4, 2 or 3)
+        The field's boundary, m.
+    reference_xy : ndarray of shape (M, 2)
+        The reference path, m.
+    marker_height : float
+        Height at which positions are projected into the image, m.
+    series_rate : float
+        Rate of the logged time series, Hz.
+    codec : {"h264", "av1"}
+        Video codec of ``camera/image``.
+    encode : bool
+        Encode the camera frames given to :meth:`on_frame`. False: the samples come from
+        another encoder through :meth:`add_sample` (``OverlayVideo(packet_sink=...)``, H.264).
+    """
 
     def __init__(self, path: Path, camera, field_corners: np.ndarray, reference_xy: np.ndarray,
-                 marker_height: float, series_rate: float = 200.0, application_id="wmrlab"):
+                 marker_height: float, series_rate: float = 200.0, application_id="wmrlab",
+                 codec: str = "h264", encode: bool = True):
+        if codec not in CODECS:
+            raise ValueError(f"codec {codec!r}: expected one of {', '.join(CODECS)}")
         self.camera = camera
         self.height_z = marker_height
         self.series_rate = series_rate
+        self.codec = codec
         self.rec = rr.RecordingStream(application_id)
         self.rec.save(str(path), default_blueprint=blueprint())
-        self._enc = _Av1Encoder(camera.width, camera.height, camera.fps)
+        self._enc = _Encoder(codec, camera.width, camera.height, camera.fps) if encode else None
+        self._enc_times: dict[int, float] = {}  # frame index -> t, until its sample is out
+        # Video samples not sent yet (t, sample, keyframe); sent every SAMPLES_PER_SEND.
+        self._samples: list[tuple[float, bytes, bool]] = []
+        self.samples_sent = 0
         # Per frame, kept for columnar sending at the end.
-        self._samples: list[tuple[float, bytes]] = []
         self._t: list[float] = []
         self._truth: list[np.ndarray] = []
         self._estimate: list[np.ndarray | None] = []
         self._corners: list[np.ndarray | None] = []
         self.frames_logged = 0
         rec = self.rec
-        rec.log("camera/image", rr.VideoStream(codec=rr.VideoCodec.AV1), static=True)
+        rec.log("camera/image", rr.VideoStream(
+            codec=rr.VideoCodec.AV1 if codec == "av1" else rr.VideoCodec.H264), static=True)
         ref_px = self._to_px(reference_xy)
         rec.log("camera/reference", rr.LineStrips2D([ref_px], colors=[(170, 170, 170)]),
                 static=True)
@@ -122,11 +175,36 @@ class RerunRecorder:
     def _to_px(self, xy: np.ndarray) -> np.ndarray:
         return self.camera.project(np.column_stack([xy, np.full(len(xy), self.height_z)]))
 
+    def add_sample(self, t: float, sample: bytes, keyframe: bool) -> None:
+        """One encoded frame of ``camera/image`` at exposure time ``t`` (s), in order."""
+        self._samples.append((t, sample, keyframe))
+        if len(self._samples) >= SAMPLES_PER_SEND:
+            self._send_samples()
+
+    def _send_samples(self) -> None:
+        if not self._samples:
+            return
+        ts = np.array([t for t, _, _ in self._samples])
+        self.rec.send_columns(
+            "camera/image", indexes=[rr.TimeColumn("sim_time", duration=ts)],
+            columns=rr.VideoStream.columns(
+                sample=[np.frombuffer(b, np.uint8) for _, b, _ in self._samples],
+                is_keyframe=[k for _, _, k in self._samples]))
+        self.samples_sent += len(self._samples)
+        self._samples = []
+
+    def _add_encoded(self, out) -> None:
+        for index, sample, keyframe in out:
+            self.add_sample(self._enc_times.pop(index), sample, keyframe)
+
     def on_frame(self, fr, series: np.ndarray) -> None:
-        """Encode the frame and keep its overlays; everything is sent in columns at the end
-        (one ``send_columns`` per entity costs far less than a ``log`` per frame)."""
+        """Encode the frame (unless ``encode=False``) and keep its overlays, sent in columns
+        at the end (one ``send_columns`` per entity costs far less than a ``log`` per
+        frame)."""
         if fr.image is not None:
-            self._samples.extend((fr.t, sample) for sample in self._enc.encode(fr.image))
+            if self._enc is not None:
+                self._enc_times[self._enc.n] = fr.t
+                self._add_encoded(self._enc.encode(fr.image))
             self.frames_logged += 1
         self._t.append(fr.t)
         self._truth.append(fr.truth)
@@ -136,13 +214,9 @@ class RerunRecorder:
     def _send_frames(self) -> None:
         """The per-frame entities, as columns on ``sim_time``."""
         rec = self.rec
-        for sample in self._enc.flush():
-            self._samples.append((self._samples[-1][0] if self._samples else 0.0, sample))
-        if self._samples:
-            ts = np.array([t for t, _ in self._samples])
-            rec.send_columns("camera/image", indexes=[rr.TimeColumn("sim_time", duration=ts)],
-                             columns=rr.VideoStream.columns(
-                                 sample=[np.frombuffer(b, np.uint8) for _, b in self._samples]))
+        if self._enc is not None:
+            self._add_encoded(self._enc.flush())
+        self._send_samples()
         if not self._t:
             return
         t = np.array(self._t)

@@ -74,11 +74,18 @@ class OverlayVideo:
         The field's outer corners on the floor (with its boundary band), m; the text panel goes
         where neither they nor the paths drawn at ``marker_height`` reach. Default: the
         3 m x 2.5 m field with its 5 cm band.
+    packet_sink : callable, optional
+        ``packet_sink(t, sample, keyframe)`` receives every encoded frame as it comes out of
+        the encoder, in order: ``t`` the frame's exposure time (s, simulated), ``sample`` the
+        H.264 access unit in Annex B form (bytes) with the SPS and PPS in front of each
+        keyframe, as ``rr.VideoStream`` wants it. The Rerun recording logs these instead of
+        encoding the frames a second time. Called from the thread that calls ``on_frame``
+        and ``close``.
     """
 
     def __init__(self, path: Path, camera, reference_xy: np.ndarray, marker_height: float,
                  label: str, crf: int = 23, adaptive_gains: bool = False,
-                 field_corners: np.ndarray | None = None):
+                 field_corners: np.ndarray | None = None, packet_sink=None):
         self.camera = camera
         self.height_z = marker_height
         self.label = label
@@ -94,6 +101,10 @@ class OverlayVideo:
         # One encoder thread: the loop and the other output already keep both cores busy.
         self._stream.codec_context.thread_count = 1
         self.frames_written = 0
+        self._sink = packet_sink
+        # Exposure time of each frame given to the encoder until its packet comes out (the
+        # encoder holds a few frames back); keyed by the packet's pts = the frame's index.
+        self._times: dict[int, float] = {}
 
     def on_frame(self, fr, series: np.ndarray) -> None:
         """Draw and encode one frame record; ``series`` the time-series rows so far (k, C)."""
@@ -103,13 +114,25 @@ class OverlayVideo:
         # I420 conversion by OpenCV is several times faster than PyAV's software scaler.
         frame = av.VideoFrame.from_ndarray(cv2.cvtColor(img, cv2.COLOR_BGR2YUV_I420),
                                            format="yuv420p")
-        for packet in self._stream.encode(frame):
-            self._container.mux(packet)
+        if self._sink is not None:
+            self._times[self.frames_written] = fr.t
+        self._mux(self._stream.encode(frame))
         self.frames_written += 1
 
-    def close(self) -> None:
-        for packet in self._stream.encode():
+    def _mux(self, packets) -> None:
+        for packet in packets:
+            if self._sink is not None:
+                # Copied before muxing: the MP4 muxer rewrites the start codes as lengths.
+                sample = bytes(packet)
+                if packet.is_keyframe:
+                    # The MP4 keeps SPS / PPS in its header (extradata, Annex B from x264);
+                    # a stream sample must carry them itself.
+                    sample = bytes(self._stream.codec_context.extradata or b"") + sample
+                self._sink(self._times.pop(packet.pts), sample, bool(packet.is_keyframe))
             self._container.mux(packet)
+
+    def close(self) -> None:
+        self._mux(self._stream.encode())
         self._container.close()
 
 
