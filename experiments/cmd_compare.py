@@ -45,6 +45,9 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from experiments.precompile import announce_compiling
+
+    announce_compiling()  # one line if this run has to compile (an empty numba cache)
     controllers = parse_controllers(args.controllers)
     scenario = resolve_scenario(args.scenario).with_options(
         condition=args.condition, seed=args.seed, duration=args.duration)

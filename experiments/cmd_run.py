@@ -68,9 +68,11 @@ def default_out_dir(scenario) -> Path:
 
 def run(args) -> int:
     from experiments.outdir import OutputFolder
+    from experiments.precompile import announce_compiling
     from experiments.run_folder import EXIT_CODES, start_render_process, write_run
     from experiments.scenario import resolve_scenario
 
+    announce_compiling()  # one line if this run has to compile (an empty numba cache)
     scenario = resolve_scenario(args.scenario).with_options(
         controller=args.controller, condition=args.condition, seed=args.seed,
         duration=args.duration,

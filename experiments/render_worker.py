@@ -297,7 +297,12 @@ if __name__ == "__main__":
     _fd = int(sys.argv[1])
     _conn = Connection(_fd)
     try:
-        _warm_up()
+        from experiments.precompile import compiles, warm_vision
+
+        with compiles() as _c:
+            _warm_up()
+        if _c.count:  # an empty cache: compile the vision kernels here, beside the loop's
+            warm_vision()
     except Exception:  # noqa: BLE001  (a warm-up only; the first run compiles instead)
         pass
     _serve(_conn)
