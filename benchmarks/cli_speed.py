@@ -4,19 +4,27 @@ Each figure is the wall time of a fresh process (interpreter start, imports, com
 cache loading, the run, writing the outputs, teardown), printed as min / median / max of
 ``--repeat`` runs, with the peak resident memory of the process:
 
-- cold: the first run after a fresh install, i.e. with an empty numba compile cache
-  (``NUMBA_CACHE_DIR`` pointed at a new empty folder for each run);
+- cold: the first run after a fresh install, i.e. with an empty numba compile cache. The cache
+  is made empty by pointing ``NUMBA_CACHE_DIR`` at a new empty folder for each cold run: numba
+  then finds none of the ``*.nbi`` / ``*.nbc`` files it keeps in ``__pycache__`` beside the
+  sources, exactly as after deleting them, without touching the developer's own cache. The
+  cold run must print the "compiling ... once" line exactly once, the warm runs never (checked);
 - warm: the cache filled by an earlier run;
 - the paper's 40 s round-rectangle run (ASMDC, changed + disturbed) against
   ``benchmarks/naive_loop.py``, the same run as a naive scalar numpy loop, in the same session;
 - the default 60 s vision-in-the-loop experiment with all outputs and with
   ``--no-video --no-rerun`` (real-time factor = simulated s / wall s);
-- with ``--long``, the peak memory of a 600 s run (``--no-video --no-rerun`` and all outputs).
+- with ``--long``, the peak memory of a 600 s run (``--no-video --no-rerun`` and all outputs)
+  and its growth per simulated second against the 60 s runs.
+
+Peak RSS is the largest resident set of the ``wmrlab`` process (``wait4``'s ``ru_maxrss``);
+the render process is a child of it and not counted. The load average is printed first and
+last: on a busy machine the figures are pessimistic.
 
 Floors (issue 14): cold default run under 20 s; paper run / naive loop at most 0.6; default
 experiment at least 8x real time with all outputs and 20x without.
 
-    python benchmarks/cli_speed.py [--repeat N] [--long] [--skip-cold]
+    python benchmarks/cli_speed.py [--repeat N >= 3] [--long] [--skip-cold]
 """
 
 from __future__ import annotations
@@ -34,8 +42,13 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def timed(cmd: list[str], env: dict | None = None, cwd: Path | None = None):
-    """(wall s, peak RSS MiB) of one process; raises if it fails."""
+COMPILING = "compiling the simulation kernels once"
+
+
+def timed(cmd: list[str], env: dict | None = None, cwd: Path | None = None,
+          compiles: bool | None = None):
+    """(wall s, peak RSS MiB) of one process; raises if it fails, or if ``compiles`` is given
+    and the first-run line is not printed exactly once (True) or printed at all (False)."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
@@ -46,15 +59,26 @@ def timed(cmd: list[str], env: dict | None = None, cwd: Path | None = None):
     proc.stderr.close()
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}): {err.strip()[-500:]}")
+    if compiles is not None and err.count(COMPILING) != (1 if compiles else 0):
+        raise SystemExit(f"{' '.join(cmd)}: the line {COMPILING!r} printed "
+                         f"{err.count(COMPILING)} times (expected {1 if compiles else 0})")
     return wall, usage.ru_maxrss / 1024.0
 
 
-def series(label: str, make_cmd, repeat: int, env_for=None, simulated: float | None = None):
+def load() -> str:
+    try:
+        return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "load average unknown"
+
+
+def series(label: str, make_cmd, repeat: int, env_for=None, simulated: float | None = None,
+           compiles: bool | None = None):
     walls, rss = [], []
     for i in range(repeat):
         with tempfile.TemporaryDirectory() as tmp:
             env = dict(os.environ) if env_for is None else env_for(i)
-            wall, mem = timed(make_cmd(Path(tmp)), env=env, cwd=Path(tmp))
+            wall, mem = timed(make_cmd(Path(tmp)), env=env, cwd=Path(tmp), compiles=compiles)
         walls.append(wall)
         rss.append(mem)
     med = statistics.median(walls)
@@ -63,7 +87,7 @@ def series(label: str, make_cmd, repeat: int, env_for=None, simulated: float | N
     if simulated:
         line += f"  ({simulated / min(walls):4.1f}x / {simulated / med:4.1f}x real time)"
     print(line, flush=True)
-    return walls
+    return walls, max(rss)
 
 
 def main() -> None:
@@ -72,11 +96,13 @@ def main() -> None:
     p.add_argument("--long", action="store_true", help="also the 600 s memory runs")
     p.add_argument("--skip-cold", action="store_true")
     args = p.parse_args()
+    if args.repeat < 3:
+        p.error(f"--repeat {args.repeat}: expected at least 3 (min / median of >= 3 runs)")
     wmrlab = [sys.executable, "-m", "experiments.cli"]
     cache = Path(tempfile.mkdtemp(prefix="wmrlab-numba-warm-"))
     warm_env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores, repeat {args.repeat}; "
-          f"times are whole processes (min / median / max)")
+          f"times are whole processes (min / median / max); {load()}")
     try:
         if not args.skip_cold:
             def cold_env(i):
@@ -86,33 +112,41 @@ def main() -> None:
 
             series("cold: wmrlab run (60 s, all outputs)",
                    lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
-                   args.repeat, cold_env, simulated=60.0)
+                   args.repeat, cold_env, simulated=60.0, compiles=True)
         # Fill the warm cache (all code paths the runs below use).
         timed([*wmrlab, "run", "--duration", "1", "--out", "/tmp/wmrlab-warm-" + str(os.getpid()),
                "--quiet"], env=warm_env)
+        timed([*wmrlab, "run", "paper-round-rectangle", "--duration", "1", "--out",
+               "/tmp/wmrlab-warm-p" + str(os.getpid()), "--quiet"], env=warm_env)
+        shutil.rmtree("/tmp/wmrlab-warm-p" + str(os.getpid()), ignore_errors=True)
         shutil.rmtree("/tmp/wmrlab-warm-" + str(os.getpid()), ignore_errors=True)
-        paper = series("warm: run paper-round-rectangle asmdc disturbed",
-                       lambda tmp: [*wmrlab, "run", "paper-round-rectangle", "--controller",
-                                    "asmdc", "--condition", "disturbed", "--out", str(tmp / "o"),
-                                    "--quiet"], args.repeat, lambda i: warm_env)
-        naive = series("naive scalar numpy loop, same 40 s run",
-                       lambda tmp: [sys.executable, str(HERE / "naive_loop.py")], args.repeat)
+        paper, _ = series("warm: run paper-round-rectangle asmdc disturbed",
+                          lambda tmp: [*wmrlab, "run", "paper-round-rectangle", "--controller",
+                                       "asmdc", "--condition", "disturbed", "--out",
+                                       str(tmp / "o"), "--quiet"], args.repeat,
+                          lambda i: warm_env, compiles=False)
+        naive, _ = series("naive scalar numpy loop, same 40 s run",
+                          lambda tmp: [sys.executable, str(HERE / "naive_loop.py")], args.repeat)
         print(f"{'ratio paper run / naive loop (median)':46s} "
               f"{statistics.median(paper) / statistics.median(naive):.2f} (floor <= 0.6)")
-        series("warm: wmrlab run (60 s, all outputs)",
-               lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
-               args.repeat, lambda i: warm_env, simulated=60.0)
-        series("warm: wmrlab run --no-video --no-rerun (60 s)",
-               lambda tmp: [*wmrlab, "run", "--no-video", "--no-rerun", "--out", str(tmp / "o"),
-                            "--quiet"], args.repeat, lambda i: warm_env, simulated=60.0)
+        _, rss_all = series("warm: wmrlab run (60 s, all outputs)",
+                            lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
+                            args.repeat, lambda i: warm_env, simulated=60.0, compiles=False)
+        _, rss_bare = series("warm: wmrlab run --no-video --no-rerun (60 s)",
+                             lambda tmp: [*wmrlab, "run", "--no-video", "--no-rerun", "--out",
+                                          str(tmp / "o"), "--quiet"], args.repeat,
+                             lambda i: warm_env, simulated=60.0, compiles=False)
         if args.long:
-            series("warm: 600 s run --no-video --no-rerun",
-                   lambda tmp: [*wmrlab, "run", "--duration", "600", "--no-video", "--no-rerun",
-                                "--out", str(tmp / "o"), "--quiet"], 1, lambda i: warm_env,
-                   simulated=600.0)
-            series("warm: 600 s run, all outputs",
-                   lambda tmp: [*wmrlab, "run", "--duration", "600", "--out", str(tmp / "o"),
-                                "--quiet"], 1, lambda i: warm_env, simulated=600.0)
+            for label, flags, rss60 in (("--no-video --no-rerun", ["--no-video", "--no-rerun"],
+                                         rss_bare), ("all outputs", [], rss_all)):
+                _, rss600 = series(f"warm: 600 s run, {label}",
+                                   lambda tmp, flags=flags: [*wmrlab, "run", "--duration", "600",
+                                                             *flags, "--out", str(tmp / "o"),
+                                                             "--quiet"], 1, lambda i: warm_env,
+                                   simulated=600.0, compiles=False)
+                print(f"{'  peak RSS growth, 60 s -> 600 s':46s} "
+                      f"{(rss600 - rss60) / 540.0:.3f} MiB per simulated second")
+        print(load())
     finally:
         for d in cache.parent.glob(f"{cache.name}*"):
             shutil.rmtree(d, ignore_errors=True)

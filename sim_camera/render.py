@@ -20,6 +20,7 @@ this is exact where their images do not overlap.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -322,13 +323,19 @@ class Renderer:
             camera.width, camera.height, (camera.K[0, 2], camera.K[1, 2]), sensor
         )
         self._gain.setflags(write=False)
-        # Cached lit background (lighting applied once).
-        self._background = self._render_background() * self._gain[:, :, None]
-        self._background.setflags(write=False)
         self._robots = tuple(self._robot_model(r) for r in scene.robots)
         self._lut = normal_quantile_table()
 
     # ------------------------------------------------------------------ setup
+
+    @functools.cached_property
+    def _background(self) -> np.ndarray:
+        """The lit background, rendered on first use (lighting applied once). A renderer built
+        in one process and rendered with in another (the loop's render process) neither
+        compiles nor renders it, nor pickles it, in the first."""
+        background = self._render_background() * self._gain[:, :, None]
+        background.setflags(write=False)
+        return background
 
     def _render_background(self) -> np.ndarray:
         f = self.scene.field
@@ -414,6 +421,7 @@ class Renderer:
         scene = Scene(self.scene.field, self.scene.floor_markers, tuple(robots))
         out = object.__new__(Renderer)
         out.__dict__.update(self.__dict__)
+        out.__dict__["_background"] = self._background  # rendered once (here if not yet)
         out.scene = scene
         out._robots = tuple(self._robot_model(r) for r in scene.robots)
         return out
