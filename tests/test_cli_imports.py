@@ -104,3 +104,54 @@ def test_noise_table_without_scipy_equals_scipy_ndtri():
     table = normal_quantile_table()
     assert table.dtype == np.float32 and table.shape == (65536,)
     assert np.array_equal(table, z.astype(np.float32))
+
+
+def test_first_compile_is_announced_once(capsys):
+    """The first-run line: printed when numba first compiles in the process, then never."""
+    import numba
+
+    from experiments import precompile
+
+    precompile._announced.clear()
+    precompile.announce_compiling("compiling once (test)")
+    precompile.announce_compiling("compiling once (test)")  # idempotent: one listener
+
+    @numba.njit
+    def twice(x):
+        return 2 * x
+
+    @numba.njit
+    def thrice(x):
+        return 3 * x
+
+    with precompile.compiles() as c:
+        assert twice(2) == 4 and thrice(2) == 6 and twice(3) == 6
+    assert c.count == 2  # two kernels compiled (the second call of twice is not a compile)
+    assert capsys.readouterr().err.count("compiling once (test)") == 1
+    with precompile.compiles() as c:
+        assert twice(5) == 10  # compiled already: no event, no line
+    assert c.count == 0
+    assert "compiling" not in capsys.readouterr().err
+
+
+def test_renderer_background_is_rendered_on_first_use_and_shared():
+    import pickle
+
+    import numpy as np
+
+    from sim_camera import Renderer, RobotSpec, Scene, constant_twist
+    from vision.camera import default_camera
+
+    renderer = Renderer(default_camera(160, 120), Scene(robots=(RobotSpec(),)))
+    assert "_background" not in renderer.__dict__
+    small = len(pickle.dumps(renderer))
+    eager = Renderer(default_camera(160, 120), Scene(robots=(RobotSpec(),)))
+    bg = eager.background
+    assert bg.shape[:2] == (120, 160) and not bg.flags.writeable
+    assert len(pickle.dumps(eager)) >= small + bg.nbytes  # pickled only once rendered
+    moving = constant_twist(np.array([[1.5, 1.25, 0.0]]), 0.5, 0.5)
+    a = renderer.render(0.0, moving, np.random.default_rng(3)).image
+    b = pickle.loads(pickle.dumps(eager)).render(0.0, moving, np.random.default_rng(3)).image
+    assert np.array_equal(a, b)  # lazily rendered background: the same frames
+    other = eager.with_robots((RobotSpec(),))
+    assert other.background is eager.background  # shared, not rendered again
