@@ -2,7 +2,8 @@
 
 Runs ``wmrlab run`` (the field round rectangle, ASMDC, 60 s of simulated time) twice: with all
 outputs (overlay.mp4, recording.rrd, CSVs, figure) and with ``--no-video --no-rerun``. Goals on
-this 2-core machine: at least 5 times real time with all outputs, 15 times without. Also prints
+this 2-core machine: at least 8 times real time with all outputs, 20 times without (the floors
+of issue 14; ``benchmarks/cli_speed.py`` measures the same as whole processes). Also prints
 the run's metrics. A 1 s warm-up run first compiles (or loads from the cache) the numba kernels
 and starts the render process that the measured runs then reuse; a fresh ``wmrlab run``
 starts its own while it sets up.
@@ -53,8 +54,8 @@ def main() -> None:
         print(f"warm-up, not measured: a 1 s run compiled or loaded the kernels and started the "
               f"render process ({wall:.1f} s)")
         results = {}
-        for label, flags, goal in (("all outputs", (), 5.0),
-                                   ("--no-video --no-rerun", ("--no-video", "--no-rerun"), 15.0)):
+        for label, flags, goal in (("all outputs", (), 8.0),
+                                   ("--no-video --no-rerun", ("--no-video", "--no-rerun"), 20.0)):
             wall, m = run(args.scenario, args.duration, tmp / label.replace(" ", "_"), *flags)
             rtf = args.duration / wall
             results[label] = m

@@ -159,10 +159,10 @@ def version() -> str:
 
 def command_in(argv: list[str]) -> str | None:
     """The sub-command ``argv`` names: its first word not starting with ``-`` (the top-level
-    parser has only flags), or None."""
-    for arg in argv:
+    parser has only flags) or the word after ``--``, or None."""
+    for i, arg in enumerate(argv):
         if arg == "--":
-            return None
+            return argv[i + 1] if i + 1 < len(argv) else None
         if not arg.startswith("-"):
             return arg
     return None

@@ -62,7 +62,8 @@ def test_listed_help_is_what_each_module_registers():
 
 
 @pytest.mark.parametrize(("argv", "name"), [(["run", "x"], "run"), (["--version"], None),
-                                            (["-h", "sweep"], "sweep"), (["--", "run"], None),
+                                            (["-h", "sweep"], "sweep"), (["--", "run"], "run"),
+                                            (["--"], None),
                                             ([], None)])
 def test_command_in(argv, name):
     assert cli.command_in(argv) == name
