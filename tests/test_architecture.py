@@ -56,9 +56,11 @@ def test_packages_import_only_what_the_layering_allows(package):
 
 
 def test_the_rules_see_imports():
-    # The walker must find the imports it judges: experiments/cli.py imports our packages.
-    found = {m.split(".")[0] for _, m in _imports(ROOT / "experiments" / "cli.py")}
-    assert {"control", "vision", "experiments"} <= found
+    # The walker must find the imports it judges: these modules import our packages (the
+    # command line itself imports them lazily, by name).
+    found = {m.split(".")[0] for name in ("run_folder.py", "cmd_render.py")
+             for _, m in _imports(ROOT / "experiments" / name)}
+    assert {"control", "vision", "sim_camera", "experiments"} <= found
 
 
 def test_scenario_registry_is_filled_by_importing_the_scenario_module():
