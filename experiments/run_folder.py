@@ -30,6 +30,7 @@ from experiments.loop import SimResult, simulate
 from experiments.outputs.background import BackgroundObservers
 from experiments.outputs.figures import plot_run
 from experiments.outputs.tables import (
+    TimeseriesWriter,
     metrics,
     vision_metrics,
     write_config,
@@ -56,10 +57,17 @@ def start_render_process(scenario: Scenario) -> None:
         render_worker.start_server()
 
 
-def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool) -> list:
-    """The outputs that consume camera frames while the run goes."""
-    if scenario.sensing != "camera" or not (video or rerun):
+def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool,
+                  rerun_codec: str = "h264") -> list:
+    """The outputs that consume camera frames while the run goes: ``timeseries.csv`` (written
+    as the run goes, see :class:`~experiments.outputs.tables.TimeseriesWriter`), the video and
+    the recording. With both the video and an H.264 recording, the recording logs the video's
+    encoded packets (one encode for both files)."""
+    if scenario.sensing != "camera":
         return []
+    out: list = [TimeseriesWriter(folder / "timeseries.csv")]
+    if not (video or rerun):
+        return out
     from experiments.outputs.recording import RerunRecorder
     from experiments.outputs.video import OverlayVideo
     from sim_camera import FieldSpec
@@ -70,14 +78,20 @@ def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool) ->
     ref = traj.evaluate(np.linspace(0.0, scenario.duration, max(int(scenario.duration * 50), 2)))
     ref_xy = np.column_stack([ref.x, ref.y])
     label = f"{scenario.controller}, {scenario.condition}"
-    out = []
+    shared = video and rerun and rerun_codec == "h264"
+    recorder = None
+    if rerun:
+        recorder = RerunRecorder(folder / "recording.rrd", camera, FieldSpec().corners(),
+                                 ref_xy, height, codec=rerun_codec, encode=not shared)
     if video:
         adaptive = "c0" in {f.name for f in dataclasses.fields(CONTROLLERS[scenario.controller])}
+        # The video comes before the recording: it is closed first, so its last packets have
+        # reached the recording before that is closed.
         out.append(OverlayVideo(folder / "overlay.mp4", camera, ref_xy, height, label,
-                                adaptive_gains=adaptive))
-    if rerun:
-        out.append(RerunRecorder(folder / "recording.rrd", camera, FieldSpec().corners(),
-                                 ref_xy, height))
+                                adaptive_gains=adaptive,
+                                packet_sink=recorder.add_sample if shared else None))
+    if recorder is not None:
+        out.append(recorder)
     return out
 
 
@@ -132,8 +146,11 @@ def ctrl_c_at_safe_points():
 
 
 def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bool = True,
-              progress_bar: bool = True) -> RunOutcome:
+              progress_bar: bool = True, rerun_codec: str = "h264") -> RunOutcome:
     """Simulate ``scenario`` (its own seed) and write every output file into ``folder``.
+
+    ``rerun_codec`` ("h264" or "av1") is the video codec of ``recording.rrd``'s camera view
+    (see :mod:`experiments.outputs.recording`).
 
     ``folder`` must exist; callers pass a staging folder (see :mod:`experiments.outdir`).
     """
@@ -151,8 +168,9 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
             bar.n = int(100 * done / total)
             bar.refresh()
 
-    observers = observers_for(scenario, folder, video, rerun)
-    # One worker thread per output: the video and the recording encode in parallel.
+    observers = observers_for(scenario, folder, video, rerun, rerun_codec)
+    # One worker thread per output: the video and the recording encode in parallel, the
+    # time series is formatted while the loop waits for camera frames.
     workers = [BackgroundObservers([ob]) for ob in observers]
     wall0 = time.perf_counter()
     try:
@@ -195,7 +213,8 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
     data["real_time_factor"] = scenario.duration / data["wall_time_with_outputs"]
 
     write_config(folder / "config.toml", scenario.to_dict())
-    write_timeseries(folder / "timeseries.csv", result)
+    if not any(isinstance(ob, TimeseriesWriter) for ob in observers):
+        write_timeseries(folder / "timeseries.csv", result)
     write_metrics(folder / "metrics.json", data)
     plot_run(folder / "figure.png", result)
     return RunOutcome(result, data, summary_line(scenario, data))
