@@ -34,14 +34,23 @@ from experiments.scenario import get_scenario
 
 #: name -> (label, ASMDC options, robot options).
 VARIANTS = {
-    "paper-unlimited": ("paper's law, no torque limit or friction (the plant before)",
-                        {"adaptation": "paper"},
-                        {"tau_max": None, "no_load_speed": None, "friction_coulomb": 0.0,
-                         "rolling_resistance": 0.0, "friction_viscous": 0.0}),
+    "paper-unlimited": (
+        "paper's law, no torque limit or friction (the plant before)",
+        {"adaptation": "paper"},
+        {
+            "tau_max": None,
+            "no_load_speed": None,
+            "friction_coulomb": 0.0,
+            "rolling_resistance": 0.0,
+            "friction_viscous": 0.0,
+        },
+    ),
     "paper": ("paper's law", {"adaptation": "paper"}),
     "default": ("bounded (default)", {"adaptation": "bounded"}),
-    "projection": ("projection + hold only",
-                   {"adaptation": "bounded", "dead_zone": False, "sigma": 0.0}),
+    "projection": (
+        "projection + hold only",
+        {"adaptation": "bounded", "dead_zone": False, "sigma": 0.0},
+    ),
     "dead-zone": ("dead zone only", {"adaptation": "paper", "dead_zone": True}),
     "sigma": ("leakage only (sigma 0.02)", {"adaptation": "paper", "sigma": 0.02}),
 }
@@ -53,9 +62,11 @@ def main() -> None:
     p.add_argument("--condition", default="nominal")
     p.add_argument("--duration", type=float, default=180.0)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--variants", default=",".join(v for v in VARIANTS if v != "paper-unlimited"),
-                   help=f"comma-separated subset of {','.join(VARIANTS)} (default: all but "
-                   "paper-unlimited)")
+    p.add_argument(
+        "--variants",
+        default=",".join(v for v in VARIANTS if v != "paper-unlimited"),
+        help=f"comma-separated subset of {','.join(VARIANTS)} (default: all but paper-unlimited)",
+    )
     args = p.parse_args()
     chosen = [v for v in args.variants.split(",") if v]
     for v in chosen:
@@ -64,20 +75,31 @@ def main() -> None:
     base = get_scenario(args.scenario)
     checkpoints = [t for t in (30.0, 60.0, 90.0, 120.0, 180.0, 300.0) if t <= args.duration]
     late = max(args.duration - 60.0, 5.0)
-    print(f"{args.scenario} [asmdc, {args.condition}, seed {args.seed}], camera in the loop, "
-          f"{args.duration:g} s")
+    print(
+        f"{args.scenario} [asmdc, {args.condition}, seed {args.seed}], camera in the loop, "
+        f"{args.duration:g} s"
+    )
     for label, options, *robot in (VARIANTS[v] for v in chosen):
-        s = dataclasses.replace(base, controllers=base.controllers.with_gains("asmdc", **options),
-                                robot=dataclasses.replace(base.robot, **(robot or [{}])[0]))
-        s = s.with_options(controller="asmdc", condition=args.condition,
-                           duration=args.duration, seed=args.seed, windows=(5.0, late))
+        s = dataclasses.replace(
+            base,
+            controllers=base.controllers.with_gains("asmdc", **options),
+            robot=dataclasses.replace(base.robot, **(robot or [{}])[0]),
+        )
+        s = s.with_options(
+            controller="asmdc",
+            condition=args.condition,
+            duration=args.duration,
+            seed=args.seed,
+            windows=(5.0, late),
+        )
         r = simulate(s, [args.seed])
         t = r.column("t")[0]
         c1, c2 = r.column("c1")[0], r.column("c2")[0]
         at = [int(np.searchsorted(t, tc - 1e-9)) for tc in checkpoints]
         at = [min(i, len(t) - 1) for i in at]
-        gains_txt = ", ".join(f"{tc:g} s ({c1[i]:.1f}, {c2[i]:.1f})"
-                              for tc, i in zip(checkpoints, at, strict=True))
+        gains_txt = ", ".join(
+            f"{tc:g} s ({c1[i]:.1f}, {c2[i]:.1f})" for tc, i in zip(checkpoints, at, strict=True)
+        )
         tau = np.abs(np.stack([r.column("tau_r")[0], r.column("tau_l")[0]]))
         k5 = int(np.searchsorted(t, 5.0))
         k_late = int(np.searchsorted(t, late))
@@ -85,11 +107,15 @@ def main() -> None:
         rms = lambda a: float(np.sqrt(np.mean(a * a)))  # noqa: E731
         sat = np.maximum(r.column("sat_r")[0], r.column("sat_l")[0])
         print(f"  {label}: gains (c1, c2) at {gains_txt}; peak ({c1.max():.1f}, {c2.max():.1f})")
-        print(f"    peak torque 5 s-end {tau[:, k5:].max():.2f} N m, last 60 s "
-              f"{tau[:, k_late:].max():.2f} N m; at the torque limit {100 * sat[k5:].mean():.1f} "
-              f"% of periods after 5 s, {100 * sat[k_late:].mean():.1f} % in the last 60 s")
-        print(f"    position RMS 5 s-{late:g} s {1000 * rms(e[k5:k_late]):.2f} mm, last 60 s "
-              f"{1000 * rms(e[k_late:]):.2f} mm")
+        print(
+            f"    peak torque 5 s-end {tau[:, k5:].max():.2f} N m, last 60 s "
+            f"{tau[:, k_late:].max():.2f} N m; at the torque limit {100 * sat[k5:].mean():.1f} "
+            f"% of periods after 5 s, {100 * sat[k_late:].mean():.1f} % in the last 60 s"
+        )
+        print(
+            f"    position RMS 5 s-{late:g} s {1000 * rms(e[k5:k_late]):.2f} mm, last 60 s "
+            f"{1000 * rms(e[k_late:]):.2f} mm"
+        )
 
 
 if __name__ == "__main__":

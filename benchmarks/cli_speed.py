@@ -45,13 +45,15 @@ HERE = Path(__file__).resolve().parent
 COMPILING = "compiling the simulation kernels once"
 
 
-def timed(cmd: list[str], env: dict | None = None, cwd: Path | None = None,
-          compiles: bool | None = None):
+def timed(
+    cmd: list[str], env: dict | None = None, cwd: Path | None = None, compiles: bool | None = None
+):
     """(wall s, peak RSS MiB) of one process; raises if it fails, or if ``compiles`` is given
     and the first-run line is not printed exactly once (True) or printed at all (False)."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        cmd, env=env, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
@@ -60,8 +62,10 @@ def timed(cmd: list[str], env: dict | None = None, cwd: Path | None = None,
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}): {err.strip()[-500:]}")
     if compiles is not None and err.count(COMPILING) != (1 if compiles else 0):
-        raise SystemExit(f"{' '.join(cmd)}: the line {COMPILING!r} printed "
-                         f"{err.count(COMPILING)} times (expected {1 if compiles else 0})")
+        raise SystemExit(
+            f"{' '.join(cmd)}: the line {COMPILING!r} printed "
+            f"{err.count(COMPILING)} times (expected {1 if compiles else 0})"
+        )
     return wall, usage.ru_maxrss / 1024.0
 
 
@@ -72,8 +76,14 @@ def load() -> str:
         return "load average unknown"
 
 
-def series(label: str, make_cmd, repeat: int, env_for=None, simulated: float | None = None,
-           compiles: bool | None = None):
+def series(
+    label: str,
+    make_cmd,
+    repeat: int,
+    env_for=None,
+    simulated: float | None = None,
+    compiles: bool | None = None,
+):
     walls, rss = [], []
     for i in range(repeat):
         with tempfile.TemporaryDirectory() as tmp:
@@ -82,8 +92,10 @@ def series(label: str, make_cmd, repeat: int, env_for=None, simulated: float | N
         walls.append(wall)
         rss.append(mem)
     med = statistics.median(walls)
-    line = (f"{label:46s} min {min(walls):6.2f} s  median {med:6.2f} s  max {max(walls):6.2f} s"
-            f"  peak RSS {max(rss):6.0f} MiB")
+    line = (
+        f"{label:46s} min {min(walls):6.2f} s  median {med:6.2f} s  max {max(walls):6.2f} s"
+        f"  peak RSS {max(rss):6.0f} MiB"
+    )
     if simulated:
         line += f"  ({simulated / min(walls):4.1f}x / {simulated / med:4.1f}x real time)"
     print(line, flush=True)
@@ -101,51 +113,131 @@ def main() -> None:
     wmrlab = [sys.executable, "-m", "experiments.cli"]
     cache = Path(tempfile.mkdtemp(prefix="wmrlab-numba-warm-"))
     warm_env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
-    print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores, repeat {args.repeat}; "
-          f"times are whole processes (min / median / max); {load()}")
+    print(
+        f"python {sys.version.split()[0]}, {os.cpu_count()} cores, repeat {args.repeat}; "
+        f"times are whole processes (min / median / max); {load()}"
+    )
     try:
         if not args.skip_cold:
+
             def cold_env(i):
                 d = cache.with_name(f"{cache.name}-cold-{i}")
                 shutil.rmtree(d, ignore_errors=True)
                 return {**os.environ, "NUMBA_CACHE_DIR": str(d)}
 
-            series("cold: wmrlab run (60 s, all outputs)",
-                   lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
-                   args.repeat, cold_env, simulated=60.0, compiles=True)
+            series(
+                "cold: wmrlab run (60 s, all outputs)",
+                lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
+                args.repeat,
+                cold_env,
+                simulated=60.0,
+                compiles=True,
+            )
         # Fill the warm cache (all code paths the runs below use).
-        timed([*wmrlab, "run", "--duration", "1", "--out", "/tmp/wmrlab-warm-" + str(os.getpid()),
-               "--quiet"], env=warm_env)
-        timed([*wmrlab, "run", "paper-round-rectangle", "--duration", "1", "--out",
-               "/tmp/wmrlab-warm-p" + str(os.getpid()), "--quiet"], env=warm_env)
+        timed(
+            [
+                *wmrlab,
+                "run",
+                "--duration",
+                "1",
+                "--out",
+                "/tmp/wmrlab-warm-" + str(os.getpid()),
+                "--quiet",
+            ],
+            env=warm_env,
+        )
+        timed(
+            [
+                *wmrlab,
+                "run",
+                "paper-round-rectangle",
+                "--duration",
+                "1",
+                "--out",
+                "/tmp/wmrlab-warm-p" + str(os.getpid()),
+                "--quiet",
+            ],
+            env=warm_env,
+        )
         shutil.rmtree("/tmp/wmrlab-warm-p" + str(os.getpid()), ignore_errors=True)
         shutil.rmtree("/tmp/wmrlab-warm-" + str(os.getpid()), ignore_errors=True)
-        paper, _ = series("warm: run paper-round-rectangle asmdc disturbed",
-                          lambda tmp: [*wmrlab, "run", "paper-round-rectangle", "--controller",
-                                       "asmdc", "--condition", "disturbed", "--out",
-                                       str(tmp / "o"), "--quiet"], args.repeat,
-                          lambda i: warm_env, compiles=False)
-        naive, _ = series("naive scalar numpy loop, same 40 s run",
-                          lambda tmp: [sys.executable, str(HERE / "naive_loop.py")], args.repeat)
-        print(f"{'ratio paper run / naive loop (median)':46s} "
-              f"{statistics.median(paper) / statistics.median(naive):.2f} (floor <= 0.6)")
-        _, rss_all = series("warm: wmrlab run (60 s, all outputs)",
-                            lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
-                            args.repeat, lambda i: warm_env, simulated=60.0, compiles=False)
-        _, rss_bare = series("warm: wmrlab run --no-video --no-rerun (60 s)",
-                             lambda tmp: [*wmrlab, "run", "--no-video", "--no-rerun", "--out",
-                                          str(tmp / "o"), "--quiet"], args.repeat,
-                             lambda i: warm_env, simulated=60.0, compiles=False)
+        paper, _ = series(
+            "warm: run paper-round-rectangle asmdc disturbed",
+            lambda tmp: [
+                *wmrlab,
+                "run",
+                "paper-round-rectangle",
+                "--controller",
+                "asmdc",
+                "--condition",
+                "disturbed",
+                "--out",
+                str(tmp / "o"),
+                "--quiet",
+            ],
+            args.repeat,
+            lambda i: warm_env,
+            compiles=False,
+        )
+        naive, _ = series(
+            "naive scalar numpy loop, same 40 s run",
+            lambda tmp: [sys.executable, str(HERE / "naive_loop.py")],
+            args.repeat,
+        )
+        print(
+            f"{'ratio paper run / naive loop (median)':46s} "
+            f"{statistics.median(paper) / statistics.median(naive):.2f} (floor <= 0.6)"
+        )
+        _, rss_all = series(
+            "warm: wmrlab run (60 s, all outputs)",
+            lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
+            args.repeat,
+            lambda i: warm_env,
+            simulated=60.0,
+            compiles=False,
+        )
+        _, rss_bare = series(
+            "warm: wmrlab run --no-video --no-rerun (60 s)",
+            lambda tmp: [
+                *wmrlab,
+                "run",
+                "--no-video",
+                "--no-rerun",
+                "--out",
+                str(tmp / "o"),
+                "--quiet",
+            ],
+            args.repeat,
+            lambda i: warm_env,
+            simulated=60.0,
+            compiles=False,
+        )
         if args.long:
-            for label, flags, rss60 in (("--no-video --no-rerun", ["--no-video", "--no-rerun"],
-                                         rss_bare), ("all outputs", [], rss_all)):
-                _, rss600 = series(f"warm: 600 s run, {label}",
-                                   lambda tmp, flags=flags: [*wmrlab, "run", "--duration", "600",
-                                                             *flags, "--out", str(tmp / "o"),
-                                                             "--quiet"], 1, lambda i: warm_env,
-                                   simulated=600.0, compiles=False)
-                print(f"{'  peak RSS growth, 60 s -> 600 s':46s} "
-                      f"{(rss600 - rss60) / 540.0:.3f} MiB per simulated second")
+            for label, flags, rss60 in (
+                ("--no-video --no-rerun", ["--no-video", "--no-rerun"], rss_bare),
+                ("all outputs", [], rss_all),
+            ):
+                _, rss600 = series(
+                    f"warm: 600 s run, {label}",
+                    lambda tmp, flags=flags: [
+                        *wmrlab,
+                        "run",
+                        "--duration",
+                        "600",
+                        *flags,
+                        "--out",
+                        str(tmp / "o"),
+                        "--quiet",
+                    ],
+                    1,
+                    lambda i: warm_env,
+                    simulated=600.0,
+                    compiles=False,
+                )
+                print(
+                    f"{'  peak RSS growth, 60 s -> 600 s':46s} "
+                    f"{(rss600 - rss60) / 540.0:.3f} MiB per simulated second"
+                )
         print(load())
     finally:
         for d in cache.parent.glob(f"{cache.name}*"):

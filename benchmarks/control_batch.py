@@ -36,8 +36,9 @@ def main() -> None:
     p.add_argument("--batch", type=int, default=1000)
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args()
-    s = get_scenario(args.scenario).with_options(condition=args.condition,
-                                                 controller=args.controller)
+    s = get_scenario(args.scenario).with_options(
+        condition=args.condition, controller=args.controller
+    )
     simulate(s.with_options(duration=0.1), [0])  # warm-up: load the compiled kernels
     n_steps = int(round(s.duration / s.timing.control_dt))
 
@@ -47,10 +48,14 @@ def main() -> None:
         simulate(s, [0], record=True)
         walls.append(time.perf_counter() - t0)
     single = statistics.median(walls)
-    print(f"single run: {s.name} [{s.controller}, {s.condition}], {s.duration:g} s at "
-          f"{1 / s.timing.control_dt:g} Hz ({n_steps} steps), full time series recorded")
-    print(f"  wall time median of {args.repeats}: {single:.3f} s  (goal <= 0.5 s: "
-          f"{'met' if single <= 0.5 else 'NOT met'})")
+    print(
+        f"single run: {s.name} [{s.controller}, {s.condition}], {s.duration:g} s at "
+        f"{1 / s.timing.control_dt:g} Hz ({n_steps} steps), full time series recorded"
+    )
+    print(
+        f"  wall time median of {args.repeats}: {single:.3f} s  (goal <= 0.5 s: "
+        f"{'met' if single <= 0.5 else 'NOT met'})"
+    )
 
     seeds = list(range(args.batch))
     t0 = time.perf_counter()
@@ -58,8 +63,10 @@ def main() -> None:
     wall = time.perf_counter() - t0
     rate = args.batch * n_steps / wall
     print(f"batch: {args.batch} seeds x {n_steps} steps, metrics only: {wall:.2f} s")
-    print(f"  robot-steps per second: {rate / 1e6:.2f} million  (goal >= 2 million: "
-          f"{'met' if rate >= 2e6 else 'NOT met'})")
+    print(
+        f"  robot-steps per second: {rate / 1e6:.2f} million  (goal >= 2 million: "
+        f"{'met' if rate >= 2e6 else 'NOT met'})"
+    )
 
 
 if __name__ == "__main__":

@@ -31,22 +31,32 @@ def main() -> None:
     p.add_argument("--duration", type=float, default=30.0)
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
-    print(f"{args.scenario}, {args.condition}, {args.duration:g} s, seed {args.seed}; errors "
-          "after 5 s")
-    print(f"{'controller':16s} {'pos RMS mm':>10s} {'pos max mm':>10s} {'head RMS deg':>12s} "
-          f"{'head max deg':>12s} {'tau peak':>9s} {'vision mm':>9s} {'detected':>8s}")
+    print(
+        f"{args.scenario}, {args.condition}, {args.duration:g} s, seed {args.seed}; errors "
+        "after 5 s"
+    )
+    print(
+        f"{'controller':16s} {'pos RMS mm':>10s} {'pos max mm':>10s} {'head RMS deg':>12s} "
+        f"{'head max deg':>12s} {'tau peak':>9s} {'vision mm':>9s} {'detected':>8s}"
+    )
     for name in sorted(CONTROLLERS):
-        s = get_scenario(args.scenario).with_options(controller=name, condition=args.condition,
-                                                     duration=args.duration, seed=args.seed,
-                                                     windows=(5.0,))
+        s = get_scenario(args.scenario).with_options(
+            controller=name,
+            condition=args.condition,
+            duration=args.duration,
+            seed=args.seed,
+            windows=(5.0,),
+        )
         r = simulate(s, [args.seed])
         m = metrics(r)
         w = m["windows"][1]
         v = vision_metrics(r, r.sensing["frame_records"])
-        print(f"{name:16s} {w['position_rms'] * 1000:10.2f} {w['position_max'] * 1000:10.2f} "
-              f"{w['heading_rms_deg']:12.3f} {w['heading_max_deg']:12.3f} "
-              f"{max(w['peak_torque'].values()):9.2f} {v['position_rmse'] * 1000:9.3f} "
-              f"{100 * v['detection_rate']:7.1f}%")
+        print(
+            f"{name:16s} {w['position_rms'] * 1000:10.2f} {w['position_max'] * 1000:10.2f} "
+            f"{w['heading_rms_deg']:12.3f} {w['heading_max_deg']:12.3f} "
+            f"{max(w['peak_torque'].values()):9.2f} {v['position_rmse'] * 1000:9.3f} "
+            f"{100 * v['detection_rate']:7.1f}%"
+        )
 
 
 if __name__ == "__main__":

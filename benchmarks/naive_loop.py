@@ -39,8 +39,11 @@ def _arc(x, y, th, v, w, dt):
     if w == 0.0:
         return x + v * dt * math.cos(th), y + v * dt * math.sin(th), th
     th1 = th + w * dt
-    return (x + v / w * (math.sin(th1) - math.sin(th)),
-            y - v / w * (math.cos(th1) - math.cos(th)), th1)
+    return (
+        x + v / w * (math.sin(th1) - math.sin(th)),
+        y - v / w * (math.cos(th1) - math.cos(th)),
+        th1,
+    )
 
 
 def main() -> None:
@@ -81,8 +84,10 @@ def main() -> None:
         q = q + dt * np.array([nu[0] * math.cos(q[2]), nu[0] * math.sin(q[2]), nu[1]])
         nu = nu + dt * nu_dot
     xr, yr, *_ = reference(T)
-    print(f"naive loop: final position error {1000 * math.hypot(xr - q[0], yr - q[1]):.2f} mm, "
-          f"c = ({c[0]:.2f}, {c[1]:.2f})")
+    print(
+        f"naive loop: final position error {1000 * math.hypot(xr - q[0], yr - q[1]):.2f} mm, "
+        f"c = ({c[0]:.2f}, {c[1]:.2f})"
+    )
 
 
 if __name__ == "__main__":

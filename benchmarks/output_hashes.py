@@ -37,13 +37,44 @@ from pathlib import Path
 #: The commands, each an argument list for ``wmrlab`` run inside DIR.
 COMMANDS = (
     ["run", "--duration", "5", "--out", "run-default"],
-    ["run", "paper-round-rectangle", "--controller", "asmdc", "--condition", "disturbed",
-     "--out", "run-paper"],
-    ["run", "field-round-rectangle", "--controller", "smdc", "--condition", "disturbed",
-     "--duration", "4", "--seed", "3", "--no-video", "--no-rerun", "--out", "run-smdc"],
+    [
+        "run",
+        "paper-round-rectangle",
+        "--controller",
+        "asmdc",
+        "--condition",
+        "disturbed",
+        "--out",
+        "run-paper",
+    ],
+    [
+        "run",
+        "field-round-rectangle",
+        "--controller",
+        "smdc",
+        "--condition",
+        "disturbed",
+        "--duration",
+        "4",
+        "--seed",
+        "3",
+        "--no-video",
+        "--no-rerun",
+        "--out",
+        "run-smdc",
+    ],
     ["render", "--pose", "1.2,0.8,30", "--degrees", "--speed", "0.5", "--out", "render"],
-    ["compare", "field-round-rectangle", "--controllers", "smdc,asmdc", "--duration", "3",
-     "--no-video", "--out", "compare"],
+    [
+        "compare",
+        "field-round-rectangle",
+        "--controllers",
+        "smdc,asmdc",
+        "--duration",
+        "3",
+        "--no-video",
+        "--out",
+        "compare",
+    ],
 )
 #: ``wmrlab locate`` on the rendered frame; its JSON line is saved as ``locate.json``.
 LOCATE = ["locate", "render/frame.png", "--camera", "render/camera.toml", "--json"]
@@ -53,8 +84,11 @@ STAMP = ".output-hashes"
 def _strip(obj):
     """``obj`` without its measured-time keys (recursively)."""
     if isinstance(obj, dict):
-        return {k: _strip(v) for k, v in obj.items()
-                if not (k.startswith("wall_time") or k == "real_time_factor" or "compute" in k)}
+        return {
+            k: _strip(v)
+            for k, v in obj.items()
+            if not (k.startswith("wall_time") or k == "real_time_factor" or "compute" in k)
+        }
     if isinstance(obj, list):
         return [_strip(v) for v in obj]
     return obj
@@ -86,7 +120,7 @@ def content_hash(path: Path) -> str:
         with open(path, newline="") as f:
             rows = list(csv.reader(f))
         i = rows[0].index("compute_ms")
-        data = json.dumps([r[:i] + r[i + 1:] for r in rows]).encode()
+        data = json.dumps([r[:i] + r[i + 1 :] for r in rows]).encode()
     elif path.suffix == ".json":
         data = json.dumps(_strip(json.loads(path.read_text())), sort_keys=True).encode()
     elif path.suffix == ".rrd":
@@ -110,8 +144,9 @@ def main() -> None:
     wmrlab = [sys.executable, "-m", "experiments.cli"]
     for cmd in COMMANDS:
         subprocess.run(wmrlab + cmd, cwd=out, check=True, stdout=subprocess.DEVNULL)
-    located = subprocess.run(wmrlab + LOCATE, cwd=out, check=True, capture_output=True,
-                             text=True).stdout
+    located = subprocess.run(
+        wmrlab + LOCATE, cwd=out, check=True, capture_output=True, text=True
+    ).stdout
     (out / "locate.json").write_text(located)
     for path in sorted(out.rglob("*")):
         if path.is_file() and path.name not in (".wmrlab-output.json", STAMP):

@@ -31,13 +31,16 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
-    print(f"{'scenario':22s} {'controller':16s} {'condition':9s} {'rms 0-15':>9s} "
-          f"{'15-25':>8s} {'25-40':>8s} {'head>10s':>9s} {'tau peak':>9s}  c_final")
+    print(
+        f"{'scenario':22s} {'controller':16s} {'condition':9s} {'rms 0-15':>9s} "
+        f"{'15-25':>8s} {'25-40':>8s} {'head>10s':>9s} {'tau peak':>9s}  c_final"
+    )
     for name in ("paper-straight", "paper-round-rectangle"):
         for controller in sorted(CONTROLLERS):
             for condition in ("nominal", "disturbed"):
-                s = get_scenario(name).with_options(controller=controller, condition=condition,
-                                                    seed=args.seed)
+                s = get_scenario(name).with_options(
+                    controller=controller, condition=condition, seed=args.seed
+                )
                 r = simulate(s, [args.seed])
                 m = metrics(r)
                 w = [x["position_rms"] * 1000 for x in m["windows"]]
@@ -45,8 +48,10 @@ def main() -> None:
                 head = math.degrees(np.abs(e3[t > 10]).max())
                 tau = max(m["peak_torque"].values())
                 c = m["final_adaptive_gains"]
-                print(f"{name:22s} {controller:16s} {condition:9s} {w[0]:9.1f} {w[1]:8.3f} "
-                      f"{w[2]:8.3f} {head:9.3f} {tau:9.2f}  ({c['c1']:.1f}, {c['c2']:.1f})")
+                print(
+                    f"{name:22s} {controller:16s} {condition:9s} {w[0]:9.1f} {w[1]:8.3f} "
+                    f"{w[2]:8.3f} {head:9.3f} {tau:9.2f}  ({c['c1']:.1f}, {c['c2']:.1f})"
+                )
 
 
 if __name__ == "__main__":

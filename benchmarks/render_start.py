@@ -57,10 +57,14 @@ def main() -> None:
         blocked.append(t1 - t0)
         first.append(t2 - t0)
     print(f"{cam.width}x{cam.height}, {args.repeat} fresh render processes (min / median)")
-    print(f"RenderProcess() holds up the loop's process: {min(blocked):.3f} / "
-          f"{statistics.median(blocked):.3f} s")
-    print(f"until the first frame is back:               {min(first):.3f} / "
-          f"{statistics.median(first):.3f} s")
+    print(
+        f"RenderProcess() holds up the loop's process: {min(blocked):.3f} / "
+        f"{statistics.median(blocked):.3f} s"
+    )
+    print(
+        f"until the first frame is back:               {min(first):.3f} / "
+        f"{statistics.median(first):.3f} s"
+    )
 
 
 if __name__ == "__main__":

@@ -32,22 +32,39 @@ def main() -> None:
     p.add_argument("--workers", default="1,2", help="comma-separated worker counts")
     args = p.parse_args()
     mode = [] if args.full else ["--quick"]
-    print(f"wmrlab reproduce {' '.join(mode)}; {os.cpu_count()} cores; load average "
-          f"{os.getloadavg()[0]:.1f} at the start")
+    print(
+        f"wmrlab reproduce {' '.join(mode)}; {os.cpu_count()} cores; load average "
+        f"{os.getloadavg()[0]:.1f} at the start"
+    )
     for w in [int(x) for x in args.workers.split(",")]:
         walls, cpus = [], []
         for _ in range(args.repeat):
             with tempfile.TemporaryDirectory() as tmp:
                 before = resource.getrusage(resource.RUSAGE_CHILDREN)
                 t0 = time.perf_counter()
-                subprocess.run([sys.executable, "-m", "experiments.cli", "reproduce", *mode,
-                                "--quiet", "--workers", str(w), "--out", f"{tmp}/out"],
-                               check=True, stdout=subprocess.DEVNULL)
+                subprocess.run(
+                    [
+                        sys.executable,
+                        "-m",
+                        "experiments.cli",
+                        "reproduce",
+                        *mode,
+                        "--quiet",
+                        "--workers",
+                        str(w),
+                        "--out",
+                        f"{tmp}/out",
+                    ],
+                    check=True,
+                    stdout=subprocess.DEVNULL,
+                )
                 walls.append(time.perf_counter() - t0)
                 after = resource.getrusage(resource.RUSAGE_CHILDREN)
                 cpus.append(after.ru_utime - before.ru_utime)
-        print(f"workers {w}: wall min {min(walls):.1f} s, median {statistics.median(walls):.1f} "
-              f"s; user CPU median {statistics.median(cpus):.1f} s")
+        print(
+            f"workers {w}: wall min {min(walls):.1f} s, median {statistics.median(walls):.1f} "
+            f"s; user CPU median {statistics.median(cpus):.1f} s"
+        )
 
 
 if __name__ == "__main__":

@@ -46,9 +46,14 @@ FIELD_HALF = (1.5, 1.25)
 DIVERGED_ERROR = 0.5
 
 
-def soak_run(controller: str, condition: str, duration: float, seed: int = 0,
-             adaptation: str | None = None,
-             scenario: str = "field-round-rectangle") -> dict:
+def soak_run(
+    controller: str,
+    condition: str,
+    duration: float,
+    seed: int = 0,
+    adaptation: str | None = None,
+    scenario: str = "field-round-rectangle",
+) -> dict:
     """One long run of a field scenario; returns its summary (SI units; see the module doc).
 
     ``adaptation`` overrides the ASMDC's law (None: the scenario's default).
@@ -56,9 +61,9 @@ def soak_run(controller: str, condition: str, duration: float, seed: int = 0,
     s = get_scenario(scenario)
     if adaptation is not None:
         s = dataclasses.replace(
-            s, controllers=s.controllers.with_gains("asmdc", adaptation=adaptation))
-    s = s.with_options(controller=controller, condition=condition, duration=duration,
-                       seed=seed)
+            s, controllers=s.controllers.with_gains("asmdc", adaptation=adaptation)
+        )
+    s = s.with_options(controller=controller, condition=condition, duration=duration, seed=seed)
     wall0 = time.perf_counter()
     r = simulate(s, [seed])
     wall = time.perf_counter() - wall0
@@ -83,8 +88,9 @@ def summarise(rec: np.ndarray, scenario, wall: float) -> dict:
         return float(np.sqrt(np.mean(a * a))) if len(a) else float("nan")
 
     finite = bool(np.all(np.isfinite(rec)))
-    inside = bool(np.all(np.abs(col["x"]) <= FIELD_HALF[0])
-                  and np.all(np.abs(col["y"]) <= FIELD_HALF[1]))
+    inside = bool(
+        np.all(np.abs(col["x"]) <= FIELD_HALF[0]) and np.all(np.abs(col["y"]) <= FIELD_HALF[1])
+    )
     if not finite or np.nanmax(e[k5:]) > DIVERGED_ERROR:
         outcome = "diverged"
     elif not inside:
@@ -117,10 +123,12 @@ def _row(r: dict) -> str:
     name = r["controller"] + (f" ({r['adaptation']})" if r["adaptation"] else "")
     fc = f"{r['final_c'][0]:.1f}, {r['final_c'][1]:.1f}"
     pc = f"{r['peak_c'][0]:.1f}, {r['peak_c'][1]:.1f}"
-    return (f"{name:20s} {r['condition']:9s} {1000 * r['rms_5_60']:9.2f} "
-            f"{1000 * r['rms_last_60']:10.2f} {r['peak_torque']:8.2f} "
-            f"{100 * r['saturated']:6.2f} {fc:>15s} {pc:>15s} {r['outcome']:>10s} "
-            f"{r['wall_time']:7.1f}")
+    return (
+        f"{name:20s} {r['condition']:9s} {1000 * r['rms_5_60']:9.2f} "
+        f"{1000 * r['rms_last_60']:10.2f} {r['peak_torque']:8.2f} "
+        f"{100 * r['saturated']:6.2f} {fc:>15s} {pc:>15s} {r['outcome']:>10s} "
+        f"{r['wall_time']:7.1f}"
+    )
 
 
 def main() -> None:
@@ -128,19 +136,30 @@ def main() -> None:
     p.add_argument("--duration", type=float, default=600.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (processes)")
-    p.add_argument("--paper-law", choices=("both", "nominal", "none"), default="both",
-                   help="conditions in which the ASMDC also runs with the paper's law")
-    p.add_argument("--controllers", default="kinematic-pi,smdc,asmdc",
-                   help="comma-separated subset of kinematic-pi,smdc,asmdc")
-    p.add_argument("--conditions", default="nominal,disturbed",
-                   help="comma-separated subset of nominal,disturbed")
+    p.add_argument(
+        "--paper-law",
+        choices=("both", "nominal", "none"),
+        default="both",
+        help="conditions in which the ASMDC also runs with the paper's law",
+    )
+    p.add_argument(
+        "--controllers",
+        default="kinematic-pi,smdc,asmdc",
+        help="comma-separated subset of kinematic-pi,smdc,asmdc",
+    )
+    p.add_argument(
+        "--conditions",
+        default="nominal,disturbed",
+        help="comma-separated subset of nominal,disturbed",
+    )
     args = p.parse_args()
     controllers = [c.strip() for c in args.controllers.split(",")]
     conditions = [c.strip() for c in args.conditions.split(",")]
     for c in controllers:
         if c not in ("kinematic-pi", "smdc", "asmdc"):
-            p.error(f"--controllers {args.controllers!r}: {c!r} is not one of "
-                    "kinematic-pi, smdc, asmdc")
+            p.error(
+                f"--controllers {args.controllers!r}: {c!r} is not one of kinematic-pi, smdc, asmdc"
+            )
     for c in conditions:
         if c not in ("nominal", "disturbed"):
             p.error(f"--conditions {args.conditions!r}: {c!r} is not one of nominal, disturbed")
@@ -149,17 +168,27 @@ def main() -> None:
     if args.jobs < 1:
         p.error(f"--jobs {args.jobs!r}: expected an integer >= 1")
     paper_in = {"both": ("nominal", "disturbed"), "nominal": ("nominal",), "none": ()}
-    runs = [(ctrl, cond, args.duration, args.seed, law)
-            for cond in ("nominal", "disturbed") if cond in conditions
-            for ctrl, law in (("kinematic-pi", None), ("smdc", None), ("asmdc", None),
-                              *((("asmdc", "paper"),) if cond in paper_in[args.paper_law]
-                                else ()))
-            if ctrl in controllers]
-    print(f"field-round-rectangle, camera in the loop, {args.duration:g} s per run, seed "
-          f"{args.seed}; position RMS in mm, torque in N m, gains (c1 m/s^2, c2 rad/s^2)")
-    head = (f"{'controller':20s} {'condition':9s} {'RMS 5-60':>9s} {'RMS last60':>10s} "
-            f"{'peak tau':>8s} {'sat %':>6s} {'final c':>15s} {'peak c':>15s} "
-            f"{'outcome':>10s} {'wall s':>7s}")
+    runs = [
+        (ctrl, cond, args.duration, args.seed, law)
+        for cond in ("nominal", "disturbed")
+        if cond in conditions
+        for ctrl, law in (
+            ("kinematic-pi", None),
+            ("smdc", None),
+            ("asmdc", None),
+            *((("asmdc", "paper"),) if cond in paper_in[args.paper_law] else ()),
+        )
+        if ctrl in controllers
+    ]
+    print(
+        f"field-round-rectangle, camera in the loop, {args.duration:g} s per run, seed "
+        f"{args.seed}; position RMS in mm, torque in N m, gains (c1 m/s^2, c2 rad/s^2)"
+    )
+    head = (
+        f"{'controller':20s} {'condition':9s} {'RMS 5-60':>9s} {'RMS last60':>10s} "
+        f"{'peak tau':>8s} {'sat %':>6s} {'final c':>15s} {'peak c':>15s} "
+        f"{'outcome':>10s} {'wall s':>7s}"
+    )
     # Each run is printed as it ends (a long soak keeps what it has), then the table in order.
     results = [None] * len(runs)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
@@ -175,11 +204,17 @@ def main() -> None:
         if r["controller"] != "asmdc" or r["adaptation"] != "bounded":
             continue
         ratio = r["rms_last_60"] / r["rms_5_60"]
-        ok = (ratio <= 1.5 and r["rms_last_60"] <= 0.005 and r["peak_torque"] <= r["tau_max"]
-              and r["outcome"] == "ok")
-        print(f"goal, asmdc (bounded) {r['condition']}: last-60 / 5-60 RMS = {ratio:.2f} "
-              f"(<= 1.5), last-60 RMS {1000 * r['rms_last_60']:.2f} mm (<= 5), peak torque "
-              f"{r['peak_torque']:.2f} <= {r['tau_max']:g} N m: {'met' if ok else 'NOT met'}")
+        ok = (
+            ratio <= 1.5
+            and r["rms_last_60"] <= 0.005
+            and r["peak_torque"] <= r["tau_max"]
+            and r["outcome"] == "ok"
+        )
+        print(
+            f"goal, asmdc (bounded) {r['condition']}: last-60 / 5-60 RMS = {ratio:.2f} "
+            f"(<= 1.5), last-60 RMS {1000 * r['rms_last_60']:.2f} mm (<= 5), peak torque "
+            f"{r['peak_torque']:.2f} <= {r['tau_max']:g} N m: {'met' if ok else 'NOT met'}"
+        )
     print("(wall times on a shared 2-core machine are pessimistic)")
 
 

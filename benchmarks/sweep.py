@@ -126,8 +126,13 @@ def direct(path: Path) -> tuple[float, float, float]:
 
     # The environment this script started with: a nanny of the local cluster puts its
     # pre-spawn variables (MALLOC_TRIM_THRESHOLD_ with Dask's defaults) into this process's.
-    out = subprocess.run([sys.executable, __file__, "--direct", str(path)], check=True,
-                         capture_output=True, text=True, env=START_ENV).stdout.split()
+    out = subprocess.run(
+        [sys.executable, __file__, "--direct", str(path)],
+        check=True,
+        capture_output=True,
+        text=True,
+        env=START_ENV,
+    ).stdout.split()
     return float(out[-3]), float(out[-2]), float(out[-1])
 
 
@@ -150,8 +155,11 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=2.0, help="simulated s per run")
     ap.add_argument("--seeds", type=int, default=2, help="seeds per configuration")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--dask-defaults", action="store_true",
-                    help="local cluster with Dask's default worker settings (not the engine's)")
+    ap.add_argument(
+        "--dask-defaults",
+        action="store_true",
+        help="local cluster with Dask's default worker settings (not the engine's)",
+    )
     ap.add_argument("--direct", type=Path, metavar="GRID", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.direct is not None:
@@ -171,22 +179,33 @@ def main() -> None:
     path.write_text(GRID.format(duration=args.duration, seeds=args.seeds))
     sweep = load_sweep(path)
     n = len(sweep.runs)
-    print(f"grid: {n} camera runs of {args.duration} s (field-round-rectangle, 2 controllers x "
-          f"2 processing latencies x {args.seeds} seeds); {args.repeats} repeats")
+    print(
+        f"grid: {n} camera runs of {args.duration} s (field-round-rectangle, 2 controllers x "
+        f"2 processing latencies x {args.seeds} seeds); {args.repeats} repeats"
+    )
 
     per_minute: dict[int, list[float]] = {}
     overhead: list[float] = []
     cpu_overhead: list[float] = []
     worker_config = {} if args.dask_defaults else None
-    print("local cluster: " + ("Dask's default worker settings" if args.dask_defaults
-                               else "the engine's worker settings (LOCAL_WORKER_CONFIG)"))
+    print(
+        "local cluster: "
+        + (
+            "Dask's default worker settings"
+            if args.dask_defaults
+            else "the engine's worker settings (LOCAL_WORKER_CONFIG)"
+        )
+    )
     for workers in (1, 2):
         with connect(None, workers, worker_config) as client:
             warm = sweep.runs[0]
             # One warm-up run on every worker (loads the kernels, starts its render process).
-            futs = [client.submit(run_task, warm.config, [warm.seed], [warm.run_id],
-                                  pure=False, workers=[w])
-                    for w in client.scheduler_info()["workers"]]
+            futs = [
+                client.submit(
+                    run_task, warm.config, [warm.seed], [warm.run_id], pure=False, workers=[w]
+                )
+                for w in client.scheduler_info()["workers"]
+            ]
             client.gather(futs)
             walls = []
             for k in range(args.repeats):
@@ -201,20 +220,28 @@ def main() -> None:
                     e = walls[-1] / n
                     overhead.append((e - d) / d)
                     cpu_overhead.append((ec - dc) / dc)
-                    print(f"  repeat {k}: engine {e:.3f} s per run ({ec:.3f} s CPU, {ef:,.0f} "
-                          f"minor page faults in the worker and its render process), direct "
-                          f"{d:.3f} s per run ({dc:.3f} s CPU, {df:,.0f} faults)")
+                    print(
+                        f"  repeat {k}: engine {e:.3f} s per run ({ec:.3f} s CPU, {ef:,.0f} "
+                        f"minor page faults in the worker and its render process), direct "
+                        f"{d:.3f} s per run ({dc:.3f} s CPU, {df:,.0f} faults)"
+                    )
         per_minute[workers] = [60.0 * n / w for w in walls]
-        print(f"{workers} worker{'s' if workers > 1 else ' '}: runs per minute min "
-              f"{min(per_minute[workers]):.1f}, median {statistics.median(per_minute[workers]):.1f}"
-              f" (sweep wall times {', '.join(f'{w:.1f}' for w in walls)} s)")
+        print(
+            f"{workers} worker{'s' if workers > 1 else ' '}: runs per minute min "
+            f"{min(per_minute[workers]):.1f}, median {statistics.median(per_minute[workers]):.1f}"
+            f" (sweep wall times {', '.join(f'{w:.1f}' for w in walls)} s)"
+        )
     ratio = statistics.median(per_minute[2]) / statistics.median(per_minute[1])
     print(f"2 workers / 1 worker (medians): {ratio:.2f}x   (goal >= 1.7x)")
-    print(f"engine overhead per run vs direct: min {100 * min(overhead):+.1f} %, median "
-          f"{100 * statistics.median(overhead):+.1f} %   (goal < 5 %)")
-    print(f"engine overhead per run vs direct, CPU time of all processes: min "
-          f"{100 * min(cpu_overhead):+.1f} %, median "
-          f"{100 * statistics.median(cpu_overhead):+.1f} %")
+    print(
+        f"engine overhead per run vs direct: min {100 * min(overhead):+.1f} %, median "
+        f"{100 * statistics.median(overhead):+.1f} %   (goal < 5 %)"
+    )
+    print(
+        f"engine overhead per run vs direct, CPU time of all processes: min "
+        f"{100 * min(cpu_overhead):+.1f} %, median "
+        f"{100 * statistics.median(cpu_overhead):+.1f} %"
+    )
     shutil.rmtree(tmp, ignore_errors=True)
 
 

@@ -87,22 +87,31 @@ DEFAULT_HARD_GOAL = (99.0, 1.0, 1.0)
 
 def calibrate(truth_cam, sensor, n_views, rng):
     views = calibration_views(truth_cam, rng, n_views=n_views, sensor=sensor)
-    floor = Renderer(truth_cam, default_scene(0), sensor).render(
-        0.0, lambda t: np.zeros((len(t), 0, 3)), rng).image
+    floor = (
+        Renderer(truth_cam, default_scene(0), sensor)
+        .render(0.0, lambda t: np.zeros((len(t), 0, 3)), rng)
+        .image
+    )
     result = calibrate_camera(views.images, floor, views.board, fps=truth_cam.fps)
     # Through the file format, as the CLI would write and read it.
     return camera_from_toml(camera_to_toml(result.camera)), result
 
 
 def random_pose(rng, margin=0.2, length=3.0, width=2.5):
-    return np.array([rng.uniform(-length / 2 + margin, length / 2 - margin),
-                     rng.uniform(-width / 2 + margin, width / 2 - margin),
-                     rng.uniform(-math.pi, math.pi)])
+    return np.array(
+        [
+            rng.uniform(-length / 2 + margin, length / 2 - margin),
+            rng.uniform(-width / 2 + margin, width / 2 - margin),
+            rng.uniform(-math.pi, math.pi),
+        ]
+    )
 
 
 def errors(meas, truth):
-    return (math.hypot(meas.x - truth[0], meas.y - truth[1]),
-            math.remainder(meas.theta - truth[2], 2 * math.pi))
+    return (
+        math.hypot(meas.x - truth[0], meas.y - truth[1]),
+        math.remainder(meas.theta - truth[2], 2 * math.pi),
+    )
 
 
 def rms(values):
@@ -154,18 +163,29 @@ def summary(found, pos, head, ms, cpu=None):
         return f"{f(a):6.3f}" if len(a) else "     -"
 
     cpu_text = f" {np.median(cpu):6.2f} ms cpu" if cpu else ""
-    return rate, pe, he, (f"{rate:6.1f} %  {fmt(pe, np.mean)} {fmt(pe, np.max)} mm  "
-                          f"{fmt(he, np.mean)} {fmt(he, np.max)} deg  "
-                          f"{np.median(ms):6.2f} ms{cpu_text}")
+    return (
+        rate,
+        pe,
+        he,
+        (
+            f"{rate:6.1f} %  {fmt(pe, np.mean)} {fmt(pe, np.max)} mm  "
+            f"{fmt(he, np.mean)} {fmt(he, np.max)} deg  "
+            f"{np.median(ms):6.2f} ms{cpu_text}"
+        ),
+    )
 
 
 def hard_single(cam, families, n, rng, figures):
     cache = RendererCache(cam)
-    print(f"\nhard conditions, single images (locate, no prior, true camera), {n} frames each "
-          f"(ms: least of {REPEATS} repeats, median over frames; wall clock, then thread CPU "
-          "time):")
-    print(f"  {'condition':14s} {'family':20s} {'found':>8s}  {'pos mean / max':>17s}  "
-          f"{'heading mean / max':>19s}  {'median':>9s} {'cpu':>9s}")
+    print(
+        f"\nhard conditions, single images (locate, no prior, true camera), {n} frames each "
+        f"(ms: least of {REPEATS} repeats, median over frames; wall clock, then thread CPU "
+        "time):"
+    )
+    print(
+        f"  {'condition':14s} {'family':20s} {'found':>8s}  {'pos mean / max':>17s}  "
+        f"{'heading mean / max':>19s}  {'median':>9s} {'cpu':>9s}"
+    )
     verdicts = []
     for cond in CONDITIONS:
         for fam in families:
@@ -187,8 +207,11 @@ def hard_single(cam, families, n, rng, figures):
             goal = HARD_GOALS.get(cond, DEFAULT_HARD_GOAL)
             ok = rate >= goal[0] and (not len(pe) or (pe.max() <= goal[1] and he.max() <= goal[2]))
             verdicts.append(ok)
-            print(f"  {cond:14s} {fam:20s} {line}  (goal >= {goal[0]:g} %, <= {goal[1]:g} mm, "
-                  f"<= {goal[2]:g} deg: {'met' if ok else 'NOT met'})", flush=True)
+            print(
+                f"  {cond:14s} {fam:20s} {line}  (goal >= {goal[0]:g} %, <= {goal[1]:g} mm, "
+                f"<= {goal[2]:g} deg: {'met' if ok else 'NOT met'})",
+                flush=True,
+            )
     figures["hard single-image goals met"] = 100.0 * sum(verdicts) / len(verdicts)
 
 
@@ -201,15 +224,19 @@ def _corner_occluder(marker, rng):
 
 
 def hard_loop(cam, families, runs, rng, figures):
-    print(f"\nhard conditions in the loop (tracker, ROI + predicted corners), {runs} runs x 30 "
-          "frames, frames after the first (ms: median over frames of one call, wall clock, "
-          "then thread CPU time):")
+    print(
+        f"\nhard conditions in the loop (tracker, ROI + predicted corners), {runs} runs x 30 "
+        "frames, frames after the first (ms: median over frames of one call, wall clock, "
+        "then thread CPU time):"
+    )
     n_frames = 30
     dt = 1.0 / cam.fps
     cache = RendererCache(cam)
-    cases = (("fast", 1.0, 2.0, 1.0 / 30.0, None),
-             ("cable 0.5 m/s", 0.5, 1.0, 1.0 / 60.0, _cable_occluder),
-             ("corner 0.5 m/s", 0.5, 1.0, 1.0 / 60.0, _corner_occluder))
+    cases = (
+        ("fast", 1.0, 2.0, 1.0 / 30.0, None),
+        ("cable 0.5 m/s", 0.5, 1.0, 1.0 / 60.0, _cable_occluder),
+        ("corner 0.5 m/s", 0.5, 1.0, 1.0 / 60.0, _corner_occluder),
+    )
     base_scene = default_scene(1)
     verdicts = []
     for name, speed, max_omega, exposure, occ in cases:
@@ -252,8 +279,10 @@ def hard_loop(cam, families, runs, rng, figures):
             ok = rate >= goal[0] and (not len(pe) or (pe.max() <= goal[1] and he.max() <= goal[2]))
             verdicts.append(ok)
             counts = ", ".join(f"{k} {how.count(k)}" for k in ("roi", "predicted", "full"))
-            print(f"  {name:14s} {fam:20s} {line}  [{counts}] "
-                  f"({'met' if ok else 'NOT met'})", flush=True)
+            print(
+                f"  {name:14s} {fam:20s} {line}  [{counts}] ({'met' if ok else 'NOT met'})",
+                flush=True,
+            )
     figures["hard in-loop goals met"] = 100.0 * sum(verdicts) / len(verdicts)
 
 
@@ -263,12 +292,20 @@ def main() -> None:
     p.add_argument("--runs", type=int, default=20, help="moving runs (30 frames each)")
     p.add_argument("--views", type=int, default=30, help="calibration board views")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--hard", type=int, default=40,
-                   help="frames per hard condition and family (0: skip)")
-    p.add_argument("--hard-runs", type=int, default=6,
-                   help="30-frame tracker runs per hard in-loop case and family (0: skip)")
-    p.add_argument("--families", default=",".join(FAMILIES),
-                   help="comma-separated marker dictionaries for the hard conditions")
+    p.add_argument(
+        "--hard", type=int, default=40, help="frames per hard condition and family (0: skip)"
+    )
+    p.add_argument(
+        "--hard-runs",
+        type=int,
+        default=6,
+        help="30-frame tracker runs per hard in-loop case and family (0: skip)",
+    )
+    p.add_argument(
+        "--families",
+        default=",".join(FAMILIES),
+        help="comma-separated marker dictionaries for the hard conditions",
+    )
     p.add_argument("--hard-only", action="store_true", help="only the hard-condition sections")
     args = p.parse_args()
     families = [f for f in args.families.split(",") if f]
@@ -292,19 +329,25 @@ def main() -> None:
     plane = np.concatenate([grid.reshape(-1, 2), np.full((grid.size // 2, 1), 0.12)], axis=1)
     mapped = cam.rays_to_plane(truth_cam.project(plane), 0.12)
     map_err = np.linalg.norm(mapped[:, :2] - plane[:, :2], axis=1)
-    print(f"calibration: {len(intr.views_used)} of {args.views} board views, "
-          f"intrinsics RMS {intr.rms_px:.3f} px; floor markers {list(extr.marker_ids)}, "
-          f"extrinsics RMS {extr.rms_px:.3f} px")
-    print(f"  vs truth: fx {cam.K[0, 0] - truth_cam.K[0, 0]:+.3f} px, fy "
-          f"{cam.K[1, 1] - truth_cam.K[1, 1]:+.3f} px, camera centre "
-          f"{1e3 * np.linalg.norm(cam.centre_in_field() - truth_cam.centre_in_field()):.2f} mm "
-          f"off; marker-plane mapping error RMS {1e3 * rms(map_err):.3f} mm, max "
-          f"{1e3 * map_err.max():.3f} mm")
+    print(
+        f"calibration: {len(intr.views_used)} of {args.views} board views, "
+        f"intrinsics RMS {intr.rms_px:.3f} px; floor markers {list(extr.marker_ids)}, "
+        f"extrinsics RMS {extr.rms_px:.3f} px"
+    )
+    print(
+        f"  vs truth: fx {cam.K[0, 0] - truth_cam.K[0, 0]:+.3f} px, fy "
+        f"{cam.K[1, 1] - truth_cam.K[1, 1]:+.3f} px, camera centre "
+        f"{1e3 * np.linalg.norm(cam.centre_in_field() - truth_cam.centre_in_field()):.2f} mm "
+        f"off; marker-plane mapping error RMS {1e3 * rms(map_err):.3f} mm, max "
+        f"{1e3 * map_err.max():.3f} mm"
+    )
 
     # ---------------------------------------------------------------- static
     renderer = Renderer(truth_cam, default_scene(1), sensor)
-    locators = {"calibrated": MarkerLocator(cam, [marker]),
-                "true": MarkerLocator(truth_cam, [marker])}
+    locators = {
+        "calibrated": MarkerLocator(cam, [marker]),
+        "true": MarkerLocator(truth_cam, [marker]),
+    }
     static = {k: ([], [], 0) for k in locators}
     for _ in range(args.static):
         frame = renderer.render(0.0, static_poses(random_pose(rng)[None]), rng)
@@ -320,9 +363,11 @@ def main() -> None:
             static[name] = (pe, he, n)
     for name in ("true", "calibrated"):
         pe, he, n = static[name]
-        print(f"static, {name} camera: {args.static} poses, detected {100 * n / args.static:.1f} "
-              f"%, position RMSE {1e3 * rms(pe):.3f} mm (max {1e3 * max(pe):.3f}), heading "
-              f"RMSE {math.degrees(rms(he)):.3f} deg (max {math.degrees(max(np.abs(he))):.3f})")
+        print(
+            f"static, {name} camera: {args.static} poses, detected {100 * n / args.static:.1f} "
+            f"%, position RMSE {1e3 * rms(pe):.3f} mm (max {1e3 * max(pe):.3f}), heading "
+            f"RMSE {math.degrees(rms(he)):.3f} deg (max {math.degrees(max(np.abs(he))):.3f})"
+        )
     pe, he, _ = static["calibrated"]
     figures["static position RMSE"] = 1e3 * rms(pe)
     figures["static heading RMSE"] = math.degrees(rms(he))
@@ -348,16 +393,18 @@ def main() -> None:
                 # The ROI search the tracker is about to make, repeated: its least time is
                 # the machine's speed without other processes' interference.
                 preds = tracker.predictions(frame.t)
-                roi_min.append(best_of(tracker.locator.locate, frame.image, frame.t, preds,
-                                       cpu=roi_cpu))
+                roi_min.append(
+                    best_of(tracker.locator.locate, frame.image, frame.t, preds, cpu=roi_cpu)
+                )
             t0 = time.perf_counter()
             result = tracker.process(frame.image, frame.t)
             elapsed = time.perf_counter() - t0
             t0 = time.perf_counter()
             full_locator.locate(frame.image)
             full_ms.append(1e3 * (time.perf_counter() - t0))
-            full_min.append(min(full_ms[-1], best_of(full_locator.locate, frame.image,
-                                                     cpu=full_cpu)))
+            full_min.append(
+                min(full_ms[-1], best_of(full_locator.locate, frame.image, cpu=full_cpu))
+            )
             if k > 0:  # the first frame of a run has no prediction yet
                 roi_ms.append(1e3 * elapsed)
                 searches.append(result.searches[marker.id])
@@ -369,24 +416,34 @@ def main() -> None:
                 pos.append(e[0])
                 head.append(e[1])
     rate = 100.0 * found / max(total, 1)
-    print(f"moving at 0.5 m/s, exposure 1/60 s: {args.runs} runs x {n_frames} frames, "
-          f"detected {rate:.2f} %, position RMSE {1e3 * rms(pos):.3f} mm (max "
-          f"{1e3 * max(pos):.3f}), heading RMSE {math.degrees(rms(head)):.3f} deg (max "
-          f"{math.degrees(max(np.abs(head))):.3f})")
-    print(f"  tracker searches after the first frame: {searches.count('roi')} in the ROI, "
-          f"{searches.count('full')} full frame")
+    print(
+        f"moving at 0.5 m/s, exposure 1/60 s: {args.runs} runs x {n_frames} frames, "
+        f"detected {rate:.2f} %, position RMSE {1e3 * rms(pos):.3f} mm (max "
+        f"{1e3 * max(pos):.3f}), heading RMSE {math.degrees(rms(head)):.3f} deg (max "
+        f"{math.degrees(max(np.abs(head))):.3f})"
+    )
+    print(
+        f"  tracker searches after the first frame: {searches.count('roi')} in the ROI, "
+        f"{searches.count('full')} full frame"
+    )
     figures["moving position RMSE"] = 1e3 * rms(pos)
     figures["moving heading RMSE"] = math.degrees(rms(head))
     figures["moving detection rate"] = rate
     figures["median ms/frame, ROI tracking"] = float(np.median(roi_min))
     figures["median ms/frame, full frame"] = float(np.median(full_min))
-    print(f"speed (detect + pose, one thread): ROI tracking median "
-          f"{np.median(roi_ms):.3f} ms (p90 {np.percentile(roi_ms, 90):.3f}), full frame median "
-          f"{np.median(full_ms):.3f} ms (p90 {np.percentile(full_ms, 90):.3f})")
-    print(f"  least of {REPEATS} repeats per frame, median over frames (the goal figures): ROI "
-          f"{np.median(roi_min):.3f} ms, full frame {np.median(full_min):.3f} ms")
-    print(f"  thread CPU time of the same repeats (least, median over frames): ROI "
-          f"{np.median(roi_cpu):.3f} ms, full frame {np.median(full_cpu):.3f} ms")
+    print(
+        f"speed (detect + pose, one thread): ROI tracking median "
+        f"{np.median(roi_ms):.3f} ms (p90 {np.percentile(roi_ms, 90):.3f}), full frame median "
+        f"{np.median(full_ms):.3f} ms (p90 {np.percentile(full_ms, 90):.3f})"
+    )
+    print(
+        f"  least of {REPEATS} repeats per frame, median over frames (the goal figures): ROI "
+        f"{np.median(roi_min):.3f} ms, full frame {np.median(full_min):.3f} ms"
+    )
+    print(
+        f"  thread CPU time of the same repeats (least, median over frames): ROI "
+        f"{np.median(roi_cpu):.3f} ms, full frame {np.median(full_cpu):.3f} ms"
+    )
 
     # ---------------------------------------------------------------- hard conditions
     if args.hard > 0:
@@ -402,8 +459,10 @@ def main() -> None:
         value = figures[name]
         ok = value >= goal if unit == "%" else value <= goal
         sign = ">=" if unit == "%" else "<="
-        print(f"  {name:32s} {value:8.3f} {unit:3s} (goal {sign} {goal:g} {unit}): "
-              f"{'met' if ok else 'NOT met'}")
+        print(
+            f"  {name:32s} {value:8.3f} {unit:3s} (goal {sign} {goal:g} {unit}): "
+            f"{'met' if ok else 'NOT met'}"
+        )
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from control.params import PARAM_RANGES, RobotParams
 def _is_number(x) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool)
 
+
 #: Sampling rules of the random disturbance: ``uniform`` draws each component uniformly in
 #: [-bound, bound]; ``sign`` draws +bound or -bound with equal probability (the worst case
 #: of the bound, a random telegraph signal).
@@ -103,8 +104,11 @@ class RandomDisturbance:
         b = self.bound
         if isinstance(b, int | float):
             b = (b, b)
-        if not (isinstance(b, tuple | list) and len(b) == 2
-                and all(_is_number(x) and math.isfinite(x) and x >= 0 for x in b)):
+        if not (
+            isinstance(b, tuple | list)
+            and len(b) == 2
+            and all(_is_number(x) and math.isfinite(x) and x >= 0 for x in b)
+        ):
             raise ControlConfigError(
                 f"disturbance bound = {self.bound!r} is invalid, must be a finite number >= 0 "
                 "or a pair of them"

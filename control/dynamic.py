@@ -199,9 +199,18 @@ class DynamicController:
         ``dt`` the controller period, s; ``nominal`` the controller's robot model.
         """
         tau, integral, c, S = dynamic_step(
-            self.kind, self.packed(nominal), np.asarray(nu_c, float), np.asarray(dnu_c, float),
-            np.asarray(nu, float), state.integral, state.c, dt,
-            nominal.m, nominal.I, nominal.R, nominal.r,
+            self.kind,
+            self.packed(nominal),
+            np.asarray(nu_c, float),
+            np.asarray(dnu_c, float),
+            np.asarray(nu, float),
+            state.integral,
+            state.c,
+            dt,
+            nominal.m,
+            nominal.I,
+            nominal.R,
+            nominal.r,
         )
         return tau, DynamicState(integral, c), S
 
@@ -339,8 +348,12 @@ class ASMDC(DynamicController):
             cm = self.c_max
             if isinstance(cm, int | float) and not isinstance(cm, bool):
                 cm = (cm, cm)
-            ok = isinstance(cm, tuple | list) and len(cm) == 2 and all(
-                isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in cm
+            ok = (
+                isinstance(cm, tuple | list)
+                and len(cm) == 2
+                and all(
+                    isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in cm
+                )
             )
             if not ok:
                 raise ControlConfigError(

@@ -31,8 +31,11 @@ class EncoderSpec:
     window: int = 5
 
     def __post_init__(self) -> None:
-        if isinstance(self.counts_per_rev, bool) or not isinstance(self.counts_per_rev, int) \
-                or self.counts_per_rev < 0:
+        if (
+            isinstance(self.counts_per_rev, bool)
+            or not isinstance(self.counts_per_rev, int)
+            or self.counts_per_rev < 0
+        ):
             raise ControlConfigError(
                 f"encoder counts_per_rev = {self.counts_per_rev!r} must be an integer >= 0"
             )
@@ -44,21 +47,27 @@ class EncoderSpec:
         return self.counts_per_rev == 0
 
 
-def wheel_counts(s: np.ndarray, theta: np.ndarray, spec: EncoderSpec,
-                 params: RobotParams) -> np.ndarray:
+def wheel_counts(
+    s: np.ndarray, theta: np.ndarray, spec: EncoderSpec, params: RobotParams
+) -> np.ndarray:
     """Encoder counts (right, left) for arc lengths s (N,) m and headings theta (N,) rad."""
     scale = spec.counts_per_rev / (2.0 * math.pi * params.r)
-    return np.floor(np.stack([(s + params.R * theta) * scale,
-                              (s - params.R * theta) * scale], axis=-1))
+    return np.floor(
+        np.stack([(s + params.R * theta) * scale, (s - params.R * theta) * scale], axis=-1)
+    )
 
 
-def velocity_from_counts(counts_now: np.ndarray, counts_then: np.ndarray, span: float,
-                         spec: EncoderSpec, params: RobotParams) -> np.ndarray:
+def velocity_from_counts(
+    counts_now: np.ndarray,
+    counts_then: np.ndarray,
+    span: float,
+    spec: EncoderSpec,
+    params: RobotParams,
+) -> np.ndarray:
     """nu = (v, omega), shape (N, 2), from count differences over ``span`` seconds."""
     wheel = (counts_now - counts_then) * (2.0 * math.pi / spec.counts_per_rev) / span
     wr, wl = wheel[:, 0], wheel[:, 1]
-    return np.stack([params.r * (wr + wl) / 2.0, params.r * (wr - wl) / (2.0 * params.R)],
-                    axis=-1)
+    return np.stack([params.r * (wr + wl) / 2.0, params.r * (wr - wl) / (2.0 * params.R)], axis=-1)
 
 
 @njit(cache=True)

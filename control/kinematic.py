@@ -34,8 +34,12 @@ class KanayamaGains:
     def __post_init__(self) -> None:
         for name in ("k1", "k2", "k3"):
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and not isinstance(value, bool)
-                    and math.isfinite(value) and 0 < value <= MAX_GAIN):
+            if not (
+                isinstance(value, int | float)
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and 0 < value <= MAX_GAIN
+            ):
                 raise ControlConfigError(
                     f"kinematic gain {name} = {value!r} is invalid, must be a finite number > 0 "
                     f"and <= {MAX_GAIN:g}"
@@ -99,8 +103,9 @@ def posture_error(q, q_r):
     n = q.shape[0]
     e = np.empty((n, 3))
     for i in range(n):
-        e[i, 0], e[i, 1], e[i, 2] = _error1(q[i, 0], q[i, 1], q[i, 2],
-                                            q_r[i, 0], q_r[i, 1], q_r[i, 2])
+        e[i, 0], e[i, 1], e[i, 2] = _error1(
+            q[i, 0], q[i, 1], q[i, 2], q_r[i, 0], q_r[i, 1], q_r[i, 2]
+        )
     return e
 
 
@@ -110,8 +115,9 @@ def error_dynamics(e, nu, v_r, w_r):
     n = e.shape[0]
     de = np.empty((n, 3))
     for i in range(n):
-        de[i, 0], de[i, 1], de[i, 2] = _error_rate1(e[i, 0], e[i, 1], e[i, 2], nu[i, 0],
-                                                    nu[i, 1], v_r[i], w_r[i])
+        de[i, 0], de[i, 1], de[i, 2] = _error_rate1(
+            e[i, 0], e[i, 1], e[i, 2], nu[i, 0], nu[i, 1], v_r[i], w_r[i]
+        )
     return de
 
 
@@ -121,8 +127,7 @@ def kanayama(e, v_r, w_r, k1, k2, k3):
     n = e.shape[0]
     nu_c = np.empty((n, 2))
     for i in range(n):
-        nu_c[i, 0], nu_c[i, 1] = _command1(e[i, 0], e[i, 1], e[i, 2], v_r[i], w_r[i],
-                                           k1, k2, k3)
+        nu_c[i, 0], nu_c[i, 1] = _command1(e[i, 0], e[i, 1], e[i, 2], v_r[i], w_r[i], k1, k2, k3)
     return nu_c
 
 
@@ -136,8 +141,20 @@ def kanayama_rate(e, nu, v_r, w_r, dv_r, dw_r, k1, k2, k3):
     n = e.shape[0]
     out = np.empty((n, 2))
     for i in range(n):
-        out[i, 0], out[i, 1] = _command_rate1(e[i, 0], e[i, 1], e[i, 2], nu[i, 0], nu[i, 1],
-                                              v_r[i], w_r[i], dv_r[i], dw_r[i], k1, k2, k3)
+        out[i, 0], out[i, 1] = _command_rate1(
+            e[i, 0],
+            e[i, 1],
+            e[i, 2],
+            nu[i, 0],
+            nu[i, 1],
+            v_r[i],
+            w_r[i],
+            dv_r[i],
+            dw_r[i],
+            k1,
+            k2,
+            k3,
+        )
     return out
 
 
@@ -191,6 +208,7 @@ def kanayama_command(q, nu, ref, k1, k2, k3, analytic_rate):
         e[i, 0], e[i, 1], e[i, 2] = e1, e2, e3
         nu_c[i, 0], nu_c[i, 1] = _command1(e1, e2, e3, v_r, w_r, k1, k2, k3)
         if analytic_rate:
-            dnu_c[i, 0], dnu_c[i, 1] = _command_rate1(e1, e2, e3, nu[i, 0], nu[i, 1], v_r, w_r,
-                                                      ref[5], ref[6], k1, k2, k3)
+            dnu_c[i, 0], dnu_c[i, 1] = _command_rate1(
+                e1, e2, e3, nu[i, 0], nu[i, 1], v_r, w_r, ref[5], ref[6], k1, k2, k3
+            )
     return e, nu_c, dnu_c

@@ -36,9 +36,7 @@ def body_velocity(wheels: np.ndarray, params: RobotParams) -> np.ndarray:
     """nu = (v, omega) from wheel speeds (right, left) in rad/s, shape (N, 2)."""
     wheels = np.asarray(wheels, dtype=float)
     wr, wl = wheels[..., 0], wheels[..., 1]
-    return np.stack(
-        [params.r * (wr + wl) / 2.0, params.r * (wr - wl) / (2.0 * params.R)], axis=-1
-    )
+    return np.stack([params.r * (wr + wl) / 2.0, params.r * (wr - wl) / (2.0 * params.R)], axis=-1)
 
 
 def dynamics(t: float, x: np.ndarray, u: np.ndarray, params: RobotParams, d=None) -> np.ndarray:

@@ -82,8 +82,12 @@ class RobotParams:
         for name in ("m", "I", "R", "r"):
             value = getattr(self, name)
             low, high = PARAM_RANGES[name]
-            if not (isinstance(value, int | float) and not isinstance(value, bool)
-                    and math.isfinite(value) and value > 0):
+            if not (
+                isinstance(value, int | float)
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and value > 0
+            ):
                 raise ControlConfigError(
                     f"robot parameter {name} = {value!r} is invalid, must be a finite number > 0"
                 )
@@ -105,21 +109,32 @@ class RobotParams:
 
         for name in ("friction_coulomb", "rolling_resistance", "friction_viscous"):
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and not isinstance(value, bool)
-                    and math.isfinite(value) and value >= 0):
+            if not (
+                isinstance(value, int | float)
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and value >= 0
+            ):
                 raise ControlConfigError(
                     f"robot parameter {name} = {value!r} is invalid, must be a finite number "
                     ">= 0 (0 for none)"
                 )
         value = self.friction_smoothing
-        if not (isinstance(value, int | float) and not isinstance(value, bool)
-                and math.isfinite(value) and value > 0):
+        if not (
+            isinstance(value, int | float)
+            and not isinstance(value, bool)
+            and math.isfinite(value)
+            and value > 0
+        ):
             raise ControlConfigError(
                 f"robot parameter friction_smoothing = {value!r} is invalid, must be a finite "
                 "number > 0 (rad/s)"
             )
-        if (self.no_load_speed is not None and math.isfinite(self.no_load_speed)
-                and (self.tau_max is None or math.isinf(self.tau_max))):
+        if (
+            self.no_load_speed is not None
+            and math.isfinite(self.no_load_speed)
+            and (self.tau_max is None or math.isinf(self.tau_max))
+        ):
             raise ControlConfigError(
                 f"robot parameter no_load_speed = {self.no_load_speed!r} needs a finite "
                 f"tau_max (the stall torque), got {self.tau_max!r}"
@@ -132,7 +147,6 @@ class RobotParams:
             math.inf if self.wheel_speed_max is None else float(self.wheel_speed_max),
         )
 
-
     def drive(self) -> np.ndarray:
         """The drive parameters packed for the compiled plant, shape (DRIVE_SIZE,).
 
@@ -142,9 +156,17 @@ class RobotParams:
         """
         tau_max, w_max = self.limits()
         w0 = math.inf if self.no_load_speed is None else float(self.no_load_speed)
-        return np.array([tau_max, w0, w_max, float(self.friction_coulomb),
-                         float(self.rolling_resistance), float(self.friction_viscous),
-                         float(self.friction_smoothing)])
+        return np.array(
+            [
+                tau_max,
+                w0,
+                w_max,
+                float(self.friction_coulomb),
+                float(self.rolling_resistance),
+                float(self.friction_viscous),
+                float(self.friction_smoothing),
+            ]
+        )
 
     def has_friction(self) -> bool:
         return bool(self.friction_coulomb or self.rolling_resistance or self.friction_viscous)

@@ -88,8 +88,11 @@ def scale_to_limits(tau, nu_meas, tau_max, w0, R, r, sat):
         for j in range(2):
             hi, lo = tau_max, -tau_max
             if w0 < np.inf:
-                wj = ((nu_meas[i, 0] + R * nu_meas[i, 1]) / r if j == 0
-                      else (nu_meas[i, 0] - R * nu_meas[i, 1]) / r)
+                wj = (
+                    (nu_meas[i, 0] + R * nu_meas[i, 1]) / r
+                    if j == 0
+                    else (nu_meas[i, 0] - R * nu_meas[i, 1]) / r
+                )
                 hi = min(tau_max, tau_max * (1.0 - wj / w0))
                 lo = max(-tau_max, -tau_max * (1.0 + wj / w0))
             if hi <= 0.0 or lo >= 0.0:
@@ -107,8 +110,26 @@ def scale_to_limits(tau, nu_meas, tau_max, w0, R, r, sat):
 
 
 @njit(cache=True)
-def robot_step(kind, g, nu_c, dnu_c, nu_meas, x, integral, c, d, dt,
-               nom_m, nom_I, R, r, true_m, true_I, drive, n_sub):
+def robot_step(
+    kind,
+    g,
+    nu_c,
+    dnu_c,
+    nu_meas,
+    x,
+    integral,
+    c,
+    d,
+    dt,
+    nom_m,
+    nom_I,
+    R,
+    r,
+    true_m,
+    true_I,
+    drive,
+    n_sub,
+):
     """Advance N robots by one controller period ``dt`` (s).
 
     Parameters
@@ -145,8 +166,9 @@ def robot_step(kind, g, nu_c, dnu_c, nu_meas, x, integral, c, d, dt,
         Friction torque on each wheel over the period, N m (zero for ``ideal``).
     """
     c_old = c
-    tau, integral, c, S = dynamic_step(kind, g, nu_c, dnu_c, nu_meas, integral, c, dt,
-                                       nom_m, nom_I, R, r)
+    tau, integral, c, S = dynamic_step(
+        kind, g, nu_c, dnu_c, nu_meas, integral, c, dt, nom_m, nom_I, R, r
+    )
     n = x.shape[0]
     tau_max, w0 = drive[_D_TAU_MAX], drive[_D_W0]
     sat = np.zeros((n, 2))
@@ -180,8 +202,9 @@ def robot_step(kind, g, nu_c, dnu_c, nu_meas, x, integral, c, d, dt,
         for i in range(n):
             x_in[i, 3] = nu_c[i, 0]
             x_in[i, 4] = nu_c[i, 1]
-        x_new = plant_step(x_in, np.zeros((n, 2)), np.zeros((n, 2)), true_m, true_I, R, r,
-                           np.inf, dt, n_sub)
+        x_new = plant_step(
+            x_in, np.zeros((n, 2)), np.zeros((n, 2)), true_m, true_I, R, r, np.inf, dt, n_sub
+        )
     elif drive[_D_COULOMB] > 0.0 or drive[_D_ROLLING] > 0.0 or drive[_D_VISCOUS] > 0.0:
         tau_f = wheel_friction(x, true_m, true_I, R, r, drive, dt)
         x_new = plant_step(x, tau + tau_f, d, true_m, true_I, R, r, drive[_D_W_MAX], dt, n_sub)

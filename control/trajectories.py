@@ -226,12 +226,17 @@ class FigureEight(Trajectory):
         w = (x1 * y2 - y1 * x2) / v**2
         dv = (x1 * x2 + y1 * y2) / v
         dw = (x1 * y3 - y1 * x3) / v**2 - 2.0 * w * dv / v
-        theta = np.unwrap(np.arctan2(y1, x1).ravel()).reshape(t.shape) if t.ndim else np.arctan2(
-            y1, x1
+        theta = (
+            np.unwrap(np.arctan2(y1, x1).ravel()).reshape(t.shape) if t.ndim else np.arctan2(y1, x1)
         )
         return Reference(
-            x=self.centre[0] + x, y=self.centre[1] + y, theta=theta,
-            v=v, omega=w, dv=dv, domega=dw,
+            x=self.centre[0] + x,
+            y=self.centre[1] + y,
+            theta=theta,
+            v=v,
+            omega=w,
+            dv=dv,
+            domega=dw,
         )
 
 

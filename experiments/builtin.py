@@ -119,8 +119,9 @@ def field_round_rectangle_ideal() -> Scenario:
     )
 
 
-def _vision_experiment(name: str, trajectory: str, start, description: str,
-                       params: dict | None = None) -> Scenario:
+def _vision_experiment(
+    name: str, trajectory: str, start, description: str, params: dict | None = None
+) -> Scenario:
     """The overhead-camera experiment (docs/architecture.md, "Data path") on a field trajectory.
 
     Realistic defaults: 720x480 at 29.97 frames per second, 1/60 s exposure with sensor noise;
@@ -151,7 +152,9 @@ def _vision_experiment(name: str, trajectory: str, start, description: str,
 @register("field-round-rectangle")
 def field_round_rectangle() -> Scenario:
     return _vision_experiment(
-        "field-round-rectangle", "field-round-rectangle", (-0.3, -1.05, 0.1),
+        "field-round-rectangle",
+        "field-round-rectangle",
+        (-0.3, -1.05, 0.1),
         "Vision in the loop: round rectangle 2.4 m x 1.9 m at 0.3 m/s in the 3 m x 2.5 m field, "
         "overhead camera 720x480 at 29.97 fps, ASMDC.",
     )
@@ -160,7 +163,9 @@ def field_round_rectangle() -> Scenario:
 @register("field-circle")
 def field_circle() -> Scenario:
     return _vision_experiment(
-        "field-circle", "circle", (0.1, -1.0, 0.0),
+        "field-circle",
+        "circle",
+        (0.1, -1.0, 0.0),
         "Vision in the loop: circle of radius 0.9 m at 0.3 m/s.",
     )
 
@@ -168,6 +173,8 @@ def field_circle() -> Scenario:
 @register("field-figure-eight")
 def field_figure_eight() -> Scenario:
     return _vision_experiment(
-        "field-figure-eight", "figure-eight", (0.0, -0.1, 0.9),
+        "field-figure-eight",
+        "figure-eight",
+        (0.0, -0.1, 0.9),
         "Vision in the loop: figure-eight 2.2 m x 1.6 m, period 30 s.",
     )

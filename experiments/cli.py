@@ -106,22 +106,24 @@ def __getattr__(name: str):
 #: The help is repeated here so that the listing needs no import; a test checks it equals the
 #: help each module registers.
 COMMANDS = {
-    "scenarios": ("experiments.cmd_scenarios",
-                  "list scenarios, conditions, controllers, trajectories"),
+    "scenarios": (
+        "experiments.cmd_scenarios",
+        "list scenarios, conditions, controllers, trajectories",
+    ),
     "run": ("experiments.cmd_run", "run a scenario and write its outputs"),
-    "compare": ("experiments.cmd_compare",
-                "run several controllers on the same seed and compare"),
-    "reproduce": ("experiments.cmd_reproduce",
-                  "regenerate the paper's figures and check its claims"),
+    "compare": ("experiments.cmd_compare", "run several controllers on the same seed and compare"),
+    "reproduce": (
+        "experiments.cmd_reproduce",
+        "regenerate the paper's figures and check its claims",
+    ),
     "render": ("experiments.cmd_render", "render one synthetic camera frame with ground truth"),
     "locate": ("experiments.cmd_locate", "measure the robot's pose in images"),
-    "calibrate": ("experiments.cmd_calibrate",
-                  "calibrate the camera from board and floor images"),
-    "calibration-views": ("experiments.cmd_calibration_views",
-                          "render ChArUco board views and the floor-marker view for "
-                          "`wmrlab calibrate`"),
-    "tune-vision": ("experiments.cmd_tune_vision",
-                    "tune the detector settings on rendered frames"),
+    "calibrate": ("experiments.cmd_calibrate", "calibrate the camera from board and floor images"),
+    "calibration-views": (
+        "experiments.cmd_calibration_views",
+        "render ChArUco board views and the floor-marker view for `wmrlab calibrate`",
+    ),
+    "tune-vision": ("experiments.cmd_tune_vision", "tune the detector settings on rendered frames"),
     "sweep": ("experiments.cmd_sweep", "run a grid of scenario values and seeds on Dask"),
 }
 COMMAND_MODULES = [module for module, _ in COMMANDS.values()]
@@ -172,10 +174,16 @@ class _VersionAction(argparse.Action):
     """``--version``: the version is looked up when asked for (``importlib.metadata`` takes
     0.1 s to import, which every other command would pay)."""
 
-    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,
-                 help="show program's version number and exit"):
-        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0,
-                         help=help)
+    def __init__(
+        self,
+        option_strings,
+        dest=argparse.SUPPRESS,
+        default=argparse.SUPPRESS,
+        help="show program's version number and exit",
+    ):
+        super().__init__(
+            option_strings=option_strings, dest=dest, default=default, nargs=0, help=help
+        )
 
     def __call__(self, parser, namespace, values, option_string=None):
         parser._print_message(f"wmrlab {version()}\n", sys.stdout)

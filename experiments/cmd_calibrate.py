@@ -46,24 +46,44 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".pp
 def register(sub) -> None:
     b = BoardSpec()
     p = sub.add_parser("calibrate", help="calibrate the camera from board and floor images")
-    p.add_argument("--board-images", nargs="+", required=True, metavar="DIR|GLOB|FILE",
-                   help="ChArUco board views: folders, glob patterns or files")
-    p.add_argument("--floor-image", type=Path, required=True,
-                   help="image of the field showing the floor markers")
+    p.add_argument(
+        "--board-images",
+        nargs="+",
+        required=True,
+        metavar="DIR|GLOB|FILE",
+        help="ChArUco board views: folders, glob patterns or files",
+    )
+    p.add_argument(
+        "--floor-image",
+        type=Path,
+        required=True,
+        help="image of the field showing the floor markers",
+    )
     p.add_argument("--out", type=Path, required=True, help="camera description file to write")
-    p.add_argument("--floor-markers", type=Path,
-                   help="floor-marker layout (TOML [[marker]] tables); default: four 0.12 m "
-                   "DICT_4X4_50 markers, ids 40..43, 0.18 m inside the field corners")
-    p.add_argument("--board-squares", default=f"{b.squares_x}x{b.squares_y}",
-                   help="board squares COLUMNSxROWS")
-    p.add_argument("--square-size", type=finite_float, default=b.square_size,
-                   help="board square side, metres")
-    p.add_argument("--board-marker-size", type=finite_float, default=b.marker_size,
-                   help="board marker side, metres")
-    p.add_argument("--board-dict", default=b.dictionary,
-                   help="board marker dictionary")
-    p.add_argument("--legacy-board", action="store_true",
-                   help="OpenCV's pre-4.6 ChArUco pattern (even row counts)")
+    p.add_argument(
+        "--floor-markers",
+        type=Path,
+        help="floor-marker layout (TOML [[marker]] tables); default: four 0.12 m "
+        "DICT_4X4_50 markers, ids 40..43, 0.18 m inside the field corners",
+    )
+    p.add_argument(
+        "--board-squares", default=f"{b.squares_x}x{b.squares_y}", help="board squares COLUMNSxROWS"
+    )
+    p.add_argument(
+        "--square-size", type=finite_float, default=b.square_size, help="board square side, metres"
+    )
+    p.add_argument(
+        "--board-marker-size",
+        type=finite_float,
+        default=b.marker_size,
+        help="board marker side, metres",
+    )
+    p.add_argument("--board-dict", default=b.dictionary, help="board marker dictionary")
+    p.add_argument(
+        "--legacy-board",
+        action="store_true",
+        help="OpenCV's pre-4.6 ChArUco pattern (even row counts)",
+    )
     p.add_argument("--fps", type=finite_float, default=29.97, help="frame rate to record")
     p.add_argument("--free-k3", action="store_true", help="also estimate the k3 distortion term")
     p.add_argument("--params", type=Path, help="detector settings for the floor markers")
@@ -83,8 +103,14 @@ def board_from_args(args) -> BoardSpec:
             f"--board-squares {args.board_squares!r}: expected 2 to {MAX_BOARD_SQUARES} squares "
             "per side"
         )
-    return BoardSpec(int(parts[0]), int(parts[1]), args.square_size, args.board_marker_size,
-                     args.board_dict, bool(args.legacy_board))
+    return BoardSpec(
+        int(parts[0]),
+        int(parts[1]),
+        args.square_size,
+        args.board_marker_size,
+        args.board_dict,
+        bool(args.legacy_board),
+    )
 
 
 def expand_images(items: list[str]) -> list[Path]:
@@ -132,8 +158,10 @@ def check_out(path: Path, force: bool) -> None:
         raise ScenarioError(f"--out {raw!r} is a folder, expected a file path such as camera.toml")
     if path.exists():
         if not force:
-            raise ScenarioError(f"--out {raw!r} exists; use --force to replace a camera file "
-                                "written by `wmrlab calibrate`")
+            raise ScenarioError(
+                f"--out {raw!r} exists; use --force to replace a camera file "
+                "written by `wmrlab calibrate`"
+            )
         if not path.is_file() or not _written_by_calibrate(path):
             raise ScenarioError(
                 f"--out {raw!r} is not a camera file written by `wmrlab calibrate` (its first "
@@ -164,22 +192,28 @@ def run(args) -> int:
     paths = expand_images(args.board_images)
     images = [read_image(p) for p in paths]
     floor = read_image(args.floor_image)
-    result = calibrate_camera(images, floor, board, layout, fps=args.fps,
-                              fix_k3=not args.free_k3, params=params)
+    result = calibrate_camera(
+        images, floor, board, layout, fps=args.fps, fix_k3=not args.free_k3, params=params
+    )
     intr, extr, cam = result.intrinsics, result.extrinsics, result.camera
     text = f"{CALIBRATE_HEADER}\n{camera_to_toml(cam)}"
     write_text_atomic(args.out, text, args.force)
     centre = cam.centre_in_field()
-    print(f"board views used: {len(intr.views_used)} of {len(paths)} "
-          f"({intr.n_points} ChArUco corners)")
+    print(
+        f"board views used: {len(intr.views_used)} of {len(paths)} "
+        f"({intr.n_points} ChArUco corners)"
+    )
     print(f"intrinsics RMS reprojection error: {intr.rms_px:.4f} px")
-    print(f"  fx = {cam.K[0, 0]:.3f} px, fy = {cam.K[1, 1]:.3f} px, "
-          f"cx = {cam.K[0, 2]:.3f} px, cy = {cam.K[1, 2]:.3f} px")
+    print(
+        f"  fx = {cam.K[0, 0]:.3f} px, fy = {cam.K[1, 1]:.3f} px, "
+        f"cx = {cam.K[0, 2]:.3f} px, cy = {cam.K[1, 2]:.3f} px"
+    )
     print("  dist (k1, k2, p1, p2, k3) = (" + ", ".join(f"{v:.6g}" for v in cam.dist) + ")")
-    print(f"floor markers used: {', '.join(str(i) for i in extr.marker_ids)} of "
-          f"{', '.join(str(m.id) for m in layout)}")
+    print(
+        f"floor markers used: {', '.join(str(i) for i in extr.marker_ids)} of "
+        f"{', '.join(str(m.id) for m in layout)}"
+    )
     print(f"extrinsics RMS reprojection error: {extr.rms_px:.4f} px")
-    print(f"  camera centre in the field: ({centre[0]:.4f}, {centre[1]:.4f}, "
-          f"{centre[2]:.4f}) m")
+    print(f"  camera centre in the field: ({centre[0]:.4f}, {centre[1]:.4f}, {centre[2]:.4f}) m")
     print(f"wrote {args.out}")
     return 0

@@ -42,18 +42,28 @@ MAX_VIEWS = 200
 
 
 def register(sub) -> None:
-    p = sub.add_parser(COMMAND, help="render ChArUco board views and the floor-marker view "
-                       "for `wmrlab calibrate`")
+    p = sub.add_parser(
+        COMMAND, help="render ChArUco board views and the floor-marker view for `wmrlab calibrate`"
+    )
     p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--camera", type=Path,
-                   help="camera description file (TOML); default: the default camera")
-    p.add_argument("--views", type=positive_int, default=20,
-                   help=f"board views to render (4..{MAX_VIEWS})")
-    p.add_argument("--seed", type=nonneg_int, default=0,
-                   help="random seed of the board poses and the sensor noise")
+    p.add_argument(
+        "--camera", type=Path, help="camera description file (TOML); default: the default camera"
+    )
+    p.add_argument(
+        "--views", type=positive_int, default=20, help=f"board views to render (4..{MAX_VIEWS})"
+    )
+    p.add_argument(
+        "--seed",
+        type=nonneg_int,
+        default=0,
+        help="random seed of the board poses and the sensor noise",
+    )
     p.add_argument("--no-noise", action="store_true", help="no sensor noise")
-    p.add_argument("--force", action="store_true",
-                   help=f"replace --out if it is a previous `wmrlab {COMMAND}` output")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help=f"replace --out if it is a previous `wmrlab {COMMAND}` output",
+    )
     p.set_defaults(func=run)
 
 
@@ -75,9 +85,11 @@ def run(args) -> int:
     rng = np.random.default_rng(args.seed)
     views = calibration_views(camera, rng, n_views=args.views, sensor=sensor)
     # The floor view: the field and its floor markers, no robot (no poses at any time).
-    floor = Renderer(camera, default_scene(0), sensor).render(
-        0.0, lambda t: np.zeros((len(t), 0, 3)), rng
-    ).image
+    floor = (
+        Renderer(camera, default_scene(0), sensor)
+        .render(0.0, lambda t: np.zeros((len(t), 0, 3)), rng)
+        .image
+    )
     with folder.staging() as tmp:
         (tmp / "board").mkdir()
         for i, image in enumerate(views.images):

@@ -55,23 +55,39 @@ def register(sub) -> None:
 def add_marker_arguments(p) -> None:
     """The marker options shared by locate, render and tune-vision (defaults: MarkerSpec's)."""
     m = MarkerSpec()
-    p.add_argument("--marker-dict", default=m.dictionary,
-                   help=f"marker dictionary: {', '.join(MARKER_FAMILIES)} (tested), or any "
-                   "OpenCV DICT_... name")
+    p.add_argument(
+        "--marker-dict",
+        default=m.dictionary,
+        help=f"marker dictionary: {', '.join(MARKER_FAMILIES)} (tested), or any "
+        "OpenCV DICT_... name",
+    )
     p.add_argument("--marker-id", type=int, default=m.id, help="marker id")
-    p.add_argument("--marker-size", type=finite_float, default=m.size,
-                   help="black square side, metres")
-    p.add_argument("--marker-height", type=finite_float, default=m.height,
-                   help="marker plane above the floor, metres")
-    p.add_argument("--marker-offset", type=finite_float, nargs=2, default=(0.0, 0.0),
-                   metavar=("FWD", "LEFT"),
-                   help="marker centre from the axle midpoint, robot frame, metres")
+    p.add_argument(
+        "--marker-size", type=finite_float, default=m.size, help="black square side, metres"
+    )
+    p.add_argument(
+        "--marker-height",
+        type=finite_float,
+        default=m.height,
+        help="marker plane above the floor, metres",
+    )
+    p.add_argument(
+        "--marker-offset",
+        type=finite_float,
+        nargs=2,
+        default=(0.0, 0.0),
+        metavar=("FWD", "LEFT"),
+        help="marker centre from the axle midpoint, robot frame, metres",
+    )
 
 
 def marker_from_args(args) -> MarkerSpec:
     return MarkerSpec(
-        dictionary=args.marker_dict, id=args.marker_id, size=args.marker_size,
-        height=args.marker_height, offset=tuple(args.marker_offset),
+        dictionary=args.marker_dict,
+        id=args.marker_id,
+        size=args.marker_size,
+        height=args.marker_height,
+        offset=tuple(args.marker_offset),
     )
 
 
@@ -112,9 +128,12 @@ def read_camera(path: Path, what: str = "--camera file"):
     text, data = load_toml_file(path, what)
     for key, limit in (("rvec", MAX_RVEC), ("tvec", MAX_TVEC)):
         value = data.get(key)
-        if (isinstance(value, list) and len(value) == 3
-                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-                and math.hypot(*value) > limit):
+        if (
+            isinstance(value, list)
+            and len(value) == 3
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+            and math.hypot(*value) > limit
+        ):
             raise ScenarioError(
                 f"{path}: {key} = {value!r} is out of range, expected a length <= {limit:.4g}"
             )
@@ -145,9 +164,9 @@ def image_size_from_header(head: bytes) -> tuple[int, int] | None:
             if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
                 i += 2
                 continue
-            (length,) = struct.unpack(">H", head[i + 2:i + 4])
+            (length,) = struct.unpack(">H", head[i + 2 : i + 4])
             if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
-                h, w = struct.unpack(">HH", head[i + 5:i + 9])
+                h, w = struct.unpack(">HH", head[i + 5 : i + 9])
                 return w, h
             i += 2 + length
         return None
@@ -200,8 +219,13 @@ def read_image(path: Path):
     size = image_size_from_header(data[:65536])
     if size is not None:
         w, h = size
-        if w <= 0 or h <= 0 or w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE or (
-                w * h > MAX_IMAGE_PIXELS):
+        if (
+            w <= 0
+            or h <= 0
+            or w > MAX_IMAGE_SIDE
+            or h > MAX_IMAGE_SIDE
+            or (w * h > MAX_IMAGE_PIXELS)
+        ):
             raise OSError(
                 f"image {path} is {w}x{h} pixels, expected 1 to {MAX_IMAGE_SIDE} per side and "
                 f"at most {MAX_IMAGE_PIXELS} pixels"
@@ -214,11 +238,14 @@ def read_image(path: Path):
     if image is None:
         said = " ".join(chatter[0].split()) if chatter and chatter[0].strip() else ""
         detail = f" ({said[:200]})" if said else ""
-        raise OSError(f"cannot read image {path}: not an image format OpenCV reads, or "
-                      f"corrupt{detail}")
+        raise OSError(
+            f"cannot read image {path}: not an image format OpenCV reads, or corrupt{detail}"
+        )
     if image.shape[0] * image.shape[1] > MAX_IMAGE_PIXELS:
-        raise OSError(f"image {path} is {image.shape[1]}x{image.shape[0]} pixels, expected at "
-                      f"most {MAX_IMAGE_PIXELS} pixels")
+        raise OSError(
+            f"image {path} is {image.shape[1]}x{image.shape[0]} pixels, expected at "
+            f"most {MAX_IMAGE_PIXELS} pixels"
+        )
     return image
 
 
@@ -236,8 +263,9 @@ def run(args) -> int:
         except (OSError, VisionError, ScenarioError, cv2.error) as exc:
             failed += 1
             if args.json:
-                print(json.dumps({"image": str(path), "found": False, "error": str(exc)}),
-                      flush=True)
+                print(
+                    json.dumps({"image": str(path), "found": False, "error": str(exc)}), flush=True
+                )
             else:
                 print(f"wmrlab locate: error: {path}: {exc}", file=sys.stderr, flush=True)
             continue
@@ -246,7 +274,9 @@ def run(args) -> int:
             record = {"image": str(path), "found": meas is not None}
             if meas is not None:
                 record.update(
-                    x=meas.x, y=meas.y, theta=meas.theta,
+                    x=meas.x,
+                    y=meas.y,
+                    theta=meas.theta,
                     corners_px=[[float(u), float(v)] for u, v in meas.corners_px],
                 )
             print(json.dumps(strict_json(record), allow_nan=False), flush=True)
@@ -260,7 +290,9 @@ def run(args) -> int:
                 flush=True,
             )
     if failed:
-        print(f"wmrlab locate: error: {failed} of {len(args.images)} images could not be used",
-              file=sys.stderr)
+        print(
+            f"wmrlab locate: error: {failed} of {len(args.images)} images could not be used",
+            file=sys.stderr,
+        )
         return 2
     return 0

@@ -90,12 +90,16 @@ def register(sub) -> None:
     p.add_argument("--degrees", action="store_true", help="THETA of --pose is in degrees")
     p.add_argument("--speed", type=finite_float, default=0.0, help="linear velocity, m/s")
     p.add_argument("--omega", type=finite_float, default=0.0, help="angular velocity, rad/s")
-    p.add_argument("--seed", type=nonneg_int, default=0,
-                   help="random seed of the noise (an integer >= 0)")
+    p.add_argument(
+        "--seed", type=nonneg_int, default=0, help="random seed of the noise (an integer >= 0)"
+    )
     p.add_argument("--time", type=finite_float, default=0.0, help="exposure mid-time, s")
     p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--force", action="store_true",
-                   help="replace --out if it is a previous `wmrlab render` output")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace --out if it is a previous `wmrlab render` output",
+    )
     p.add_argument("--camera", type=Path, help="camera description file (TOML)")
     p.add_argument("--width", type=int, help="image width for the default camera (720)")
     p.add_argument("--height", type=int, help="image height for the default camera (480)")
@@ -130,9 +134,13 @@ def register(sub) -> None:
     p.add_argument("--interlaced", action="store_true", help="two fields, DV-like")
     p.add_argument("--bgr", action="store_true", help="colour (BGR) instead of grey")
     add_marker_arguments(p)
-    p.add_argument("--occluder", action="append", default=[],
-                   metavar="FWD0,LEFT0,FWD1,LEFT1,WIDTH",
-                   help="dark strip on the robot's plate, robot frame metres (repeatable)")
+    p.add_argument(
+        "--occluder",
+        action="append",
+        default=[],
+        metavar="FWD0,LEFT0,FWD1,LEFT1,WIDTH",
+        help="dark strip on the robot's plate, robot frame metres (repeatable)",
+    )
     p.set_defaults(func=run)
 
 
@@ -278,8 +286,11 @@ def scenario_setup(args) -> tuple[Camera, MarkerSpec, SensorSpec]:
             f"scenario {args.scenario!r} has no camera (sensing = {scenario.sensing!r}); "
             f"expected 'default' or a camera scenario: {', '.join(cams)}"
         )
-    if args.camera is not None or args.width is not None or args.height is not None or (
-        args.fps is not None
+    if (
+        args.camera is not None
+        or args.width is not None
+        or args.height is not None
+        or (args.fps is not None)
     ):
         raise ScenarioError(
             f"--camera, --width, --height and --fps cannot be combined with scenario "
@@ -299,8 +310,10 @@ def run(args) -> int:
     for name, limit in (("speed", MAX_SPEED), ("omega", MAX_OMEGA), ("time", MAX_TIME)):
         value = getattr(args, name)
         if not (math.isfinite(value) and abs(value) <= limit):
-            raise ScenarioError(f"--{name} {value!r} is out of range, expected a number "
-                                f"from -{limit:g} to {limit:g}")
+            raise ScenarioError(
+                f"--{name} {value!r} is out of range, expected a number "
+                f"from -{limit:g} to {limit:g}"
+            )
     camera, marker, sensor = scenario_setup(args)
     check_marker_below(camera, marker)
     occluders = tuple(parse_occluder(t) for t in args.occluder)

@@ -24,17 +24,27 @@ from experiments.outdir import OutputFolder, unique_default
 
 def register(sub) -> None:
     p = sub.add_parser("reproduce", help="regenerate the paper's figures and check its claims")
-    p.add_argument("--seeds", type=positive_int,
-                   help="number of seeds the claims are measured over (default 3; 1 with "
-                   "--quick)")
-    p.add_argument("--quick", action="store_true",
-                   help="one seed, 12 s field runs, coarse sweeps (a smoke run, minutes)")
+    p.add_argument(
+        "--seeds",
+        type=positive_int,
+        help="number of seeds the claims are measured over (default 3; 1 with --quick)",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="one seed, 12 s field runs, coarse sweeps (a smoke run, minutes)",
+    )
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
-    p.add_argument("--force", action="store_true",
-                   help="replace --out if it is a previous `wmrlab reproduce` output (nothing "
-                   "else)")
-    p.add_argument("--workers", type=positive_int,
-                   help=f"worker processes (default: the number of cores, {os.cpu_count()})")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace --out if it is a previous `wmrlab reproduce` output (nothing else)",
+    )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        help=f"worker processes (default: the number of cores, {os.cpu_count()})",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
@@ -65,7 +75,9 @@ def run(args) -> int:
             cluster.close()
     for c in checks:
         print(f"{c.verdict}  claim {c.claim}: {c.text}")
-    print(f"{sum(c.passed for c in checks)} of {len(checks)} checks pass; "
-          f"{time.perf_counter() - t0:.0f} s")
+    print(
+        f"{sum(c.passed for c in checks)} of {len(checks)} checks pass; "
+        f"{time.perf_counter() - t0:.0f} s"
+    )
     print(f"-> {out / 'REPORT.md'}")
     return 0

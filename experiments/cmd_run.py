@@ -30,29 +30,47 @@ DEFAULT_SCENARIO = "field-round-rectangle"
 
 def register(sub) -> None:
     p = sub.add_parser("run", help="run a scenario and write its outputs")
-    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
-                   help="built-in scenario name or scenario TOML file")
+    p.add_argument(
+        "scenario",
+        nargs="?",
+        default=DEFAULT_SCENARIO,
+        help="built-in scenario name or scenario TOML file",
+    )
     # No default of their own: each takes the scenario's value unless given.
-    p.add_argument("--controller",
-                   help="dynamic controller (see `wmrlab scenarios`); default: the scenario's")
-    p.add_argument("--condition",
-                   help="plant condition, e.g. nominal or disturbed; default: the scenario's")
-    p.add_argument("--seed", type=nonneg_int,
-                   help="random seed (integer >= 0); default: the scenario's")
-    p.add_argument("--duration", type=positive_seconds,
-                   help="simulated seconds; default: the scenario's")
+    p.add_argument(
+        "--controller", help="dynamic controller (see `wmrlab scenarios`); default: the scenario's"
+    )
+    p.add_argument(
+        "--condition", help="plant condition, e.g. nominal or disturbed; default: the scenario's"
+    )
+    p.add_argument(
+        "--seed", type=nonneg_int, help="random seed (integer >= 0); default: the scenario's"
+    )
+    p.add_argument(
+        "--duration", type=positive_seconds, help="simulated seconds; default: the scenario's"
+    )
     p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
-    p.add_argument("--force", action="store_true",
-                   help="replace --out if it is a previous `wmrlab run` output (nothing else)")
-    p.add_argument("--params", type=Path,
-                   help="detector settings file (from `wmrlab tune-vision`) for the vision step")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace --out if it is a previous `wmrlab run` output (nothing else)",
+    )
+    p.add_argument(
+        "--params",
+        type=Path,
+        help="detector settings file (from `wmrlab tune-vision`) for the vision step",
+    )
     p.add_argument("--no-video", action="store_true", help="do not write overlay.mp4")
     p.add_argument("--no-rerun", action="store_true", help="do not write recording.rrd")
-    p.add_argument("--rerun-codec", choices=("h264", "av1"), default="h264",
-                   help="video codec of recording.rrd's camera view: h264 logs overlay.mp4's "
-                        "frames (one encode; the native Rerun viewer needs ffmpeg to play "
-                        "it), av1 encodes the raw camera frames a second time (the viewer "
-                        "decodes it by itself)")
+    p.add_argument(
+        "--rerun-codec",
+        choices=("h264", "av1"),
+        default="h264",
+        help="video codec of recording.rrd's camera view: h264 logs overlay.mp4's "
+        "frames (one encode; the native Rerun viewer needs ffmpeg to play "
+        "it), av1 encodes the raw camera frames a second time (the viewer "
+        "decodes it by itself)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -74,7 +92,9 @@ def run(args) -> int:
 
     announce_compiling()  # one line if this run has to compile (an empty numba cache)
     scenario = resolve_scenario(args.scenario).with_options(
-        controller=args.controller, condition=args.condition, seed=args.seed,
+        controller=args.controller,
+        condition=args.condition,
+        seed=args.seed,
         duration=args.duration,
         vision_params=None if args.params is None else str(args.params.resolve()),
     )
@@ -83,9 +103,14 @@ def run(args) -> int:
     folder.check()
     start_render_process(scenario)
     with folder.staging() as staging:
-        outcome = write_run(scenario, staging, video=not args.no_video,
-                            rerun=not args.no_rerun, progress_bar=not args.quiet,
-                            rerun_codec=args.rerun_codec)
+        outcome = write_run(
+            scenario,
+            staging,
+            video=not args.no_video,
+            rerun=not args.no_rerun,
+            progress_bar=not args.quiet,
+            rerun_codec=args.rerun_codec,
+        )
     print(outcome.summary)
     print(f"-> {out}")
     # A recorded failure is a result (the folder is written) with its own exit code.

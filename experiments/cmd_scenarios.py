@@ -72,8 +72,10 @@ def run(args) -> int:
     print("Scenarios (wmrlab run NAME):")
     for name in sorted(SCENARIOS):
         s = get_scenario(name)
-        text = (f"{s.description} {s.duration:g} s; default controller {s.controller}; "
-                f"conditions: {', '.join(sorted(s.conditions))}.")
+        text = (
+            f"{s.description} {s.duration:g} s; default controller {s.controller}; "
+            f"conditions: {', '.join(sorted(s.conditions))}."
+        )
         item(name, text.strip())
     print("\nConditions (--condition NAME), as the built-in scenarios define them:")
     for name, text in CONDITION_TEXT.items():

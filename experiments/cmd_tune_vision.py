@@ -52,23 +52,29 @@ MAX_FRAMES, MAX_CANDIDATES = 5000, 2000
 
 def register(sub) -> None:
     p = sub.add_parser("tune-vision", help="tune the detector settings on rendered frames")
-    p.add_argument("--frames", type=positive_int, default=120,
-                   help="validation frames to render")
-    p.add_argument("--candidates", type=positive_int, default=48,
-                   help="detector settings to evaluate")
-    p.add_argument("--seed", type=nonneg_int, default=0,
-                   help="random seed (an integer >= 0)")
-    p.add_argument("--camera", type=Path,
-                   help="camera description to render and measure with (default: the "
-                   "default camera)")
-    p.add_argument("--interlaced", action="store_true",
-                   help="render interlaced frames (DV-like fields)")
+    p.add_argument("--frames", type=positive_int, default=120, help="validation frames to render")
+    p.add_argument(
+        "--candidates", type=positive_int, default=48, help="detector settings to evaluate"
+    )
+    p.add_argument("--seed", type=nonneg_int, default=0, help="random seed (an integer >= 0)")
+    p.add_argument(
+        "--camera",
+        type=Path,
+        help="camera description to render and measure with (default: the default camera)",
+    )
+    p.add_argument(
+        "--interlaced", action="store_true", help="render interlaced frames (DV-like fields)"
+    )
     add_marker_arguments(p)
-    p.add_argument("--stage-frame", type=int, default=0,
-                   help="validation frame whose stages are saved")
+    p.add_argument(
+        "--stage-frame", type=int, default=0, help="validation frame whose stages are saved"
+    )
     p.add_argument("--out", type=Path, help="output folder (default: runs/tune-vision-STAMP)")
-    p.add_argument("--force", action="store_true",
-                   help="replace --out if it is a previous `wmrlab tune-vision` output")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace --out if it is a previous `wmrlab tune-vision` output",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -95,32 +101,40 @@ def run(args) -> int:
     rng = np.random.default_rng(args.seed)
     candidates = tv.sample_candidates(args.candidates, rng)
     total = args.frames * (1 + len(candidates))
-    with tqdm(total=total, desc="tune-vision", unit="frame", file=sys.stderr,
-              disable=args.quiet, leave=False) as bar:
-        frames = tv.make_validation_set(camera, args.frames, rng, marker,
-                                        interlaced=args.interlaced, progress=bar.update)
+    with tqdm(
+        total=total,
+        desc="tune-vision",
+        unit="frame",
+        file=sys.stderr,
+        disable=args.quiet,
+        leave=False,
+    ) as bar:
+        frames = tv.make_validation_set(
+            camera, args.frames, rng, marker, interlaced=args.interlaced, progress=bar.update
+        )
         evaluations = []
         for cand in candidates:
             evaluations.append(tv.evaluate(cand, frames, camera, marker, progress=bar.update))
     front = tv.pareto_front(evaluations)
     chosen = tv.choose(evaluations)
-    stages = detection_stages(frames[args.stage_frame].image,
-                              MarkerDetector(marker.dictionary, chosen.params))
+    stages = detection_stages(
+        frames[args.stage_frame].image, MarkerDetector(marker.dictionary, chosen.params)
+    )
 
-    print(f"validation set: {len(frames)} frames, {len(candidates)} candidates "
-          f"(* = Pareto-best)")
+    print(f"validation set: {len(frames)} frames, {len(candidates)} candidates (* = Pareto-best)")
     print(tv.format_table(evaluations, front))
     print()
     print("Pareto-best candidates:")
     print(tv.format_table(front))
     print()
-    print(f"chosen (best goal-normalised score among the Pareto set): "
-          f"{tv.describe(chosen.params)}")
-    print(f"  detection {100 * chosen.detection_rate:.1f} % ({100 * chosen.roi_rate:.1f} % "
-          f"in the ROI), position RMSE "
-          f"{1e3 * chosen.position_rmse:.3f} mm, heading RMSE "
-          f"{math.degrees(chosen.heading_rmse):.3f} deg, {chosen.roi_ms:.2f} ms ROI, "
-          f"{chosen.full_ms:.2f} ms full frame")
+    print(f"chosen (best goal-normalised score among the Pareto set): {tv.describe(chosen.params)}")
+    print(
+        f"  detection {100 * chosen.detection_rate:.1f} % ({100 * chosen.roi_rate:.1f} % "
+        f"in the ROI), position RMSE "
+        f"{1e3 * chosen.position_rmse:.3f} mm, heading RMSE "
+        f"{math.degrees(chosen.heading_rmse):.3f} deg, {chosen.roi_ms:.2f} ms ROI, "
+        f"{chosen.full_ms:.2f} ms full frame"
+    )
 
     with folder.staging() as tmp:
         _write_outputs(tmp, params_to_toml(chosen.params), _csv(evaluations, front), stages)
@@ -132,13 +146,36 @@ def _csv(evaluations, front) -> str:
     buf = io.StringIO()
     keys = list(evaluations[0].params.to_dict())
     writer = csv.writer(buf)
-    writer.writerow(["index", "pareto", "detection_rate", "roi_rate", "full_detection_rate",
-                     "position_rmse_m", "heading_rmse_rad", "roi_ms", "full_ms", *keys])
+    writer.writerow(
+        [
+            "index",
+            "pareto",
+            "detection_rate",
+            "roi_rate",
+            "full_detection_rate",
+            "position_rmse_m",
+            "heading_rmse_rad",
+            "roi_ms",
+            "full_ms",
+            *keys,
+        ]
+    )
     for i, e in enumerate(evaluations):
         d = e.params.to_dict()
-        writer.writerow([i, int(any(e is f for f in front)), e.detection_rate, e.roi_rate,
-                         e.full_detection_rate, e.position_rmse, e.heading_rmse, e.roi_ms,
-                         e.full_ms, *(d[k] for k in keys)])
+        writer.writerow(
+            [
+                i,
+                int(any(e is f for f in front)),
+                e.detection_rate,
+                e.roi_rate,
+                e.full_detection_rate,
+                e.position_rmse,
+                e.heading_rmse,
+                e.roi_ms,
+                e.full_ms,
+                *(d[k] for k in keys),
+            ]
+        )
     return buf.getvalue()
 
 

@@ -35,8 +35,17 @@ from experiments.scenario import Scenario
 #: Columns of ``comparison.csv`` after ``controller`` and ``window`` (units as metrics.json:
 #: m, rad, deg, N m).
 METRIC_COLUMNS = (
-    "t0", "t1", "samples", "position_rms", "position_max", "heading_rms", "heading_max",
-    "heading_rms_deg", "heading_max_deg", "peak_torque_right", "peak_torque_left",
+    "t0",
+    "t1",
+    "samples",
+    "position_rms",
+    "position_max",
+    "heading_rms",
+    "heading_max",
+    "heading_rms_deg",
+    "heading_max_deg",
+    "peak_torque_right",
+    "peak_torque_left",
 )
 
 
@@ -72,8 +81,7 @@ def parse_controllers(text: str) -> list[str]:
     names = [n.strip() for n in text.split(",")]
     if not text.strip() or any(not n for n in names):
         raise ScenarioError(
-            f"--controllers {text!r} is invalid, expected a comma-separated list such as "
-            "smdc,asmdc"
+            f"--controllers {text!r} is invalid, expected a comma-separated list such as smdc,asmdc"
         )
     for n in names:
         if n not in CONTROLLERS:
@@ -91,8 +99,15 @@ def controller_scenarios(scenario: Scenario, controllers: list[str]) -> list[tup
     return [(c, scenario.with_options(controller=c)) for c in controllers]
 
 
-def run_entries(runs: list[tuple[str, Scenario]], folder: Path, *, video: bool = True,
-                rerun: bool = True, progress_bar: bool = True, report=None) -> list[Entry]:
+def run_entries(
+    runs: list[tuple[str, Scenario]],
+    folder: Path,
+    *,
+    video: bool = True,
+    rerun: bool = True,
+    progress_bar: bool = True,
+    report=None,
+) -> list[Entry]:
     """Write each run's folder ``folder/<label>/`` with :func:`experiments.run_folder.write_run`
     (one after the other; a camera run already uses a second process) and return the entries.
     ``report(line)`` is called with each run's summary line."""
@@ -107,8 +122,7 @@ def run_entries(runs: list[tuple[str, Scenario]], folder: Path, *, video: bool =
         mark_output(sub, "run")
         if report is not None:
             report(outcome.summary)
-        entries.append(Entry(label, s, sub, outcome.metrics,
-                             outcome.result.records[0]))
+        entries.append(Entry(label, s, sub, outcome.metrics, outcome.result.records[0]))
     return entries
 
 
@@ -120,17 +134,29 @@ def zoom_start(scenario: Scenario) -> float:
     return float(min(first, 10.0, 0.25 * scenario.duration))
 
 
-def write_comparison(folder: Path, entries: list[Entry], *, title: str | None = None,
-                     tiles: bool = True, composites: bool = True) -> list[Path]:
+def write_comparison(
+    folder: Path,
+    entries: list[Entry],
+    *,
+    title: str | None = None,
+    tiles: bool = True,
+    composites: bool = True,
+) -> list[Path]:
     """Write the comparison files of ``entries`` (run folders inside ``folder``) into
     ``folder``; returns the paths written."""
     s = entries[0].scenario
     written = []
-    curves = [Curves(e.label, e.load_records(), e.scenario.controller,
-                     e.scenario.make_controller().gains()) for e in entries]
+    curves = [
+        Curves(
+            e.label, e.load_records(), e.scenario.controller, e.scenario.make_controller().gains()
+        )
+        for e in entries
+    ]
     if title is None:
-        title = (f"{s.name}: {', '.join(e.label for e in entries)}; condition {s.condition}, "
-                 f"seed {s.seed}")
+        title = (
+            f"{s.name}: {', '.join(e.label for e in entries)}; condition {s.condition}, "
+            f"seed {s.seed}"
+        )
     path = folder / "comparison.png"
     plot_comparison(path, curves, event_labels(s.selected_condition()), title, zoom_start(s))
     written.append(path)
@@ -142,8 +168,7 @@ def write_comparison(folder: Path, entries: list[Entry], *, title: str | None = 
         if tiles:
             from experiments.outputs.tiles import tile_videos
 
-            videos = [(e.label, e.folder / "overlay.mp4", e.folder / "frames.csv")
-                      for e in entries]
+            videos = [(e.label, e.folder / "overlay.mp4", e.folder / "frames.csv") for e in entries]
             if all(v.is_file() for _, v, _ in videos):
                 path = folder / "comparison.mp4"
                 tile_videos(path, videos)
@@ -180,12 +205,14 @@ def metric_rows(entries: list[Entry]) -> list[dict]:
 
 def write_csv(path: Path, rows: list[dict]) -> None:
     with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=["controller", "window", *METRIC_COLUMNS],
-                                lineterminator="\n")
+        writer = csv.DictWriter(
+            fh, fieldnames=["controller", "window", *METRIC_COLUMNS], lineterminator="\n"
+        )
         writer.writeheader()
         for row in rows:
-            writer.writerow({k: (f"{v:.10g}" if isinstance(v, float) else v)
-                             for k, v in row.items()})
+            writer.writerow(
+                {k: (f"{v:.10g}" if isinstance(v, float) else v) for k, v in row.items()}
+            )
 
 
 def _fmt(value: float, scale: float = 1.0, digits: int = 2) -> str:
@@ -213,19 +240,27 @@ def write_markdown(path: Path, entries: list[Entry], rows: list[dict]) -> None:
             f"{_fmt(r['position_max'], 1000)} | {_fmt(r['heading_rms_deg'])} | "
             f"{_fmt(r['heading_max_deg'])} | {_fmt(tau)} |"
         )
-    lines += ["", "| controller | final c1 (m/s^2) | final c2 (rad/s^2) | run folder |",
-              "|---|---:|---:|---|"]
+    lines += [
+        "",
+        "| controller | final c1 (m/s^2) | final c2 (rad/s^2) | run folder |",
+        "|---|---:|---:|---|",
+    ]
     for e in entries:
         c = e.metrics["final_adaptive_gains"]
         rel = os.path.relpath(e.folder, path.parent)
         lines.append(f"| {e.label} | {_fmt(c['c1'])} | {_fmt(c['c2'])} | `{rel}/` |")
     if any("vision" in e.metrics for e in entries):
-        lines += ["", "| controller | detected (%) | vision position RMSE (mm) |",
-                  "|---|---:|---:|"]
+        lines += [
+            "",
+            "| controller | detected (%) | vision position RMSE (mm) |",
+            "|---|---:|---:|",
+        ]
         for e in entries:
             v = e.metrics.get("vision", {})
-            lines.append(f"| {e.label} | {_fmt(v.get('detection_rate', math.nan), 100, 1)} | "
-                         f"{_fmt(v.get('position_rmse', math.nan), 1000)} |")
+            lines.append(
+                f"| {e.label} | {_fmt(v.get('detection_rate', math.nan), 100, 1)} | "
+                f"{_fmt(v.get('position_rmse', math.nan), 1000)} |"
+            )
     path.write_text("\n".join(lines) + "\n")
 
 

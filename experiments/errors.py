@@ -7,8 +7,7 @@ class ScenarioError(ValueError):
     """A scenario file, scenario name, option or CLI value is invalid."""
 
 
-def check_number(value, where: str, low=None, high=None, strict_low=False,
-                 integer=False) -> float:
+def check_number(value, where: str, low=None, high=None, strict_low=False, integer=False) -> float:
     """``value`` if it is a finite number (an integer with ``integer``) in range, else a
     ScenarioError naming ``where``, the value and what was expected."""
     kind = int if integer else (int, float)

@@ -109,8 +109,7 @@ def _bounds(scenario: Scenario, sensing_name: str):
     error, max torque)."""
     sf = scenario.safety
     field_on = sf.field == "on" or (sf.field == "auto" and sensing_name != "ideal")
-    half = (FIELD_HALF[0] + sf.field_margin, FIELD_HALF[1] + sf.field_margin) if field_on \
-        else None
+    half = (FIELD_HALF[0] + sf.field_margin, FIELD_HALF[1] + sf.field_margin) if field_on else None
     return half, sf.max_position_error, sf.max_torque
 
 
@@ -123,14 +122,24 @@ def _violation(x, acc, half, max_err, max_tau) -> list[tuple[str, str]]:
         if not (math.isfinite(xi[0] + xi[1] + xi[2] + xi[3] + xi[4]) and math.isfinite(tau)):
             out.append(("diverged", "the robot's state or torque is not finite"))
         elif pos > max_err:
-            out.append(("diverged", f"position error {pos:.3f} m > safety.max_position_error "
-                                    f"= {max_err:g} m"))
+            out.append(
+                (
+                    "diverged",
+                    f"position error {pos:.3f} m > safety.max_position_error = {max_err:g} m",
+                )
+            )
         elif tau > max_tau:
-            out.append(("diverged", f"wheel torque {tau:.2f} N m > safety.max_torque = "
-                                    f"{max_tau:g} N m"))
+            out.append(
+                ("diverged", f"wheel torque {tau:.2f} N m > safety.max_torque = {max_tau:g} N m")
+            )
         elif half is not None and (abs(xi[0]) > half[0] or abs(xi[1]) > half[1]):
-            out.append(("left_field", f"robot at ({xi[0]:.3f}, {xi[1]:.3f}) m is more than "
-                                      "safety.field_margin outside the field"))
+            out.append(
+                (
+                    "left_field",
+                    f"robot at ({xi[0]:.3f}, {xi[1]:.3f}) m is more than "
+                    "safety.field_margin outside the field",
+                )
+            )
         else:
             out.append(("", ""))
     return out
@@ -150,8 +159,14 @@ class _Ending:
 class _HostLaw:
     """The host's kinematic law: a command's content from the observation it was made of."""
 
-    def __init__(self, scenario: Scenario, tables: RunTables, sensing_name: str,
-                 log: HostLog, stopped: Command):
+    def __init__(
+        self,
+        scenario: Scenario,
+        tables: RunTables,
+        sensing_name: str,
+        log: HostLog,
+        stopped: Command,
+    ):
         self.kg = scenario.kinematic
         self.analytic = scenario.command_rate == "analytic"
         compensate = scenario.latency_compensation and sensing_name != "ideal"
@@ -180,8 +195,13 @@ class _HostLaw:
             # compared with the reference of that instant.
             t_apply = cmd.t_sent + self.t_lead
             _, cmd.nu_c, cmd.dnu_c = kanayama_command(
-                obs.pose_at(t_apply), obs.nu, self.reference_at(cmd.k, t_apply),
-                self.kg.k1, self.kg.k2, self.kg.k3, self.analytic,
+                obs.pose_at(t_apply),
+                obs.nu,
+                self.reference_at(cmd.k, t_apply),
+                self.kg.k1,
+                self.kg.k2,
+                self.kg.k3,
+                self.analytic,
             )
         self.log.stop[cmd.log_index] = cmd.stop
 
@@ -193,15 +213,17 @@ class _Driver:
     def __init__(self, scenario: Scenario, tables: RunTables, sensing, log: HostLog):
         self.scenario, self.tables, self.sensing, self.log = scenario, tables, sensing, log
         self.dt = scenario.timing.control_dt
-        self.sched = Schedule(self.dt, tables.inputs.ref.shape[0],
-                              check=tables.state.x.shape[0] == 1)
+        self.sched = Schedule(
+            self.dt, tables.inputs.ref.shape[0], check=tables.state.x.shape[0] == 1
+        )
         self.end = _Ending()
         self.watchdog: Watchdog | None = None
 
     def _crossed(self, k: int) -> bool:
         """Check the bounds of a single run k periods in; record the ending if crossed."""
-        found = _violation(self.tables.state.x, self.tables.acc,
-                           *_bounds(self.scenario, self.sensing.name))
+        found = _violation(
+            self.tables.state.x, self.tables.acc, *_bounds(self.scenario, self.sensing.name)
+        )
         if found[0][0]:
             self.end.outcome, self.end.reason = found[0]
             self.end.t = k * self.dt
@@ -221,13 +243,22 @@ class _IdealDriver(_Driver):
         super().__init__(scenario, tables, sensing, log)
         n = tables.state.x.shape[0]
         kg = scenario.kinematic
-        self.host = step.Host(int(sensing.host_every), float(kg.k1), float(kg.k2),
-                              float(kg.k3), scenario.command_rate == "analytic")
+        self.host = step.Host(
+            int(sensing.host_every),
+            float(kg.k1),
+            float(kg.k2),
+            float(kg.k3),
+            scenario.command_rate == "analytic",
+        )
         half, max_err, max_tau = _bounds(scenario, sensing.name)
         half = half if half is not None else (math.inf, math.inf)
-        self.bounds = step.Bounds(self.sched.check_every if self.sched.check else 0,
-                                  float(half[0]), float(half[1]), float(max_err),
-                                  float(max_tau))
+        self.bounds = step.Bounds(
+            self.sched.check_every if self.sched.check else 0,
+            float(half[0]),
+            float(half[1]),
+            float(max_err),
+            float(max_tau),
+        )
         self.held = (np.zeros((n, 2)), np.zeros((n, 2)))
 
     def run_to(self, k_stop: int, progress=None) -> None:
@@ -236,8 +267,9 @@ class _IdealDriver(_Driver):
             k_end = k_stop
             if progress is not None:  # back to Python at each progress report
                 k_end = min(max(self.sched.next_report, k + 1), k_stop)
-            k, crossed = step.ideal_run(k, k_end, self.host, t.robot, t.inputs, t.state,
-                                        t.outputs, *self.held, self.bounds)
+            k, crossed = step.ideal_run(
+                k, k_end, self.host, t.robot, t.inputs, t.state, t.outputs, *self.held, self.bounds
+            )
             self.end.n_done = k
             if crossed and self._crossed(k):
                 break
@@ -292,8 +324,7 @@ class _EventDriver(_Driver):
             self.held = self.radio.deliver(tk, self.held)
             # Robot: the held command until something is due again (or its watchdog's stop).
             cmd = self.watchdog.command(tk, self.held)
-            due = min(self.sensing.next_due(), self.radio.next_arrival(),
-                      self.watchdog.next_due())
+            due = min(self.sensing.next_due(), self.radio.next_arrival(), self.watchdog.next_due())
             k_end = min(self.sched.stretch_end(k, due), k_stop)
             if cmd.source is not None:
                 self.host.resolve(cmd)
@@ -392,21 +423,20 @@ class Experiment:
         seeds = [int(s) for s in (seed if np.ndim(seed) else [seed])]
         n = len(seeds)
         check_memory(self.scenario, n, self.record)
-        sensing = make_sensing(self.scenario, seeds, run_generator) if sensing is None \
-            else sensing
+        sensing = make_sensing(self.scenario, seeds, run_generator) if sensing is None else sensing
         try:
             tables = set_up(self.scenario, seeds, self.record, sensing.needs_history)
             link = self.scenario.radio if sensing.name != "ideal" else IDEAL_RADIO
             radio = Radio(link, run_generator(seeds[0], "radio") if n == 1 else None)
             if not radio.ideal and n != 1:
-                raise ScenarioError("a lossy or delayed radio link is simulated one seed at "
-                                    "a time")
+                raise ScenarioError("a lossy or delayed radio link is simulated one seed at a time")
             log = HostLog()
             if _compiled_ideal(self.scenario, sensing):
                 self._driver = _IdealDriver(self.scenario, tables, sensing, log)
             else:
-                self._driver = _EventDriver(self.scenario, tables, sensing, log, radio,
-                                            self.observers)
+                self._driver = _EventDriver(
+                    self.scenario, tables, sensing, log, radio, self.observers
+                )
         except BaseException:
             sensing.close()
             raise
@@ -416,8 +446,13 @@ class Experiment:
     def _info(self) -> StepInfo:
         d = self._driver
         k = d.end.n_done
-        return StepInfo(k, k * d.dt, d.tables.state.x.copy(),
-                        d.end.stopped or k >= d.sched.n_steps, d.end.outcome)
+        return StepInfo(
+            k,
+            k * d.dt,
+            d.tables.state.x.copy(),
+            d.end.stopped or k >= d.sched.n_steps,
+            d.end.outcome,
+        )
 
     def step(self, periods: int = 1, progress=None) -> StepInfo:
         """Advance ``periods`` controller periods (fewer at the end or when stopped).
@@ -451,10 +486,22 @@ class Experiment:
         _hand_over(d.sensing, self.observers, rec, rec.shape[1], d.dt)
         self.wall_time += time.perf_counter() - wall0
         outcome, reason, outcome_t, outcomes, stops = _outcomes(self.scenario, d)
-        return SimResult(self.scenario, self.seeds, rec if self.record else None, tables.acc,
-                         tables.state.c, self.wall_time, d.log, d.sensing.report(),
-                         outcome=outcome, outcome_reason=reason, outcome_t=outcome_t,
-                         outcomes=outcomes, watchdog_stops=stops, t_end=end.n_done * d.dt)
+        return SimResult(
+            self.scenario,
+            self.seeds,
+            rec if self.record else None,
+            tables.acc,
+            tables.state.c,
+            self.wall_time,
+            d.log,
+            d.sensing.report(),
+            outcome=outcome,
+            outcome_reason=reason,
+            outcome_t=outcome_t,
+            outcomes=outcomes,
+            watchdog_stops=stops,
+            t_end=end.n_done * d.dt,
+        )
 
     def close(self) -> None:
         """Release the sensing stage's workers (idempotent; :meth:`result` does it)."""
@@ -465,11 +512,11 @@ class Experiment:
 def _trimmed(rec: np.ndarray, end: _Ending, n_steps: int) -> np.ndarray:
     """The time series of the periods done (up to its last finite row when diverged)."""
     if end.n_done < n_steps or end.outcome == "diverged":
-        rec = rec[:, :end.n_done]
+        rec = rec[:, : end.n_done]
         if end.outcome == "diverged" and rec.shape[1]:
             bad = ~np.isfinite(rec).all(axis=(0, 2))
             if bad.any():
-                rec = rec[:, :int(np.argmax(bad))]
+                rec = rec[:, : int(np.argmax(bad))]
     return rec
 
 
@@ -486,14 +533,22 @@ def _outcomes(scenario: Scenario, d: _Driver):
     stops = d.watchdog.stops if d.watchdog is not None else 0
     if outcomes[0] == "ok" and stops:
         outcome = outcomes[0] = "failsafe"
-        reason = (f"no command reached the robot for safety.watchdog = "
-                  f"{scenario.safety.watchdog:g} s ({stops} times); it stopped by itself")
+        reason = (
+            f"no command reached the robot for safety.watchdog = "
+            f"{scenario.safety.watchdog:g} s ({stops} times); it stopped by itself"
+        )
         t = d.watchdog.first_stop
     return outcome, reason, t, outcomes, stops
 
 
-def simulate(scenario: Scenario, seeds, record: bool = True, progress=None,
-             sensing: SensingStage | None = None, observers=()) -> SimResult:
+def simulate(
+    scenario: Scenario,
+    seeds,
+    record: bool = True,
+    progress=None,
+    sensing: SensingStage | None = None,
+    observers=(),
+) -> SimResult:
     """Run the scenario once per seed, all runs advancing together.
 
     Parameters

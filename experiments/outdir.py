@@ -290,8 +290,7 @@ def mark_output(folder: Path, command: str) -> None:
     complete: the marker lists every path in it, and ``--force`` refuses a folder holding
     anything not listed."""
     files = _listing(Path(folder))
-    _write_json(Path(folder) / MARKER, {"command": command, "created": time.time(),
-                                        "files": files})
+    _write_json(Path(folder) / MARKER, {"command": command, "created": time.time(), "files": files})
 
 
 def _nonempty(folder: Path) -> bool:

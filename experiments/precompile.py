@@ -20,8 +20,10 @@ import sys
 import threading
 
 #: What the first run prints before it compiles. The time is that of a quiet 2-core machine.
-COMPILING_LINE = ("wmrlab: compiling the simulation kernels once (about 20-40 s); later runs "
-                  "load them from the cache in a fraction of a second")
+COMPILING_LINE = (
+    "wmrlab: compiling the simulation kernels once (about 20-40 s); later runs "
+    "load them from the cache in a fraction of a second"
+)
 
 _announced = threading.Event()
 _installed: list = []

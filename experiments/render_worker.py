@@ -75,15 +75,17 @@ class TrueTrajectory:
     def from_history(cls, history: np.ndarray, t_first: float, k: int, dt: float):
         """Periods of ``history`` (T + 1, N, 5; first run) from before ``t_first`` (s) to k."""
         j0 = min(max(int(math.floor(t_first / dt)) - 1, 0), max(k - 1, 0))
-        return cls(history[j0:k + 1, 0, :3].copy(), j0, k, dt)
+        return cls(history[j0 : k + 1, 0, :3].copy(), j0, k, dt)
 
     def __call__(self, times) -> np.ndarray:
         k = self.k
         s = np.clip(np.asarray(times, dtype=float) / self.dt, 0.0, k)
         i0 = np.minimum(np.floor(s).astype(int), max(k - 1, 0))
         if i0.size and int(i0.min()) < self.j0:
-            raise ValueError(f"pose asked for t = {float(np.min(times))} s, before the "
-                             f"periods held (from {self.j0 * self.dt} s)")
+            raise ValueError(
+                f"pose asked for t = {float(np.min(times))} s, before the "
+                f"periods held (from {self.j0 * self.dt} s)"
+            )
         w = (s - i0)[:, None]
         q0 = self.rows[i0 - self.j0]
         q1 = self.rows[np.minimum(i0 + 1, k) - self.j0]
@@ -101,7 +103,9 @@ class _Server:
         env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "experiments.render_worker", str(theirs.fileno())],
-            pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL,
+            pass_fds=(theirs.fileno(),),
+            env=env,
+            stdin=subprocess.DEVNULL,
             close_fds=True,
         )
         theirs.close()
@@ -212,8 +216,12 @@ class RenderProcess:
         self._submitted = 0
         self._received = 0
         self._start_error: BaseException | None = None
-        self._starter = threading.Thread(target=self._start, args=(renderer, rng, fd, shape),
-                                         name="wmrlab-render-start", daemon=True)
+        self._starter = threading.Thread(
+            target=self._start,
+            args=(renderer, rng, fd, shape),
+            name="wmrlab-render-start",
+            daemon=True,
+        )
         self._starter.start()
 
     def _start(self, renderer, rng, fd, shape) -> None:
@@ -277,8 +285,7 @@ class RenderProcess:
             self._starter = None
         server, self._server = self._server, None
         self._slots.close()
-        if (self._received != self._submitted or self._start_error is not None
-                or not server.alive()):
+        if self._received != self._submitted or self._start_error is not None or not server.alive():
             server.kill()
             return
         try:

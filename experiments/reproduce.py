@@ -36,11 +36,19 @@ FIELD_CONTROLLERS = ("kinematic-pi", "smdc", "asmdc")
 #: (folder, scenario, condition, caption) of the simulation figures.
 FIGURES = (
     ("fig4-straight-nominal", STRAIGHT, "nominal", "Fig. 4: straight line, nominal"),
-    ("fig5-straight-disturbed", STRAIGHT, "disturbed",
-     "Fig. 5: straight line, parameters changed at 15 s, disturbance from 25 s"),
+    (
+        "fig5-straight-disturbed",
+        STRAIGHT,
+        "disturbed",
+        "Fig. 5: straight line, parameters changed at 15 s, disturbance from 25 s",
+    ),
     ("fig6-rectangle-nominal", RECTANGLE, "nominal", "Fig. 6: round rectangle, nominal"),
-    ("fig7-rectangle-disturbed", RECTANGLE, "disturbed",
-     "Fig. 7: round rectangle, parameters changed at 15 s, disturbance from 25 s"),
+    (
+        "fig7-rectangle-disturbed",
+        RECTANGLE,
+        "disturbed",
+        "Fig. 7: round rectangle, parameters changed at 15 s, disturbance from 25 s",
+    ),
 )
 FIELD_FOLDER = "fig8-field"
 ADAPTATION_FOLDER = "adaptation"
@@ -80,18 +88,32 @@ def make_plan(n_seeds: int | None = None, quick: bool = False) -> Plan:
     """The default plan (3 seeds, 150 s field runs) or the quick one (1 seed, 12 s)."""
     if quick:
         n = 1 if n_seeds is None else n_seeds
-        return Plan(tuple(range(n)), True, 12.0, 12.0, (0.0, 2.0, 8.0, 16.0), (0.0, 8.0),
-                    (5.0, 500.0))
+        return Plan(
+            tuple(range(n)), True, 12.0, 12.0, (0.0, 2.0, 8.0, 16.0), (0.0, 8.0), (5.0, 500.0)
+        )
     n = 3 if n_seeds is None else n_seeds
-    return Plan(tuple(range(n)), False, 150.0, 60.0,
-                (0.0, 1.0, 2.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0), (0.0, 2.0, 8.0, 16.0),
-                (5.0, 50.0, 500.0))
+    return Plan(
+        tuple(range(n)),
+        False,
+        150.0,
+        60.0,
+        (0.0, 1.0, 2.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0),
+        (0.0, 2.0, 8.0, 16.0),
+        (5.0, 50.0, 500.0),
+    )
 
 
 # -- scenario specs and jobs -------------------------------------------------------------------
 
-def spec(base: str, controller: str, condition: str = "nominal", seed: int = 0,
-         duration: float | None = None, gains: dict | None = None) -> dict:
+
+def spec(
+    base: str,
+    controller: str,
+    condition: str = "nominal",
+    seed: int = 0,
+    duration: float | None = None,
+    gains: dict | None = None,
+) -> dict:
     """A picklable scenario description for :func:`experiments.scenario.scenario_from_dict`."""
     out = {"base": base, "controller": controller, "condition": condition, "seed": seed}
     if duration is not None:
@@ -137,12 +159,15 @@ def run_stats(records: np.ndarray, scenario, metrics: dict, claim_end: float) ->
             out["c_at"][f"{ti:g}"] = [float(col["c1"][k]), float(col["c2"][k])]
     after = (t >= FIELD_TRANSIENT) & (t <= claim_end + 1e-9)
     corner = after & (np.abs(omega_r) > 1e-6)
-    out["corner_position_rms"] = float(np.sqrt(np.mean(pos[corner] ** 2))) if corner.any() \
-        else math.nan
-    out["corner_heading_max_deg"] = math.degrees(float(e3[corner].max())) if corner.any() \
-        else math.nan
-    out["position_rms_after_transient"] = float(np.sqrt(np.mean(pos[after] ** 2))) \
-        if after.any() else math.nan
+    out["corner_position_rms"] = (
+        float(np.sqrt(np.mean(pos[corner] ** 2))) if corner.any() else math.nan
+    )
+    out["corner_heading_max_deg"] = (
+        math.degrees(float(e3[corner].max())) if corner.any() else math.nan
+    )
+    out["position_rms_after_transient"] = (
+        float(np.sqrt(np.mean(pos[after] ** 2))) if after.any() else math.nan
+    )
     return out
 
 
@@ -158,8 +183,11 @@ def job_run_folder(spec_: dict, folder: str, video: bool, claim_end: float) -> d
     path.mkdir(parents=True)
     outcome = write_run(s, path, video=video, rerun=False, progress_bar=False)
     mark_output(path, "run")
-    return {"seed": s.seed, "metrics": outcome.metrics,
-            "stats": run_stats(outcome.result.records[0], s, outcome.metrics, claim_end)}
+    return {
+        "seed": s.seed,
+        "metrics": outcome.metrics,
+        "stats": run_stats(outcome.result.records[0], s, outcome.metrics, claim_end),
+    }
 
 
 def job_batch(spec_: dict, seeds: list[int], claim_end: float) -> list[dict]:
@@ -179,13 +207,15 @@ def job_batch(spec_: dict, seeds: list[int], claim_end: float) -> list[dict]:
         r = simulate(s, group, record=True)
         for i, seed in enumerate(group):
             m = metrics(r, i)
-            out.append({"seed": seed, "metrics": m,
-                        "stats": run_stats(r.records[i], s, m, claim_end)})
+            out.append(
+                {"seed": seed, "metrics": m, "stats": run_stats(r.records[i], s, m, claim_end)}
+            )
     return out
 
 
-def job_comparison(folder: str, runs: list[tuple[str, dict, str]], title: str,
-                   composites: bool, *run_results) -> list[str]:
+def job_comparison(
+    folder: str, runs: list[tuple[str, dict, str]], title: str, composites: bool, *run_results
+) -> list[str]:
     """Write the comparison files of run folders already written (``runs``: label, spec,
     run folder) into ``folder``. ``run_results`` only orders the job after the runs."""
     from experiments.compare import load_entry, write_comparison
@@ -213,6 +243,7 @@ class InlineExecutor:
 
 
 # -- the paper's law and the default one ---------------------------------------------------------
+
 
 def adaptation_variants(scenario) -> list[tuple[str, dict, str]]:
     """(label, asmdc gains, description) of the adaptation comparison.
@@ -243,19 +274,32 @@ def adaptation_variants(scenario) -> list[tuple[str, dict, str]]:
         if "adaptation" in names:
             bounded.pop("adaptation", None)
         return [
-            ("asmdc-paper-law", paper, "the paper's law c' = rho s sat(s, eps), which is "
-             "also the scenario's default today"),
-            ("asmdc-bounded", bounded, "dead zone |s| <= eps and projection onto [0, 30] "
-             "(this report's bounded variant: the scenario's default is the paper's law)"),
+            (
+                "asmdc-paper-law",
+                paper,
+                "the paper's law c' = rho s sat(s, eps), which is "
+                "also the scenario's default today",
+            ),
+            (
+                "asmdc-bounded",
+                bounded,
+                "dead zone |s| <= eps and projection onto [0, 30] "
+                "(this report's bounded variant: the scenario's default is the paper's law)",
+            ),
         ]
     return [
         ("asmdc-paper-law", paper, "the paper's law c' = rho s sat(s, eps)"),
-        ("asmdc-default", default, "the scenario's default ASMDC gains: "
-         + ", ".join(f"{k} = {v}" for k, v in sorted(default.items()))),
+        (
+            "asmdc-default",
+            default,
+            "the scenario's default ASMDC gains: "
+            + ", ".join(f"{k} = {v}" for k, v in sorted(default.items())),
+        ),
     ]
 
 
 # -- running the plan ----------------------------------------------------------------------------
+
 
 def gains_for(plan: Plan, controller: str, extra: dict | None = None) -> dict | None:
     gains = {**plan.overrides.get(controller, {}), **(extra or {})}
@@ -275,10 +319,12 @@ def run_plan(out: Path, plan: Plan, executor, log=print) -> dict:
     if plan.field:
         fdir = out / FIELD_FOLDER
         for ctrl in FIELD_CONTROLLERS:
-            sp = spec(FIELD, ctrl, seed=seed0, duration=plan.field_duration,
-                      gains=gains_for(plan, ctrl))
+            sp = spec(
+                FIELD, ctrl, seed=seed0, duration=plan.field_duration, gains=gains_for(plan, ctrl)
+            )
             futures[("field", ctrl)] = executor.submit(
-                job_run_folder, sp, str(fdir / ctrl), True, plan.claim_duration)
+                job_run_folder, sp, str(fdir / ctrl), True, plan.claim_duration
+            )
             field_runs.append((ctrl, sp, str(fdir / ctrl)))
         base = build(spec(FIELD, "asmdc", gains=gains_for(plan, "asmdc")))
         variants = adaptation_variants(base)
@@ -290,56 +336,84 @@ def run_plan(out: Path, plan: Plan, executor, log=print) -> dict:
                 adaptation_runs.append((label, fig8_asmdc[1], fig8_asmdc[2]))
                 continue  # the same run as Fig. 8's ASMDC: reuse it
             futures[("adaptation", label)] = executor.submit(
-                job_run_folder, sp, str(adir / label), False, plan.claim_duration)
+                job_run_folder, sp, str(adir / label), False, plan.claim_duration
+            )
             adaptation_runs.append((label, sp, str(adir / label)))
         for ctrl in FIELD_CONTROLLERS:
             if len(seeds) > 1:
                 sp = spec(FIELD, ctrl, duration=plan.claim_duration, gains=gains_for(plan, ctrl))
                 futures[("field-seeds", ctrl)] = executor.submit(
-                    job_batch, sp, seeds[1:], plan.claim_duration)
+                    job_batch, sp, seeds[1:], plan.claim_duration
+                )
 
     # The simulation figures (seed 0) and the claims' batches over every seed.
     for folder, name, cond, _ in FIGURES if plan.figures else ():
         for ctrl in PAPER_CONTROLLERS:
             sp = spec(name, ctrl, cond, seed=seed0, gains=gains_for(plan, ctrl))
             futures[("figure", folder, ctrl)] = executor.submit(
-                job_run_folder, sp, str(out / folder / ctrl), True, 40.0)
+                job_run_folder, sp, str(out / folder / ctrl), True, 40.0
+            )
     for name in (STRAIGHT, RECTANGLE):
         for ctrl in PAPER_CONTROLLERS:
             for cond in ("nominal", "disturbed"):
                 sp = spec(name, ctrl, cond, gains=gains_for(plan, ctrl))
-                futures[("paper", name, ctrl, cond)] = executor.submit(
-                    job_batch, sp, seeds, 40.0)
+                futures[("paper", name, ctrl, cond)] = executor.submit(job_batch, sp, seeds, 40.0)
         for k in plan.k_values:
             sp = spec(name, "smdc", "disturbed", gains=gains_for(plan, "smdc", {"K": [k, k]}))
             futures[("k", name, k)] = executor.submit(job_batch, sp, seeds, 40.0)
     for c0 in plan.c0_values:
         for rho in plan.rho_values:
-            sp = spec(RECTANGLE, "asmdc", "disturbed",
-                      gains=gains_for(plan, "asmdc", {"c0": [c0, c0], "rho": [rho, rho]}))
+            sp = spec(
+                RECTANGLE,
+                "asmdc",
+                "disturbed",
+                gains=gains_for(plan, "asmdc", {"c0": [c0, c0], "rho": [rho, rho]}),
+            )
             futures[("c0rho", c0, rho)] = executor.submit(job_batch, sp, seeds, 40.0)
 
     # Comparison files, each once its runs are written.
     comparisons = []
     for folder, name, cond, caption in FIGURES if plan.figures else ():
-        runs = [(ctrl, spec(name, ctrl, cond, seed=seed0, gains=gains_for(plan, ctrl)),
-                 str(out / folder / ctrl)) for ctrl in PAPER_CONTROLLERS]
+        runs = [
+            (
+                ctrl,
+                spec(name, ctrl, cond, seed=seed0, gains=gains_for(plan, ctrl)),
+                str(out / folder / ctrl),
+            )
+            for ctrl in PAPER_CONTROLLERS
+        ]
         deps = [futures[("figure", folder, c)] for c in PAPER_CONTROLLERS]
-        comparisons.append(executor.submit(job_comparison, str(out / folder), runs,
-                                           f"{caption} (seed {seed0})", False, *deps))
+        comparisons.append(
+            executor.submit(
+                job_comparison, str(out / folder), runs, f"{caption} (seed {seed0})", False, *deps
+            )
+        )
     if plan.field:
         deps = [futures[("field", c)] for c in FIELD_CONTROLLERS]
-        comparisons.append(executor.submit(
-            job_comparison, str(out / FIELD_FOLDER), field_runs,
-            f"Fig. 8: field round rectangle, camera in the loop, {plan.field_duration:g} s "
-            f"(seed {seed0})", True, *deps))
-        deps = [futures[k] for k in futures if k[0] == "adaptation"] + [futures[("field",
-                                                                                  "asmdc")]]
+        comparisons.append(
+            executor.submit(
+                job_comparison,
+                str(out / FIELD_FOLDER),
+                field_runs,
+                f"Fig. 8: field round rectangle, camera in the loop, {plan.field_duration:g} s "
+                f"(seed {seed0})",
+                True,
+                *deps,
+            )
+        )
+        deps = [futures[k] for k in futures if k[0] == "adaptation"] + [futures[("field", "asmdc")]]
         (out / ADAPTATION_FOLDER).mkdir(exist_ok=True)
-        comparisons.append(executor.submit(
-            job_comparison, str(out / ADAPTATION_FOLDER), adaptation_runs,
-            f"ASMDC adaptation laws, field round rectangle, {plan.field_duration:g} s "
-            f"(seed {seed0})", False, *deps))
+        comparisons.append(
+            executor.submit(
+                job_comparison,
+                str(out / ADAPTATION_FOLDER),
+                adaptation_runs,
+                f"ASMDC adaptation laws, field round rectangle, {plan.field_duration:g} s "
+                f"(seed {seed0})",
+                False,
+                *deps,
+            )
+        )
 
     results = {}
     for key, fut in futures.items():
@@ -349,8 +423,9 @@ def run_plan(out: Path, plan: Plan, executor, log=print) -> dict:
         fut.result()
     results["adaptation_variants"] = variants if plan.field else []
     # Folders relative to ``out`` (which is a staging folder until the command commits it).
-    results["adaptation_runs"] = [(label, sp, str(Path(f).relative_to(out)))
-                                  for label, sp, f in adaptation_runs]
+    results["adaptation_runs"] = [
+        (label, sp, str(Path(f).relative_to(out))) for label, sp, f in adaptation_runs
+    ]
     return results
 
 
@@ -366,9 +441,14 @@ def dask_executor(workers: int):
     with warnings.catch_warnings():
         # Another cluster on the machine holds the default HTTP port: any free one will do.
         warnings.filterwarnings("ignore", message="Port .* is already in use")
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR,
-                               scheduler_port=0)
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+            scheduler_port=0,
+        )
     return Client(cluster), cluster
 
 
@@ -380,8 +460,7 @@ def reproduce(out: Path, plan: Plan, executor, log=print, workers: int | None = 
     t0 = time.perf_counter()
     results = run_plan(out, plan, executor, log)
     save_results(out / "results.json", results)
-    return write_report(out, plan, results, wall_time=time.perf_counter() - t0,
-                        workers=workers)
+    return write_report(out, plan, results, wall_time=time.perf_counter() - t0, workers=workers)
 
 
 def save_results(path: Path, results: dict) -> None:

@@ -54,8 +54,9 @@ class Check:
     @property
     def passed(self) -> bool:
         v = np.asarray(self.values, float)
-        return bool(len(v)) and bool(np.all(np.isfinite(v))) and all(
-            bool(self.passes(x)) for x in v)
+        return (
+            bool(len(v)) and bool(np.all(np.isfinite(v))) and all(bool(self.passes(x)) for x in v)
+        )
 
     @property
     def verdict(self) -> str:
@@ -103,19 +104,34 @@ def evaluate_claims(results: dict, plan: Plan) -> list[Check]:
     # 1. Nominal: both track; ASMDC's heading error at the rectangle's corners is smaller.
     for name in (STRAIGHT, RECTANGLE):
         for ctrl in ("smdc", "asmdc"):
-            checks.append(Check(
-                1, f"nominal: {ctrl.upper()} tracks the {SHORT[name]}",
-                f"position error RMS 25-40 s, {ctrl}, nominal", "< 5 mm", "mm",
-                _vals(results, ("paper", name, ctrl, "nominal"), rms(W_DIST)),
-                lambda v: v < 5.0))
-    h_a = _vals(results, ("paper", RECTANGLE, "asmdc", "nominal"),
-                lambda s: s["heading_max_after10_deg"])
-    h_s = _vals(results, ("paper", RECTANGLE, "smdc", "nominal"),
-                lambda s: s["heading_max_after10_deg"])
-    checks.append(Check(
-        1, "nominal: ASMDC has the smaller heading error at the round rectangle's corners",
-        "peak absolute heading error after 10 s, ASMDC / SMDC (round rectangle, nominal)", "< 1",
-        "ratio", h_a / h_s, lambda v: v < 1.0))
+            checks.append(
+                Check(
+                    1,
+                    f"nominal: {ctrl.upper()} tracks the {SHORT[name]}",
+                    f"position error RMS 25-40 s, {ctrl}, nominal",
+                    "< 5 mm",
+                    "mm",
+                    _vals(results, ("paper", name, ctrl, "nominal"), rms(W_DIST)),
+                    lambda v: v < 5.0,
+                )
+            )
+    h_a = _vals(
+        results, ("paper", RECTANGLE, "asmdc", "nominal"), lambda s: s["heading_max_after10_deg"]
+    )
+    h_s = _vals(
+        results, ("paper", RECTANGLE, "smdc", "nominal"), lambda s: s["heading_max_after10_deg"]
+    )
+    checks.append(
+        Check(
+            1,
+            "nominal: ASMDC has the smaller heading error at the round rectangle's corners",
+            "peak absolute heading error after 10 s, ASMDC / SMDC (round rectangle, nominal)",
+            "< 1",
+            "ratio",
+            h_a / h_s,
+            lambda v: v < 1.0,
+        )
+    )
 
     # 2. The parameter change at 15 s: slight effect on SMDC, almost none on ASMDC.
     def change_effect(name, ctrl):
@@ -124,82 +140,154 @@ def evaluate_claims(results: dict, plan: Plan) -> list[Check]:
         return d - n
 
     for name in (STRAIGHT, RECTANGLE):
-        checks.append(Check(
-            2, f"parameter change: slight effect on SMDC ({SHORT[name]})",
-            "position error RMS 15-25 s, changed minus nominal, SMDC", "< 10 mm", "mm",
-            change_effect(name, "smdc"), lambda v: v < 10.0))
-        checks.append(Check(
-            2, f"parameter change: almost no effect on ASMDC ({SHORT[name]})",
-            "position error RMS 15-25 s, changed minus nominal, ASMDC", "< 1 mm", "mm",
-            change_effect(name, "asmdc"), lambda v: v < 1.0))
+        checks.append(
+            Check(
+                2,
+                f"parameter change: slight effect on SMDC ({SHORT[name]})",
+                "position error RMS 15-25 s, changed minus nominal, SMDC",
+                "< 10 mm",
+                "mm",
+                change_effect(name, "smdc"),
+                lambda v: v < 10.0,
+            )
+        )
+        checks.append(
+            Check(
+                2,
+                f"parameter change: almost no effect on ASMDC ({SHORT[name]})",
+                "position error RMS 15-25 s, changed minus nominal, ASMDC",
+                "< 1 mm",
+                "mm",
+                change_effect(name, "asmdc"),
+                lambda v: v < 1.0,
+            )
+        )
     e_a, e_s = change_effect(RECTANGLE, "asmdc"), change_effect(RECTANGLE, "smdc")
-    checks.append(Check(
-        2, "parameter change: ASMDC much less affected than SMDC (round rectangle)",
-        "increase of position error RMS 15-25 s, ASMDC / SMDC", "< 0.5", "ratio",
-        np.divide(e_a, e_s, out=np.full_like(e_a, np.nan), where=e_s > 0),
-        lambda v: v < 0.5))
+    checks.append(
+        Check(
+            2,
+            "parameter change: ASMDC much less affected than SMDC (round rectangle)",
+            "increase of position error RMS 15-25 s, ASMDC / SMDC",
+            "< 0.5",
+            "ratio",
+            np.divide(e_a, e_s, out=np.full_like(e_a, np.nan), where=e_s > 0),
+            lambda v: v < 0.5,
+        )
+    )
 
     # 3. Disturbance from 25 s: SMDC degrades sharply, ASMDC keeps tracking, gains settle.
     for name in (STRAIGHT, RECTANGLE):
         s_d = _vals(results, ("paper", name, "smdc", "disturbed"), rms(W_DIST))
         a_d = _vals(results, ("paper", name, "asmdc", "disturbed"), rms(W_DIST))
-        checks.append(Check(
-            3, f"disturbance: SMDC degrades sharply against ASMDC ({SHORT[name]})",
-            "position error RMS 25-40 s, SMDC / ASMDC (disturbed)", ">= 5", "ratio",
-            np.divide(s_d, a_d, out=np.full_like(s_d, np.inf), where=a_d > 0),
-            lambda v: v >= 5.0))
-        checks.append(Check(
-            3, f"disturbance: ASMDC keeps tracking ({SHORT[name]})",
-            "position error RMS 25-40 s, ASMDC (disturbed)", "< 5 mm", "mm", a_d,
-            lambda v: v < 5.0))
-        checks.append(Check(
-            3, f"disturbance: the adaptive gains settle to finite values ({SHORT[name]})",
-            "growth of max(c1, c2) over the last 5 s, % of its final value (disturbed)",
-            "< 5 %", "%",
-            _vals(results, ("paper", name, "asmdc", "disturbed"),
-                  lambda s: 100.0 * s["c_growth_last5"]),
-            lambda v: v < 5.0))
+        checks.append(
+            Check(
+                3,
+                f"disturbance: SMDC degrades sharply against ASMDC ({SHORT[name]})",
+                "position error RMS 25-40 s, SMDC / ASMDC (disturbed)",
+                ">= 5",
+                "ratio",
+                np.divide(s_d, a_d, out=np.full_like(s_d, np.inf), where=a_d > 0),
+                lambda v: v >= 5.0,
+            )
+        )
+        checks.append(
+            Check(
+                3,
+                f"disturbance: ASMDC keeps tracking ({SHORT[name]})",
+                "position error RMS 25-40 s, ASMDC (disturbed)",
+                "< 5 mm",
+                "mm",
+                a_d,
+                lambda v: v < 5.0,
+            )
+        )
+        checks.append(
+            Check(
+                3,
+                f"disturbance: the adaptive gains settle to finite values ({SHORT[name]})",
+                "growth of max(c1, c2) over the last 5 s, % of its final value (disturbed)",
+                "< 5 %",
+                "%",
+                _vals(
+                    results,
+                    ("paper", name, "asmdc", "disturbed"),
+                    lambda s: 100.0 * s["c_growth_last5"],
+                ),
+                lambda v: v < 5.0,
+            )
+        )
 
     # 4. Field (camera in the loop): kinematic-only worst at the corners, SMDC better, ASMDC
     # best.
     if plan.field:
-        corner = {c: np.array([r["stats"]["corner_position_rms"] * mm
-                               for r in field_rows(results, c)]) for c in FIELD_CONTROLLERS}
+        corner = {
+            c: np.array([r["stats"]["corner_position_rms"] * mm for r in field_rows(results, c)])
+            for c in FIELD_CONTROLLERS
+        }
         window = f"{FIELD_TRANSIENT:g}-{plan.claim_duration:g} s"
-        checks.append(Check(
-            4, "field: SMDC tracks the corners better than the kinematic controller alone",
-            f"position error RMS on the corner arcs, {window}, SMDC / kinematic-pi", "< 1",
-            "ratio", corner["smdc"] / corner["kinematic-pi"], lambda v: v < 1.0))
-        checks.append(Check(
-            4, "field: ASMDC tracks the corners best",
-            f"position error RMS on the corner arcs, {window}, ASMDC / SMDC", "< 1", "ratio",
-            corner["asmdc"] / corner["smdc"], lambda v: v < 1.0))
-        checks.append(Check(
-            4, "field: ASMDC tracks the corners best",
-            f"position error RMS on the corner arcs, {window}, ASMDC / kinematic-pi", "< 1",
-            "ratio", corner["asmdc"] / corner["kinematic-pi"], lambda v: v < 1.0))
+        checks.append(
+            Check(
+                4,
+                "field: SMDC tracks the corners better than the kinematic controller alone",
+                f"position error RMS on the corner arcs, {window}, SMDC / kinematic-pi",
+                "< 1",
+                "ratio",
+                corner["smdc"] / corner["kinematic-pi"],
+                lambda v: v < 1.0,
+            )
+        )
+        checks.append(
+            Check(
+                4,
+                "field: ASMDC tracks the corners best",
+                f"position error RMS on the corner arcs, {window}, ASMDC / SMDC",
+                "< 1",
+                "ratio",
+                corner["asmdc"] / corner["smdc"],
+                lambda v: v < 1.0,
+            )
+        )
+        checks.append(
+            Check(
+                4,
+                "field: ASMDC tracks the corners best",
+                f"position error RMS on the corner arcs, {window}, ASMDC / kinematic-pi",
+                "< 1",
+                "ratio",
+                corner["asmdc"] / corner["kinematic-pi"],
+                lambda v: v < 1.0,
+            )
+        )
     return checks
 
 
 # -- open questions -------------------------------------------------------------------------
 
+
 def k_sweep(results: dict, plan: Plan) -> dict:
     """SMDC's 25-40 s position error RMS against K (per scenario), beside ASMDC's, mm."""
     out = {}
     for name in (STRAIGHT, RECTANGLE):
-        bound = max(build(spec(name, "smdc", "disturbed")).selected_condition()
-                    .disturbance.bound)
+        bound = max(build(spec(name, "smdc", "disturbed")).selected_condition().disturbance.bound)
         rows = []
         for k in plan.k_values:
-            rows.append({
-                "K": k,
-                "ratio": k / bound,
-                "rms": _vals(results, ("k", name, k),
-                             lambda s: s["windows_position_rms"][W_DIST] * 1000.0),
-                "torque": _vals(results, ("k", name, k), lambda s: s["peak_torque"]),
-            })
-        asmdc = _vals(results, ("paper", name, "asmdc", "disturbed"),
-                      lambda s: s["windows_position_rms"][W_DIST] * 1000.0)
+            rows.append(
+                {
+                    "K": k,
+                    "ratio": k / bound,
+                    "rms": _vals(
+                        results,
+                        ("k", name, k),
+                        lambda s: s["windows_position_rms"][W_DIST] * 1000.0,
+                    ),
+                    "torque": _vals(results, ("k", name, k), lambda s: s["peak_torque"]),
+                }
+            )
+        asmdc = _vals(
+            results,
+            ("paper", name, "asmdc", "disturbed"),
+            lambda s: s["windows_position_rms"][W_DIST] * 1000.0,
+        )
         match = next((r["K"] for r in rows if np.median(r["rms"]) <= np.median(asmdc)), None)
         out[name] = {"bound": bound, "rows": rows, "asmdc": asmdc, "match": match}
     return out
@@ -210,15 +298,19 @@ def c0_rho(results: dict, plan: Plan) -> list[dict]:
     for c0 in plan.c0_values:
         for rho in plan.rho_values:
             key = ("c0rho", c0, rho)
-            rows.append({
-                "c0": c0, "rho": rho,
-                "rms": _vals(results, key, lambda s: s["windows_position_rms"][W_DIST] * 1000),
-                "rms_change": _vals(results, key,
-                                    lambda s: s["windows_position_rms"][W_CHANGE] * 1000),
-                "heading": _vals(results, key, lambda s: s["heading_max_after10_deg"]),
-                "torque": _vals(results, key, lambda s: s["peak_torque"]),
-                "c_final": _vals(results, key, lambda s: max(s["c_final"])),
-            })
+            rows.append(
+                {
+                    "c0": c0,
+                    "rho": rho,
+                    "rms": _vals(results, key, lambda s: s["windows_position_rms"][W_DIST] * 1000),
+                    "rms_change": _vals(
+                        results, key, lambda s: s["windows_position_rms"][W_CHANGE] * 1000
+                    ),
+                    "heading": _vals(results, key, lambda s: s["heading_max_after10_deg"]),
+                    "torque": _vals(results, key, lambda s: s["peak_torque"]),
+                    "c_final": _vals(results, key, lambda s: max(s["c_final"])),
+                }
+            )
     return rows
 
 
@@ -233,17 +325,33 @@ def plot_k_sweep(path: Path, sweep: dict) -> None:
         med = np.array([np.median(r["rms"]) for r in sw["rows"]])
         lo = np.array([r["rms"].min() for r in sw["rows"]])
         hi = np.array([r["rms"].max() for r in sw["rows"]])
-        ax.errorbar(x, med, yerr=[med - lo, hi - med], color="C0", marker="o", ms=4, capsize=3,
-                    label="SMDC (median, range over seeds)")
+        ax.errorbar(
+            x,
+            med,
+            yerr=[med - lo, hi - med],
+            color="C0",
+            marker="o",
+            ms=4,
+            capsize=3,
+            label="SMDC (median, range over seeds)",
+        )
         a = np.median(sw["asmdc"])
         ax.axhline(a, color="C3", lw=1.2, label=f"ASMDC (default gains): {a:.2f} mm")
         ax.set_yscale("log")
-        ax.set(xlabel=f"K / disturbance bound ({sw['bound']:g})",
-               ylabel="position error RMS 25-40 s (mm)")
+        ax.set(
+            xlabel=f"K / disturbance bound ({sw['bound']:g})",
+            ylabel="position error RMS 25-40 s (mm)",
+        )
         ax.set_title(SHORT[name], fontsize=10, pad=22)
         ax.grid(alpha=0.3, which="both")
-        ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=2, fontsize=7,
-                  frameon=False, borderaxespad=0.1)
+        ax.legend(
+            loc="lower left",
+            bbox_to_anchor=(0.0, 1.0),
+            ncol=2,
+            fontsize=7,
+            frameon=False,
+            borderaxespad=0.1,
+        )
     fig.savefig(path, dpi=100)
 
 
@@ -256,22 +364,43 @@ def plot_c0_rho(path: Path, rows: list[dict], plan: Plan) -> None:
     for i, c0 in enumerate(plan.c0_values):
         mine = [r for r in rows if r["c0"] == c0]
         rho = [r["rho"] for r in mine]
-        axes[0].plot(rho, [np.median(r["rms"]) for r in mine], marker="o", ms=4,
-                     color=f"C{i}", label=f"c(0) = {c0:g}")
-        axes[1].plot(rho, [np.median(r["torque"]) for r in mine], marker="o", ms=4,
-                     color=f"C{i}", label=f"c(0) = {c0:g}")
-    for ax, ylabel in ((axes[0], "position error RMS 25-40 s (mm)"),
-                       (axes[1], "peak torque (N m)")):
+        axes[0].plot(
+            rho,
+            [np.median(r["rms"]) for r in mine],
+            marker="o",
+            ms=4,
+            color=f"C{i}",
+            label=f"c(0) = {c0:g}",
+        )
+        axes[1].plot(
+            rho,
+            [np.median(r["torque"]) for r in mine],
+            marker="o",
+            ms=4,
+            color=f"C{i}",
+            label=f"c(0) = {c0:g}",
+        )
+    for ax, ylabel in (
+        (axes[0], "position error RMS 25-40 s (mm)"),
+        (axes[1], "peak torque (N m)"),
+    ):
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set(xlabel="rho (both channels)", ylabel=ylabel)
         ax.grid(alpha=0.3, which="both")
-        ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=4, fontsize=7,
-                  frameon=False, borderaxespad=0.1)
+        ax.legend(
+            loc="lower left",
+            bbox_to_anchor=(0.0, 1.0),
+            ncol=4,
+            fontsize=7,
+            frameon=False,
+            borderaxespad=0.1,
+        )
     fig.savefig(path, dpi=100)
 
 
 # -- the report -------------------------------------------------------------------------------
+
 
 def _gain_text(gains: dict) -> str:
     parts = []
@@ -284,8 +413,9 @@ def _gain_text(gains: dict) -> str:
     return ", ".join(parts)
 
 
-def write_report(out: Path, plan: Plan, results: dict, wall_time: float,
-                 workers: int | None = None) -> list[Check]:
+def write_report(
+    out: Path, plan: Plan, results: dict, wall_time: float, workers: int | None = None
+) -> list[Check]:
     """Write ``out/REPORT.md`` (and the open questions' figures); returns the checks."""
     checks = evaluate_claims(results, plan)
     sweep = k_sweep(results, plan)
@@ -304,7 +434,8 @@ def write_report(out: Path, plan: Plan, results: dict, wall_time: float,
         f"Generated by `wmrlab reproduce{' --quick' if plan.quick else ''}"
         f"{'' if plan.quick or len(plan.seeds) == 3 else f' --seeds {len(plan.seeds)}'}` "
         f"over {len(plan.seeds)} seed(s) ({seeds}); {wall_time:.0f} s of wall time"
-        + (f" on {workers} worker process(es)" if workers else "") + ". Every number and "
+        + (f" on {workers} worker process(es)" if workers else "")
+        + ". Every number and "
         "verdict below is computed from the runs in this folder.",
         "",
         "## What was run",
@@ -342,8 +473,10 @@ def write_report(out: Path, plan: Plan, results: dict, wall_time: float,
         "|---|---|---|---|---|---|",
     ]
     for c in checks:
-        L.append(f"| {c.claim} | {c.text} | {c.metric} | {c.threshold} | "
-                 f"{spread(c.values)} {c.unit} | **{c.verdict}** |")
+        L.append(
+            f"| {c.claim} | {c.text} | {c.metric} | {c.threshold} | "
+            f"{spread(c.values)} {c.unit} | **{c.verdict}** |"
+        )
     n_pass = sum(c.passed for c in checks)
     L += ["", f"{n_pass} of {len(checks)} checks pass.", ""]
     L += [
@@ -357,51 +490,84 @@ def write_report(out: Path, plan: Plan, results: dict, wall_time: float,
     ]
     if plan.figures:
         for folder, _, _, caption in FIGURES:
-            L += [f"### {caption}", "",
-                  f"![{caption}]({folder}/comparison.png)", "",
-                  f"Table: [{folder}/comparison.md]({folder}/comparison.md).", ""]
+            L += [
+                f"### {caption}",
+                "",
+                f"![{caption}]({folder}/comparison.png)",
+                "",
+                f"Table: [{folder}/comparison.md]({folder}/comparison.md).",
+                "",
+            ]
     if plan.field:
-        L += [f"### Fig. 8: field round rectangle, camera in the loop ({plan.field_duration:g} s)",
-              "",
-              f"![Fig. 8 panels]({FIELD_FOLDER}/comparison.png)", "",
-              f"Table: [{FIELD_FOLDER}/comparison.md]({FIELD_FOLDER}/comparison.md). The "
-              f"overlay videos tiled side by side: `{FIELD_FOLDER}/comparison.mp4`.", "",
-              "Stroboscopic pictures (the robot at 28 instants over the run, over the empty "
-              "field; red: the reference path):", ""]
-        names = {"kinematic-pi": "(b) kinematic controller only (kinematic-pi)",
-                 "smdc": "(c) SMDC", "asmdc": "(d) ASMDC"}
+        L += [
+            f"### Fig. 8: field round rectangle, camera in the loop ({plan.field_duration:g} s)",
+            "",
+            f"![Fig. 8 panels]({FIELD_FOLDER}/comparison.png)",
+            "",
+            f"Table: [{FIELD_FOLDER}/comparison.md]({FIELD_FOLDER}/comparison.md). The "
+            f"overlay videos tiled side by side: `{FIELD_FOLDER}/comparison.mp4`.",
+            "",
+            "Stroboscopic pictures (the robot at 28 instants over the run, over the empty "
+            "field; red: the reference path):",
+            "",
+        ]
+        names = {
+            "kinematic-pi": "(b) kinematic controller only (kinematic-pi)",
+            "smdc": "(c) SMDC",
+            "asmdc": "(d) ASMDC",
+        }
         for c in FIELD_CONTROLLERS:
             L += [f"{names[c]}:", "", f"![{names[c]}]({FIELD_FOLDER}/composite-{c}.png)", ""]
 
     # Open questions.
-    L += ["## What the paper leaves open, measured", "",
-          "### SMDC against ASMDC as K varies", "",
-          "SMDC with K = (k, k), disturbed condition, position error RMS 25-40 s (mm; median "
-          "[range]) and peak torque (N m), beside ASMDC with its default gains.", "",
-          "![K sweep](k-sweep.png)", ""]
+    L += [
+        "## What the paper leaves open, measured",
+        "",
+        "### SMDC against ASMDC as K varies",
+        "",
+        "SMDC with K = (k, k), disturbed condition, position error RMS 25-40 s (mm; median "
+        "[range]) and peak torque (N m), beside ASMDC with its default gains.",
+        "",
+        "![K sweep](k-sweep.png)",
+        "",
+    ]
     for name, sw in sweep.items():
-        L += [f"{SHORT[name].capitalize()} (disturbance bound {sw['bound']:g}): ASMDC "
-              f"{spread(sw['asmdc'])} mm. "
-              + (f"SMDC matches or beats it from K = {sw['match']:g} "
-                 f"(K / bound = {sw['match'] / sw['bound']:.2f}) in this sweep."
-                 if sw["match"] is not None else
-                 f"SMDC does not reach it within the sweep (K up to {plan.k_values[-1]:g})."),
-              "", "| K | K / bound | SMDC RMS 25-40 s (mm) | SMDC peak torque (N m) |",
-              "|---:|---:|---:|---:|"]
+        L += [
+            f"{SHORT[name].capitalize()} (disturbance bound {sw['bound']:g}): ASMDC "
+            f"{spread(sw['asmdc'])} mm. "
+            + (
+                f"SMDC matches or beats it from K = {sw['match']:g} "
+                f"(K / bound = {sw['match'] / sw['bound']:.2f}) in this sweep."
+                if sw["match"] is not None
+                else f"SMDC does not reach it within the sweep (K up to {plan.k_values[-1]:g})."
+            ),
+            "",
+            "| K | K / bound | SMDC RMS 25-40 s (mm) | SMDC peak torque (N m) |",
+            "|---:|---:|---:|---:|",
+        ]
         for r in sw["rows"]:
-            L.append(f"| {r['K']:g} | {r['ratio']:.2f} | {spread(r['rms'])} | "
-                     f"{spread(r['torque'])} |")
+            L.append(
+                f"| {r['K']:g} | {r['ratio']:.2f} | {spread(r['rms'])} | {spread(r['torque'])} |"
+            )
         L.append("")
-    L += ["### The effect of c(0) and rho", "",
-          "ASMDC on the round rectangle, disturbed, c(0) and rho set on both channels (other "
-          "gains the defaults).", "", "![c(0) and rho](c0-rho.png)", "",
-          "| c(0) | rho | RMS 15-25 s (mm) | RMS 25-40 s (mm) | peak heading error after "
-          "10 s (deg) | peak torque (N m) | final max(c1, c2) |",
-          "|---:|---:|---:|---:|---:|---:|---:|"]
+    L += [
+        "### The effect of c(0) and rho",
+        "",
+        "ASMDC on the round rectangle, disturbed, c(0) and rho set on both channels (other "
+        "gains the defaults).",
+        "",
+        "![c(0) and rho](c0-rho.png)",
+        "",
+        "| c(0) | rho | RMS 15-25 s (mm) | RMS 25-40 s (mm) | peak heading error after "
+        "10 s (deg) | peak torque (N m) | final max(c1, c2) |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for r in grid:
-        L.append(f"| {r['c0']:g} | {r['rho']:g} | {spread(r['rms_change'])} | "
-                 f"{spread(r['rms'])} | {spread(r['heading'])} | {spread(r['torque'])} | "
-                 f"{spread(r['c_final'], 1)} |")
+        L.append(
+            f"| {r['c0']:g} | {r['rho']:g} | {spread(r['rms_change'])} | "
+            f"{spread(r['rms'])} | {spread(r['heading'])} | {spread(r['torque'])} | "
+            f"{spread(r['c_final'], 1)} |"
+        )
     L.append("")
     if plan.field:
         L += _adaptation_section(results, plan)
@@ -411,10 +577,14 @@ def write_report(out: Path, plan: Plan, results: dict, wall_time: float,
 
 
 def _adaptation_section(results: dict, plan: Plan) -> list[str]:
-    L = [f"### The paper's adaptation law beside the default one ({plan.field_duration:g} s "
-         "field runs)", "",
-         "ASMDC in the field round rectangle with the camera in the loop, nominal, seed "
-         f"{plan.seeds[0]}. Variants:", ""]
+    L = [
+        f"### The paper's adaptation law beside the default one ({plan.field_duration:g} s "
+        "field runs)",
+        "",
+        "ASMDC in the field round rectangle with the camera in the loop, nominal, seed "
+        f"{plan.seeds[0]}. Variants:",
+        "",
+    ]
     for label, _, desc in results["adaptation_variants"]:
         L.append(f"- `{label}`: {desc}.")
     L += ["", f"![adaptation laws]({ADAPTATION_FOLDER}/comparison.png)", ""]
@@ -422,14 +592,18 @@ def _adaptation_section(results: dict, plan: Plan) -> list[str]:
     for label, _, _folder in results["adaptation_runs"]:
         # A variant equal to Fig. 8's ASMDC is that run.
         rows.append((label, results.get(("adaptation", label), results[("field", "asmdc")])))
-    instants = [f"{t:g}" for t in GAIN_INSTANTS
-                if any(f"{t:g}" in r["stats"]["c_at"] for _, r in rows)]
+    instants = [
+        f"{t:g}" for t in GAIN_INSTANTS if any(f"{t:g}" in r["stats"]["c_at"] for _, r in rows)
+    ]
     last = rows[0][1]["metrics"]["windows"][-1]
     window = f"{last['t0']:g}-{last['t1']:g} s"
-    L += ["| variant | " + "".join(f"c1, c2 at {t} s | " for t in instants)
-          + f"final c1, c2 | peak torque after {FIELD_TRANSIENT:g} s (N m) | "
-          f"position RMS {window} (mm) |",
-          "|---|" + "---:|" * (len(instants) + 3)]
+    L += [
+        "| variant | "
+        + "".join(f"c1, c2 at {t} s | " for t in instants)
+        + f"final c1, c2 | peak torque after {FIELD_TRANSIENT:g} s (N m) | "
+        f"position RMS {window} (mm) |",
+        "|---|" + "---:|" * (len(instants) + 3),
+    ]
     for label, r in rows:
         s = r["stats"]
         cells = []
@@ -438,9 +612,12 @@ def _adaptation_section(results: dict, plan: Plan) -> list[str]:
             cells.append("n/a" if c is None else f"{c[0]:.1f}, {c[1]:.1f}")
         cf = s["c_final"]
         w = r["metrics"]["windows"][-1]
-        L.append(f"| {label} | " + "".join(f"{c} | " for c in cells)
-                 + f"{cf[0]:.1f}, {cf[1]:.1f} | {s['peak_torque_after_transient']:.2f} | "
-                 f"{w['position_rms'] * 1000:.2f} |")
+        L.append(
+            f"| {label} | "
+            + "".join(f"{c} | " for c in cells)
+            + f"{cf[0]:.1f}, {cf[1]:.1f} | {s['peak_torque_after_transient']:.2f} | "
+            f"{w['position_rms'] * 1000:.2f} |"
+        )
     L.append("")
     return L
 
@@ -454,11 +631,16 @@ def _notes(checks: list[Check], plan: Plan) -> list[str]:
         L.append("The checks that fail on this platform (measured, not adjusted):")
         L.append("")
         for c in failed:
-            L.append(f"- claim {c.claim}, {c.text}: {c.metric} = {spread(c.values)} {c.unit}, "
-                     f"threshold {c.threshold}.")
+            L.append(
+                f"- claim {c.claim}, {c.text}: {c.metric} = {spread(c.values)} {c.unit}, "
+                f"threshold {c.threshold}."
+            )
     if plan.quick:
-        L += ["", "This is a `--quick` report: one seed, short field runs, coarse sweeps. "
-              "Its numbers are not the reproduction's; run `wmrlab reproduce` for those."]
+        L += [
+            "",
+            "This is a `--quick` report: one seed, short field runs, coarse sweeps. "
+            "Its numbers are not the reproduction's; run `wmrlab reproduce` for those.",
+        ]
     return L + [""]
 
 

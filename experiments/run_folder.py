@@ -57,8 +57,9 @@ def start_render_process(scenario: Scenario) -> None:
         render_worker.start_server()
 
 
-def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool,
-                  rerun_codec: str = "h264") -> list:
+def observers_for(
+    scenario: Scenario, folder: Path, video: bool, rerun: bool, rerun_codec: str = "h264"
+) -> list:
     """The outputs that consume camera frames while the run goes: ``timeseries.csv`` (written
     as the run goes, see :class:`~experiments.outputs.tables.TimeseriesWriter`), the video and
     the recording. With both the video and an H.264 recording, the recording logs the video's
@@ -81,15 +82,30 @@ def observers_for(scenario: Scenario, folder: Path, video: bool, rerun: bool,
     shared = video and rerun and rerun_codec == "h264"
     recorder = None
     if rerun:
-        recorder = RerunRecorder(folder / "recording.rrd", camera, FieldSpec().corners(),
-                                 ref_xy, height, codec=rerun_codec, encode=not shared)
+        recorder = RerunRecorder(
+            folder / "recording.rrd",
+            camera,
+            FieldSpec().corners(),
+            ref_xy,
+            height,
+            codec=rerun_codec,
+            encode=not shared,
+        )
     if video:
         adaptive = "c0" in {f.name for f in dataclasses.fields(CONTROLLERS[scenario.controller])}
         # The video comes before the recording: it is closed first, so its last packets have
         # reached the recording before that is closed.
-        out.append(OverlayVideo(folder / "overlay.mp4", camera, ref_xy, height, label,
-                                adaptive_gains=adaptive,
-                                packet_sink=recorder.add_sample if shared else None))
+        out.append(
+            OverlayVideo(
+                folder / "overlay.mp4",
+                camera,
+                ref_xy,
+                height,
+                label,
+                adaptive_gains=adaptive,
+                packet_sink=recorder.add_sample if shared else None,
+            )
+        )
     if recorder is not None:
         out.append(recorder)
     return out
@@ -145,8 +161,15 @@ def ctrl_c_at_safe_points():
         raise Interrupted(event.signum)
 
 
-def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bool = True,
-              progress_bar: bool = True, rerun_codec: str = "h264") -> RunOutcome:
+def write_run(
+    scenario: Scenario,
+    folder: Path,
+    *,
+    video: bool = True,
+    rerun: bool = True,
+    progress_bar: bool = True,
+    rerun_codec: str = "h264",
+) -> RunOutcome:
     """Simulate ``scenario`` (its own seed) and write every output file into ``folder``.
 
     ``rerun_codec`` ("h264" or "av1") is the video codec of ``recording.rrd``'s camera view
@@ -158,8 +181,9 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
 
     bar = None
     if progress_bar:
-        bar = tqdm(total=100, desc=f"{scenario.name}", unit="%", disable=None, file=sys.stderr,
-                   leave=False)
+        bar = tqdm(
+            total=100, desc=f"{scenario.name}", unit="%", disable=None, file=sys.stderr, leave=False
+        )
 
     def progress(done, total):
         if interrupted.is_set():
@@ -175,8 +199,9 @@ def write_run(scenario: Scenario, folder: Path, *, video: bool = True, rerun: bo
     wall0 = time.perf_counter()
     try:
         with ctrl_c_at_safe_points() as interrupted:
-            result = simulate(scenario, [scenario.seed], record=True, observers=workers,
-                              progress=progress)
+            result = simulate(
+                scenario, [scenario.seed], record=True, observers=workers, progress=progress
+            )
     except BaseException:
         # Interrupted or failed: close the outputs now, with what their C libraries print on
         # fd 2 (an encoder closed mid-stream: "deinit called without sending EOS") kept off
@@ -227,14 +252,18 @@ EXIT_CODES = {"ok": 0, "failsafe": 3, "left_field": 4, "diverged": 5}
 def summary_line(scenario: Scenario, data: dict) -> str:
     o = data["overall"]
     pos_rms, pos_max = o["position_rms"] * 1000, o["position_max"] * 1000
-    line = (f"{scenario.name} [{scenario.controller}, {scenario.condition}, seed "
-            f"{scenario.seed}]: position error RMS {pos_rms:.1f} mm (max {pos_max:.1f}), "
-            f"heading RMS {o['heading_rms_deg']:.2f} deg, peak torque "
-            f"{max(data['peak_torque'].values()):.2f} N m")
+    line = (
+        f"{scenario.name} [{scenario.controller}, {scenario.condition}, seed "
+        f"{scenario.seed}]: position error RMS {pos_rms:.1f} mm (max {pos_max:.1f}), "
+        f"heading RMS {o['heading_rms_deg']:.2f} deg, peak torque "
+        f"{max(data['peak_torque'].values()):.2f} N m"
+    )
     if "vision" in data:
         v = data["vision"]
-        line += (f"; vision: {100 * v['detection_rate']:.1f} % detected, position RMSE "
-                 f"{1000 * v.get('position_rmse', float('nan')):.2f} mm")
+        line += (
+            f"; vision: {100 * v['detection_rate']:.1f} % detected, position RMSE "
+            f"{1000 * v.get('position_rmse', float('nan')):.2f} mm"
+        )
     line += f"; {data['real_time_factor']:.1f}x real time"
     if data.get("outcome", "ok") != "ok":
         t = data.get("outcome_t")

@@ -49,8 +49,15 @@ class Accumulator:
     @classmethod
     def zeros(cls, n: int, edges) -> Accumulator:
         w = len(edges)  # W windows + overall
-        return cls(np.asarray(edges, float), np.zeros(w), np.zeros((n, w)), np.zeros((n, w)),
-                   np.zeros((n, w)), np.zeros((n, w)), np.zeros((n, w, 2)))
+        return cls(
+            np.asarray(edges, float),
+            np.zeros(w),
+            np.zeros((n, w)),
+            np.zeros((n, w)),
+            np.zeros((n, w)),
+            np.zeros((n, w)),
+            np.zeros((n, w, 2)),
+        )
 
 
 @dataclass
@@ -92,27 +99,40 @@ def _inputs(scenario: Scenario, seeds: list[int], t_grid: np.ndarray, trajectory
     m_true, I_true = ParameterSchedule(scenario.robot, condition.parameter_changes).sample(t_grid)
     dist = condition.disturbance
     if dist is not None:
-        tables = np.stack([dist.sample(run_generator(s, "disturbance"), scenario.duration)
-                           for s in seeds])
+        tables = np.stack(
+            [dist.sample(run_generator(s, "disturbance"), scenario.duration) for s in seeds]
+        )
         d_index = np.array([dist.index(t) for t in t_grid])
     else:
         tables = np.zeros((len(seeds), 1, 2))
         d_index = np.full(len(t_grid), -1)
     edges = np.asarray(scenario.window_edges())
     window = np.clip(np.searchsorted(edges, t_grid, side="right") - 1, 0, len(edges) - 2)
-    return step.Inputs(ref_table, np.ascontiguousarray(m_true, float),
-                       np.ascontiguousarray(I_true, float), np.ascontiguousarray(tables, float),
-                       d_index.astype(np.int64), window.astype(np.int64))
+    return step.Inputs(
+        ref_table,
+        np.ascontiguousarray(m_true, float),
+        np.ascontiguousarray(I_true, float),
+        np.ascontiguousarray(tables, float),
+        d_index.astype(np.int64),
+        window.astype(np.int64),
+    )
 
 
 def _robot(scenario: Scenario, controller) -> step.Robot:
     nom, enc = scenario.robot, scenario.encoders
     return step.Robot(
-        int(controller.kind), np.ascontiguousarray(controller.packed(nom), float),
-        float(nom.m), float(nom.I), float(nom.R), float(nom.r),
-        np.ascontiguousarray(nom.drive(), float), int(scenario.timing.plant_substeps),
-        float(scenario.timing.control_dt), 0.0 if enc.ideal else float(enc.counts_per_rev),
-        int(enc.window), step.RATE_CODES[scenario.command_rate],
+        int(controller.kind),
+        np.ascontiguousarray(controller.packed(nom), float),
+        float(nom.m),
+        float(nom.I),
+        float(nom.R),
+        float(nom.r),
+        np.ascontiguousarray(nom.drive(), float),
+        int(scenario.timing.plant_substeps),
+        float(scenario.timing.control_dt),
+        0.0 if enc.ideal else float(enc.counts_per_rev),
+        int(enc.window),
+        step.RATE_CODES[scenario.command_rate],
         float(scenario.command_rate_time_constant),
     )
 
@@ -126,15 +146,22 @@ def _state(scenario: Scenario, controller, n: int) -> step.State:
     if enc.ideal:
         ring = np.zeros((1, n, 2))
     else:
-        ring = np.repeat(wheel_counts(arc, x[:, 2], enc, scenario.robot)[None],
-                         enc.window + 1, axis=0).astype(float)
-    return step.State(x, np.array(init.integral, float), np.array(init.c, float), arc,
-                      np.ascontiguousarray(ring), np.zeros((n, 2)), np.zeros((n, 2)),
-                      np.zeros(1, np.int64))
+        ring = np.repeat(
+            wheel_counts(arc, x[:, 2], enc, scenario.robot)[None], enc.window + 1, axis=0
+        ).astype(float)
+    return step.State(
+        x,
+        np.array(init.integral, float),
+        np.array(init.c, float),
+        arc,
+        np.ascontiguousarray(ring),
+        np.zeros((n, 2)),
+        np.zeros((n, 2)),
+        np.zeros(1, np.int64),
+    )
 
 
-def set_up(scenario: Scenario, seeds: list[int], record: bool,
-           needs_history: bool) -> RunTables:
+def set_up(scenario: Scenario, seeds: list[int], record: bool, needs_history: bool) -> RunTables:
     """Every table and record of a run of the scenario for these seeds."""
     n = len(seeds)
     dt = scenario.timing.control_dt
@@ -148,7 +175,19 @@ def set_up(scenario: Scenario, seeds: list[int], record: bool,
     outputs = step.Outputs(
         np.zeros((n, n_steps if record else 0, len(COLUMNS))),
         history if history is not None else np.zeros((0, n, 5)),
-        acc.count, acc.pos_sq, acc.pos_max, acc.head_sq, acc.head_max, acc.tau_peak,
+        acc.count,
+        acc.pos_sq,
+        acc.pos_max,
+        acc.head_sq,
+        acc.head_max,
+        acc.tau_peak,
     )
-    return RunTables(_robot(scenario, controller), inputs, _state(scenario, controller, n),
-                     outputs, acc, history, trajectory)
+    return RunTables(
+        _robot(scenario, controller),
+        inputs,
+        _state(scenario, controller, n),
+        outputs,
+        acc,
+        history,
+        trajectory,
+    )

@@ -116,8 +116,9 @@ class Safety:
                 f"safety.field = {self.field!r} is invalid, expected one of {list(FIELD_CHECKS)}"
             )
         check_number(self.field_margin, "safety.field_margin", 0.0, high=100.0)
-        check_number(self.max_position_error, "safety.max_position_error", 0.0,
-                     strict_low=True, high=1e4)
+        check_number(
+            self.max_position_error, "safety.max_position_error", 0.0, strict_low=True, high=1e4
+        )
         check_number(self.max_torque, "safety.max_torque", 0.0, strict_low=True, high=1e6)
 
 
@@ -276,9 +277,7 @@ class Scenario:
         if self.windows is not None:
             out["windows"] = list(self.windows)
         out["trajectory_params"] = dict(self.trajectory_params)
-        out["robot"] = {
-            k: v for k, v in _dataclass_dict(self.robot).items() if v is not None
-        }
+        out["robot"] = {k: v for k, v in _dataclass_dict(self.robot).items() if v is not None}
         out["kinematic"] = _dataclass_dict(self.kinematic)
         out["timing"] = _dataclass_dict(self.timing)
         out["encoders"] = _dataclass_dict(self.encoders)
@@ -325,9 +324,7 @@ def _check_keys(table: dict, allowed: set[str], where: str) -> None:
     for key in table:
         if key not in allowed:
             prefix = f"{where}." if where else ""
-            raise ScenarioError(
-                f"unknown key {prefix}{key!r}, expected one of {sorted(allowed)}"
-            )
+            raise ScenarioError(f"unknown key {prefix}{key!r}, expected one of {sorted(allowed)}")
 
 
 def _table(value, where: str) -> dict:
@@ -354,18 +351,35 @@ def _build(cls, table: dict, where: str):
 
 #: Type of every typed table of a scenario, by key.
 _TABLE_TYPES: dict[str, type] = {
-    "robot": RobotParams, "kinematic": KanayamaGains, "timing": Timing, "encoders": EncoderSpec,
-    "radio": RadioLink, "processing": LatencyModel, "safety": Safety, "controllers": Controllers,
-    "camera": CameraConfig, "sensor": SensorSpec, "marker": MarkerSpec, "tracker": TrackerConfig,
+    "robot": RobotParams,
+    "kinematic": KanayamaGains,
+    "timing": Timing,
+    "encoders": EncoderSpec,
+    "radio": RadioLink,
+    "processing": LatencyModel,
+    "safety": Safety,
+    "controllers": Controllers,
+    "camera": CameraConfig,
+    "sensor": SensorSpec,
+    "marker": MarkerSpec,
+    "tracker": TrackerConfig,
     "vision_params": VisionParams,
 }
-_CONFIG_CLASSES = {"robot": RobotParams, "kinematic": KanayamaGains, "timing": Timing,
-                   "encoders": EncoderSpec, "radio": RadioLink, "processing": LatencyModel,
-                   "safety": Safety}
-_VISION_PARSERS = {"camera": vision_config.camera_from_table,
-                   "sensor": vision_config.sensor_from_table,
-                   "marker": vision_config.marker_from_table,
-                   "tracker": vision_config.tracker_from_table}
+_CONFIG_CLASSES = {
+    "robot": RobotParams,
+    "kinematic": KanayamaGains,
+    "timing": Timing,
+    "encoders": EncoderSpec,
+    "radio": RadioLink,
+    "processing": LatencyModel,
+    "safety": Safety,
+}
+_VISION_PARSERS = {
+    "camera": vision_config.camera_from_table,
+    "sensor": vision_config.sensor_from_table,
+    "marker": vision_config.marker_from_table,
+    "tracker": vision_config.tracker_from_table,
+}
 
 
 def _parse_table(key: str, value, sensing: str, name: str):
@@ -389,8 +403,10 @@ def _parse_table(key: str, value, sensing: str, name: str):
 
 
 def _params_without_camera(path: str, name: str, sensing: str) -> str:
-    return (f"vision_params (--params) = {path!r} is only used with camera sensing; "
-            f"scenario {name!r} has sensing = {sensing!r}")
+    return (
+        f"vision_params (--params) = {path!r} is only used with camera sensing; "
+        f"scenario {name!r} has sensing = {sensing!r}"
+    )
 
 
 def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
@@ -413,8 +429,15 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
         base = get_scenario(base_name)
     _check_keys(data, _TOP_KEYS, "")
     kw: dict = {}
-    for key in ("name", "description", "trajectory", "controller", "condition", "sensing",
-                "command_rate"):
+    for key in (
+        "name",
+        "description",
+        "trajectory",
+        "controller",
+        "condition",
+        "sensing",
+        "command_rate",
+    ):
         if key in data:
             if not isinstance(data[key], str):
                 raise ScenarioError(f"{key} = {data[key]!r} is invalid, expected a string")
@@ -449,12 +472,21 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
             table = {**_dataclass_dict(base.robot), **table}
         kw["robot"] = _build(RobotParams, table, "robot")
     if "kinematic" in data:
-        kw["kinematic"] = _build(KanayamaGains, _table(data["kinematic"], "kinematic"),
-                                 "kinematic")
+        kw["kinematic"] = _build(KanayamaGains, _table(data["kinematic"], "kinematic"), "kinematic")
     sensing = kw.get("sensing", base.sensing if base is not None else "ideal")
     name = kw.get("name", base.name if base is not None else "")
-    for key in ("timing", "encoders", "radio", "processing", "safety",
-                "camera", "sensor", "marker", "tracker", "vision_params"):
+    for key in (
+        "timing",
+        "encoders",
+        "radio",
+        "processing",
+        "safety",
+        "camera",
+        "sensor",
+        "marker",
+        "tracker",
+        "vision_params",
+    ):
         # The camera tables replace the base's as a whole; their files are read here, once.
         if key in data:
             kw[key] = _parse_table(key, data[key], sensing, name)
@@ -467,14 +499,16 @@ def scenario_from_dict(data: dict, base: Scenario | None = None) -> Scenario:
         kw["latency_compensation"] = data["latency_compensation"]
     if "controllers" in data:
         kw["controllers"] = controllers_from_table(
-            data["controllers"], base.controllers if base is not None else None)
+            data["controllers"], base.controllers if base is not None else None
+        )
     if "conditions" in data:
         conds = {}
         if len(_table(data["conditions"], "conditions")) > MAX_LIST:
             raise ScenarioError(f"conditions has more than {MAX_LIST} entries")
         for name, table in _table(data["conditions"], "conditions").items():
-            conds[name] = _condition_from_dict(_table(table, f"conditions.{name}"),
-                                               f"conditions.{name}")
+            conds[name] = _condition_from_dict(
+                _table(table, f"conditions.{name}"), f"conditions.{name}"
+            )
         kw["conditions"] = conds
     if base is None:
         if "name" not in kw or "trajectory" not in kw:
@@ -497,8 +531,13 @@ def _condition_from_dict(table: dict, where: str) -> Condition:
             f"at most {MAX_LIST} tables"
         )
     for i, ch in enumerate(changes_list):
-        changes.append(_build(ParameterChange, _table(ch, f"{where}.parameter_changes[{i}]"),
-                              f"{where}.parameter_changes[{i}]"))
+        changes.append(
+            _build(
+                ParameterChange,
+                _table(ch, f"{where}.parameter_changes[{i}]"),
+                f"{where}.parameter_changes[{i}]",
+            )
+        )
     disturbance = None
     if "disturbance" in table:
         sub = f"{where}.disturbance"
@@ -589,9 +628,15 @@ def run_memory(s: Scenario, runs: int = 1, record: bool = True) -> float:
 #: Accepted range of each trajectory parameter (the factories check shapes, e.g. the corner
 #: radius against the sides).
 TRAJECTORY_PARAM_RANGES = {
-    "radius": (1e-3, 1e3), "length": (1e-3, 1e3), "width": (1e-3, 1e3),
-    "corner_radius": (1e-3, 1e3), "a": (1e-3, 1e3), "b": (1e-3, 1e3),
-    "speed": (1e-3, 10.0), "period": (0.1, 1e6), "arc_time": (1e-3, 1e3),
+    "radius": (1e-3, 1e3),
+    "length": (1e-3, 1e3),
+    "width": (1e-3, 1e3),
+    "corner_radius": (1e-3, 1e3),
+    "a": (1e-3, 1e3),
+    "b": (1e-3, 1e3),
+    "speed": (1e-3, 10.0),
+    "period": (0.1, 1e6),
+    "arc_time": (1e-3, 1e3),
 }
 #: Bounds on the reference itself: speeds, turn rates and positions beyond these are refused.
 MAX_REF_SPEED, MAX_REF_TURN_RATE, MAX_REF_POSITION = 20.0, 100.0, 1e4
@@ -623,8 +668,11 @@ def _check_trajectory(s: Scenario) -> None:
             f"trajectory {s.trajectory!r} with {s.trajectory_params!r} gives a reference that "
             "is not finite; expected parameters giving a finite path"
         )
-    if (np.abs(ref.v).max() > MAX_REF_SPEED or np.abs(ref.omega).max() > MAX_REF_TURN_RATE
-            or max(np.abs(ref.x).max(), np.abs(ref.y).max()) > MAX_REF_POSITION):
+    if (
+        np.abs(ref.v).max() > MAX_REF_SPEED
+        or np.abs(ref.omega).max() > MAX_REF_TURN_RATE
+        or max(np.abs(ref.x).max(), np.abs(ref.y).max()) > MAX_REF_POSITION
+    ):
         raise ScenarioError(
             f"trajectory {s.trajectory!r} with {s.trajectory_params!r} asks for more than "
             f"{MAX_REF_SPEED} m/s, {MAX_REF_TURN_RATE} rad/s or {MAX_REF_POSITION:g} m from "

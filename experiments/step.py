@@ -37,10 +37,36 @@ from control.kinematic import filtered_difference, posture_error
 #: are 1 where that wheel's torque was limited in the period, else 0; ``tau_f_r, tau_f_l`` the
 #: friction torque on each wheel, N m (negative when it brakes forward rotation).
 COLUMNS = (
-    "t", "x", "y", "theta", "x_r", "y_r", "theta_r", "e1", "e2", "e3",
-    "v", "omega", "v_c", "omega_c", "tau_r", "tau_l", "c1", "c2",
-    "s1", "s2", "dv_c", "domega_c", "d_v", "d_omega", "m_true", "I_true",
-    "sat_r", "sat_l", "tau_f_r", "tau_f_l",
+    "t",
+    "x",
+    "y",
+    "theta",
+    "x_r",
+    "y_r",
+    "theta_r",
+    "e1",
+    "e2",
+    "e3",
+    "v",
+    "omega",
+    "v_c",
+    "omega_c",
+    "tau_r",
+    "tau_l",
+    "c1",
+    "c2",
+    "s1",
+    "s2",
+    "dv_c",
+    "domega_c",
+    "d_v",
+    "d_omega",
+    "m_true",
+    "I_true",
+    "sat_r",
+    "sat_l",
+    "tau_f_r",
+    "tau_f_l",
 )
 
 #: Codes of ``Robot.rate_mode``: how the dynamic controller gets the command's rate nu_c'.
@@ -175,8 +201,7 @@ def _command_rate(robot, st, nu_c, dnu_held):
         return dnu_held
     if robot.rate_mode == 1:
         if st.has_prev[0]:
-            st.rate[:] = filtered_difference(nu_c, st.prev_nu_c, st.rate, robot.dt,
-                                             robot.rate_tc)
+            st.rate[:] = filtered_difference(nu_c, st.prev_nu_c, st.rate, robot.dt, robot.rate_tc)
         st.prev_nu_c[:] = nu_c
         st.has_prev[0] = 1
         return st.rate.copy()
@@ -193,19 +218,44 @@ def robot_period(k, robot, inp, st, out, nu_c, dnu_held):
     if out.history.shape[0] > 0:
         out.history[k] = x
     if robot.counts_per_rev > 0:
-        nu_meas = encoder_velocity(st.ring, k % (robot.enc_window + 1), st.arc, x[:, 2],
-                                   robot.counts_per_rev, robot.R, robot.r,
-                                   robot.enc_window * dt)
+        nu_meas = encoder_velocity(
+            st.ring,
+            k % (robot.enc_window + 1),
+            st.arc,
+            x[:, 2],
+            robot.counts_per_rev,
+            robot.R,
+            robot.r,
+            robot.enc_window * dt,
+        )
     else:
         nu_meas = x[:, 3:5].copy()
     dnu_c = _command_rate(robot, st, nu_c, dnu_held)
     j = inp.d_index[k]
     d = inp.dist[:, j].copy() if j >= 0 else np.zeros(nu_c.shape)
-    step = robot_step(robot.kind, robot.gains, nu_c, dnu_c, nu_meas, x, st.integral, st.c, d,
-                      dt, robot.nom_m, robot.nom_I, robot.R, robot.r, inp.m_true[k],
-                      inp.I_true[k], robot.drive, robot.n_sub)
-    record_step(out, k, x, inp.ref[k], nu_c, dnu_c, step, d, inp.m_true[k], inp.I_true[k],
-                dt, inp.window[k])
+    step = robot_step(
+        robot.kind,
+        robot.gains,
+        nu_c,
+        dnu_c,
+        nu_meas,
+        x,
+        st.integral,
+        st.c,
+        d,
+        dt,
+        robot.nom_m,
+        robot.nom_I,
+        robot.R,
+        robot.r,
+        inp.m_true[k],
+        inp.I_true[k],
+        robot.drive,
+        robot.n_sub,
+    )
+    record_step(
+        out, k, x, inp.ref[k], nu_c, dnu_c, step, d, inp.m_true[k], inp.I_true[k], dt, inp.window[k]
+    )
     x_new, _, integral, c, _, _, _ = step
     if robot.counts_per_rev > 0:
         for i in range(x.shape[0]):
@@ -263,9 +313,15 @@ def ideal_run(k0, k1, host, robot, inp, st, out, held_nu, held_dnu, bounds):
     n_steps = inp.ref.shape[0]
     for k in range(k0, k1):
         if k % host.every == 0:
-            _, nu_c, dnu_c = kanayama_command(st.x[:, :3].copy(), st.x[:, 3:5].copy(),
-                                              inp.ref[k], host.k1, host.k2, host.k3,
-                                              host.analytic)
+            _, nu_c, dnu_c = kanayama_command(
+                st.x[:, :3].copy(),
+                st.x[:, 3:5].copy(),
+                inp.ref[k],
+                host.k1,
+                host.k2,
+                host.k3,
+                host.analytic,
+            )
             held_nu[:] = nu_c
             held_dnu[:] = dnu_c
         robot_period(k, robot, inp, st, out, held_nu, held_dnu)

@@ -130,21 +130,27 @@ def make_validation_set(
         if key not in renderers:
             sensor = SensorSpec(
                 exposure=min(exposure, 0.5 / camera.fps) if interlaced else exposure,
-                read_noise=noise, shot_noise_gain=0.0, vignetting=vignetting,
-                lighting_gradient=gradient, interlaced=interlaced,
+                read_noise=noise,
+                shot_noise_gain=0.0,
+                vignetting=vignetting,
+                lighting_gradient=gradient,
+                interlaced=interlaced,
             )
             renderers[key] = Renderer(camera, scene, sensor)
-        pose = np.array([
-            rng.uniform(-field.length / 2 + margin, field.length / 2 - margin),
-            rng.uniform(-field.width / 2 + margin, field.width / 2 - margin),
-            rng.uniform(-math.pi, math.pi),
-        ])
+        pose = np.array(
+            [
+                rng.uniform(-field.length / 2 + margin, field.length / 2 - margin),
+                rng.uniform(-field.width / 2 + margin, field.width / 2 - margin),
+                rng.uniform(-math.pi, math.pi),
+            ]
+        )
         speed = float(rng.choice(speeds))
         omega = float(rng.uniform(-2.0, 2.0) * speed)
         frame = renderers[key].render(0.0, constant_twist(pose, speed, omega), rng)
         truth = frame.truth[0].pose
-        prediction = truth + rng.normal(0.0, [prediction_sigma[0], prediction_sigma[0],
-                                              prediction_sigma[1]])
+        prediction = truth + rng.normal(
+            0.0, [prediction_sigma[0], prediction_sigma[0], prediction_sigma[1]]
+        )
         frames.append(ValidationFrame(frame.image, truth, prediction, speed, noise))
         if progress is not None:
             progress(1)
@@ -158,16 +164,26 @@ def candidate_grid() -> list[DetectorParams]:
     for values in itertools.product(*(SEARCH_SPACE[k] for k in keys)):
         settings = dict(zip(keys, values, strict=True))
         wmin, wmax, wstep = settings.pop("adaptive_windows")
-        out.append(DetectorParams(adaptive_window_min=wmin, adaptive_window_max=wmax,
-                                  adaptive_window_step=wstep, **settings))
+        out.append(
+            DetectorParams(
+                adaptive_window_min=wmin,
+                adaptive_window_max=wmax,
+                adaptive_window_step=wstep,
+                **settings,
+            )
+        )
     return out
 
 
 def sample_candidates(n: int, rng: np.random.Generator) -> list[DetectorParams]:
     """The defaults, OpenCV-like settings, and ``n - 2`` others drawn from the grid."""
     defaults = DetectorParams()
-    opencv_like = DetectorParams(adaptive_window_min=3, adaptive_window_max=23,
-                                 adaptive_window_step=10, corner_refinement="subpix")
+    opencv_like = DetectorParams(
+        adaptive_window_min=3,
+        adaptive_window_max=23,
+        adaptive_window_step=10,
+        corner_refinement="subpix",
+    )
     grid = [c for c in candidate_grid() if c not in (defaults, opencv_like)]
     picks = rng.choice(len(grid), size=min(max(n - 2, 0), len(grid)), replace=False)
     return [defaults, opencv_like, *(grid[int(i)] for i in sorted(picks))][: max(n, 1)]
@@ -207,8 +223,11 @@ class Evaluation:
 
     def score(self) -> float:
         """Goal-normalised cost: errors and ROI time over their goals, summed."""
-        return (self.position_rmse / GOAL_POSITION_M + self.heading_rmse / GOAL_HEADING_RAD
-                + self.roi_ms / GOAL_ROI_MS)
+        return (
+            self.position_rmse / GOAL_POSITION_M
+            + self.heading_rmse / GOAL_HEADING_RAD
+            + self.roi_ms / GOAL_ROI_MS
+        )
 
 
 def evaluate(
@@ -255,8 +274,7 @@ def evaluate(
 
 def _objectives(e: Evaluation) -> tuple[float, ...]:
     # All minimised.
-    return (-e.detection_rate, -e.roi_rate, e.position_rmse, e.heading_rmse, e.roi_ms,
-            e.full_ms)
+    return (-e.detection_rate, -e.roi_rate, e.position_rmse, e.heading_rmse, e.roi_ms, e.full_ms)
 
 
 def pareto_front(evaluations: Sequence[Evaluation]) -> list[Evaluation]:
@@ -267,7 +285,8 @@ def pareto_front(evaluations: Sequence[Evaluation]) -> list[Evaluation]:
     for i, a in enumerate(objs):
         dominated = any(
             all(bj <= aj for aj, bj in zip(a, b, strict=True)) and b != a
-            for j, b in enumerate(objs) if j != i
+            for j, b in enumerate(objs)
+            if j != i
         )
         if not dominated:
             front.append(evaluations[i])
@@ -290,14 +309,17 @@ def describe(params: DetectorParams) -> str:
     d, p = DetectorParams().to_dict(), params.to_dict()
     w = f"win {params.adaptive_window_min}-{params.adaptive_window_max}"
     rest = [f"{k}={p[k]}" for k in p if p[k] != d[k] and not k.startswith("adaptive_window")]
-    return ", ".join([w, params.corner_refinement] + [r for r in rest
-                                                       if not r.startswith("corner_")])
+    return ", ".join(
+        [w, params.corner_refinement] + [r for r in rest if not r.startswith("corner_")]
+    )
 
 
 def format_table(evaluations: Sequence[Evaluation], mark: Sequence[Evaluation] = ()) -> str:
     """A fixed-width table of evaluations; rows in ``mark`` get a ``*``."""
-    head = (f"{'#':>3} {'det%':>6} {'roi%':>6} {'full%':>6} {'pos mm':>7} {'head deg':>8} "
-            f"{'roi ms':>6} {'full ms':>7}  settings")
+    head = (
+        f"{'#':>3} {'det%':>6} {'roi%':>6} {'full%':>6} {'pos mm':>7} {'head deg':>8} "
+        f"{'roi ms':>6} {'full ms':>7}  settings"
+    )
     lines = [head]
     for i, e in enumerate(evaluations):
         star = "*" if any(e is m for m in mark) else " "

@@ -53,8 +53,10 @@ __all__ = [
 # only needs the specs (a scenario's [sensor] table is a SensorSpec) does not import them.
 _LAZY = {
     **dict.fromkeys(("Frame", "Renderer", "RenderQuality", "RobotTruth"), "sim_camera.render"),
-    **dict.fromkeys(("CalibrationViews", "CharucoSpec", "calibration_views",
-                     "random_board_poses"), "sim_camera.calibration_views"),
+    **dict.fromkeys(
+        ("CalibrationViews", "CharucoSpec", "calibration_views", "random_board_poses"),
+        "sim_camera.calibration_views",
+    ),
 }
 
 

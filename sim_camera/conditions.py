@@ -72,8 +72,14 @@ def _scaled(colour, k):
 
 def _dim_field(k: float) -> FieldSpec:
     f = FieldSpec()
-    names = ("floor_colour", "line_colour", "boundary_colour", "surround_colour",
-             "marker_paper_colour", "marker_ink_colour")
+    names = (
+        "floor_colour",
+        "line_colour",
+        "boundary_colour",
+        "surround_colour",
+        "marker_paper_colour",
+        "marker_ink_colour",
+    )
     return dataclasses.replace(f, **{n: _scaled(getattr(f, n), k) for n in names})
 
 
@@ -147,13 +153,21 @@ def condition_sample(
     speed = omega = 0.0
     if name == "image_corners":
         sx, sy = rng.choice([-1.0, 1.0], size=2)
-        pose = np.array([sx * rng.uniform(f.length / 2 - 0.3, f.length / 2 - 0.2),
-                         sy * rng.uniform(f.width / 2 - 0.3, f.width / 2 - 0.2),
-                         rng.uniform(-math.pi, math.pi)])
+        pose = np.array(
+            [
+                sx * rng.uniform(f.length / 2 - 0.3, f.length / 2 - 0.2),
+                sy * rng.uniform(f.width / 2 - 0.3, f.width / 2 - 0.2),
+                rng.uniform(-math.pi, math.pi),
+            ]
+        )
     else:
-        pose = np.array([rng.uniform(-f.length / 2 + field_margin, f.length / 2 - field_margin),
-                         rng.uniform(-f.width / 2 + field_margin, f.width / 2 - field_margin),
-                         rng.uniform(-math.pi, math.pi)])
+        pose = np.array(
+            [
+                rng.uniform(-f.length / 2 + field_margin, f.length / 2 - field_margin),
+                rng.uniform(-f.width / 2 + field_margin, f.width / 2 - field_margin),
+                rng.uniform(-math.pi, math.pi),
+            ]
+        )
     if name == "fast":
         speed, omega = 1.0, float(rng.uniform(-2.0, 2.0))
         sensor = SensorSpec(exposure=1.0 / 30.0)
@@ -169,6 +183,7 @@ def condition_sample(
         occluders = (_corner_clip(marker, rng),)
     robot = RobotSpec(id=0, marker=marker, appearance=appearance, occluders=occluders)
     scene = Scene(field=field, robots=(robot,))
-    motion: Callable = (constant_twist(pose[None], speed, omega) if speed or omega
-                        else static_poses(pose[None]))
+    motion: Callable = (
+        constant_twist(pose[None], speed, omega) if speed or omega else static_poses(pose[None])
+    )
     return ConditionSample(scene, sensor, motion, speed, omega)

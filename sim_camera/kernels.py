@@ -59,8 +59,17 @@ ROBOT_LEFT_WHEEL_SIDE = 6
 ROBOT_RIGHT_WHEEL_TOP = 7
 ROBOT_RIGHT_WHEEL_SIDE = 8
 #: Robot surface names in index order (rows of render_robot_patch's colour table).
-ROBOT_MATERIALS = ("none", "marker ink", "marker paper", "plate", "side", "left wheel top",
-                   "left wheel side", "right wheel top", "right wheel side")
+ROBOT_MATERIALS = (
+    "none",
+    "marker ink",
+    "marker paper",
+    "plate",
+    "side",
+    "left wheel top",
+    "left wheel side",
+    "right wheel top",
+    "right wheel side",
+)
 
 # Layout of a robot's geometry tuple (robot frame, metres). A box is 5 floats at offset BOX_*
 # from its start: x_min, x_max, y_min, y_max, z_top (standing on the floor).
@@ -111,6 +120,7 @@ def robot_geometry(boxes: np.ndarray, marker: tuple[float, float, float, float])
     geo = tuple(float(v) for v in [*boxes.ravel(), *bound, *marker])
     assert len(geo) == GEO_SIZE
     return geo
+
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 # The per-sample sensor kernels only: lets LLVM vectorise; results are still deterministic for
@@ -334,8 +344,10 @@ def robot_material(ax, ay, gx, gy, px, py, cs, sn, geo, mlo, mhi, ncell):
     z0 = geo[GEO_CHASSIS + BOX_ZTOP]
     qx = rx + hx * z0
     qy = ry + hy * z0
-    if (geo[GEO_CHASSIS + BOX_X0] <= qx <= geo[GEO_CHASSIS + BOX_X1]
-            and geo[GEO_CHASSIS + BOX_Y0] <= qy <= geo[GEO_CHASSIS + BOX_Y1]):
+    if (
+        geo[GEO_CHASSIS + BOX_X0] <= qx <= geo[GEO_CHASSIS + BOX_X1]
+        and geo[GEO_CHASSIS + BOX_Y0] <= qy <= geo[GEO_CHASSIS + BOX_Y1]
+    ):
         mx = qx - geo[GEO_MARKER + MARKER_FORWARD]
         my = qy - geo[GEO_MARKER + MARKER_LEFT]
         half_paper = geo[GEO_MARKER + MARKER_PAPER_HALF]
@@ -356,18 +368,32 @@ def robot_material(ax, ay, gx, gy, px, py, cs, sn, geo, mlo, mhi, ncell):
     best_z = -1.0
     best_m = ROBOT_NONE
     z = _box_entry(
-        rx, ry, hx, hy, inv_x, inv_y,
-        geo[GEO_CHASSIS + BOX_X0], geo[GEO_CHASSIS + BOX_X1],
-        geo[GEO_CHASSIS + BOX_Y0], geo[GEO_CHASSIS + BOX_Y1],
+        rx,
+        ry,
+        hx,
+        hy,
+        inv_x,
+        inv_y,
+        geo[GEO_CHASSIS + BOX_X0],
+        geo[GEO_CHASSIS + BOX_X1],
+        geo[GEO_CHASSIS + BOX_Y0],
+        geo[GEO_CHASSIS + BOX_Y1],
         geo[GEO_CHASSIS + BOX_ZTOP],
     )
     if z >= 0.0:
         best_z = z
         best_m = ROBOT_SIDE  # below the top: a side wall
     z = _box_entry(
-        rx, ry, hx, hy, inv_x, inv_y,
-        geo[GEO_LEFT_WHEEL + BOX_X0], geo[GEO_LEFT_WHEEL + BOX_X1],
-        geo[GEO_LEFT_WHEEL + BOX_Y0], geo[GEO_LEFT_WHEEL + BOX_Y1],
+        rx,
+        ry,
+        hx,
+        hy,
+        inv_x,
+        inv_y,
+        geo[GEO_LEFT_WHEEL + BOX_X0],
+        geo[GEO_LEFT_WHEEL + BOX_X1],
+        geo[GEO_LEFT_WHEEL + BOX_Y0],
+        geo[GEO_LEFT_WHEEL + BOX_Y1],
         geo[GEO_LEFT_WHEEL + BOX_ZTOP],
     )
     if z > best_z:
@@ -375,9 +401,16 @@ def robot_material(ax, ay, gx, gy, px, py, cs, sn, geo, mlo, mhi, ncell):
         on_top = z >= geo[GEO_LEFT_WHEEL + BOX_ZTOP]
         best_m = ROBOT_LEFT_WHEEL_TOP if on_top else ROBOT_LEFT_WHEEL_SIDE
     z = _box_entry(
-        rx, ry, hx, hy, inv_x, inv_y,
-        geo[GEO_RIGHT_WHEEL + BOX_X0], geo[GEO_RIGHT_WHEEL + BOX_X1],
-        geo[GEO_RIGHT_WHEEL + BOX_Y0], geo[GEO_RIGHT_WHEEL + BOX_Y1],
+        rx,
+        ry,
+        hx,
+        hy,
+        inv_x,
+        inv_y,
+        geo[GEO_RIGHT_WHEEL + BOX_X0],
+        geo[GEO_RIGHT_WHEEL + BOX_X1],
+        geo[GEO_RIGHT_WHEEL + BOX_Y0],
+        geo[GEO_RIGHT_WHEEL + BOX_Y1],
         geo[GEO_RIGHT_WHEEL + BOX_ZTOP],
     )
     if z > best_z:
@@ -459,8 +492,20 @@ def render_robot_patch(
             for j in range(w + 1):
                 ri = r0 + i
                 cj = c0 + j
-                mat[i, j] = robot_material(A[ri, cj, 0], A[ri, cj, 1], G[ri, cj, 0], G[ri, cj, 1],
-                                           px, py, cs, sn, geo, mlo, mhi, ncell)
+                mat[i, j] = robot_material(
+                    A[ri, cj, 0],
+                    A[ri, cj, 1],
+                    G[ri, cj, 0],
+                    G[ri, cj, 1],
+                    px,
+                    py,
+                    cs,
+                    sn,
+                    geo,
+                    mlo,
+                    mhi,
+                    ncell,
+                )
         q0 = (t * per_t) % S
         for i in range(h):
             r = r0 + i

@@ -146,9 +146,7 @@ def draw_occluders(
         X = poses[:, 0:1] + c * local[:, 0] - s * local[:, 1]
         Y = poses[:, 1:2] + s * local[:, 0] + c * local[:, 1]
         Z = np.full_like(X, plate_height + occ.lift)
-        px = camera.project(np.stack([X, Y, Z], axis=-1).reshape(-1, 3)).reshape(
-            len(poses), -1, 2
-        )
+        px = camera.project(np.stack([X, Y, Z], axis=-1).reshape(-1, 3)).reshape(len(poses), -1, 2)
         ok = np.all(np.isfinite(px), axis=(1, 2))
         if not np.any(ok):
             continue

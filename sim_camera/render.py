@@ -319,8 +319,9 @@ class Renderer:
             kernels.FLOOR_PAPER: f.marker_paper_colour,
             kernels.FLOOR_INK: f.marker_ink_colour,
         }
-        colours = _colour_rows([surface[k] for k in range(len(kernels.FLOOR_MATERIALS))],
-                               C).astype(np.float64)
+        colours = _colour_rows([surface[k] for k in range(len(kernels.FLOOR_MATERIALS))], C).astype(
+            np.float64
+        )
         texel = 0.004
         tex = floor_texture(f, texel)
         tparams = np.array([1.0 / texel])
@@ -349,8 +350,9 @@ class Renderer:
             kernels.ROBOT_RIGHT_WHEEL_TOP: a.wheel_colour,
             kernels.ROBOT_RIGHT_WHEEL_SIDE: a.wheel_colour,
         }
-        colours = _colour_rows([surface[k] for k in range(len(kernels.ROBOT_MATERIALS))],
-                               self.sensor.channels)
+        colours = _colour_rows(
+            [surface[k] for k in range(len(kernels.ROBOT_MATERIALS))], self.sensor.channels
+        )
         marker = (m.offset[0], m.offset[1], m.size, m.size / 2 + a.paper_margin)
         cells = m.cells()
         return _RobotModel(
@@ -540,8 +542,15 @@ class Renderer:
                     self._gain,
                     signal,
                 )
-                draw_occluders(signal, model.spec.occluders, model.spec.marker.height, p,
-                               self.camera, self._gain, parity)
+                draw_occluders(
+                    signal,
+                    model.spec.occluders,
+                    model.spec.marker.height,
+                    p,
+                    self.camera,
+                    self._gain,
+                    parity,
+                )
 
     def render_signal(self, t_mid: float, pose_at: PoseAt) -> tuple[np.ndarray, Frame]:
         """The noise-free, lit image before quantisation, and the frame's ground truth.

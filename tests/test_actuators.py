@@ -28,9 +28,25 @@ def _coast(params: RobotParams, v0: float, w0: float, seconds: float, dt: float 
     out = []
     for _ in range(int(round(seconds / dt))):
         x, tau, _, _, _, sat, tau_f = robot_step(
-            KINEMATIC_PI, g, x[:, 3:5].copy(), zeros, x[:, 3:5].copy(), x, zeros.copy(),
-            zeros.copy(), zeros, dt, params.m, params.I, params.R, params.r, params.m,
-            params.I, params.drive(), 1)
+            KINEMATIC_PI,
+            g,
+            x[:, 3:5].copy(),
+            zeros,
+            x[:, 3:5].copy(),
+            x,
+            zeros.copy(),
+            zeros.copy(),
+            zeros,
+            dt,
+            params.m,
+            params.I,
+            params.R,
+            params.r,
+            params.m,
+            params.I,
+            params.drive(),
+            1,
+        )
         out.append(x[0, 3:5].copy())
     return np.array(out)
 
@@ -44,8 +60,7 @@ def test_viscous_friction_decays_exponentially():
     rate = 2 * b / (p.m * p.r**2)
     # Friction is held over each 1 ms period: exactly v_k = v0 (1 - rate dt)^k, within
     # k (rate dt)^2 / 2 (1.5 % after 1 s) of the continuous solution.
-    np.testing.assert_allclose(nu[:, 0], 0.5 * (1 - rate * 0.001) ** np.arange(1, 1001),
-                               rtol=1e-9)
+    np.testing.assert_allclose(nu[:, 0], 0.5 * (1 - rate * 0.001) ** np.arange(1, 1001), rtol=1e-9)
     np.testing.assert_allclose(nu[:, 0], 0.5 * np.exp(-rate * t), rtol=0.016)
     np.testing.assert_allclose(nu[:, 1], 0.0, atol=1e-15)
 
@@ -85,20 +100,39 @@ def _step_torque(params: RobotParams, wheel_speed: float, demand: float):
     x = np.array([[0.0, 0.0, 0.0, v, 0.0]])
     nu = x[:, 3:5].copy()
     _, tau, _, _, _, sat, _ = robot_step(
-        COMPUTED_TORQUE, g, nu, np.array([[a_v, 0.0]]), nu, x, np.zeros((1, 2)),
-        np.zeros((1, 2)), np.zeros((1, 2)), 0.001, params.m, params.I, params.R, params.r,
-        params.m, params.I, params.drive(), 1)
+        COMPUTED_TORQUE,
+        g,
+        nu,
+        np.array([[a_v, 0.0]]),
+        nu,
+        x,
+        np.zeros((1, 2)),
+        np.zeros((1, 2)),
+        np.zeros((1, 2)),
+        0.001,
+        params.m,
+        params.I,
+        params.R,
+        params.r,
+        params.m,
+        params.I,
+        params.drive(),
+        1,
+    )
     return tau[0], sat[0]
 
 
-@pytest.mark.parametrize("speed,demand,expected,saturated", [
-    (0.0, 1.0, 1.0, 0.0),     # within the stall torque
-    (0.0, 5.0, 2.5, 1.0),     # clipped at the stall torque
-    (0.0, -5.0, -2.5, 1.0),
-    (20.0, 5.0, 2.5 * (1 - 20 / 50), 1.0),  # back-EMF: less torque at speed
-    (20.0, -5.0, -2.5, 1.0),  # braking: the current limit, not the voltage, binds
-    (60.0, 0.0, -2.5 * (60 / 50 - 1), 1.0),  # above the no-load speed the motor brakes
-])
+@pytest.mark.parametrize(
+    "speed,demand,expected,saturated",
+    [
+        (0.0, 1.0, 1.0, 0.0),  # within the stall torque
+        (0.0, 5.0, 2.5, 1.0),  # clipped at the stall torque
+        (0.0, -5.0, -2.5, 1.0),
+        (20.0, 5.0, 2.5 * (1 - 20 / 50), 1.0),  # back-EMF: less torque at speed
+        (20.0, -5.0, -2.5, 1.0),  # braking: the current limit, not the voltage, binds
+        (60.0, 0.0, -2.5 * (60 / 50 - 1), 1.0),  # above the no-load speed the motor brakes
+    ],
+)
 def test_torque_limit_with_back_emf(speed, demand, expected, saturated):
     p = RobotParams(tau_max=2.5, no_load_speed=50.0)
     tau, sat = _step_torque(p, speed, demand)
@@ -112,9 +146,16 @@ def test_limits_and_friction_off_change_nothing():
     np.testing.assert_array_equal(sat, [0.0, 0.0])
 
 
-@pytest.mark.parametrize("key,value", [("friction_coulomb", -0.1), ("rolling_resistance",
-                                       float("nan")), ("friction_viscous", float("inf")),
-                                       ("friction_smoothing", 0.0), ("no_load_speed", -1.0)])
+@pytest.mark.parametrize(
+    "key,value",
+    [
+        ("friction_coulomb", -0.1),
+        ("rolling_resistance", float("nan")),
+        ("friction_viscous", float("inf")),
+        ("friction_smoothing", 0.0),
+        ("no_load_speed", -1.0),
+    ],
+)
 def test_bad_drive_parameters_are_rejected(key, value):
     with pytest.raises(ControlConfigError, match=key):
         RobotParams(tau_max=1.0, **{key: value})
@@ -134,8 +175,9 @@ def test_scenario_defaults_and_switches():
     for key, value in FIELD_DRIVE.items():
         assert getattr(field, key) == value
     # A file can switch each part off and keeps the rest of the base's robot.
-    s = scenario_from_dict({"base": "field-round-rectangle",
-                            "robot": {"friction_coulomb": 0.0, "m": 5.0}})
+    s = scenario_from_dict(
+        {"base": "field-round-rectangle", "robot": {"friction_coulomb": 0.0, "m": 5.0}}
+    )
     assert s.robot.friction_coulomb == 0.0 and s.robot.m == 5.0
     assert s.robot.tau_max == FIELD_DRIVE["tau_max"]
     assert s.robot.rolling_resistance == FIELD_DRIVE["rolling_resistance"]
@@ -148,8 +190,7 @@ def test_friction_makes_the_mass_change_visible_on_the_straight_line():
     # paper-straight-friction, disturbed: m 4 -> 6 kg at 15 s, disturbance from 25 s. In
     # steady tracking the motors carry the friction, so between 20 and 25 s their total torque
     # exceeds the nominal run's by the extra rolling resistance c_rr (6 - 4) kg g r.
-    base = get_scenario("paper-straight-friction").with_options(controller="smdc",
-                                                                duration=25.0)
+    base = get_scenario("paper-straight-friction").with_options(controller="smdc", duration=25.0)
     nominal = simulate(base, [0])
     disturbed = simulate(base.with_options(condition="disturbed"), [0])
     t = nominal.column("t")[0]
@@ -165,6 +206,7 @@ def test_friction_makes_the_mass_change_visible_on_the_straight_line():
     tf = disturbed.column("tau_f_r")[0][k]
     assert np.all(tf < 0)
     # Without friction (the paper's own scenario) the change leaves the torque at zero.
-    plain = get_scenario("paper-straight").with_options(controller="smdc", duration=25.0,
-                                                        condition="disturbed")
+    plain = get_scenario("paper-straight").with_options(
+        controller="smdc", duration=25.0, condition="disturbed"
+    )
     assert abs(total(simulate(plain, [0]))) < 1e-3 * expected

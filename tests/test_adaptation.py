@@ -17,8 +17,9 @@ P = RobotParams()
 DT = 0.001
 
 
-def _adapt(ctrl: ASMDC, s: tuple[float, float], steps: int, params: RobotParams = P,
-           c0=None) -> np.ndarray:
+def _adapt(
+    ctrl: ASMDC, s: tuple[float, float], steps: int, params: RobotParams = P, c0=None
+) -> np.ndarray:
     """Gains after ``steps`` periods with the sliding variables held at ``s`` (integral 0,
     velocity error s, no command rate), shape (steps + 1, 2)."""
     g = ctrl.packed(params)
@@ -27,8 +28,20 @@ def _adapt(ctrl: ASMDC, s: tuple[float, float], steps: int, params: RobotParams 
     nu_c = np.array([s], float)  # e_c = s with a zero integral
     out = [c[0].copy()]
     for _ in range(steps):
-        _, _, c, _ = dynamic_step(ASMDC_KIND, g, nu_c, np.zeros((1, 2)), nu, np.zeros((1, 2)),
-                                  c, DT, params.m, params.I, params.R, params.r)
+        _, _, c, _ = dynamic_step(
+            ASMDC_KIND,
+            g,
+            nu_c,
+            np.zeros((1, 2)),
+            nu,
+            np.zeros((1, 2)),
+            c,
+            DT,
+            params.m,
+            params.I,
+            params.R,
+            params.r,
+        )
         out.append(c[0].copy())
     return np.array(out)
 
@@ -92,9 +105,25 @@ def test_adaptation_holds_while_a_wheel_is_at_its_limit():
         ctrl = ASMDC(adaptation=law)
         c0 = np.array([ctrl.c0], float)
         _, tau, _, c, _, sat, _ = robot_step(
-            ASMDC_KIND, ctrl.packed(p), nu_c, np.zeros((1, 2)), np.zeros((1, 2)), x,
-            np.zeros((1, 2)), c0, np.zeros((1, 2)), DT, p.m, p.I, p.R, p.r, p.m, p.I,
-            p.drive(), 1)
+            ASMDC_KIND,
+            ctrl.packed(p),
+            nu_c,
+            np.zeros((1, 2)),
+            np.zeros((1, 2)),
+            x,
+            np.zeros((1, 2)),
+            c0,
+            np.zeros((1, 2)),
+            DT,
+            p.m,
+            p.I,
+            p.R,
+            p.r,
+            p.m,
+            p.I,
+            p.drive(),
+            1,
+        )
         assert sat[0].max() == 1.0 and np.abs(tau).max() == pytest.approx(0.01)
         assert bool(np.all(c > c0)) is grows
         if not grows:
@@ -104,19 +133,28 @@ def test_adaptation_holds_while_a_wheel_is_at_its_limit():
 def test_scenario_defaults_of_the_law():
     for name in ("paper-straight", "paper-round-rectangle"):
         assert get_scenario(name).make_controller("asmdc").adaptation == "paper"
-    for name in ("field-round-rectangle", "field-circle", "field-figure-eight",
-                 "field-round-rectangle-ideal"):
+    for name in (
+        "field-round-rectangle",
+        "field-circle",
+        "field-figure-eight",
+        "field-round-rectangle-ideal",
+    ):
         assert get_scenario(name).make_controller("asmdc").adaptation == "bounded"
 
 
 def test_config_key_selects_the_paper_law_and_round_trips():
-    s = scenario_from_dict({"base": "field-round-rectangle",
-                            "controllers": {"asmdc": {"adaptation": "paper", "rho": [10, 10]}}})
+    s = scenario_from_dict(
+        {
+            "base": "field-round-rectangle",
+            "controllers": {"asmdc": {"adaptation": "paper", "rho": [10, 10]}},
+        }
+    )
     ctrl = s.make_controller("asmdc")
     assert ctrl.adaptation == "paper" and ctrl.rho == (10.0, 10.0)
     # A file changing only the gains keeps the base's bounded law.
-    t = scenario_from_dict({"base": "field-round-rectangle",
-                            "controllers": {"asmdc": {"rho": [10, 10]}}})
+    t = scenario_from_dict(
+        {"base": "field-round-rectangle", "controllers": {"asmdc": {"rho": [10, 10]}}}
+    )
     assert t.make_controller("asmdc").adaptation == "bounded"
     # The resolved config reproduces the law.
     for sc in (s, t):
@@ -124,16 +162,20 @@ def test_config_key_selects_the_paper_law_and_round_trips():
         assert again.make_controller("asmdc") == sc.make_controller("asmdc")
 
 
-@pytest.mark.parametrize("gains,word", [({"adaptation": "robust"}, "adaptation"),
-                                        ({"c_max": [1.0]}, "c_max"),
-                                        ({"c_max": -1.0}, "c_max"),
-                                        ({"sigma": float("nan")}, "sigma")])
+@pytest.mark.parametrize(
+    "gains,word",
+    [
+        ({"adaptation": "robust"}, "adaptation"),
+        ({"c_max": [1.0]}, "c_max"),
+        ({"c_max": -1.0}, "c_max"),
+        ({"sigma": float("nan")}, "sigma"),
+    ],
+)
 def test_bad_adaptation_options_are_rejected(gains, word):
     with pytest.raises(ControlConfigError, match=word):
         ASMDC(**gains)
     with pytest.raises(ScenarioError, match=word):
-        scenario_from_dict({"base": "field-round-rectangle",
-                            "controllers": {"asmdc": gains}})
+        scenario_from_dict({"base": "field-round-rectangle", "controllers": {"asmdc": gains}})
 
 
 def _torque_at_limit(law: str, nu_meas, nu_c, p: RobotParams) -> tuple[np.ndarray, np.ndarray]:
@@ -142,9 +184,25 @@ def _torque_at_limit(law: str, nu_meas, nu_c, p: RobotParams) -> tuple[np.ndarra
     x = np.array([[0.0, 0.0, 0.0, *nu_meas]])
     nu = np.array([nu_meas], float)
     _, tau, _, _, _, sat, _ = robot_step(
-        ASMDC_KIND, ctrl.packed(p), np.array([nu_c], float), np.zeros((1, 2)), nu, x,
-        np.zeros((1, 2)), np.array([ctrl.c0], float), np.zeros((1, 2)), DT, p.m, p.I, p.R,
-        p.r, p.m, p.I, p.drive(), 1)
+        ASMDC_KIND,
+        ctrl.packed(p),
+        np.array([nu_c], float),
+        np.zeros((1, 2)),
+        nu,
+        x,
+        np.zeros((1, 2)),
+        np.array([ctrl.c0], float),
+        np.zeros((1, 2)),
+        DT,
+        p.m,
+        p.I,
+        p.R,
+        p.r,
+        p.m,
+        p.I,
+        p.drive(),
+        1,
+    )
     return tau[0], sat[0]
 
 
@@ -153,8 +211,7 @@ def test_scale_to_limits_keeps_the_direction_of_the_demand():
     tau = np.array([[3.0, -1.0], [1.0, -2.0], [-4.0, -5.0]])
     sat = np.zeros((3, 2))
     scale_to_limits(tau, np.zeros((3, 2)), 2.5, np.inf, P.R, P.r, sat)
-    np.testing.assert_allclose(tau, [[2.5, -2.5 / 3.0], [1.0, -2.0], [-2.0, -2.5]],
-                               rtol=1e-15)
+    np.testing.assert_allclose(tau, [[2.5, -2.5 / 3.0], [1.0, -2.0], [-2.0, -2.5]], rtol=1e-15)
     np.testing.assert_array_equal(sat, [[1, 0], [0, 0], [1, 1]])
 
 

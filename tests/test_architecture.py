@@ -51,11 +51,16 @@ def test_packages_import_only_what_the_layering_allows(package):
             if top in PACKAGES and top not in ALLOWED[package]:
                 bad.append(f"{path.relative_to(ROOT)}:{line} imports {module}")
             parts = module.split(".")
-            if package == "sim_camera" and top == "vision" and (
-                    len(parts) < 2 or parts[1] not in SIM_CAMERA_VISION_MODULES):
+            if (
+                package == "sim_camera"
+                and top == "vision"
+                and (len(parts) < 2 or parts[1] not in SIM_CAMERA_VISION_MODULES)
+            ):
                 allowed = ", ".join(sorted(SIM_CAMERA_VISION_MODULES))
-                bad.append(f"{path.relative_to(ROOT)}:{line} imports {module} (sim_camera may "
-                           f"import only vision.{{{allowed}}})")
+                bad.append(
+                    f"{path.relative_to(ROOT)}:{line} imports {module} (sim_camera may "
+                    f"import only vision.{{{allowed}}})"
+                )
     assert not bad, "\n".join(bad)
 
 
@@ -65,10 +70,13 @@ def test_the_simulator_loads_no_vision_beyond_its_geometry():
     import subprocess
     import sys
 
-    code = ("import sys, sim_camera; "
-            "print(' '.join(sorted(m for m in sys.modules if m.startswith('vision.'))))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, cwd=ROOT)
+    code = (
+        "import sys, sim_camera; "
+        "print(' '.join(sorted(m for m in sys.modules if m.startswith('vision.'))))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+    )
     loaded = {m.split(".")[1] for m in out.stdout.split()}
     assert loaded and loaded <= SIM_CAMERA_VISION_MODULES, sorted(loaded)
 
@@ -76,8 +84,11 @@ def test_the_simulator_loads_no_vision_beyond_its_geometry():
 def test_the_rules_see_imports():
     # The walker must find the imports it judges: these modules import our packages (the
     # command line itself imports them lazily, by name).
-    found = {m.split(".")[0] for name in ("run_folder.py", "cmd_render.py")
-             for _, m in _imports(ROOT / "experiments" / name)}
+    found = {
+        m.split(".")[0]
+        for name in ("run_folder.py", "cmd_render.py")
+        for _, m in _imports(ROOT / "experiments" / name)
+    }
     assert {"control", "vision", "sim_camera", "experiments"} <= found
 
 
@@ -86,8 +97,11 @@ def test_scenario_registry_is_filled_by_importing_the_scenario_module():
     import subprocess
     import sys
 
-    code = ("from experiments.scenario import SCENARIOS, get_scenario; "
-            "print(get_scenario('paper-straight').name, 'field-round-rectangle' in SCENARIOS)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, cwd=ROOT)
+    code = (
+        "from experiments.scenario import SCENARIOS, get_scenario; "
+        "print(get_scenario('paper-straight').name, 'field-round-rectangle' in SCENARIOS)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+    )
     assert out.stdout.split() == ["paper-straight", "True"]

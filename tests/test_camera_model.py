@@ -265,14 +265,18 @@ def test_lens_model_against_opencv_and_its_inverse():
     rng = np.random.default_rng(11)
     dist = np.array([-0.12, 0.03, 8e-4, -6e-4, -0.004])
     xy = rng.uniform(-0.6, 0.6, size=(200, 2))
-    ref, _ = cv2.projectPoints(np.c_[xy, np.ones(len(xy))], np.zeros(3), np.zeros(3), np.eye(3),
-                               dist)
+    ref, _ = cv2.projectPoints(
+        np.c_[xy, np.ones(len(xy))], np.zeros(3), np.zeros(3), np.eye(3), dist
+    )
     mine = distort_normalized(xy, dist)
     assert np.max(np.abs(mine - ref.reshape(-1, 2))) < 1e-12
     assert np.max(np.abs(undistort_normalized(mine, dist) - xy)) < 1e-12
     r = np.linalg.norm(xy, axis=1)
-    assert np.allclose(radial_profile(r, dist), r * (1 + dist[0] * r**2 + dist[1] * r**4
-                                                     + dist[4] * r**6), rtol=1e-14)
+    assert np.allclose(
+        radial_profile(r, dist),
+        r * (1 + dist[0] * r**2 + dist[1] * r**4 + dist[4] * r**6),
+        rtol=1e-14,
+    )
 
 
 def test_old_import_paths_are_the_new_objects():

@@ -18,16 +18,19 @@ HEAVY = ("numba", "matplotlib", "scipy", "cv2", "rerun", "av", "importlib.metada
 
 def _modules_after(argv: list[str]) -> tuple[int, set[str]]:
     """Exit code and imported module names of ``wmrlab ARGV`` in a fresh interpreter."""
-    code = ("import json, sys, experiments.cli as c\n"
-            "try:\n"
-            f"    rc = c.main({argv!r})\n"
-            "except SystemExit as e:\n"
-            "    rc = e.code or 0\n"
-            "sys.stdout.flush()\n"
-            "sys.stderr.write(json.dumps([rc, sorted(sys.modules)]))\n")
+    code = (
+        "import json, sys, experiments.cli as c\n"
+        "try:\n"
+        f"    rc = c.main({argv!r})\n"
+        "except SystemExit as e:\n"
+        "    rc = e.code or 0\n"
+        "sys.stdout.flush()\n"
+        "sys.stderr.write(json.dumps([rc, sorted(sys.modules)]))\n"
+    )
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                          cwd=ROOT)
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, cwd=ROOT
+    )
     rc, modules = json.loads(done.stderr.strip().splitlines()[-1])
     return rc, set(modules)
 
@@ -61,10 +64,17 @@ def test_listed_help_is_what_each_module_registers():
         assert (stub.dest, stub.help) == (real.dest, real.help)
 
 
-@pytest.mark.parametrize(("argv", "name"), [(["run", "x"], "run"), (["--version"], None),
-                                            (["-h", "sweep"], "sweep"), (["--", "run"], "run"),
-                                            (["--"], None),
-                                            ([], None)])
+@pytest.mark.parametrize(
+    ("argv", "name"),
+    [
+        (["run", "x"], "run"),
+        (["--version"], None),
+        (["-h", "sweep"], "sweep"),
+        (["--", "run"], "run"),
+        (["--"], None),
+        ([], None),
+    ],
+)
 def test_command_in(argv, name):
     assert cli.command_in(argv) == name
 

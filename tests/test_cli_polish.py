@@ -26,8 +26,9 @@ def _help(command: str) -> str:
     return sub.choices[command].format_help()
 
 
-@pytest.mark.parametrize("command", ["run", "render", "locate", "calibrate",
-                                     "calibration-views", "tune-vision"])
+@pytest.mark.parametrize(
+    "command", ["run", "render", "locate", "calibrate", "calibration-views", "tune-vision"]
+)
 def test_every_default_is_shown_once_in_help(command):
     parser = next(a for a in build_parser()._actions if a.dest == "command").choices[command]
     text = _help(command)
@@ -50,8 +51,15 @@ def test_run_help_names_the_scenario_default():
 def test_scenarios_in_plain_words(capsys):
     assert main(["scenarios"]) == 0
     out = capsys.readouterr().out
-    for word in ("field-round-rectangle", "paper-straight", "asmdc", "smdc", "figure-eight",
-                 "nominal", "disturbed"):
+    for word in (
+        "field-round-rectangle",
+        "paper-straight",
+        "asmdc",
+        "smdc",
+        "figure-eight",
+        "nominal",
+        "disturbed",
+    ):
         assert word in out
     assert not re.search(r":(class|func|meth):|``|SPEC", out)
 
@@ -83,30 +91,57 @@ def test_calibration_views_then_calibrate(tmp_path, capsys):
 
 def test_render_takes_the_camera_scenarios_sensor_and_marker(tmp_path, capsys):
     scen = tmp_path / "scen.toml"
-    scen.write_text('base = "field-circle"\n[marker]\nid = 7\nsize = 0.1\n'
-                    '[sensor]\nread_noise = 0.0\nshot_noise_gain = 0.0\n'
-                    '[camera]\nwidth = 640\nheight = 480\n')
+    scen.write_text(
+        'base = "field-circle"\n[marker]\nid = 7\nsize = 0.1\n'
+        "[sensor]\nread_noise = 0.0\nshot_noise_gain = 0.0\n"
+        "[camera]\nwidth = 640\nheight = 480\n"
+    )
     assert main(["render", str(scen), "--pose", "0.2,0.1,0.5", "--out", str(tmp_path / "a")]) == 0
     truth = json.loads((tmp_path / "a" / "truth.json").read_text())
     robot = truth["robots"][0]
     assert robot["marker"]["id"] == 7 and robot["marker"]["size"] == 0.1
     assert (truth["width"], truth["height"]) == (640, 480)
     # No noise in the scenario's sensor: the same image with two seeds.
-    assert main(["render", str(scen), "--pose", "0.2,0.1,0.5", "--seed", "5", "--out",
-                 str(tmp_path / "b")]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(scen),
+                "--pose",
+                "0.2,0.1,0.5",
+                "--seed",
+                "5",
+                "--out",
+                str(tmp_path / "b"),
+            ]
+        )
+        == 0
+    )
     a, b = ((tmp_path / d / "frame.png").read_bytes() for d in "ab")
     assert a == b
     # An option given with a non-default value overrides the scenario's.
-    assert main(["render", str(scen), "--pose", "0.2,0.1,0.5", "--marker-id", "3", "--out",
-                 str(tmp_path / "c")]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(scen),
+                "--pose",
+                "0.2,0.1,0.5",
+                "--marker-id",
+                "3",
+                "--out",
+                str(tmp_path / "c"),
+            ]
+        )
+        == 0
+    )
     truth = json.loads((tmp_path / "c" / "truth.json").read_text())
     assert truth["robots"][0]["marker"]["id"] == 3
     capsys.readouterr()
     # Every built-in camera scenario renders; a scenario without a camera is refused.
     for name in ("field-round-rectangle", "field-circle", "field-figure-eight"):
         assert main(["render", name, "--pose", "0,0,0", "--out", str(tmp_path / name)]) == 0
-    assert main(["render", "paper-straight", "--pose", "0,0,0", "--out",
-                 str(tmp_path / "p")]) == 2
+    assert main(["render", "paper-straight", "--pose", "0,0,0", "--out", str(tmp_path / "p")]) == 2
     err = capsys.readouterr().err
     assert "has no camera" in err and err.count("\n") == 1
     assert not (tmp_path / "p").exists()

@@ -34,9 +34,23 @@ def _ts(path):
 def ideal_compare(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("cmp")
     out = tmp / "cmp"
-    code = main(["compare", "paper-round-rectangle", "--controllers", "smdc,asmdc,kinematic-pi",
-                 "--condition", "disturbed", "--seed", "3", "--duration", "30", "--out",
-                 str(out), "--quiet"])
+    code = main(
+        [
+            "compare",
+            "paper-round-rectangle",
+            "--controllers",
+            "smdc,asmdc,kinematic-pi",
+            "--condition",
+            "disturbed",
+            "--seed",
+            "3",
+            "--duration",
+            "30",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert code == 0
     return tmp, out
 
@@ -47,8 +61,22 @@ def camera_compare(tmp_path_factory):
     scenario = tmp / "cam.toml"
     scenario.write_text(CAMERA)
     out = tmp / "cmp"
-    code = main(["compare", str(scenario), "--controllers", "smdc,asmdc", "--seed", "5",
-                 "--condition", "disturbed", "--out", str(out), "--quiet", "--no-rerun"])
+    code = main(
+        [
+            "compare",
+            str(scenario),
+            "--controllers",
+            "smdc,asmdc",
+            "--seed",
+            "5",
+            "--condition",
+            "disturbed",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-rerun",
+        ]
+    )
     assert code == 0
     return tmp, scenario, out
 
@@ -57,9 +85,26 @@ def test_compare_runs_are_byte_identical_to_wmrlab_run(ideal_compare):
     tmp, out = ideal_compare
     for ctrl in ("smdc", "asmdc"):
         single = tmp / f"run-{ctrl}"
-        assert main(["run", "paper-round-rectangle", "--controller", ctrl, "--condition",
-                     "disturbed", "--seed", "3", "--duration", "30", "--out", str(single),
-                     "--quiet"]) == 0
+        assert (
+            main(
+                [
+                    "run",
+                    "paper-round-rectangle",
+                    "--controller",
+                    ctrl,
+                    "--condition",
+                    "disturbed",
+                    "--seed",
+                    "3",
+                    "--duration",
+                    "30",
+                    "--out",
+                    str(single),
+                    "--quiet",
+                ]
+            )
+            == 0
+        )
         for name in ("timeseries.csv", "config.toml"):
             assert (out / ctrl / name).read_bytes() == (single / name).read_bytes(), name
         a = json.loads((out / ctrl / "metrics.json").read_text())
@@ -93,8 +138,7 @@ def test_comparison_tables_match_each_runs_metrics(ideal_compare):
         for r, w in zip(mine, [*m["windows"], m["overall"]], strict=True):
             assert float(r["position_rms"]) == pytest.approx(w["position_rms"], rel=1e-9)
             assert float(r["heading_max_deg"]) == pytest.approx(w["heading_max_deg"], rel=1e-9)
-            assert float(r["peak_torque_left"]) == pytest.approx(w["peak_torque"]["left"],
-                                                                 rel=1e-9)
+            assert float(r["peak_torque_left"]) == pytest.approx(w["peak_torque"]["left"], rel=1e-9)
     md = (out / "comparison.md").read_text()
     assert md.count("| smdc |") == 5  # 4 window rows + the gains row
     assert (out / "comparison.png").stat().st_size > 50_000
@@ -116,20 +160,41 @@ def test_camera_compare_streams_and_outputs(camera_compare):
     assert 3 <= dropped.count("1") <= 30  # 15 % of 90 frames
     for key in ("t", "dropped", "t_available"):  # camera drops, vision latency
         assert [r[key] for r in frames["smdc"]] == [r[key] for r in frames["asmdc"]], key
-    radio = [json.loads((out / c / "metrics.json").read_text())["vision"]["latency"]
-             for c in ("smdc", "asmdc")]
+    radio = [
+        json.loads((out / c / "metrics.json").read_text())["vision"]["latency"]
+        for c in ("smdc", "asmdc")
+    ]
     for key in ("radio_mean", "commands_sent", "commands_lost"):
         assert radio[0][key] == radio[1][key], key
     # The disturbed condition starts at 25 s: the parameter change is not reached in 3 s.
     # Byte-identical to a separate `wmrlab run` (frames.csv apart from its wall-time column).
     single = tmp / "single"
-    assert main(["run", str(scenario), "--controller", "asmdc", "--seed", "5", "--condition",
-                 "disturbed", "--out", str(single), "--quiet", "--no-rerun"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(scenario),
+                "--controller",
+                "asmdc",
+                "--seed",
+                "5",
+                "--condition",
+                "disturbed",
+                "--out",
+                str(single),
+                "--quiet",
+                "--no-rerun",
+            ]
+        )
+        == 0
+    )
     assert (out / "asmdc" / "timeseries.csv").read_bytes() == (
-        single / "timeseries.csv").read_bytes()
+        single / "timeseries.csv"
+    ).read_bytes()
     strip = [{k: v for k, v in r.items() if k != "compute_ms"} for r in frames["asmdc"]]
-    assert strip == [{k: v for k, v in r.items() if k != "compute_ms"}
-                     for r in _csv(single / "frames.csv")]
+    assert strip == [
+        {k: v for k, v in r.items() if k != "compute_ms"} for r in _csv(single / "frames.csv")
+    ]
     # Tiled video: H.264, two 720-pixel tiles, one frame per frame that reached the host.
     with av.open(str(out / "comparison.mp4")) as c:
         s = c.streams.video[0]
@@ -157,7 +222,7 @@ def test_composite_draws_the_robot_over_the_empty_field(camera_compare):
     xy = rec[0, 1:3]
     px = cam.project(np.array([[xy[0], xy[1], 0.0]]))[0]
     r, c = int(round(px[1])), int(round(px[0]))
-    assert changed[r - 10:r + 10, c - 10:c + 10].mean() > 0.3
+    assert changed[r - 10 : r + 10, c - 10 : c + 10].mean() > 0.3
     # Red reference line: strongly red pixels exist.
     red = (img[:, :, 2] > 150) & (img[:, :, 1] < 90) & (img[:, :, 0] < 90)
     assert red.sum() > 200
@@ -166,8 +231,9 @@ def test_composite_draws_the_robot_over_the_empty_field(camera_compare):
 @pytest.mark.parametrize("controllers", ["smdc,nope", "smdc,,asmdc", "smdc,smdc", ""])
 def test_bad_controller_lists_exit_2_and_write_nothing(tmp_path, capsys, controllers):
     out = tmp_path / "cmp"
-    code = main(["compare", "paper-straight", "--controllers", controllers, "--out", str(out),
-                 "--quiet"])
+    code = main(
+        ["compare", "paper-straight", "--controllers", controllers, "--out", str(out), "--quiet"]
+    )
     assert code == 2
     err = capsys.readouterr().err
     assert err.startswith("wmrlab compare: error: --controllers") and err.count("\n") == 1
@@ -176,8 +242,20 @@ def test_bad_controller_lists_exit_2_and_write_nothing(tmp_path, capsys, control
 
 def test_force_replaces_only_a_compare_output(ideal_compare, tmp_path, capsys):
     _, out = ideal_compare
-    code = main(["compare", "paper-straight", "--controllers", "smdc", "--duration", "1",
-                 "--out", str(out / "smdc"), "--force", "--quiet"])
+    code = main(
+        [
+            "compare",
+            "paper-straight",
+            "--controllers",
+            "smdc",
+            "--duration",
+            "1",
+            "--out",
+            str(out / "smdc"),
+            "--force",
+            "--quiet",
+        ]
+    )
     assert code == 2  # a run folder, not a compare output
     assert "not a previous `wmrlab compare` output" in capsys.readouterr().err
     assert (out / "smdc" / "timeseries.csv").is_file()

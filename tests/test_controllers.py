@@ -96,15 +96,23 @@ def test_asmdc_dead_zone_and_projection_options():
 
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))
 def test_every_controller_runs_finite_and_deterministic(name):
-    s = get_scenario("field-round-rectangle-ideal").with_options(controller=name, duration=3.0,
-                                                                 condition="disturbed")
+    s = get_scenario("field-round-rectangle-ideal").with_options(
+        controller=name, duration=3.0, condition="disturbed"
+    )
     a, b = simulate(s, [7]), simulate(s, [7])
     assert np.all(np.isfinite(a.records))
     np.testing.assert_array_equal(a.records, b.records)
 
 
-@pytest.mark.parametrize("gains,word", [({"beta": 0.0}, "beta"), ({"rho": [1.0]}, "rho"),
-                                        ({"eps": -1}, "eps"), ({"gamma": 1}, "gamma")])
+@pytest.mark.parametrize(
+    "gains,word",
+    [
+        ({"beta": 0.0}, "beta"),
+        ({"rho": [1.0]}, "rho"),
+        ({"eps": -1}, "eps"),
+        ({"gamma": 1}, "gamma"),
+    ],
+)
 def test_bad_gains_are_rejected(gains, word):
     with pytest.raises(ControlConfigError, match=word):
         make_controller("asmdc", **gains)

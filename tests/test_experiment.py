@@ -42,8 +42,15 @@ def short_run(tmp_path_factory):
 
 
 def test_outputs_exist(short_run):
-    for name in ("config.toml", "timeseries.csv", "metrics.json", "figure.png", "frames.csv",
-                 "overlay.mp4", "recording.rrd"):
+    for name in (
+        "config.toml",
+        "timeseries.csv",
+        "metrics.json",
+        "figure.png",
+        "frames.csv",
+        "overlay.mp4",
+        "recording.rrd",
+    ):
         assert (short_run / name).stat().st_size > 0, name
 
 
@@ -55,15 +62,24 @@ def test_frames_csv_and_metrics_agree(short_run):
     # the last controller step is at 3.999 s.
     expected = int(np.floor((3.999 - 1 / 60) * 30000 / 1001)) + 1
     assert len(frames) == v["frames"] == expected == 120
-    assert list(frames[0])[:9] == ["t", "x", "y", "theta", "x_est", "y_est", "theta_est",
-                                   "found", "t_available"]
+    assert list(frames[0])[:9] == [
+        "t",
+        "x",
+        "y",
+        "theta",
+        "x_est",
+        "y_est",
+        "theta_est",
+        "found",
+        "t_available",
+    ]
     found = [f for f in frames if f["found"] == "1"]
     assert len(found) == v["found"]
     assert v["detection_rate"] == pytest.approx(len(found) / len(frames))
-    d = np.array([[float(f["x_est"]) - float(f["x"]), float(f["y_est"]) - float(f["y"])]
-                  for f in found])
-    assert v["position_rmse"] == pytest.approx(np.sqrt(np.mean(np.sum(d**2, axis=1))),
-                                               rel=1e-6)
+    d = np.array(
+        [[float(f["x_est"]) - float(f["x"]), float(f["y_est"]) - float(f["y"])] for f in found]
+    )
+    assert v["position_rmse"] == pytest.approx(np.sqrt(np.mean(np.sum(d**2, axis=1))), rel=1e-6)
     t = np.array([float(f["t"]) for f in frames])
     t_av = np.array([float(f["t_available"]) for f in frames])
     np.testing.assert_allclose(np.diff(t), 1 / 29.97, atol=1e-9)
@@ -106,8 +122,15 @@ def test_rrd_reads_back_with_entities_and_samples(short_run):
         counts[chunk.entity_path] = counts.get(chunk.entity_path, 0) + chunk.num_rows
     m = json.loads((short_run / "metrics.json").read_text())
     frames = m["vision"]["frames"]
-    for entity in ("/camera/image", "/camera/truth", "/field/truth", "/errors/position",
-                   "/gains/c1", "/torque/right", "/vision/position_error"):
+    for entity in (
+        "/camera/image",
+        "/camera/truth",
+        "/field/truth",
+        "/errors/position",
+        "/gains/c1",
+        "/torque/right",
+        "/vision/position_error",
+    ):
         assert entity in counts, (entity, sorted(counts))
     # One video sample per frame (+ the static codec row), one truth arrow per frame,
     # time series at 200 Hz over 4 s.
@@ -150,16 +173,19 @@ def test_vision_loss_triggers_failsafe(tmp_path):
     assert v[-1] > 0.1
 
 
-@pytest.mark.parametrize("text,word", [
-    ('[camera]\nfile = "nope.toml"\n', "nope.toml"),
-    ('[camera]\nwidht = 640\n', "widht"),
-    ('[camera]\nwidth = 641\n', "641"),
-    ('[sensor]\nexposure = -1\n', "exposure"),
-    ('[marker]\ndictionary = "DICT_9X9_1"\n', "DICT_9X9_1"),
-    ('[radio]\nloss = 1.5\n', "loss"),
-    ('[processing]\nmode = "psychic"\n', "psychic"),
-    ('[camera]\nblackout = [[3, 1]]\n', "blackout"),
-])
+@pytest.mark.parametrize(
+    "text,word",
+    [
+        ('[camera]\nfile = "nope.toml"\n', "nope.toml"),
+        ("[camera]\nwidht = 640\n", "widht"),
+        ("[camera]\nwidth = 641\n", "641"),
+        ("[sensor]\nexposure = -1\n", "exposure"),
+        ('[marker]\ndictionary = "DICT_9X9_1"\n', "DICT_9X9_1"),
+        ("[radio]\nloss = 1.5\n", "loss"),
+        ('[processing]\nmode = "psychic"\n', "psychic"),
+        ("[camera]\nblackout = [[3, 1]]\n", "blackout"),
+    ],
+)
 def test_bad_camera_and_scenario_files_exit_2(tmp_path, capsys, text, word):
     scenario = _write(tmp_path, ON_PATH + text)
     code, out = _run(tmp_path, scenario)
@@ -202,8 +228,11 @@ def test_run_accepts_a_params_file_and_rejects_a_bad_one(tmp_path, capsys):
 
 def test_interlaced_jpeg_camera_in_the_loop(tmp_path):
     # A DV-like camera: interlaced fields, JPEG artefacts; the loop still runs and tracks.
-    scenario = _write(tmp_path, ON_PATH + "duration = 2.0\n[sensor]\ninterlaced = true\n"
-                      "exposure = 0.008\njpeg_quality = 80\n")
+    scenario = _write(
+        tmp_path,
+        ON_PATH + "duration = 2.0\n[sensor]\ninterlaced = true\n"
+        "exposure = 0.008\njpeg_quality = 80\n",
+    )
     code, out = _run(tmp_path, scenario, "--no-video", "--no-rerun")
     assert code == 0
     m = json.loads((out / "metrics.json").read_text())

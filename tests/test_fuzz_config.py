@@ -30,15 +30,52 @@ from vision.camera import Camera, default_camera
 from vision.params import DetectorParams
 
 EXAMPLES = int(os.environ.get("WMRLAB_FUZZ_EXAMPLES", "120"))
-FUZZ = settings(max_examples=EXAMPLES, deadline=None, database=None,
-                derandomize=not os.environ.get("WMRLAB_FUZZ_RANDOM"),
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+FUZZ = settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    database=None,
+    derandomize=not os.environ.get("WMRLAB_FUZZ_RANDOM"),
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 
 # Values that sit on or beyond the edges the review found.
-EDGES = [0, 1, -1, 0.0, -0.0, 1e-300, -1e-300, 1e300, -1e300, 1e-12, 1e-9, 0.0004, 1e11,
-         49999.0, 2**63 - 1, -(2**63), 10**30, math.inf, -math.inf, math.nan, "", "abc",
-         "nominal", "camera", "ideal", "asmdc", "circle", True, False, [], [1], [1e308, 0, 0],
-         [[0.0, 1.0]], {}, {"a": 1}]
+EDGES = [
+    0,
+    1,
+    -1,
+    0.0,
+    -0.0,
+    1e-300,
+    -1e-300,
+    1e300,
+    -1e300,
+    1e-12,
+    1e-9,
+    0.0004,
+    1e11,
+    49999.0,
+    2**63 - 1,
+    -(2**63),
+    10**30,
+    math.inf,
+    -math.inf,
+    math.nan,
+    "",
+    "abc",
+    "nominal",
+    "camera",
+    "ideal",
+    "asmdc",
+    "circle",
+    True,
+    False,
+    [],
+    [1],
+    [1e308, 0, 0],
+    [[0.0, 1.0]],
+    {},
+    {"a": 1},
+]
 
 scalars = st.one_of(
     st.sampled_from(EDGES),
@@ -48,9 +85,13 @@ scalars = st.one_of(
     st.text(max_size=6),
     st.booleans(),
 )
-values = st.recursive(scalars, lambda inner: st.one_of(
-    st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=4), inner, max_size=3)),
-    max_leaves=8)
+values = st.recursive(
+    scalars,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=4), inner, max_size=3)
+    ),
+    max_leaves=8,
+)
 
 
 def _paths(node, prefix=()):
@@ -62,11 +103,22 @@ def _paths(node, prefix=()):
 
 
 BASES = sorted(SCENARIOS)
-PATHS = sorted({p for name in BASES for p in _paths(get_scenario(name).to_dict())}
-               | {("base",), ("safety",), ("windows",), ("trajectory_params", "radius"),
-                  ("trajectory_params", "length"), ("trajectory_params", "period"),
-                  ("camera", "file"), ("camera", "blackout"), ("tracker", "max_step"),
-                  ("marker", "height"), ("no_such_key",)})
+PATHS = sorted(
+    {p for name in BASES for p in _paths(get_scenario(name).to_dict())}
+    | {
+        ("base",),
+        ("safety",),
+        ("windows",),
+        ("trajectory_params", "radius"),
+        ("trajectory_params", "length"),
+        ("trajectory_params", "period"),
+        ("camera", "file"),
+        ("camera", "blackout"),
+        ("tracker", "max_step"),
+        ("marker", "height"),
+        ("no_such_key",),
+    }
+)
 
 
 def _set(doc: dict, path: tuple, value) -> None:

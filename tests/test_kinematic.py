@@ -18,8 +18,13 @@ from control import (
 def _motion(t, q0, v, w):
     """Exact posture at time t moving at constant (v, w) from q0 (w != 0)."""
     th = q0[2] + w * t
-    return np.array([q0[0] + v / w * (math.sin(th) - math.sin(q0[2])),
-                     q0[1] - v / w * (math.cos(th) - math.cos(q0[2])), th])
+    return np.array(
+        [
+            q0[0] + v / w * (math.sin(th) - math.sin(q0[2])),
+            q0[1] - v / w * (math.cos(th) - math.cos(q0[2])),
+            th,
+        ]
+    )
 
 
 def _error_at(t, q0, v, w, qr0, vr, wr):
@@ -51,8 +56,9 @@ def test_error_dynamics_against_finite_differences():
         t = 0.3
         motion = (q0, v, w, qr0, vr, wr)
         numeric = (_error_at(t + h, *motion) - _error_at(t - h, *motion)) / (2 * h)
-        analytic = error_dynamics(_error_at(t, *motion), np.array([[v, w]]), np.array([vr]),
-                                  np.array([wr]))
+        analytic = error_dynamics(
+            _error_at(t, *motion), np.array([[v, w]]), np.array([vr]), np.array([wr])
+        )
         np.testing.assert_allclose(analytic, numeric, atol=1e-6)
 
 
@@ -60,8 +66,9 @@ def test_kanayama_law_by_hand():
     g = KanayamaGains(k1=2.0, k2=4.0, k3=3.0)
     e = np.array([[0.1, -0.2, 0.3]])
     nu = kanayama(e, np.array([0.5]), np.array([0.1]), g.k1, g.k2, g.k3)
-    np.testing.assert_allclose(nu, [[0.5 * math.cos(0.3) + 0.2,
-                                     0.1 + 4 * 0.5 * -0.2 + 3 * 0.5 * math.sin(0.3)]])
+    np.testing.assert_allclose(
+        nu, [[0.5 * math.cos(0.3) + 0.2, 0.1 + 4 * 0.5 * -0.2 + 3 * 0.5 * math.sin(0.3)]]
+    )
 
 
 def test_analytic_command_rate_against_finite_differences():
@@ -80,8 +87,9 @@ def test_analytic_command_rate_against_finite_differences():
         nu_m = kanayama(_error_at(t - h, *motion), vr_a, wr_a, g.k1, g.k2, g.k3)
         numeric = (nu_p - nu_m) / (2 * h)
         e = _error_at(t, *motion)
-        analytic = kanayama_rate(e, np.array([[v, w]]), vr_a, wr_a, np.zeros(1), np.zeros(1),
-                                 g.k1, g.k2, g.k3)
+        analytic = kanayama_rate(
+            e, np.array([[v, w]]), vr_a, wr_a, np.zeros(1), np.zeros(1), g.k1, g.k2, g.k3
+        )
         np.testing.assert_allclose(analytic, numeric, atol=1e-5)
 
 

@@ -32,42 +32,62 @@ def _assert_same(a, b):
     for name in ("count", "pos_sq", "pos_max", "head_sq", "head_max", "tau_peak"):
         np.testing.assert_array_equal(getattr(a.acc, name), getattr(b.acc, name))
     np.testing.assert_array_equal(a.final_c, b.final_c)
-    assert (a.outcome, a.outcome_reason, a.outcome_t, a.t_end) == \
-        (b.outcome, b.outcome_reason, b.outcome_t, b.t_end)
+    assert (a.outcome, a.outcome_reason, a.outcome_t, a.t_end) == (
+        b.outcome,
+        b.outcome_reason,
+        b.outcome_t,
+        b.t_end,
+    )
     assert a.outcomes == b.outcomes
     assert a.host.t_sent == b.host.t_sent and a.host.stop == b.host.stop
     np.testing.assert_array_equal(a.host.t_arrival, b.host.t_arrival)
 
 
-@pytest.mark.parametrize("tables", [
-    # The paper's run: ASMDC, mass change and disturbance (3 s of it).
-    {"base": "paper-round-rectangle", "condition": "disturbed", "duration": 3.0},
-    # Encoders, a filtered-difference command rate and a 5 ms host period.
-    {"base": "field-round-rectangle-ideal", "controller": "smdc", "duration": 1.0,
-     "encoders": {"counts_per_rev": 40000, "window": 5}, "command_rate": "filtered-difference",
-     "timing": {"host_period": 0.005}},
-    # The zero command rate and a computed-torque controller.
-    {"base": "paper-straight", "controller": "computed-torque", "command_rate": "zero",
-     "duration": 1.0},
-])
+@pytest.mark.parametrize(
+    "tables",
+    [
+        # The paper's run: ASMDC, mass change and disturbance (3 s of it).
+        {"base": "paper-round-rectangle", "condition": "disturbed", "duration": 3.0},
+        # Encoders, a filtered-difference command rate and a 5 ms host period.
+        {
+            "base": "field-round-rectangle-ideal",
+            "controller": "smdc",
+            "duration": 1.0,
+            "encoders": {"counts_per_rev": 40000, "window": 5},
+            "command_rate": "filtered-difference",
+            "timing": {"host_period": 0.005},
+        },
+        # The zero command rate and a computed-torque controller.
+        {
+            "base": "paper-straight",
+            "controller": "computed-torque",
+            "command_rate": "zero",
+            "duration": 1.0,
+        },
+    ],
+)
 def test_compiled_ideal_run_equals_the_event_loop(tables):
     _assert_same(*_both(scenario_from_dict(tables)))
 
 
 def test_compiled_ideal_batch_equals_the_event_loop():
-    s = scenario_from_dict({"base": "paper-round-rectangle", "condition": "disturbed",
-                            "duration": 26.0})
+    s = scenario_from_dict(
+        {"base": "paper-round-rectangle", "condition": "disturbed", "duration": 26.0}
+    )
     compiled, events = _both(s, seeds=(0, 1, 2))
     _assert_same(compiled, events)
     # The disturbance (from 25 s) is drawn per seed: the runs differ.
     assert not np.array_equal(compiled.records[0], compiled.records[1])
 
 
-@pytest.mark.parametrize("tables, outcome", [
-    ({"base": "paper-straight", "safety": {"field": "on"}}, "left_field"),
-    ({"base": "paper-straight", "safety": {"max_torque": 1.0}}, "diverged"),
-    ({"base": "paper-straight", "kinematic": {"k1": 1e6, "k2": 1e6, "k3": 1e6}}, "diverged"),
-])
+@pytest.mark.parametrize(
+    "tables, outcome",
+    [
+        ({"base": "paper-straight", "safety": {"field": "on"}}, "left_field"),
+        ({"base": "paper-straight", "safety": {"max_torque": 1.0}}, "diverged"),
+        ({"base": "paper-straight", "kinematic": {"k1": 1e6, "k2": 1e6, "k3": 1e6}}, "diverged"),
+    ],
+)
 def test_compiled_ideal_run_stops_where_the_event_loop_does(tables, outcome):
     compiled, events = _both(scenario_from_dict(tables))
     assert compiled.outcome == outcome
@@ -140,10 +160,13 @@ def test_every_sensing_stage_follows_the_protocol():
         camera.close()
 
 
-@pytest.mark.parametrize("name, duration, stretch", [
-    ("paper-round-rectangle", 2.0, 137),  # compiled ideal-sensing stretches
-    ("field-round-rectangle", 0.6, 23),  # camera, render process, radio: the event loop
-])
+@pytest.mark.parametrize(
+    "name, duration, stretch",
+    [
+        ("paper-round-rectangle", 2.0, 137),  # compiled ideal-sensing stretches
+        ("field-round-rectangle", 0.6, 23),  # camera, render process, radio: the event loop
+    ],
+)
 def test_stepping_an_experiment_to_the_end_is_simulate(name, duration, stretch):
     s = get_scenario(name).with_options(duration=duration)
     expected = simulate(s, [3])
@@ -160,8 +183,9 @@ def test_stepping_an_experiment_to_the_end_is_simulate(name, duration, stretch):
     result = exp.result()
     _assert_same(result, expected)
     if name.startswith("field"):
-        for fa, fb in zip(result.sensing["frame_records"], expected.sensing["frame_records"],
-                          strict=True):
+        for fa, fb in zip(
+            result.sensing["frame_records"], expected.sensing["frame_records"], strict=True
+        ):
             assert fa.t_available == fb.t_available
             np.testing.assert_array_equal(fa.estimate, fb.estimate)
 

@@ -19,8 +19,9 @@ from control.errors import ControlConfigError
 
 @pytest.mark.parametrize("params", [RobotParams(), RobotParams(m=6.0, I=5.0, R=0.2, r=0.05)])
 def test_E_times_inverse_is_identity(params):
-    np.testing.assert_allclose(input_matrix(params) @ input_matrix_inverse(params), np.eye(2),
-                               atol=1e-14)
+    np.testing.assert_allclose(
+        input_matrix(params) @ input_matrix_inverse(params), np.eye(2), atol=1e-14
+    )
 
 
 def test_E_nominal_values_by_hand():
@@ -44,7 +45,7 @@ def test_dynamics_batch_rows_are_independent():
     u = np.array([[0.1, 0.1], [0.2, -0.1]])
     batch = dynamics(0.0, x, u, p)
     for i in range(2):
-        np.testing.assert_allclose(batch[i], dynamics(0.0, x[i:i + 1], u[i:i + 1], p)[0])
+        np.testing.assert_allclose(batch[i], dynamics(0.0, x[i : i + 1], u[i : i + 1], p)[0])
     # Row 1 by hand: x' = v cos(theta) = 0, y' = 0.5, theta' = 0.2,
     # v' = (0.2 - 0.1) / (0.03 * 4), omega' = 0.15 (0.3) / (0.03 * 2.5).
     np.testing.assert_allclose(batch[1], [0.0, 0.5, 0.2, 0.1 / 0.12, 0.045 / 0.075], atol=1e-15)
@@ -77,8 +78,9 @@ def test_wheel_speed_limit_clips_wheels():
     np.testing.assert_allclose(wheel_speeds(x1[:, 3:5], p), [[10.0, 10.0]])
 
 
-@pytest.mark.parametrize("field,value", [("m", 0.0), ("I", -1.0), ("r", float("nan")),
-                                         ("tau_max", 0.0)])
+@pytest.mark.parametrize(
+    "field,value", [("m", 0.0), ("I", -1.0), ("r", float("nan")), ("tau_max", 0.0)]
+)
 def test_bad_parameters_are_rejected(field, value):
     with pytest.raises(ControlConfigError, match=field):
         RobotParams(**{field: value})
@@ -96,12 +98,14 @@ def test_encoder_velocity_kernel_matches_counts_and_quantises():
     for k in range(200):
         t = k * dt
         s, th = np.array([v * t]), np.array([w * t])
-        nu = encoder_velocity(ring, k % (spec.window + 1), s, th, 4000.0, p.R, p.r,
-                              spec.window * dt)
+        nu = encoder_velocity(
+            ring, k % (spec.window + 1), s, th, 4000.0, p.R, p.r, spec.window * dt
+        )
         history.append(wheel_counts(s, th, spec, p))
         if k >= spec.window:
-            ref = velocity_from_counts(history[-1], history[-1 - spec.window],
-                                       spec.window * dt, spec, p)
+            ref = velocity_from_counts(
+                history[-1], history[-1 - spec.window], spec.window * dt, spec, p
+            )
             np.testing.assert_allclose(nu, ref, atol=1e-12)
     # Averaged over many windows, the quantised estimate is unbiased: one count over 5 ms is
     # 2 pi / 4000 / 0.005 = 0.314 rad/s of wheel speed, i.e. 9.4 mm/s resolution on v.
@@ -111,8 +115,10 @@ def test_encoder_velocity_kernel_matches_counts_and_quantises():
 def test_parameter_schedule_sample_matches_at():
     from control import ParameterChange, ParameterSchedule
 
-    sched = ParameterSchedule(RobotParams(), (ParameterChange(t=25.0, m=7.0, I=3.0),
-                                              ParameterChange(t=15.0, m=6.0, I=5.0)))
+    sched = ParameterSchedule(
+        RobotParams(),
+        (ParameterChange(t=25.0, m=7.0, I=3.0), ParameterChange(t=15.0, m=6.0, I=5.0)),
+    )
     t = np.array([0.0, 14.999, 15.0, 20.0, 25.0, 40.0])
     m, inertia = sched.sample(t)
     np.testing.assert_array_equal(m, [sched.at(x).m for x in t])

@@ -28,8 +28,9 @@ def _user_folder(path):
 
 
 def _intact(path):
-    return ((path / "thesis.tex").read_text() == "years of work"
-            and (path / "data" / "log.csv").read_text() == "1,2,3")
+    return (path / "thesis.tex").read_text() == "years of work" and (
+        path / "data" / "log.csv"
+    ).read_text() == "1,2,3"
 
 
 def test_new_folder_is_written_whole_with_marker(tmp_path):
@@ -113,8 +114,12 @@ def test_safe_name_is_one_visible_component(name):
 
 
 def test_stale_staging_of_dead_process_is_removed_live_and_unmarked_kept(tmp_path):
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                          capture_output=True, text=True, check=True)
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     dead_pid = int(dead.stdout)
     stale = tmp_path / ".out-abc"
     stale.mkdir()

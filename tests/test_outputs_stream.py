@@ -98,8 +98,11 @@ def runs(tmp_path_factory):
     scenario = tmp / "s.toml"
     scenario.write_text(ON_PATH)
     out = {}
-    for name, flags in (("shared", []), ("own", ["--no-video"]),
-                        ("av1", ["--no-video", "--rerun-codec", "av1", "--duration", "0.5"])):
+    for name, flags in (
+        ("shared", []),
+        ("own", ["--no-video"]),
+        ("av1", ["--no-video", "--rerun-codec", "av1", "--duration", "0.5"]),
+    ):
         assert main(["run", str(scenario), "--out", str(tmp / name), "--quiet", *flags]) == 0
         out[name] = tmp / name
     return out

@@ -36,10 +36,15 @@ def setup():
 def record(renderer, t, pose, found=True, status="tracking", offset=(0.004, 0.003, 0.01)):
     frame = renderer.render(t, constant_twist(pose, 0.3, 0.0, t), np.random.default_rng(1))
     est = pose + np.asarray(offset)
-    return SimpleNamespace(t=t, image=frame.image, truth=pose, found=found,
-                           estimate=est if found else None,
-                           corners_px=frame.truth[0].corners_px if found else None,
-                           status=status)
+    return SimpleNamespace(
+        t=t,
+        image=frame.image,
+        truth=pose,
+        found=found,
+        estimate=est if found else None,
+        corners_px=frame.truth[0].corners_px if found else None,
+        status=status,
+    )
 
 
 def row(**values):
@@ -96,10 +101,21 @@ def test_truth_and_estimate_both_visible_where_they_coincide(setup):
     for k, t in enumerate(ts):
         pose = np.array([e.x[k], e.y[k], e.theta[k]])
         # The estimate exactly on the truth: the worst case for hiding one under the other.
-        fr = record(renderer, t, pose, offset=(0.0, 0.0, 0.0)) if k == len(ts) - 1 else (
-            SimpleNamespace(t=t, image=np.full((camera.height, camera.width), 90, np.uint8),
-                            truth=pose, found=True, estimate=pose.copy(), corners_px=None,
-                            status="tracking"))
+        fr = (
+            record(renderer, t, pose, offset=(0.0, 0.0, 0.0))
+            if k == len(ts) - 1
+            else (
+                SimpleNamespace(
+                    t=t,
+                    image=np.full((camera.height, camera.width), 90, np.uint8),
+                    truth=pose,
+                    found=True,
+                    estimate=pose.copy(),
+                    corners_px=None,
+                    status="tracking",
+                )
+            )
+        )
         out = drawer.draw(fr, row(e1=0.001))
     # Along the first metre of the trail (away from the robot at the end), count pixels that
     # are clearly green (truth) and clearly red (estimate).
@@ -127,8 +143,12 @@ def test_text_panel_hides_nothing_of_the_field(setup):
     pts += [camera.project(m.corners_in_field()) for m in default_floor_markers()]
     pts = np.concatenate(pts)
     for x0, y0, x1, y1 in drawer.panel.boxes:
-        inside = (pts[:, 0] >= x0 - 1) & (pts[:, 0] < x1 + 1) & (pts[:, 1] >= y0 - 1) & (
-            pts[:, 1] < y1 + 1)
+        inside = (
+            (pts[:, 0] >= x0 - 1)
+            & (pts[:, 0] < x1 + 1)
+            & (pts[:, 1] >= y0 - 1)
+            & (pts[:, 1] < y1 + 1)
+        )
         assert not np.any(inside), (x0, y0, x1, y1)
         # And no pixel of the field's image: the box lies outside the projected field quad.
         quad = camera.project(outer).astype(np.float32)
@@ -141,14 +161,19 @@ def test_panel_shows_only_what_applies_to_the_controller(setup):
     fr = record(renderer, 1.0, np.array([0.0, -0.95, 0.0]))
     r = row(e1=0.002, c1=3.0, c2=4.0, v_c=0.3)
     smdc = [t for t, _ in OverlayDrawer(camera, ref_xy, HEIGHT, "smdc, nominal")._items(fr, r)]
-    asmdc = [t for t, _ in OverlayDrawer(camera, ref_xy, HEIGHT, "asmdc, nominal",
-                                         adaptive_gains=True)._items(fr, r)]
+    asmdc = [
+        t
+        for t, _ in OverlayDrawer(
+            camera, ref_xy, HEIGHT, "asmdc, nominal", adaptive_gains=True
+        )._items(fr, r)
+    ]
     assert not any("gain" in t or "c = " in t for t in smdc)
     assert "adaptive gain c1 3.0" in asmdc and "adaptive gain c2 4.0" in asmdc
     assert "vision: marker found" in smdc and not any("tracker" in t for t in smdc)
     lost = SimpleNamespace(**{**vars(fr), "found": False, "status": "lost"})
-    assert "vision: robot lost" in [t for t, _ in OverlayDrawer(
-        camera, ref_xy, HEIGHT, "smdc, nominal")._items(lost, r)]
+    assert "vision: robot lost" in [
+        t for t, _ in OverlayDrawer(camera, ref_xy, HEIGHT, "smdc, nominal")._items(lost, r)
+    ]
 
 
 def test_small_camera_gets_a_band_below_even_height():
@@ -156,9 +181,15 @@ def test_small_camera_gets_a_band_below_even_height():
     ref = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0]])
     drawer = OverlayDrawer(camera, ref, HEIGHT, "asmdc, nominal", adaptive_gains=True)
     assert drawer.extra_rows > 0 and (camera.height + drawer.extra_rows) % 2 == 0
-    fr = SimpleNamespace(t=0.0, image=np.full((240, 320), 90, np.uint8),
-                         truth=np.zeros(3), found=False, estimate=None, corners_px=None,
-                         status="uninitialised")
+    fr = SimpleNamespace(
+        t=0.0,
+        image=np.full((240, 320), 90, np.uint8),
+        truth=np.zeros(3),
+        found=False,
+        estimate=None,
+        corners_px=None,
+        status="uninitialised",
+    )
     out = drawer.draw(fr, None)
     assert out.shape == (240 + drawer.extra_rows, 320, 3)
     assert len(drawer.panel.slots) == len(drawer._templates())  # every item has its place

@@ -43,7 +43,7 @@ def test_setup_commands_activate_the_environment_and_ci_runs_the_test_command():
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
     activate = next(i for i, ln in enumerate(ci) if ln.startswith(". ") and "activate" in ln)
     command = TEST_COMMAND.split(" && ", 1)[1]
-    assert command in ci[activate + 1:], f".ci/run does not run {command!r} after activating"
+    assert command in ci[activate + 1 :], f".ci/run does not run {command!r} after activating"
 
 
 def short(argv: list[str]) -> list[str]:
@@ -76,8 +76,15 @@ def test_quickstart_lines_run_in_a_fresh_folder(tmp_path, monkeypatch, capsys):
     runs = [p for p in (tmp_path / "runs").iterdir() if p.is_dir()]
     main_job = [p for p in runs if "field-round-rectangle" in p.name]
     assert len(main_job) == 1
-    for name in ("config.toml", "timeseries.csv", "metrics.json", "figure.png", "frames.csv",
-                 "overlay.mp4", "recording.rrd"):
+    for name in (
+        "config.toml",
+        "timeseries.csv",
+        "metrics.json",
+        "figure.png",
+        "frames.csv",
+        "overlay.mp4",
+        "recording.rrd",
+    ):
         assert (main_job[0] / name).is_file(), name
     # Every `run A/config.toml --out B` reproduced A bit for bit.
     for argv in commands:

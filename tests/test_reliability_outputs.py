@@ -28,8 +28,9 @@ def _user_folder(path: Path) -> Path:
 
 
 def _snapshot(path: Path) -> dict:
-    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*"))
-            if p.is_file()}
+    return {
+        str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()
+    }
 
 
 # Every command that writes, with the cheapest arguments that would otherwise succeed.
@@ -50,8 +51,9 @@ def test_force_never_costs_the_user_data(tmp_path, monkeypatch, capsys, command,
     home = _user_folder(tmp_path / "home")
     work = _user_folder(home / "work")
     monkeypatch.chdir(work)
-    out = {"user-folder": str(home), ".": ".", "": "", "parent": "..",
-           "user-file": "thesis.tex"}[target]
+    out = {"user-folder": str(home), ".": ".", "": "", "parent": "..", "user-file": "thesis.tex"}[
+        target
+    ]
     before_home = _snapshot(home)
     code = main([*COMMANDS[command], "--out", out, "--force"])
     err = capsys.readouterr().err
@@ -66,27 +68,40 @@ def test_tune_vision_force_out_dot_keeps_the_current_folder(tmp_path, monkeypatc
     _user_folder(tmp_path)
     monkeypatch.chdir(tmp_path)
     before = _snapshot(tmp_path)
-    assert main(["tune-vision", "--frames", "2", "--candidates", "1", "--force",
-                 "--out", "."]) == 2
+    assert main(["tune-vision", "--frames", "2", "--candidates", "1", "--force", "--out", "."]) == 2
     assert "current folder" in capsys.readouterr().err
     assert _snapshot(tmp_path) == before
 
 
 def test_run_into_existing_run_folder_refused_then_replaced_whole(tmp_path, capsys):
     out = tmp_path / "r"
-    assert main(["run", "paper-straight", "--duration", "0.05", "--quiet",
-                 "--out", str(out)]) == 0
+    assert main(["run", "paper-straight", "--duration", "0.05", "--quiet", "--out", str(out)]) == 0
     # What a camera run leaves that a paper run does not write.
     (out / "overlay.mp4").write_bytes(b"old video")
     marker = json.loads((out / MARKER).read_text())
     marker["files"].append("overlay.mp4")
     (out / MARKER).write_text(json.dumps(marker))
     capsys.readouterr()
-    assert main(["run", "paper-round-rectangle", "--duration", "0.05", "--quiet",
-                 "--out", str(out)]) == 2
+    assert (
+        main(["run", "paper-round-rectangle", "--duration", "0.05", "--quiet", "--out", str(out)])
+        == 2
+    )
     assert "--force" in capsys.readouterr().err
-    assert main(["run", "paper-round-rectangle", "--duration", "0.05", "--quiet",
-                 "--out", str(out), "--force"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "paper-round-rectangle",
+                "--duration",
+                "0.05",
+                "--quiet",
+                "--out",
+                str(out),
+                "--force",
+            ]
+        )
+        == 0
+    )
     config = tomllib.loads((out / "config.toml").read_text())
     assert config["name"] == "paper-round-rectangle"
     assert not (out / "overlay.mp4").exists()  # replaced whole, not merged
@@ -95,12 +110,15 @@ def test_run_into_existing_run_folder_refused_then_replaced_whole(tmp_path, caps
 
 def test_force_refuses_a_previous_output_with_files_added_since(tmp_path, capsys):
     out = tmp_path / "r"
-    assert main(["run", "paper-straight", "--duration", "0.05", "--quiet",
-                 "--out", str(out)]) == 0
+    assert main(["run", "paper-straight", "--duration", "0.05", "--quiet", "--out", str(out)]) == 0
     (out / "my-notes.txt").write_text("notes")
     capsys.readouterr()
-    assert main(["run", "paper-straight", "--duration", "0.05", "--quiet",
-                 "--out", str(out), "--force"]) == 2
+    assert (
+        main(
+            ["run", "paper-straight", "--duration", "0.05", "--quiet", "--out", str(out), "--force"]
+        )
+        == 2
+    )
     assert "my-notes.txt" in capsys.readouterr().err
     assert (out / "my-notes.txt").read_text() == "notes"
 
@@ -110,8 +128,12 @@ def test_force_refuses_another_commands_output(tmp_path, capsys):
     assert main(["render", "--pose", "0,0,0", "--out", str(out)]) == 0
     before = _snapshot(out)
     capsys.readouterr()
-    assert main(["run", "paper-straight", "--duration", "0.05", "--quiet",
-                 "--out", str(out), "--force"]) == 2
+    assert (
+        main(
+            ["run", "paper-straight", "--duration", "0.05", "--quiet", "--out", str(out), "--force"]
+        )
+        == 2
+    )
     assert "not a previous `wmrlab run` output" in capsys.readouterr().err
     assert _snapshot(out) == before
 
@@ -119,7 +141,8 @@ def test_force_refuses_another_commands_output(tmp_path, capsys):
 def test_default_output_name_stays_under_runs(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "s.toml").write_text(
-        'base = "paper-straight"\nname = "/../../../../tmp/x"\nduration = 0.05\n')
+        'base = "paper-straight"\nname = "/../../../../tmp/x"\nduration = 0.05\n'
+    )
     assert main(["run", "s.toml", "--quiet"]) == 0
     made = [p for p in (tmp_path / "runs").iterdir()]
     assert len(made) == 1 and made[0].parent == tmp_path / "runs"
@@ -128,6 +151,7 @@ def test_default_output_name_stays_under_runs(tmp_path, monkeypatch, capsys):
 
 
 # -- calibrate writes one file: --force replaces only a camera file calibrate wrote ------------
+
 
 def test_calibrate_force_replaces_only_its_own_camera_files(tmp_path):
     mine = tmp_path / "cam.toml"
@@ -155,7 +179,11 @@ def test_force_refuses_a_marker_without_its_file_list(tmp_path, capsys):
     out = _user_folder(tmp_path / "r")
     (out / MARKER).write_text(json.dumps({"command": "run", "created": 0.0}))
     before = _snapshot(out)
-    assert main(["run", "paper-straight", "--duration", "0.05", "--quiet",
-                 "--out", str(out), "--force"]) == 2
+    assert (
+        main(
+            ["run", "paper-straight", "--duration", "0.05", "--quiet", "--out", str(out), "--force"]
+        )
+        == 2
+    )
     assert "does not list the files" in capsys.readouterr().err
     assert _snapshot(out) == before

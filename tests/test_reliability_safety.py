@@ -18,6 +18,7 @@ from experiments.scenario import get_scenario, scenario_from_dict
 def _strict_load(path):
     def refuse(name):
         raise AssertionError(f"bare {name} in {path}")
+
     return json.loads(path.read_text(), parse_constant=refuse)
 
 
@@ -47,8 +48,10 @@ def test_watchdog_stops_the_robot_between_slow_commands():
 
 def test_watchdog_failsafe_run_exits_3_with_its_folder(tmp_path, capsys):
     path = tmp_path / "s.toml"
-    path.write_text('base = "field-round-rectangle-ideal"\nduration = 1.0\n'
-                    "[timing]\nhost_period = 0.5\n[safety]\nwatchdog = 0.1\n")
+    path.write_text(
+        'base = "field-round-rectangle-ideal"\nduration = 1.0\n'
+        "[timing]\nhost_period = 0.5\n[safety]\nwatchdog = 0.1\n"
+    )
     assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 3
     m = _strict_load(tmp_path / "o" / "metrics.json")
     assert m["outcome"] == "failsafe" and "watchdog" in m["outcome_reason"]
@@ -81,7 +84,8 @@ def test_unstable_gains_end_as_diverged_not_nan():
     """A kinematic gain at the top of its range drives the discrete loop unstable: the run
     stops as "diverged" with a finite series instead of filling it with NaN."""
     s = get_scenario("paper-straight").with_options(
-        kinematic=type(get_scenario("paper-straight").kinematic)(k1=1e6, k2=1e6, k3=1e6))
+        kinematic=type(get_scenario("paper-straight").kinematic)(k1=1e6, k2=1e6, k3=1e6)
+    )
     r = simulate(s, [0])
     assert r.outcome == "diverged"
     assert np.isfinite(r.records).all()
@@ -98,21 +102,36 @@ def test_bounds_never_trigger_on_the_paper_simulations(paper_run, name, controll
 
 
 def test_strict_json_replaces_non_finite_numbers():
-    data = {"a": math.nan, "b": [1.0, math.inf, {"c": -math.inf}], "d": np.float64("nan"),
-            "e": np.int64(3), "f": None, "g": "nan"}
+    data = {
+        "a": math.nan,
+        "b": [1.0, math.inf, {"c": -math.inf}],
+        "d": np.float64("nan"),
+        "e": np.int64(3),
+        "f": None,
+        "g": "nan",
+    }
     out = strict_json(data)
-    assert out == {"a": None, "b": [1.0, None, {"c": None}], "d": None, "e": 3, "f": None,
-                   "g": "nan"}
+    assert out == {
+        "a": None,
+        "b": [1.0, None, {"c": None}],
+        "d": None,
+        "e": 3,
+        "f": None,
+        "g": "nan",
+    }
     json.dumps(out, allow_nan=False)
 
 
 def test_camera_run_with_every_frame_dropped_writes_strict_json(tmp_path):
     """No frame processed: the median vision time is missing -> null, not NaN."""
     path = tmp_path / "s.toml"
-    path.write_text('base = "field-round-rectangle"\nduration = 0.3\nstart = [0.0, -0.95, 0.0]\n'
-                    "[camera]\nblackout = [[0.0, 10.0]]\n")
-    code = main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--no-video",
-                 "--no-rerun"])
+    path.write_text(
+        'base = "field-round-rectangle"\nduration = 0.3\nstart = [0.0, -0.95, 0.0]\n'
+        "[camera]\nblackout = [[0.0, 10.0]]\n"
+    )
+    code = main(
+        ["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--no-video", "--no-rerun"]
+    )
     assert code in (0, 3)
     m = _strict_load(tmp_path / "o" / "metrics.json")
     assert m["vision"]["latency"]["vision_compute_median_ms"] is None
@@ -123,10 +142,16 @@ def test_reported_unstable_camera_loop_is_left_field(tmp_path):
     """processing.mean = 2 s and radio.latency = 2 s: the loop goes unstable and the robot
     leaves the field (at 14.4 s with seed 0); the run says so (it exited 0 before)."""
     path = tmp_path / "s.toml"
-    path.write_text('base = "field-round-rectangle"\nduration = 20.0\n'
-                    "[processing]\nmean = 2.0\n[radio]\nlatency = 2.0\n")
-    assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--no-video",
-                 "--no-rerun"]) == 4
+    path.write_text(
+        'base = "field-round-rectangle"\nduration = 20.0\n'
+        "[processing]\nmean = 2.0\n[radio]\nlatency = 2.0\n"
+    )
+    assert (
+        main(
+            ["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--no-video", "--no-rerun"]
+        )
+        == 4
+    )
     m = _strict_load(tmp_path / "o" / "metrics.json")
     assert m["outcome"] == "left_field" and m["t_end"] < 20.0
 
@@ -136,8 +161,12 @@ def test_reported_lossy_radio_is_failsafe(tmp_path):
     watchdog now stops it and the run is a recorded "failsafe"."""
     path = tmp_path / "s.toml"
     path.write_text('base = "field-round-rectangle"\nduration = 8.0\n[radio]\nloss = 0.99\n')
-    assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--no-video",
-                 "--no-rerun"]) == 3
+    assert (
+        main(
+            ["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--no-video", "--no-rerun"]
+        )
+        == 3
+    )
     m = _strict_load(tmp_path / "o" / "metrics.json")
     assert m["outcome"] == "failsafe" and m["watchdog_stops"] >= 1
     rows = np.loadtxt(tmp_path / "o" / "timeseries.csv", delimiter=",", skiprows=1)

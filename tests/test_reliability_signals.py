@@ -19,8 +19,14 @@ pytestmark = pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
 
 def _start(args, cwd):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen([sys.executable, "-m", "experiments.cli", *args], cwd=cwd, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "experiments.cli", *args],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _wait_for_staging(folder: Path, proc, timeout=120.0) -> Path:
@@ -61,8 +67,9 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.parametrize("signum,code,word", [(signal.SIGTERM, 143, "terminated")])
 def test_signal_during_a_camera_run(tmp_path, signum, code, word):
-    proc = _start(["run", "field-round-rectangle", "--duration", "60", "--out", "out",
-                   "--quiet"], tmp_path)
+    proc = _start(
+        ["run", "field-round-rectangle", "--duration", "60", "--out", "out", "--quiet"], tmp_path
+    )
     _wait_for_staging(tmp_path, proc)
     time.sleep(1.0)  # into the loop
     children = _descendants(proc.pid)
@@ -79,8 +86,9 @@ def test_signal_during_a_camera_run(tmp_path, signum, code, word):
 
 
 def test_double_ctrl_c_exits_130_with_one_line(tmp_path):
-    proc = _start(["run", "paper-straight", "--duration", "3000", "--out", "out", "--quiet"],
-                  tmp_path)
+    proc = _start(
+        ["run", "paper-straight", "--duration", "3000", "--out", "out", "--quiet"], tmp_path
+    )
     _wait_for_staging(tmp_path, proc)
     proc.send_signal(signal.SIGINT)
     time.sleep(0.02)
@@ -105,14 +113,16 @@ def test_ctrl_c_during_imports_is_one_line(tmp_path, delay):
 
 
 def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path):
-    proc = _start(["run", "paper-straight", "--duration", "3000", "--out", "out", "--quiet"],
-                  tmp_path)
+    proc = _start(
+        ["run", "paper-straight", "--duration", "3000", "--out", "out", "--quiet"], tmp_path
+    )
     staging = _wait_for_staging(tmp_path, proc)
     proc.kill()
     proc.communicate(timeout=60)
     assert staging.exists()  # SIGKILL cannot be handled: the hidden folder stays...
-    proc = _start(["run", "paper-straight", "--duration", "0.05", "--out", "out", "--quiet"],
-                  tmp_path)
+    proc = _start(
+        ["run", "paper-straight", "--duration", "0.05", "--out", "out", "--quiet"], tmp_path
+    )
     proc.communicate(timeout=120)
     assert proc.returncode == 0
     assert os.listdir(tmp_path) == ["out"]  # ...until the next run into the same place

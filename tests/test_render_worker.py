@@ -19,8 +19,9 @@ from experiments.render_worker import RenderProcess, TrueTrajectory
 from experiments.scenario import get_scenario
 from sim_camera import SceneError
 
-pytestmark = pytest.mark.skipif(not render_worker.available(),
-                                reason="no render processes on this platform")
+pytestmark = pytest.mark.skipif(
+    not render_worker.available(), reason="no render processes on this platform"
+)
 
 DT = 0.001
 
@@ -37,6 +38,7 @@ def _history(n=3000):
 
 def _full_history_pose_at(history, k):
     """The loop's interpolant over the whole history (the reference for TrueTrajectory)."""
+
     def pose_at(times):
         s = np.clip(np.asarray(times, dtype=float) / DT, 0.0, k)
         i0 = np.minimum(np.floor(s).astype(int), max(k - 1, 0))
@@ -44,6 +46,7 @@ def _full_history_pose_at(history, k):
         q0 = history[i0, 0, :3]
         q1 = history[np.minimum(i0 + 1, k), 0, :3]
         return (q0 + w * (q1 - q0))[:, None, :]
+
     return pose_at
 
 
@@ -61,8 +64,9 @@ def test_true_trajectory_equals_the_whole_history_interpolant():
 
 def _renderer():
     scenario = get_scenario("field-round-rectangle")
-    return vision_setup.build(scenario, run_generator(0, "camera"),
-                              run_generator(0, "vision")).renderer
+    return vision_setup.build(
+        scenario, run_generator(0, "camera"), run_generator(0, "vision")
+    ).renderer
 
 
 def test_frames_from_the_render_process_are_byte_identical():
@@ -106,14 +110,22 @@ def test_closed_loop_is_the_same_with_and_without_the_render_process():
     scenario = get_scenario("field-round-rectangle").with_options(duration=1.5)
 
     def run(render_process):
-        sensing = vision_setup.build(scenario, run_generator(0, "camera"),
-                                     run_generator(0, "vision"))
+        sensing = vision_setup.build(
+            scenario, run_generator(0, "camera"), run_generator(0, "vision")
+        )
         if not render_process:
             sensing.close()  # hand the render process back; render in the worker thread
-            sensing = type(sensing)(sensing.renderer, sensing.tracker, sensing.marker_id,
-                                    sensing.latency, run_generator(0, "camera"),
-                                    run_generator(0, "vision"), sensing.dt,
-                                    sensing.blackouts, render_process=False)
+            sensing = type(sensing)(
+                sensing.renderer,
+                sensing.tracker,
+                sensing.marker_id,
+                sensing.latency,
+                run_generator(0, "camera"),
+                run_generator(0, "vision"),
+                sensing.dt,
+                sensing.blackouts,
+                render_process=False,
+            )
         return simulate(scenario, [0], sensing=sensing)
 
     a, b = run(True), run(False)
@@ -144,9 +156,22 @@ def _children(pid):
 def test_ctrl_c_stops_the_run_its_render_process_and_writes_nothing(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "experiments.cli", "run", "--duration", "600", "--out",
-         str(out), "--quiet", "--no-video", "--no-rerun"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path,
+        [
+            sys.executable,
+            "-m",
+            "experiments.cli",
+            "run",
+            "--duration",
+            "600",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-video",
+            "--no-rerun",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        cwd=tmp_path,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
@@ -180,8 +205,7 @@ def test_without_a_render_process_the_worker_thread_renders(monkeypatch):
 
     monkeypatch.setattr(render_worker, "_acquire", no_process)
     scenario = get_scenario("field-round-rectangle").with_options(duration=0.5)
-    sensing = vision_setup.build(scenario, run_generator(0, "camera"),
-                                 run_generator(0, "vision"))
+    sensing = vision_setup.build(scenario, run_generator(0, "camera"), run_generator(0, "vision"))
     assert sensing._render is None
     result = simulate(scenario, [0], sensing=sensing)
     # Frame i is complete at i / fps + 1/60 s; the last period is at 0.499 s.

@@ -24,8 +24,9 @@ DOC_PAGE = re.compile(r"(?<![\w/.])docs/([\w-]+\.md)")
 def tracked_text_files() -> list[Path]:
     if shutil.which("git") is None or not (ROOT / ".git").exists():
         pytest.skip("not a git checkout")
-    out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
-                         check=True).stdout.split("\n")
+    out = subprocess.run(
+        ["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.split("\n")
     files = []
     for name in filter(None, out):
         path = ROOT / name
@@ -59,11 +60,15 @@ def test_cited_docs_pages_and_sections_exist():
             doc = ROOT / "docs" / page
             if not doc.is_file():
                 continue  # reported above
-            headings = [ln.lstrip("#").strip() for ln in doc.read_text(encoding="utf-8")
-                        .splitlines() if ln.startswith("#")]
+            headings = [
+                ln.lstrip("#").strip()
+                for ln in doc.read_text(encoding="utf-8").splitlines()
+                if ln.startswith("#")
+            ]
             if not any(section.strip("`") in h.replace("`", "") for h in headings):
-                missing.append(f"{path.relative_to(ROOT)} cites docs/{page}, \"{section}\": "
-                               "no such heading")
+                missing.append(
+                    f'{path.relative_to(ROOT)} cites docs/{page}, "{section}": no such heading'
+                )
     assert not missing, "\n".join(missing)
 
 
@@ -87,8 +92,11 @@ def test_markdown_links_to_pages_and_anchors_resolve():
                 bad.append(f"{path.relative_to(ROOT)}: {target} (no such file)")
                 continue
             if anchor and doc.suffix == ".md":
-                slugs = {_slug(ln.lstrip("#")) for ln in doc.read_text(encoding="utf-8")
-                         .splitlines() if ln.startswith("#")}
+                slugs = {
+                    _slug(ln.lstrip("#"))
+                    for ln in doc.read_text(encoding="utf-8").splitlines()
+                    if ln.startswith("#")
+                }
                 if anchor not in slugs:
                     bad.append(f"{path.relative_to(ROOT)}: {target} (no such heading)")
     assert not bad, "\n".join(bad)

@@ -72,8 +72,15 @@ def test_report_table_has_a_verdict_per_claim(quick):
 
 def _claims_plan(**overrides):
     plan = make_plan(1, quick=True)
-    return dataclasses.replace(plan, field=False, figures=False, k_values=(2.0,),
-                               c0_values=(2.0,), rho_values=(50.0,), overrides=overrides)
+    return dataclasses.replace(
+        plan,
+        field=False,
+        figures=False,
+        k_values=(2.0,),
+        c0_values=(2.0,),
+        rho_values=(50.0,),
+        overrides=overrides,
+    )
 
 
 def _verdicts(tmp_path, plan):
@@ -83,7 +90,8 @@ def _verdicts(tmp_path, plan):
     save_results(tmp_path / "results.json", results)
     again = evaluate_claims(load_results(tmp_path / "results.json"), plan)
     assert [(c.claim, c.text, list(c.values)) for c in again] == [
-        (c.claim, c.text, list(c.values)) for c in checks.values()]
+        (c.claim, c.text, list(c.values)) for c in checks.values()
+    ]
     return checks
 
 
@@ -94,9 +102,11 @@ def test_a_weakened_asmdc_flips_its_verdicts_to_fail(tmp_path):
     # Adaptation almost off and no initial estimate: ASMDC is the computed-torque law.
     weak = _verdicts(tmp_path / "b", _claims_plan(asmdc={"rho": [1e-3, 1e-3], "c0": [0, 0]}))
     assert normal.keys() == weak.keys()
-    for key in [(3, "disturbance: ASMDC keeps tracking (round rectangle)"),
-                (3, "disturbance: SMDC degrades sharply against ASMDC (round rectangle)"),
-                (2, "parameter change: almost no effect on ASMDC (round rectangle)")]:
+    for key in [
+        (3, "disturbance: ASMDC keeps tracking (round rectangle)"),
+        (3, "disturbance: SMDC degrades sharply against ASMDC (round rectangle)"),
+        (2, "parameter change: almost no effect on ASMDC (round rectangle)"),
+    ]:
         assert normal[key].verdict == "PASS", key
         assert weak[key].verdict == "FAIL", key
     # The weakened ASMDC's 25-40 s error is the measured value behind the verdict.

@@ -11,8 +11,26 @@ from experiments.cli import main
 from experiments.loop import COLUMNS, simulate
 from experiments.scenario import get_scenario
 
-REQUIRED_COLUMNS = ["t", "x", "y", "theta", "x_r", "y_r", "theta_r", "e1", "e2", "e3", "v",
-                    "omega", "v_c", "omega_c", "tau_r", "tau_l", "c1", "c2"]
+REQUIRED_COLUMNS = [
+    "t",
+    "x",
+    "y",
+    "theta",
+    "x_r",
+    "y_r",
+    "theta_r",
+    "e1",
+    "e2",
+    "e3",
+    "v",
+    "omega",
+    "v_c",
+    "omega_c",
+    "tau_r",
+    "tau_l",
+    "c1",
+    "c2",
+]
 
 
 def test_batch_of_seeds_equals_single_runs():
@@ -42,8 +60,18 @@ def _run(tmp_path, *args, name="out"):
 
 
 def test_run_writes_all_outputs_consistent(tmp_path):
-    code, out = _run(tmp_path, "paper-straight", "--controller", "smdc", "--condition",
-                     "disturbed", "--duration", "30", "--seed", "5")
+    code, out = _run(
+        tmp_path,
+        "paper-straight",
+        "--controller",
+        "smdc",
+        "--condition",
+        "disturbed",
+        "--duration",
+        "30",
+        "--seed",
+        "5",
+    )
     assert code == 0
     for f in ("config.toml", "timeseries.csv", "metrics.json", "figure.png"):
         assert (out / f).stat().st_size > 0
@@ -60,20 +88,33 @@ def test_run_writes_all_outputs_consistent(tmp_path):
     # metrics.json agrees with the CSV (CSV holds 10 significant digits).
     pos = np.hypot(col["e1"], col["e2"])
     last = col["t"] >= 25.0
-    assert m["windows"][2]["position_rms"] == pytest.approx(np.sqrt(np.mean(pos[last] ** 2)),
-                                                            rel=1e-6)
+    assert m["windows"][2]["position_rms"] == pytest.approx(
+        np.sqrt(np.mean(pos[last] ** 2)), rel=1e-6
+    )
     assert m["overall"]["heading_max"] == pytest.approx(np.abs(col["e3"]).max(), rel=1e-6)
     assert m["peak_torque"]["right"] == pytest.approx(np.abs(col["tau_r"]).max(), rel=1e-6)
     assert m["final_adaptive_gains"] == {"c1": 0.0, "c2": 0.0}  # SMDC has no adaptive gains
     assert m["wall_time"] > 0
     cfg = tomllib.loads((out / "config.toml").read_text())
     assert (cfg["controller"], cfg["condition"], cfg["seed"], cfg["duration"]) == (
-        "smdc", "disturbed", 5, 30.0)
+        "smdc",
+        "disturbed",
+        5,
+        30.0,
+    )
 
 
 def test_config_toml_reproduces_the_run(tmp_path):
-    code, out = _run(tmp_path, "paper-round-rectangle", "--condition", "disturbed",
-                     "--duration", "26", "--seed", "9")
+    code, out = _run(
+        tmp_path,
+        "paper-round-rectangle",
+        "--condition",
+        "disturbed",
+        "--duration",
+        "26",
+        "--seed",
+        "9",
+    )
     assert code == 0
     code, again = _run(tmp_path, str(out / "config.toml"), name="again")
     assert code == 0
@@ -92,16 +133,29 @@ def test_same_seed_byte_identical_different_seed_differs(tmp_path):
 def test_scenarios_lists_everything(capsys):
     assert main(["scenarios"]) == 0
     text = capsys.readouterr().out
-    for word in ("paper-straight", "paper-round-rectangle", "field-round-rectangle-ideal",
-                 "nominal", "disturbed", "asmdc", "smdc", "computed-torque", "kinematic-pi",
-                 "ideal", "circle", "figure-eight"):
+    for word in (
+        "paper-straight",
+        "paper-round-rectangle",
+        "field-round-rectangle-ideal",
+        "nominal",
+        "disturbed",
+        "asmdc",
+        "smdc",
+        "computed-torque",
+        "kinematic-pi",
+        "ideal",
+        "circle",
+        "figure-eight",
+    ):
         assert word in text
 
 
 BAD_FILES = {
     "unknown top key": ('name = "x"\ntrajectory = "circle"\nspeeed = 1\n', "speeed"),
-    "unknown nested key": ('base = "paper-straight"\n[timing]\ncontrol_dtt = 0.001\n',
-                           "control_dtt"),
+    "unknown nested key": (
+        'base = "paper-straight"\n[timing]\ncontrol_dtt = 0.001\n',
+        "control_dtt",
+    ),
     "bad value": ('base = "paper-straight"\nduration = -3\n', "duration"),
     "bad type": ('base = "paper-straight"\nstart = [1, 2]\n', "start"),
     "bad gain": ('base = "paper-straight"\n[controllers.asmdc]\nrho = -1\n', "rho"),
@@ -109,8 +163,7 @@ BAD_FILES = {
     "unknown trajectory": ('name = "x"\ntrajectory = "spiral"\n', "spiral"),
     "unknown base": ('base = "nowhere"\n', "nowhere"),
     "not toml": ("name = = 3\n", "TOML"),
-    "host period": ('base = "paper-straight"\n[timing]\nhost_period = 0.0015\n',
-                    "host_period"),
+    "host period": ('base = "paper-straight"\n[timing]\nhost_period = 0.0015\n', "host_period"),
     "disturbance": ('base = "paper-straight"\n[conditions.d.disturbance]\nhold = 0\n', "hold"),
 }
 
@@ -127,12 +180,15 @@ def test_bad_scenario_files_exit_2_naming_the_problem(tmp_path, capsys, case):
     assert not out.exists()  # nothing half-written
 
 
-@pytest.mark.parametrize("args,word", [
-    (["no-such-scenario"], "no-such-scenario"),
-    (["paper-straight", "--controller", "pid"], "pid"),
-    (["paper-straight", "--condition", "windy"], "windy"),
-    (["missing.toml"], "missing.toml"),
-])
+@pytest.mark.parametrize(
+    "args,word",
+    [
+        (["no-such-scenario"], "no-such-scenario"),
+        (["paper-straight", "--controller", "pid"], "pid"),
+        (["paper-straight", "--condition", "windy"], "windy"),
+        (["missing.toml"], "missing.toml"),
+    ],
+)
 def test_bad_names_exit_2(tmp_path, capsys, args, word):
     code, out = _run(tmp_path, *args)
     err = capsys.readouterr().err.strip()

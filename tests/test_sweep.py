@@ -68,8 +68,17 @@ def single_run_metrics(config: dict, folder: Path) -> dict:
     """metrics.json of ``wmrlab run`` on the run's resolved configuration, flattened."""
     folder.mkdir(parents=True, exist_ok=True)
     write_config(folder / "config.toml", config)
-    code = main(["run", str(folder / "config.toml"), "--out", str(folder / "run"), "--quiet",
-                 "--no-video", "--no-rerun"])
+    code = main(
+        [
+            "run",
+            str(folder / "config.toml"),
+            "--out",
+            str(folder / "run"),
+            "--quiet",
+            "--no-video",
+            "--no-rerun",
+        ]
+    )
     assert code == 0
     data = json.loads((folder / "run" / "metrics.json").read_text())
     return data, flatten_metrics(data)
@@ -84,6 +93,7 @@ def assert_row_matches(row: dict, flat: dict) -> None:
 
 
 # -- the sweep file ---------------------------------------------------------------------------
+
 
 def test_issue_example_expands_to_every_combination(tmp_path):
     sweep = load_sweep(write(tmp_path / "s.toml", ISSUE_EXAMPLE))
@@ -103,14 +113,19 @@ def test_issue_example_expands_to_every_combination(tmp_path):
 def test_run_ids_depend_on_config_and_seed_only(tmp_path):
     a = load_sweep(write(tmp_path / "a.toml", ISSUE_EXAMPLE))
     # Same runs written differently (dotted key unquoted, seeds as a list, another order).
-    b = load_sweep(write(tmp_path / "b.toml", """\
+    b = load_sweep(
+        write(
+            tmp_path / "b.toml",
+            """\
 base = "field-round-rectangle"
 seeds = [4, 3, 2, 1, 0]
 duration = 20
 [grid]
 processing.mean = [0.1, 0.06, 0.03, 0.01]
 controller = ["asmdc", "smdc", "kinematic-pi"]
-"""))
+""",
+        )
+    )
     assert {r.run_id for r in a.runs} == {r.run_id for r in b.runs}
     c = load_sweep(write(tmp_path / "c.toml", ISSUE_EXAMPLE.replace("20.0", "20.5")))
     assert not {r.run_id for r in a.runs} & {r.run_id for r in c.runs}
@@ -139,22 +154,24 @@ controller = { choice = ["smdc", "asmdc"] }
     assert [r.values for r in other.runs] != [r.values for r in a.runs]
 
 
-@pytest.mark.parametrize("body, words", [
-    ('[grid]\n"processing.bogus" = [1.0]\n', ["bogus"]),
-    ('[grid]\n"processing.mean" = [0.03, -1.0]\n', ["processing.mean", "-1.0"]),
-    ('[grid]\n"sensor.exposure" = [0.01]\n', ["sensor.exposure", "no effect"]),
-    ('[grid]\ncontroller = ["asmdc", "pid"]\n', ["pid"]),
-    ('[grid]\n"controllers.asmdc.rho" = [[1.0]]\n', ["rho"]),
-    ('[grid]\n"kinematic.k1" = []\n', ["grid.kinematic.k1", "non-empty list"]),
-    ('[grid]\nseed = [1, 2]\n', ["seed", "seeds"]),
-    ('seeds = 0\n', ["seeds = 0"]),
-    ('seeds = [1, 1]\n', ["repeated"]),
-    ('condition = "windy"\n', ["windy"]),
-    ('bogus = 1\n', ["unknown key 'bogus'"]),
-    ('[random]\ncount = 3\n"kinematic.k1" = { normal = [0, 1] }\n', ["random.kinematic.k1"]),
-])
-def test_bad_sweep_files_are_one_line_errors_before_anything_runs(tmp_path, capsys, body,
-                                                                  words):
+@pytest.mark.parametrize(
+    "body, words",
+    [
+        ('[grid]\n"processing.bogus" = [1.0]\n', ["bogus"]),
+        ('[grid]\n"processing.mean" = [0.03, -1.0]\n', ["processing.mean", "-1.0"]),
+        ('[grid]\n"sensor.exposure" = [0.01]\n', ["sensor.exposure", "no effect"]),
+        ('[grid]\ncontroller = ["asmdc", "pid"]\n', ["pid"]),
+        ('[grid]\n"controllers.asmdc.rho" = [[1.0]]\n', ["rho"]),
+        ('[grid]\n"kinematic.k1" = []\n', ["grid.kinematic.k1", "non-empty list"]),
+        ("[grid]\nseed = [1, 2]\n", ["seed", "seeds"]),
+        ("seeds = 0\n", ["seeds = 0"]),
+        ("seeds = [1, 1]\n", ["repeated"]),
+        ('condition = "windy"\n', ["windy"]),
+        ("bogus = 1\n", ["unknown key 'bogus'"]),
+        ('[random]\ncount = 3\n"kinematic.k1" = { normal = [0, 1] }\n', ["random.kinematic.k1"]),
+    ],
+)
+def test_bad_sweep_files_are_one_line_errors_before_anything_runs(tmp_path, capsys, body, words):
     base = 'base = "paper-straight"\nduration = 1.0\n'
     path = write(tmp_path / "bad.toml", base + body)
     with pytest.raises(ScenarioError):
@@ -181,8 +198,21 @@ def test_refuses_a_folder_that_is_not_a_sweep_output(tmp_path, capsys):
 def test_workers_with_a_scheduler_is_refused(tmp_path, capsys):
     path = write(tmp_path / "s.toml", 'base = "paper-straight"\nduration = 0.5\n')
     out = tmp_path / "out"
-    assert main(["sweep", str(path), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9",
-                 "--workers", "2"]) == 2
+    assert (
+        main(
+            [
+                "sweep",
+                str(path),
+                "--out",
+                str(out),
+                "--scheduler",
+                "tcp://127.0.0.1:9",
+                "--workers",
+                "2",
+            ]
+        )
+        == 2
+    )
     assert "--workers" in capsys.readouterr().err
     assert not out.exists()
 
@@ -192,8 +222,10 @@ def test_an_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
     path = write(tmp_path / "s.toml", 'base = "paper-straight"\nduration = 0.5\n')
     out = tmp_path / "out"
     # Port 9 (discard) on this machine: nothing listens there.
-    assert main(["sweep", str(path), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9",
-                 "--quiet"]) == 2
+    assert (
+        main(["sweep", str(path), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9", "--quiet"])
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert err.startswith("wmrlab sweep: error: --scheduler 'tcp://127.0.0.1:9'")
     assert "\n" not in err
@@ -201,15 +233,18 @@ def test_an_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
 
 
 def test_wmrlab_run_does_not_import_dask():
-    code = ("import sys, experiments.cli as c; c.build_parser(); "
-            "bad = [m for m in ('dask', 'distributed', 'pyarrow') if m in sys.modules]; "
-            "print(bad); sys.exit(1 if bad else 0)")
+    code = (
+        "import sys, experiments.cli as c; c.build_parser(); "
+        "bad = [m for m in ('dask', 'distributed', 'pyarrow') if m in sys.modules]; "
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr
 
 
 # -- the task, in this process ----------------------------------------------------------------
+
 
 def test_batched_seeds_equal_single_runs_and_a_raising_run_is_recorded(tmp_path, monkeypatch):
     sweep = load_sweep(write(tmp_path / "s.toml", IDEAL_SWEEP))
@@ -239,6 +274,7 @@ def test_batched_seeds_equal_single_runs_and_a_raising_run_is_recorded(tmp_path,
 
 # -- on a real cluster ------------------------------------------------------------------------
 
+
 def _dask_exe() -> str:
     exe = Path(sys.executable).with_name("dask")
     return str(exe) if exe.exists() else (shutil.which("dask") or "dask")
@@ -256,21 +292,57 @@ def cluster(tmp_path_factory):
     log = open(d / "dask.log", "w")  # noqa: SIM115  (closed below)
     try:
         sched_file = d / "scheduler.json"
-        procs.append(subprocess.Popen(
-            [_dask_exe(), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-             "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(sched_file)],
-            cwd=d, env=env, stdout=log, stderr=log))
+        procs.append(
+            subprocess.Popen(
+                [
+                    _dask_exe(),
+                    "scheduler",
+                    "--host",
+                    "127.0.0.1",
+                    "--port",
+                    "0",
+                    "--no-dashboard",
+                    "--dashboard-address",
+                    "127.0.0.1:0",
+                    "--scheduler-file",
+                    str(sched_file),
+                ],
+                cwd=d,
+                env=env,
+                stdout=log,
+                stderr=log,
+            )
+        )
         deadline = time.monotonic() + 60
         while not sched_file.exists() and time.monotonic() < deadline:
             time.sleep(0.1)
         address = json.loads(sched_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         for i in range(2):
-            procs.append(subprocess.Popen(
-                [_dask_exe(), "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
-                 "--no-dashboard", "--dashboard-address", "127.0.0.1:0", "--name", f"w{i}",
-                 "--local-directory", str(d / f"w{i}")],
-                cwd=d, env=env, stdout=log, stderr=log))
+            procs.append(
+                subprocess.Popen(
+                    [
+                        _dask_exe(),
+                        "worker",
+                        address,
+                        "--nthreads",
+                        "1",
+                        "--host",
+                        "127.0.0.1",
+                        "--no-dashboard",
+                        "--dashboard-address",
+                        "127.0.0.1:0",
+                        "--name",
+                        f"w{i}",
+                        "--local-directory",
+                        str(d / f"w{i}"),
+                    ],
+                    cwd=d,
+                    env=env,
+                    stdout=log,
+                    stderr=log,
+                )
+            )
         with Client(address, timeout="30s") as client:
             client.wait_for_workers(2, timeout=90)
         yield address
@@ -300,7 +372,11 @@ def test_sweep_on_a_cluster_equals_single_runs_and_resumes(cluster, tmp_path, ca
         row = rows[r.run_id]
         assert row["outcome"] == "ok" and row["error"] == ""
         assert (row["controller"], row["kinematic.k2"], row["seed"], row["condition"]) == (
-            r.values["controller"], r.values["kinematic.k2"], r.seed, r.condition)
+            r.values["controller"],
+            r.values["kinematic.k2"],
+            r.seed,
+            r.condition,
+        )
         assert row["wall_time"] > 0
     # Against `wmrlab run`: seed 1 of two disturbed configurations (each simulated in one task
     # with seed 0) and one nominal run.
@@ -347,8 +423,22 @@ def test_failures_are_recorded_and_the_sweep_goes_on(cluster, tmp_path, capsys):
     with Client(cluster) as client:
         client.run(patch)
         try:
-            assert main(["sweep", str(path), "--out", str(out), "--scheduler", cluster,
-                         "--quiet", "--format", "csv"]) == 0
+            assert (
+                main(
+                    [
+                        "sweep",
+                        str(path),
+                        "--out",
+                        str(out),
+                        "--scheduler",
+                        cluster,
+                        "--quiet",
+                        "--format",
+                        "csv",
+                    ]
+                )
+                == 0
+            )
         finally:
             client.run(unpatch)
     assert re.search(r"ran 16 runs in [0-9.]+ s, 4 failed", capsys.readouterr().out)
@@ -365,8 +455,21 @@ def test_failures_are_recorded_and_the_sweep_goes_on(cluster, tmp_path, capsys):
     # Resuming skips them; --retry-failed runs them again (the failure is gone now).
     assert main(["sweep", str(path), "--out", str(out), "--scheduler", cluster, "--quiet"]) == 0
     assert "skipped 16" in capsys.readouterr().out
-    assert main(["sweep", str(path), "--out", str(out), "--scheduler", cluster, "--quiet",
-                 "--retry-failed"]) == 0
+    assert (
+        main(
+            [
+                "sweep",
+                str(path),
+                "--out",
+                str(out),
+                "--scheduler",
+                cluster,
+                "--quiet",
+                "--retry-failed",
+            ]
+        )
+        == 0
+    )
     assert "skipped 12" in capsys.readouterr().out
     assert all(r["outcome"] == "ok" for r in rows_of(out).values())
 
@@ -374,17 +477,31 @@ def test_failures_are_recorded_and_the_sweep_goes_on(cluster, tmp_path, capsys):
 @pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_ctrl_c_keeps_completed_results_and_the_same_command_resumes(cluster, tmp_path, signum):
-    path = write(tmp_path / "many.toml", """\
+    path = write(
+        tmp_path / "many.toml",
+        """\
 base = "paper-straight"
 duration = 3.0
 seeds = 30
-""")
+""",
+    )
     out = tmp_path / "sweep"
-    cmd = [sys.executable, "-m", "experiments.cli", "sweep", str(path), "--out", str(out),
-           "--scheduler", cluster, "--quiet", "--batch", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "experiments.cli",
+        "sweep",
+        str(path),
+        "--out",
+        str(out),
+        "--scheduler",
+        cluster,
+        "--quiet",
+        "--batch",
+        "1",
+    ]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(list((out / "parts").glob("part-*"))) < 3:
         time.sleep(0.05)
@@ -404,13 +521,16 @@ seeds = 30
 
 @pytest.mark.slow
 def test_camera_runs_in_dask_workers_equal_wmrlab_run(cluster, tmp_path, capsys):
-    path = write(tmp_path / "cam.toml", """\
+    path = write(
+        tmp_path / "cam.toml",
+        """\
 base = "field-circle"
 duration = 0.6
 seeds = [3]
 [grid]
 "marker.size" = [0.12]
-""")
+""",
+    )
     out = tmp_path / "sweep"
     assert main(["sweep", str(path), "--out", str(out), "--scheduler", cluster, "--quiet"]) == 0
     rows = rows_of(out)
@@ -429,22 +549,56 @@ def test_a_lost_workers_runs_are_run_again_elsewhere(cluster, tmp_path):
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     victim = subprocess.Popen(
-        [_dask_exe(), "worker", cluster, "--no-nanny", "--nthreads", "1", "--host", "127.0.0.1",
-         "--dashboard-address", "127.0.0.1:0", "--name", "victim",
-         "--local-directory", str(tmp_path / "victim")],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        [
+            _dask_exe(),
+            "worker",
+            cluster,
+            "--no-nanny",
+            "--nthreads",
+            "1",
+            "--host",
+            "127.0.0.1",
+            "--dashboard-address",
+            "127.0.0.1:0",
+            "--name",
+            "victim",
+            "--local-directory",
+            str(tmp_path / "victim"),
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         with Client(cluster, timeout="30s") as client:
             client.wait_for_workers(3, timeout=90)
-            address = next(a for a, w in client.scheduler_info()["workers"].items()
-                           if w["name"] == "victim")
-            path = write(tmp_path / "many.toml", 'base = "paper-straight"\nduration = 6.0\n'
-                         'seeds = 12\n')
+            address = next(
+                a for a, w in client.scheduler_info()["workers"].items() if w["name"] == "victim"
+            )
+            path = write(
+                tmp_path / "many.toml", 'base = "paper-straight"\nduration = 6.0\nseeds = 12\n'
+            )
             out = tmp_path / "sweep"
             sweep = subprocess.Popen(
-                [sys.executable, "-m", "experiments.cli", "sweep", str(path), "--out", str(out),
-                 "--scheduler", cluster, "--quiet", "--batch", "1"],
-                env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                [
+                    sys.executable,
+                    "-m",
+                    "experiments.cli",
+                    "sweep",
+                    str(path),
+                    "--out",
+                    str(out),
+                    "--scheduler",
+                    cluster,
+                    "--quiet",
+                    "--batch",
+                    "1",
+                ],
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
             deadline = time.monotonic() + 90
             busy = []
             while not busy and time.monotonic() < deadline and sweep.poll() is None:
@@ -467,13 +621,16 @@ def test_a_lost_workers_runs_are_run_again_elsewhere(cluster, tmp_path):
 @pytest.mark.slow
 def test_local_cluster_with_keep_runs_writes_the_run_folders(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)  # the default folder goes under ./runs
-    path = write(tmp_path / "keep.toml", """\
+    path = write(
+        tmp_path / "keep.toml",
+        """\
 base = "paper-straight"
 duration = 0.5
 seeds = 2
 [grid]
 controller = ["smdc", "asmdc"]
-""")
+""",
+    )
     assert main(["sweep", str(path), "--workers", "1", "--keep-runs", "--quiet"]) == 0
     out = tmp_path / "runs" / "sweep-keep"
     assert f"-> {Path('runs') / 'sweep-keep' / 'results.parquet'}" in capsys.readouterr().out
@@ -482,7 +639,8 @@ controller = ["smdc", "asmdc"]
     for rid, row in rows.items():
         folder = out / "runs" / rid
         assert {"config.toml", "metrics.json", "timeseries.csv", "figure.png"} <= {
-            p.name for p in folder.iterdir()}
+            p.name for p in folder.iterdir()
+        }
         assert_row_matches(row, flatten_metrics(json.loads((folder / "metrics.json").read_text())))
     # The default folder of the same file is resumed; another file's is not touched.
     assert main(["sweep", str(path), "--workers", "1", "--quiet"]) == 0
@@ -499,10 +657,12 @@ def _worker_settings(dask_worker=None):
 
     import dask
 
-    return (os.environ.get("MALLOC_TRIM_THRESHOLD_"),
-            dask.config.get("distributed.worker.profile.enabled"),
-            "profile" in dask_worker.periodic_callbacks,
-            dask_worker.periodic_callbacks["tick"].callback_time)  # ms
+    return (
+        os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+        dask.config.get("distributed.worker.profile.enabled"),
+        "profile" in dask_worker.periodic_callbacks,
+        dask_worker.periodic_callbacks["tick"].callback_time,
+    )  # ms
 
 
 @pytest.mark.slow

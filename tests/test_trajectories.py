@@ -17,15 +17,15 @@ def test_reference_derivatives_match_numerical(name):
     h = 1e-5
     r0, rp, rm = traj.evaluate(t), traj.evaluate(t + h), traj.evaluate(t - h)
     # Skip samples within h of a segment boundary (velocities jump there).
-    smooth = (np.abs(rp.v - rm.v) < 1e-9) & (np.abs(rp.omega - rm.omega) < 1e-9) | (
-        rp.dv != 0
-    ) | (rp.domega != 0)
+    smooth = (
+        (np.abs(rp.v - rm.v) < 1e-9) & (np.abs(rp.omega - rm.omega) < 1e-9)
+        | (rp.dv != 0)
+        | (rp.domega != 0)
+    )
     assert smooth.sum() > 150
     d = lambda a, b: (a - b) / (2 * h)  # noqa: E731
-    np.testing.assert_allclose(d(rp.x, rm.x)[smooth], (r0.v * np.cos(r0.theta))[smooth],
-                               atol=1e-6)
-    np.testing.assert_allclose(d(rp.y, rm.y)[smooth], (r0.v * np.sin(r0.theta))[smooth],
-                               atol=1e-6)
+    np.testing.assert_allclose(d(rp.x, rm.x)[smooth], (r0.v * np.cos(r0.theta))[smooth], atol=1e-6)
+    np.testing.assert_allclose(d(rp.y, rm.y)[smooth], (r0.v * np.sin(r0.theta))[smooth], atol=1e-6)
     np.testing.assert_allclose(d(rp.theta, rm.theta)[smooth], r0.omega[smooth], atol=1e-6)
     np.testing.assert_allclose(d(rp.v, rm.v)[smooth], r0.dv[smooth], atol=1e-5)
     np.testing.assert_allclose(d(rp.omega, rm.omega)[smooth], r0.domega[smooth], atol=1e-5)
@@ -64,19 +64,23 @@ def test_field_trajectories_fit_the_field(name):
 
 
 def test_field_round_rectangle_configurable_size():
-    traj = make_trajectory("field-round-rectangle", length=2.0, width=1.0, corner_radius=0.3,
-                           speed=0.5)
+    traj = make_trajectory(
+        "field-round-rectangle", length=2.0, width=1.0, corner_radius=0.3, speed=0.5
+    )
     r = traj.evaluate(np.linspace(0, traj.period, 20001))
     np.testing.assert_allclose([r.x.max(), r.y.max()], [1.0, 0.5], atol=1e-6)
     np.testing.assert_allclose(r.v, 0.5)
 
 
-@pytest.mark.parametrize("name,params,word", [
-    ("nope", {}, "nope"),
-    ("circle", {"radius": -1.0}, "radius"),
-    ("circle", {"radiu": 1.0}, "radiu"),
-    ("field-round-rectangle", {"length": 4.0}, "field"),
-])
+@pytest.mark.parametrize(
+    "name,params,word",
+    [
+        ("nope", {}, "nope"),
+        ("circle", {"radius": -1.0}, "radius"),
+        ("circle", {"radiu": 1.0}, "radiu"),
+        ("field-round-rectangle", {"length": 4.0}, "field"),
+    ],
+)
 def test_bad_trajectories_are_rejected(name, params, word):
     with pytest.raises(ControlConfigError, match=word):
         make_trajectory(name, **params)

@@ -41,15 +41,17 @@ SENSOR = SensorSpec(read_noise=3.0, shot_noise_gain=0.0, exposure=0.0)
 
 @functools.cache
 def views(n=12, seed=0):
-    return calibration_views(default_camera(), np.random.default_rng(seed), n_views=n,
-                             sensor=SENSOR)
+    return calibration_views(
+        default_camera(), np.random.default_rng(seed), n_views=n, sensor=SENSOR
+    )
 
 
 @functools.cache
 def floor_image(seed=1):
     renderer = Renderer(default_camera(), default_scene(0), SENSOR)
-    return renderer.render(0.0, lambda t: np.zeros((len(t), 0, 3)),
-                           np.random.default_rng(seed)).image
+    return renderer.render(
+        0.0, lambda t: np.zeros((len(t), 0, 3)), np.random.default_rng(seed)
+    ).image
 
 
 def test_one_board_and_one_floor_marker_definition():
@@ -63,7 +65,11 @@ def test_one_board_and_one_floor_marker_definition():
     assert default_floor_markers() == default_floor_layout()
     # The layout's documented positions: 0.18 m inside the corners of the 3 m x 2.5 m field.
     assert [(m.id, m.x, m.y) for m in default_floor_layout()] == [
-        (40, -1.32, -1.07), (41, 1.32, -1.07), (42, 1.32, 1.07), (43, -1.32, 1.07)]
+        (40, -1.32, -1.07),
+        (41, 1.32, -1.07),
+        (42, 1.32, 1.07),
+        (43, -1.32, 1.07),
+    ]
 
 
 def test_board_chessboard_corners_are_the_square_grid():
@@ -74,14 +80,17 @@ def test_board_chessboard_corners_are_the_square_grid():
     assert np.all(corners[:, 2] == 0.0) and b.size == pytest.approx((0.25, 0.2))
 
 
-@pytest.mark.parametrize(("kwargs", "fragment"), [
-    ({"square_size": 0.05, "marker_size": 0.06}, "marker_size (0.06) must be < square_size"),
-    ({"dictionary": "DICT_1X1"}, "unknown marker dictionary"),
-    ({"squares_x": 11, "squares_y": 10}, "needs 55 markers, DICT_4X4_50 has 50"),
-    ({"squares_x": 1}, "squares_x (1) must be an integer >= 2"),
-    ({"square_size": float("nan")}, "square_size (nan) must be a finite number"),
-    ({"margin": -0.01}, "margin (-0.01) must be >= 0"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        ({"square_size": 0.05, "marker_size": 0.06}, "marker_size (0.06) must be < square_size"),
+        ({"dictionary": "DICT_1X1"}, "unknown marker dictionary"),
+        ({"squares_x": 11, "squares_y": 10}, "needs 55 markers, DICT_4X4_50 has 50"),
+        ({"squares_x": 1}, "squares_x (1) must be an integer >= 2"),
+        ({"square_size": float("nan")}, "square_size (nan) must be a finite number"),
+        ({"margin": -0.01}, "margin (-0.01) must be >= 0"),
+    ],
+)
 def test_bad_board_is_a_clear_error(kwargs, fragment):
     with pytest.raises(VisionError) as info:
         BoardSpec(**kwargs)
@@ -92,12 +101,13 @@ def test_saddle_refinement_on_a_synthetic_corner():
     ss = 16
     big = np.zeros((40 * ss, 40 * ss), np.float32)
     c = np.array([19.3, 20.6])  # true corner, pixels
-    yy, xx = np.mgrid[0:40 * ss, 0:40 * ss]
+    yy, xx = np.mgrid[0 : 40 * ss, 0 : 40 * ss]
     u = (xx - (ss - 1) / 2) / ss - c[0]
     v = (yy - (ss - 1) / 2) / ss - c[1]
     a = np.radians(17.0)
-    big[:] = np.where((np.cos(a) * u + np.sin(a) * v) * (-np.sin(a) * u + np.cos(a) * v) > 0,
-                      220, 30)
+    big[:] = np.where(
+        (np.cos(a) * u + np.sin(a) * v) * (-np.sin(a) * u + np.cos(a) * v) > 0, 220, 30
+    )
     img = cv2.resize(big, (40, 40), interpolation=cv2.INTER_AREA).astype(np.uint8)
     pts, ok = refine_saddle_points(img, np.array([[20.0, 20.0], [5.0, 5.0]]))
     assert ok[0] and np.hypot(*(pts[0] - c)) < 0.03
@@ -173,13 +183,13 @@ def test_floor_layout_file_round_trip_and_errors():
     layout = (FloorMarker(3, 0.5, -0.25, 0.1, 0.1), FloorMarker(4, -1.0, 1.0))
     assert floor_layout_from_toml(floor_layout_to_toml(layout)) == layout
     assert floor_layout_from_toml(floor_layout_to_toml(default_floor_layout())) == (
-        default_floor_layout())
+        default_floor_layout()
+    )
     for text, fragment in [
         ("", "at least one"),
         ("[[marker]]\nid = 1\nx = 0.0\n", "missing y"),
         ("[[marker]]\nid = 1\nx = 0.0\ny = 0.0\ncolour = 3\n", "colour"),
-        ("[[marker]]\nid = 1\nx = 0.0\ny = 0.0\n[[marker]]\nid = 1\nx = 1.0\ny = 0.0\n",
-         "repeats"),
+        ("[[marker]]\nid = 1\nx = 0.0\ny = 0.0\n[[marker]]\nid = 1\nx = 1.0\ny = 0.0\n", "repeats"),
         ("[[marker]]\nid = 99\nx = 0.0\ny = 0.0\n", "99"),
         ("[[marker]]\nid = 1\nx = 'a'\ny = 0.0\n", "x"),
         ("[[marker", "TOML"),

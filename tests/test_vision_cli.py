@@ -29,8 +29,11 @@ def files(tmp_path_factory):
     cv2.imwrite(str(d / "robot.png"), frame.image)
     cv2.imwrite(str(d / "blank.png"), np.full((480, 720), 128, np.uint8))
     cv2.imwrite(str(d / "small.png"), np.full((240, 320), 128, np.uint8))
-    floor = Renderer(cam, default_scene(0), SENSOR).render(
-        0.0, lambda t: np.zeros((len(t), 0, 3)), rng).image
+    floor = (
+        Renderer(cam, default_scene(0), SENSOR)
+        .render(0.0, lambda t: np.zeros((len(t), 0, 3)), rng)
+        .image
+    )
     cv2.imwrite(str(d / "floor.png"), floor)
     (d / "board").mkdir()
     for i, img in enumerate(calibration_views(cam, rng, n_views=8, sensor=SENSOR).images):
@@ -40,8 +43,16 @@ def files(tmp_path_factory):
 
 def test_locate_json(files, capsys):
     d, frame = files
-    code = main(["locate", str(d / "robot.png"), str(d / "blank.png"),
-                 "--camera", str(d / "camera.toml"), "--json"])
+    code = main(
+        [
+            "locate",
+            str(d / "robot.png"),
+            str(d / "blank.png"),
+            "--camera",
+            str(d / "camera.toml"),
+            "--json",
+        ]
+    )
     assert code == 0
     lines = capsys.readouterr().out.strip().splitlines()
     first, second = (json.loads(line) for line in lines)
@@ -55,12 +66,38 @@ def test_locate_json(files, capsys):
 
 def test_locate_marker_options_and_text_output(files, capsys):
     d, _ = files
-    assert main(["locate", str(d / "robot.png"), "--camera", str(d / "camera.toml"),
-                 "--marker-id", "3", "--json"]) == 0
+    assert (
+        main(
+            [
+                "locate",
+                str(d / "robot.png"),
+                "--camera",
+                str(d / "camera.toml"),
+                "--marker-id",
+                "3",
+                "--json",
+            ]
+        )
+        == 0
+    )
     assert json.loads(capsys.readouterr().out)["found"] is False
-    assert main(["locate", str(d / "robot.png"), "--camera", str(d / "camera.toml"),
-                 "--marker-dict", "DICT_4X4_50", "--marker-size", "0.15",
-                 "--marker-height", "0.12"]) == 0
+    assert (
+        main(
+            [
+                "locate",
+                str(d / "robot.png"),
+                "--camera",
+                str(d / "camera.toml"),
+                "--marker-dict",
+                "DICT_4X4_50",
+                "--marker-size",
+                "0.15",
+                "--marker-height",
+                "0.12",
+            ]
+        )
+        == 0
+    )
     assert "x = 0.4" in capsys.readouterr().out
 
 
@@ -75,8 +112,9 @@ def test_locate_marker_options_and_text_output(files, capsys):
 )
 def test_locate_user_errors_are_one_line(files, capsys, extra, fragment):
     d, _ = files
-    code = main(["locate", str(d / "robot.png"), "--camera", str(d / "camera.toml"),
-                 "--json", *extra])
+    code = main(
+        ["locate", str(d / "robot.png"), "--camera", str(d / "camera.toml"), "--json", *extra]
+    )
     captured = capsys.readouterr()
     assert code == 2 and captured.out == ""
     assert fragment in captured.err and len(captured.err.strip().splitlines()) == 1
@@ -95,8 +133,17 @@ def test_locate_bad_inputs(files, capsys, tmp_path):
         (["locate", str(tmp_path / "none.png"), "--camera", str(d / "camera.toml")], "none.png"),
         (["locate", str(not_image), "--camera", str(d / "camera.toml")], "x.png"),
         (["locate", str(d / "small.png"), "--camera", str(d / "camera.toml")], "320x240"),
-        (["locate", str(d / "robot.png"), "--camera", str(d / "camera.toml"), "--params",
-          str(bad_params)], "corner_refinement"),
+        (
+            [
+                "locate",
+                str(d / "robot.png"),
+                "--camera",
+                str(d / "camera.toml"),
+                "--params",
+                str(bad_params),
+            ],
+            "corner_refinement",
+        ),
     ]
     for argv, fragment in cases:
         code = main(argv)
@@ -107,8 +154,17 @@ def test_locate_bad_inputs(files, capsys, tmp_path):
 def test_calibrate_writes_a_camera_file(files, capsys, tmp_path):
     d, _ = files
     out = tmp_path / "calibrated.toml"
-    code = main(["calibrate", "--board-images", str(d / "board"), "--floor-image",
-                 str(d / "floor.png"), "--out", str(out)])
+    code = main(
+        [
+            "calibrate",
+            "--board-images",
+            str(d / "board"),
+            "--floor-image",
+            str(d / "floor.png"),
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     text = capsys.readouterr().out
     assert "intrinsics RMS reprojection error" in text and "extrinsics RMS" in text
@@ -122,8 +178,20 @@ def test_calibrate_writes_a_camera_file(files, capsys, tmp_path):
     assert abs(rec["x"] - POSE[0]) < 2e-3 and abs(rec["y"] - POSE[1]) < 2e-3
     # An existing file is kept unless --force.
     before = out.read_text()
-    assert main(["calibrate", "--board-images", str(d / "board" / "view0*.png"),
-                 "--floor-image", str(d / "floor.png"), "--out", str(out)]) == 2
+    assert (
+        main(
+            [
+                "calibrate",
+                "--board-images",
+                str(d / "board" / "view0*.png"),
+                "--floor-image",
+                str(d / "floor.png"),
+                "--out",
+                str(out),
+            ]
+        )
+        == 2
+    )
     assert "exists" in capsys.readouterr().err and out.read_text() == before
 
 
@@ -139,8 +207,7 @@ def test_calibrate_errors_leave_nothing(files, capsys, tmp_path):
         (["--board-images", str(d / "board"), "--floor-markers", str(layout)], "floor markers"),
     ]
     for extra, fragment in cases:
-        code = main(["calibrate", "--floor-image", str(d / "floor.png"), "--out", str(out),
-                     *extra])
+        code = main(["calibrate", "--floor-image", str(d / "floor.png"), "--out", str(out), *extra])
         err = capsys.readouterr().err
         assert code == 2 and fragment in err, (extra, err)
         assert not out.exists()
@@ -150,8 +217,7 @@ def test_calibrate_errors_leave_nothing(files, capsys, tmp_path):
 def test_tune_vision_tiny_run(files, capsys, tmp_path):
     d, _ = files
     out = tmp_path / "tune"
-    code = main(["tune-vision", "--frames", "3", "--candidates", "2", "--quiet", "--out",
-                 str(out)])
+    code = main(["tune-vision", "--frames", "3", "--candidates", "2", "--quiet", "--out", str(out)])
     assert code == 0
     text = capsys.readouterr().out
     assert "Pareto-best" in text and "chosen" in text
@@ -161,12 +227,39 @@ def test_tune_vision_tiny_run(files, capsys, tmp_path):
         img = cv2.imread(str(out / "stages" / f"{name}.png"))
         assert img is not None and img.shape == (480, 720, 3)
     assert (out / "candidates.csv").read_text().count("\n") == 3
-    assert main(["locate", str(d / "robot.png"), "--camera", str(d / "camera.toml"),
-                 "--params", str(out / "params.toml"), "--json"]) == 0
+    assert (
+        main(
+            [
+                "locate",
+                str(d / "robot.png"),
+                "--camera",
+                str(d / "camera.toml"),
+                "--params",
+                str(out / "params.toml"),
+                "--json",
+            ]
+        )
+        == 0
+    )
     assert json.loads(capsys.readouterr().out)["found"] is True
-    assert main(["tune-vision", "--frames", "2", "--candidates", "1", "--quiet", "--out",
-                 str(out)]) == 2
+    assert (
+        main(["tune-vision", "--frames", "2", "--candidates", "1", "--quiet", "--out", str(out)])
+        == 2
+    )
     assert "exists" in capsys.readouterr().err
-    assert main(["tune-vision", "--frames", "2", "--stage-frame", "5", "--quiet", "--out",
-                 str(tmp_path / "other")]) == 2
+    assert (
+        main(
+            [
+                "tune-vision",
+                "--frames",
+                "2",
+                "--stage-frame",
+                "5",
+                "--quiet",
+                "--out",
+                str(tmp_path / "other"),
+            ]
+        )
+        == 2
+    )
     assert not (tmp_path / "other").exists()

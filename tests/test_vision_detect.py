@@ -19,8 +19,19 @@ from vision.params import DetectorParams
 SS = 8  # supersampling factor
 
 
-def render_marker(shape, corners, marker_id=0, dictionary="DICT_4X4_50", noise=0.0, rng=None,
-                  background=90.0, paper=230.0, ink=25.0, margin_cells=1.0, blur_px=(0.0, 0.0)):
+def render_marker(
+    shape,
+    corners,
+    marker_id=0,
+    dictionary="DICT_4X4_50",
+    noise=0.0,
+    rng=None,
+    background=90.0,
+    paper=230.0,
+    ink=25.0,
+    margin_cells=1.0,
+    blur_px=(0.0, 0.0),
+):
     """Grey image with one marker whose outer black corners are ``corners`` (4, 2) px.
 
     ``blur_px`` smears the marker linearly over that displacement (exposure centred on
@@ -33,7 +44,7 @@ def render_marker(shape, corners, marker_id=0, dictionary="DICT_4X4_50", noise=0
     m = cv2.aruco.generateImageMarker(d, marker_id, cells * cp)
     mc = int(margin_cells * cp)
     tex = np.full((cells * cp + 2 * mc,) * 2, 255, np.uint8)
-    tex[mc:mc + cells * cp, mc:mc + cells * cp] = m
+    tex[mc : mc + cells * cp, mc : mc + cells * cp] = m
     tex = (ink + (paper - ink) * (tex / 255.0)).astype(np.float32)
     e = mc - 0.5
     f = mc + cells * cp - 0.5
@@ -45,8 +56,14 @@ def render_marker(shape, corners, marker_id=0, dictionary="DICT_4X4_50", noise=0
     acc = np.zeros_like(canvas)
     for s in shifts:
         T = np.array([[1, 0, blur_px[0] * s * SS], [0, 1, blur_px[1] * s * SS], [0, 0, 1]])
-        warped = cv2.warpPerspective(tex, T @ H, (w * SS, h * SS), flags=cv2.INTER_LINEAR,
-                                     borderMode=cv2.BORDER_CONSTANT, borderValue=-1)
+        warped = cv2.warpPerspective(
+            tex,
+            T @ H,
+            (w * SS, h * SS),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=-1,
+        )
         acc += np.where(warped >= 0, warped, canvas)
     img = cv2.resize(acc / len(shifts), (w, h), interpolation=cv2.INTER_AREA)
     if noise:
@@ -85,7 +102,7 @@ def test_line_fit_drops_an_outlier():
     pts = np.stack([x, 0.5 * x + 3 + rng.normal(0, 0.01, x.size)], axis=1)
     pts[5, 1] += 3.0
     pts[9] = np.nan
-    (a, b, c), = fit_lines(pts[None])[0]
+    ((a, b, c),) = fit_lines(pts[None])[0]
     assert abs(-a / b - 0.5) < 2e-3
     assert abs(c / b - 3.0) < 2e-2
 
@@ -93,8 +110,9 @@ def test_line_fit_drops_an_outlier():
 def test_corners_from_edge_points_of_a_square():
     corners = square(50, 40, 20, 0.3)
     t = np.linspace(0.2, 0.8, 10)
-    edges = np.stack([corners[k] + t[:, None] * (corners[(k + 1) % 4] - corners[k])
-                      for k in range(4)])
+    edges = np.stack(
+        [corners[k] + t[:, None] * (corners[(k + 1) % 4] - corners[k]) for k in range(4)]
+    )
     found, rms = corners_from_edge_points(edges)
     assert np.allclose(found, corners, atol=1e-9)
     assert rms < 1e-9
@@ -113,8 +131,13 @@ def test_edge_refinement_is_sub_pixel_and_beats_aruco(side):
     subpix_det = MarkerDetector("DICT_4X4_50", DetectorParams(corner_refinement="subpix"))
     err_e, err_s, head_e, head_s = [], [], [], []
     for _ in range(12):
-        truth = square(rng.uniform(60, 260), rng.uniform(60, 180), side,
-                       rng.uniform(-np.pi, np.pi), tilt=rng.uniform(0, 0.5))
+        truth = square(
+            rng.uniform(60, 260),
+            rng.uniform(60, 180),
+            side,
+            rng.uniform(-np.pi, np.pi),
+            tilt=rng.uniform(0, 0.5),
+        )
         img = render_marker((240, 320), truth, noise=3.0, rng=rng)
         for det, err, head in ((edges_det, err_e, head_e), (subpix_det, err_s, head_s)):
             found = det.detect(img).markers
@@ -174,10 +197,17 @@ def test_wanted_ids_give_the_same_markers_as_the_whole_dictionary(dictionary):
     # With ids given, ArUco decodes against those entries alone: the same markers with the
     # same corners; the other ids' markers are among the rejected candidates.
     rng = np.random.default_rng(8)
-    img = render_marker((240, 320), square(80, 80, 36, 0.3), marker_id=3, noise=2, rng=rng,
-                        dictionary=dictionary)
-    img2 = render_marker((240, 320), square(230, 150, 36, -0.8), marker_id=17, noise=2,
-                         rng=rng, dictionary=dictionary)
+    img = render_marker(
+        (240, 320), square(80, 80, 36, 0.3), marker_id=3, noise=2, rng=rng, dictionary=dictionary
+    )
+    img2 = render_marker(
+        (240, 320),
+        square(230, 150, 36, -0.8),
+        marker_id=17,
+        noise=2,
+        rng=rng,
+        dictionary=dictionary,
+    )
     both = np.where(np.abs(img.astype(int) - 90) > np.abs(img2.astype(int) - 90), img, img2)
     det = MarkerDetector(dictionary, DetectorParams(robust_fallback=False))
     every = {m.marker_id: m for m in det.detect(both).markers}
@@ -195,8 +225,9 @@ def test_wanted_ids_give_the_same_markers_as_the_whole_dictionary(dictionary):
 
 def test_wrong_dictionary_finds_nothing():
     rng = np.random.default_rng(7)
-    img = render_marker((240, 320), square(150, 120, 40, 0.1), dictionary="DICT_6X6_50",
-                        noise=2, rng=rng)
+    img = render_marker(
+        (240, 320), square(150, 120, 40, 0.1), dictionary="DICT_6X6_50", noise=2, rng=rng
+    )
     assert MarkerDetector("DICT_4X4_50").detect(img).markers == ()
     assert len(MarkerDetector("DICT_6X6_50").detect(img).markers) == 1
 
@@ -219,8 +250,12 @@ def _images():
     yield "garbage", rng.integers(0, 256, (480, 720), dtype=np.uint8)
     yield "blank", np.zeros((480, 720), np.uint8)
     yield "white", np.full((480, 720), 255, np.uint8)
-    yield "saturated marker", np.where(
-        render_marker((480, 720), square(300, 200, 30, 0.3)) > 100, 255, 0).astype(np.uint8)
+    yield (
+        "saturated marker",
+        np.where(render_marker((480, 720), square(300, 200, 30, 0.3)) > 100, 255, 0).astype(
+            np.uint8
+        ),
+    )
     yield "tiny", np.zeros((3, 3), np.uint8)
     yield "one row", np.zeros((1, 720), np.uint8)
     yield "float", rng.random((120, 160))

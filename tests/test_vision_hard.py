@@ -59,8 +59,10 @@ def render(sample, rng):
 
 
 def pose_errors(meas, truth):
-    return (math.hypot(meas.x - truth[0], meas.y - truth[1]),
-            abs(math.remainder(meas.theta - truth[2], 2 * math.pi)))
+    return (
+        math.hypot(meas.x - truth[0], meas.y - truth[1]),
+        abs(math.remainder(meas.theta - truth[2], 2 * math.pi)),
+    )
 
 
 def cell_px(corners, family):
@@ -103,8 +105,7 @@ def test_occluder_darkens_only_its_strip():
     motion = constant_twist(pose[None])
     a = plain.render(0.0, motion, np.random.default_rng(0)).image.astype(int)
     b = cabled.render(0.0, motion, np.random.default_rng(0)).image.astype(int)
-    ends = marker.marker_to_field(pose, np.array([[0.085, -0.09, 0.005],
-                                                  [0.085, 0.09, 0.005]]))
+    ends = marker.marker_to_field(pose, np.array([[0.085, -0.09, 0.005], [0.085, 0.09, 0.005]]))
     px = CAM.project(ends)
     changed = np.argwhere(a != b)
     # Every changed pixel lies within the strip's half width (+1.5 px) of its centre line.
@@ -119,10 +120,12 @@ def test_occluder_darkens_only_its_strip():
 
 
 def test_occluder_checks_its_input():
-    for kwargs, word in (({"start": (0, 0), "end": (0, 0)}, "differ"),
-                         ({"start": (0, 0), "end": (1, 0), "width": -1}, "width"),
-                         ({"start": (0, 0), "end": (1, float("nan"))}, "finite"),
-                         ({"start": (0, 0), "end": (1, 0), "colour": (1, 2)}, "colour")):
+    for kwargs, word in (
+        ({"start": (0, 0), "end": (0, 0)}, "differ"),
+        ({"start": (0, 0), "end": (1, 0), "width": -1}, "width"),
+        ({"start": (0, 0), "end": (1, float("nan"))}, "finite"),
+        ({"start": (0, 0), "end": (1, 0), "colour": (1, 2)}, "colour"),
+    ):
         with pytest.raises(SceneError, match=word):
             Occluder(**kwargs)
     with pytest.raises(SceneError, match="occluders"):
@@ -163,7 +166,8 @@ def test_smear_estimate_separates_still_and_fast_markers():
     assert 4.5 < estimate_smear(fast.image, truth, cell) < 8.5
     marker = MarkerSpec()
     still = Renderer(CAM, Scene(robots=(RobotSpec(marker=marker),))).render(
-        0.0, constant_twist(np.array([[0.4, -0.3, 0.6]])), np.random.default_rng(0))
+        0.0, constant_twist(np.array([[0.4, -0.3, 0.6]])), np.random.default_rng(0)
+    )
     assert estimate_smear(still.image, still.truth[0].corners_px, cell) < 2.5
 
 
@@ -188,8 +192,7 @@ def test_candidates_survive_a_cable_touching_the_border():
     frame = render(sample, rng)
     truth = frame.truth[0].corners_px
     quads = quad_candidates(frame.image, 23, 10.0, 40.0, 1200.0)
-    best = min(min(np.max(np.abs(np.roll(q, k, axis=0) - truth)) for k in range(4))
-               for q in quads)
+    best = min(min(np.max(np.abs(np.roll(q, k, axis=0) - truth)) for k in range(4)) for q in quads)
     assert best < 2.0
 
 
@@ -198,19 +201,22 @@ def test_candidates_without_the_noise_specks_still_find_hard_markers():
     # threshold image; a smeared 36h11 marker (smear about two cells) and a clipped corner
     # still give a quad within 2 px of the truth, as tracing the whole image does.
     rng = np.random.default_rng(21)
-    for condition, family in (("fast", "DICT_APRILTAG_36h11"), ("corner", "DICT_4X4_50"),
-                              ("cable", "DICT_APRILTAG_25h9")):
+    for condition, family in (
+        ("fast", "DICT_APRILTAG_36h11"),
+        ("corner", "DICT_4X4_50"),
+        ("cable", "DICT_APRILTAG_25h9"),
+    ):
         marker = MarkerSpec(family, 0, 0.15, 0.12)
         for _ in range(3):
             frame = render(condition_sample(condition, rng, marker), rng)
             truth = frame.truth[0].corners_px
             for despeckle in (True, False):
-                quads = quad_candidates(frame.image, 23, 10.0, 40.0, 1200.0,
-                                        despeckle=despeckle)
-                quads += quad_candidates(frame.image, 15, 7.0, 40.0, 1200.0,
-                                         despeckle=despeckle)
-                best = min(min(np.max(np.abs(np.roll(q, k, axis=0) - truth)) for k in range(4))
-                           for q in quads)
+                quads = quad_candidates(frame.image, 23, 10.0, 40.0, 1200.0, despeckle=despeckle)
+                quads += quad_candidates(frame.image, 15, 7.0, 40.0, 1200.0, despeckle=despeckle)
+                best = min(
+                    min(np.max(np.abs(np.roll(q, k, axis=0) - truth)) for k in range(4))
+                    for q in quads
+                )
                 assert best < 2.0, (condition, family, despeckle)
 
 
@@ -311,11 +317,40 @@ def test_render_and_locate_an_apriltag_behind_a_cable(tmp_path, capsys):
     out = tmp_path / "frame"
     pose = "0.3,-0.2,0.5"
     cable = "-0.1,-0.088,0.1,-0.085,0.012"  # along the right side, 6-9 mm off the border
-    assert main(["render", "--pose", pose, "--out", str(out), "--marker-dict",
-                 "DICT_APRILTAG_25h9", "--marker-id", "4", f"--occluder={cable}"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                "--pose",
+                pose,
+                "--out",
+                str(out),
+                "--marker-dict",
+                "DICT_APRILTAG_25h9",
+                "--marker-id",
+                "4",
+                f"--occluder={cable}",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
-    assert main(["locate", str(out / "frame.png"), "--camera", str(out / "camera.toml"),
-                 "--marker-dict", "DICT_APRILTAG_25h9", "--marker-id", "4", "--json"]) == 0
+    assert (
+        main(
+            [
+                "locate",
+                str(out / "frame.png"),
+                "--camera",
+                str(out / "camera.toml"),
+                "--marker-dict",
+                "DICT_APRILTAG_25h9",
+                "--marker-id",
+                "4",
+                "--json",
+            ]
+        )
+        == 0
+    )
     rec = json.loads(capsys.readouterr().out)
     assert rec["found"] is True
     assert math.hypot(rec["x"] - 0.3, rec["y"] + 0.2) < 2e-3
@@ -335,9 +370,9 @@ def test_scenario_marker_family_reaches_renderer_and_tracker(family):
     from experiments import vision_setup
 
     scenario = get_scenario("field-round-rectangle").with_options(
-        marker={"dictionary": family, "id": 2})
-    sensing = vision_setup.build(scenario, run_generator(0, "camera"),
-                                 run_generator(0, "vision"))
+        marker={"dictionary": family, "id": 2}
+    )
+    sensing = vision_setup.build(scenario, run_generator(0, "camera"), run_generator(0, "vision"))
     assert sensing.renderer.scene.robots[0].marker.dictionary == family
     assert set(sensing.tracker.locator.detectors) == {family}
     rng = np.random.default_rng(0)

@@ -14,8 +14,14 @@ def test_defaults_round_trip_through_toml():
 
 
 def test_changed_values_round_trip():
-    p = DetectorParams(adaptive_window_min=3, adaptive_window_max=23, prefilter="median",
-                       corner_refinement="subpix", use_aruco3=True, roi_margin_px=20)
+    p = DetectorParams(
+        adaptive_window_min=3,
+        adaptive_window_max=23,
+        prefilter="median",
+        corner_refinement="subpix",
+        use_aruco3=True,
+        roi_margin_px=20,
+    )
     q = params_from_toml(params_to_toml(p))
     assert q == p
     assert isinstance(q.roi_margin_px, float)

@@ -45,8 +45,9 @@ def look_at_camera(length: float, tilt_deg: float, width=720, height=480, fill=0
     f = fill * min((width / 2) / np.abs(xy[:, 0]).max(), (height / 2) / np.abs(xy[:, 1]).max())
     K = np.array([[f, 0, (width - 1) / 2 + 2.0], [0, f, (height - 1) / 2 - 1.5], [0, 0, 1]])
     rvec = cv2.Rodrigues(R)[0].ravel()
-    cam = Camera(width, height, 30.0, K, np.array([-0.06, 0.01, 2e-4, -1e-4, 0.0]), rvec,
-                 -R @ centre)
+    cam = Camera(
+        width, height, 30.0, K, np.array([-0.06, 0.01, 2e-4, -1e-4, 0.0]), rvec, -R @ centre
+    )
     return cam, field
 
 
@@ -114,7 +115,7 @@ def test_each_stage_on_a_rendered_frame():
     u, v = np.rint(truth.corners_px.mean(axis=0)).astype(int)
     # The marker's black border is "on" in the threshold image, inverted as ArUco does.
     side = int(robot.side_px / 2)
-    assert stages["threshold"][v - side:v + side, u - side:u + side].max() == 255
+    assert stages["threshold"][v - side : v + side, u - side : u + side].max() == 255
     meas = MarkerLocator(renderer.camera, [MarkerSpec()]).locate(frame.image).measurements[0]
     assert meas.residual_px < 0.2 and abs(meas.size_error) < 0.01
     assert np.max(np.abs(meas.corners_px - truth.corners_px)) < 0.1
@@ -167,7 +168,8 @@ def test_wrong_ids_are_not_reported_and_floor_markers_are_ignored():
     poses = np.array([[-0.8, 0.5, 0.1], [0.2, -0.6, 2.5], [1.0, 0.7, -1.9]])
     frame = renderer.render(0.0, static_poses(poses), rng)
     result = MarkerLocator(renderer.camera, [MarkerSpec(id=1), MarkerSpec(id=9)]).locate(
-        frame.image)
+        frame.image
+    )
     assert sorted(result.measurements) == [1]
     assert result.rejected == ()
 

@@ -249,8 +249,13 @@ def calibrate_intrinsics(
     K = np.asarray(K, dtype=np.float64)
     K[0, 1] = 0.0
     return IntrinsicsResult(
-        K, dist, float(rms), np.asarray(per_view, dtype=np.float64).ravel(), tuple(used),
-        int(sum(len(o) for o in obj_list)), size,
+        K,
+        dist,
+        float(rms),
+        np.asarray(per_view, dtype=np.float64).ravel(),
+        tuple(used),
+        int(sum(len(o) for o in obj_list)),
+        size,
     )
 
 
@@ -355,9 +360,7 @@ def calibrate_extrinsics(
 def _undistort(px: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
     out = np.full(px.shape, np.nan)
     ok = np.all(np.isfinite(px), axis=1)
-    xy_d = np.stack(
-        [(px[ok, 0] - K[0, 2]) / K[0, 0], (px[ok, 1] - K[1, 2]) / K[1, 1]], axis=1
-    )
+    xy_d = np.stack([(px[ok, 0] - K[0, 2]) / K[0, 0], (px[ok, 1] - K[1, 2]) / K[1, 1]], axis=1)
     out[ok] = undistort_normalized(xy_d, dist)
     return out
 
@@ -412,7 +415,12 @@ def calibrate_camera(
         )
     extr = calibrate_extrinsics(gray, intr.K, intr.dist, layout, params)
     camera = Camera(
-        width=intr.image_size[0], height=intr.image_size[1], fps=fps, K=intr.K,
-        dist=intr.dist, rvec=extr.rvec, tvec=extr.tvec,
+        width=intr.image_size[0],
+        height=intr.image_size[1],
+        fps=fps,
+        K=intr.K,
+        dist=intr.dist,
+        rvec=extr.rvec,
+        tvec=extr.tvec,
     )
     return CalibrationResult(camera, intr, extr)

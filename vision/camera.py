@@ -301,8 +301,21 @@ class Camera:
         p = np.ascontiguousarray(p.reshape(-1, 3))
         px = np.empty((p.shape[0], 2))
         K, d = self.K, self.dist
-        _project_points(p, self.R, self.tvec, K[0, 0], K[1, 1], K[0, 2], K[1, 2],
-                        d[0], d[1], d[2], d[3], d[4], px)
+        _project_points(
+            p,
+            self.R,
+            self.tvec,
+            K[0, 0],
+            K[1, 1],
+            K[0, 2],
+            K[1, 2],
+            d[0],
+            d[1],
+            d[2],
+            d[3],
+            d[4],
+            px,
+        )
         return px[0] if single else px
 
     def project_camera(self, points_camera: np.ndarray) -> np.ndarray:
@@ -525,8 +538,11 @@ def default_camera(width: int = 720, height: int = 480, fps: float = 29.97) -> C
     # Looking straight down: camera x = field x, camera y = -field y, camera z = -field z.
     R_down = np.diag([1.0, -1.0, -1.0])
     # Small mount errors, applied in the camera frame ("camera from camera_nominal").
-    R_mount = (axis_rotation(2, _DEFAULT_YAW_DEG) @ axis_rotation(0, _DEFAULT_TILT_DEG)
-               @ axis_rotation(1, _DEFAULT_ROLL_DEG))
+    R_mount = (
+        axis_rotation(2, _DEFAULT_YAW_DEG)
+        @ axis_rotation(0, _DEFAULT_TILT_DEG)
+        @ axis_rotation(1, _DEFAULT_ROLL_DEG)
+    )
     R = R_mount @ R_down
     C = np.array(_DEFAULT_CENTRE)
     tvec = -R @ C

@@ -281,9 +281,7 @@ class MarkerDetector:
         """
         return self._refine(as_gray(image), int(marker_id), np.asarray(corners_px, float))
 
-    def _refine(
-        self, gray: np.ndarray, marker_id: int, quad: np.ndarray
-    ) -> MarkerDetection | None:
+    def _refine(self, gray: np.ndarray, marker_id: int, quad: np.ndarray) -> MarkerDetection | None:
         p = self.params
         side = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
         if p.corner_refinement != "edges":
@@ -346,14 +344,19 @@ class MarkerDetector:
         through the smear model when its edges are smeared, see
         :func:`vision.robust.decode_quad`)."""
         corners_px = np.asarray(corners_px, np.float64)
-        side = float(np.mean(np.linalg.norm(np.roll(corners_px, -1, axis=0) - corners_px,
-                                            axis=1)))
+        side = float(np.mean(np.linalg.norm(np.roll(corners_px, -1, axis=0) - corners_px, axis=1)))
 
         def ramps():
             return side_ramps(gray, corners_px, side / self.cells, self.params.min_contrast)
 
-        dec = decode_quad(gray, corners_px, self.codes([marker_id]), self.max_bit_errors,
-                          self.params.min_contrast, ramps)
+        dec = decode_quad(
+            gray,
+            corners_px,
+            self.codes([marker_id]),
+            self.max_bit_errors,
+            self.params.min_contrast,
+            ramps,
+        )
         return dec is not None and np.max(np.abs(dec[1] - corners_px)) < 1e-9
 
     def _fallback(self, gray, prepared, offset, missing, perimeter_px=None):
@@ -372,8 +375,10 @@ class MarkerDetector:
         # largest window separates a marker from a nearby dark object. (The second's quads
         # are often the first's again within a pixel, but a pixel can make a smeared marker
         # decode: they are all decoded.)
-        for window, constant in ((p.robust_window, p.robust_threshold_constant),
-                                 (p.adaptive_window_max, p.adaptive_constant)):
+        for window, constant in (
+            (p.robust_window, p.robust_threshold_constant),
+            (p.adaptive_window_max, p.adaptive_constant),
+        ):
             # One blob's quads at a time, decoded before the next blob is traced: the search
             # stops at the wanted marker.
             for quads in iter_quad_candidates(prepared, window, constant, lo, hi):
@@ -421,8 +426,9 @@ class MarkerDetector:
             polished = self._polish(gray, corners, side)
             if polished is not None:
                 corners, edges, rms = polished
-                side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners,
-                                                    axis=1)))
+                side = float(
+                    np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1))
+                )
         return MarkerDetection(marker_id, corners, quad, edges, rms, side)
 
     def _polish(self, gray, corners, side):
@@ -445,8 +451,13 @@ class MarkerDetector:
             return None
         try:
             new, edges, rms = refine_corners_by_edges(
-                gray, corners, cell_px=cell, n_samples=p.edge_samples, margin=p.edge_margin,
-                half_width=p.edge_half_width, iterations=p.edge_iterations,
+                gray,
+                corners,
+                cell_px=cell,
+                n_samples=p.edge_samples,
+                margin=p.edge_margin,
+                half_width=p.edge_half_width,
+                iterations=p.edge_iterations,
                 min_contrast=p.min_contrast,
             )
         except VisionError:
@@ -476,9 +487,11 @@ class MarkerDetector:
             wanted = np.array(sorted(key), dtype=np.int64)
             if wanted.min() < 0 or wanted.max() >= n:
                 return self._aruco, None  # ids the dictionary does not have: as given
-            small = cv2.aruco.Dictionary(self.dictionary.bytesList[wanted],
-                                         int(self.dictionary.markerSize),
-                                         int(self.dictionary.maxCorrectionBits))
+            small = cv2.aruco.Dictionary(
+                self.dictionary.bytesList[wanted],
+                int(self.dictionary.markerSize),
+                int(self.dictionary.maxCorrectionBits),
+            )
             entry = (cv2.aruco.ArucoDetector(small, self._aruco_params), wanted)
             if len(self._wanted) >= 16:  # a bound, for callers that keep changing the ids
                 self._wanted.clear()
@@ -495,8 +508,14 @@ class MarkerDetector:
 
 def refine_corners_robust(gray, quad, cell_px, params: DetectorParams):
     """:func:`vision.robust.refine_robust` with the detector's settings."""
-    return refine_robust(gray, quad, cell_px, n_samples=params.robust_samples,
-                         min_contrast=params.min_contrast, tol_px=params.robust_tolerance_px)
+    return refine_robust(
+        gray,
+        quad,
+        cell_px,
+        n_samples=params.robust_samples,
+        min_contrast=params.min_contrast,
+        tol_px=params.robust_tolerance_px,
+    )
 
 
 def _aruco_parameters(params: DetectorParams) -> cv2.aruco.DetectorParameters:
@@ -527,9 +546,7 @@ def _prefilter(gray: np.ndarray, params: DetectorParams) -> np.ndarray:
     return gray
 
 
-def detection_stages(
-    image: np.ndarray, detector: MarkerDetector
-) -> dict[str, np.ndarray]:
+def detection_stages(image: np.ndarray, detector: MarkerDetector) -> dict[str, np.ndarray]:
     """Pictures of the detection stages, for tuning and documentation.
 
     Parameters
@@ -580,8 +597,13 @@ def detection_stages(
             cv2.circle(final, (int(round(u)), int(round(v))), 2, (0, 255, 0), 1)
         u, v = m.corners_px[0]
         cv2.putText(
-            final, str(m.marker_id), (int(u), int(v) - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
-            (0, 255, 0), 1,
+            final,
+            str(m.marker_id),
+            (int(u), int(v) - 4),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.4,
+            (0, 255, 0),
+            1,
         )
     return {
         "threshold": cv2.cvtColor(thresh, cv2.COLOR_GRAY2BGR),

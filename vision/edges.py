@@ -107,8 +107,9 @@ def _sample_edges(gray, corners, n_samples, margin, half_width, min_contrast, st
         tol = PLATEAU_TOLERANCE * (light - dark)
         for side in range(4):
             for j in range(n_samples):
-                if ok[side, j] and (levels[side, j, 1] < light - tol
-                                    or levels[side, j, 0] > dark + tol):
+                if ok[side, j] and (
+                    levels[side, j, 1] < light - tol or levels[side, j, 0] > dark + tol
+                ):
                     out[side, j, 0] = np.nan
                     out[side, j, 1] = np.nan
     return out

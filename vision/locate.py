@@ -106,12 +106,14 @@ class MarkerLocator:
                 for th in (0.0, math.pi / 4):
                     pose = np.array([centre[0] + x, centre[1] + y, th])
                     px = cam.project(marker.corners_in_field(pose))
-                    inside = (np.all(np.isfinite(px)) and np.all(px >= -0.5)
-                              and np.all(px[:, 0] <= cam.width - 0.5)
-                              and np.all(px[:, 1] <= cam.height - 0.5))
+                    inside = (
+                        np.all(np.isfinite(px))
+                        and np.all(px >= -0.5)
+                        and np.all(px[:, 0] <= cam.width - 0.5)
+                        and np.all(px[:, 1] <= cam.height - 0.5)
+                    )
                     if inside:
-                        out.append(float(np.sum(np.linalg.norm(np.roll(px, -1, 0) - px,
-                                                               axis=1))))
+                        out.append(float(np.sum(np.linalg.norm(np.roll(px, -1, 0) - px, axis=1))))
         if not out:
             return None
         return 0.75 * min(out), 1.25 * max(out)
@@ -206,8 +208,11 @@ class MarkerLocator:
         for name in sorted({m.dictionary for m in missing}):
             ids = {m.id for m in missing if m.dictionary == name}
             ranges = [self.perimeter_px[i] for i in ids]
-            perimeter = None if any(r is None for r in ranges) else (
-                min(r[0] for r in ranges), max(r[1] for r in ranges))
+            perimeter = (
+                None
+                if any(r is None for r in ranges)
+                else (min(r[0] for r in ranges), max(r[1] for r in ranges))
+            )
             result = self.detectors[name].detect(gray, None, ids, perimeter)
             self._measure(result.markers, t, found, rejected)
             for marker_id in ids:

@@ -35,8 +35,7 @@ __all__ = [
 
 #: The marker families the project tests and benchmarks (``benchmarks/vision.py`` prints
 #: them side by side under the hard imaging conditions). Any OpenCV ``DICT_...`` name works.
-MARKER_FAMILIES = ("DICT_4X4_50", "DICT_APRILTAG_16h5", "DICT_APRILTAG_25h9",
-                   "DICT_APRILTAG_36h11")
+MARKER_FAMILIES = ("DICT_4X4_50", "DICT_APRILTAG_16h5", "DICT_APRILTAG_25h9", "DICT_APRILTAG_36h11")
 
 
 def dictionary_names() -> list[str]:

@@ -142,8 +142,9 @@ def fit_square(object_xy: np.ndarray, field_xy: np.ndarray) -> tuple[np.ndarray,
     cos_part = np.sum(o[:, 0] * d[:, 0] + o[:, 1] * d[:, 1])
     angle = math.atan2(sin_part, cos_part)
     c, s = math.cos(angle), math.sin(angle)
-    centre = centre - np.array([c * obj[:, 0].mean() - s * obj[:, 1].mean(),
-                                s * obj[:, 0].mean() + c * obj[:, 1].mean()])
+    centre = centre - np.array(
+        [c * obj[:, 0].mean() - s * obj[:, 1].mean(), s * obj[:, 0].mean() + c * obj[:, 1].mean()]
+    )
     return centre, angle
 
 
@@ -180,9 +181,20 @@ def measure_pose(
 
     def rejected(reason: str, corners_field=nan4, residual=math.nan, size_error=math.nan):
         return MarkerMeasurement(
-            detection.marker_id, t, math.nan, math.nan, math.nan, np.full(2, np.nan),
-            detection.corners_px, corners_field, residual, detection.side_px, size_error,
-            detection.edge_rms_px, False, reason,
+            detection.marker_id,
+            t,
+            math.nan,
+            math.nan,
+            math.nan,
+            np.full(2, np.nan),
+            detection.corners_px,
+            corners_field,
+            residual,
+            detection.side_px,
+            size_error,
+            detection.edge_rms_px,
+            False,
+            reason,
         )
 
     if detection.marker_id != marker.id:
@@ -221,14 +233,30 @@ def measure_pose(
         return rejected(
             f"marker side {np.mean(sides):.4f} m is not its size {marker.size} m "
             f"(+-{p.max_size_error:.0%})",
-            field, residual, size_error,
+            field,
+            residual,
+            size_error,
         )
     if residual > p.max_residual_px:
         return rejected(
             f"reprojection residual {residual:.2f} px > {p.max_residual_px} px",
-            field, residual, size_error,
+            field,
+            residual,
+            size_error,
         )
     return MarkerMeasurement(
-        detection.marker_id, t, x, y, theta, centre, measured_px, field, residual,
-        detection.side_px, size_error, detection.edge_rms_px, True, "",
+        detection.marker_id,
+        t,
+        x,
+        y,
+        theta,
+        centre,
+        measured_px,
+        field,
+        residual,
+        detection.side_px,
+        size_error,
+        detection.edge_rms_px,
+        True,
+        "",
     )

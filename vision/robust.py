@@ -91,8 +91,9 @@ def quad_candidates(
         Corners in image-clockwise order (u right, v down), best-covered first per contour.
     """
     out: list[np.ndarray] = []
-    for group in iter_quad_candidates(gray, window, constant, min_perimeter, max_perimeter,
-                                      min_cover, despeckle):
+    for group in iter_quad_candidates(
+        gray, window, constant, min_perimeter, max_perimeter, min_cover, despeckle
+    ):
         out.extend(group)
     return dedupe_quads(out)
 
@@ -127,19 +128,29 @@ def iter_quad_candidates(
         # of a marker smeared by two cells that the straight runs need.
         h, w = gray.shape
         m = window // 2 + 1  # the box threshold equals the whole image's beyond this margin
-        for u0, v0, u1, v1 in _blob_boxes(gray, window, constant, min_perimeter,
-                                          max_perimeter):
+        for u0, v0, u1, v1 in _blob_boxes(gray, window, constant, min_perimeter, max_perimeter):
             a0, b0, a1, b1 = max(u0 - m, 0), max(v0 - m, 0), min(u1 + m, w), min(v1 + m, h)
-            thr = cv2.adaptiveThreshold(gray[b0:b1, a0:a1], 255, cv2.ADAPTIVE_THRESH_MEAN_C,
-                                        cv2.THRESH_BINARY_INV, window, constant)
-            found, _ = cv2.findContours(thr[v0 - b0:v1 - b0, u0 - a0:u1 - a0], cv2.RETR_LIST,
-                                        cv2.CHAIN_APPROX_SIMPLE, offset=(u0, v0))
+            thr = cv2.adaptiveThreshold(
+                gray[b0:b1, a0:a1],
+                255,
+                cv2.ADAPTIVE_THRESH_MEAN_C,
+                cv2.THRESH_BINARY_INV,
+                window,
+                constant,
+            )
+            found, _ = cv2.findContours(
+                thr[v0 - b0 : v1 - b0, u0 - a0 : u1 - a0],
+                cv2.RETR_LIST,
+                cv2.CHAIN_APPROX_SIMPLE,
+                offset=(u0, v0),
+            )
             quads = _contour_quads(found, min_perimeter, max_perimeter, min_cover)
             if quads:
                 yield quads
     else:
-        thr = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
-                                    cv2.THRESH_BINARY_INV, window, constant)
+        thr = cv2.adaptiveThreshold(
+            gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV, window, constant
+        )
         contours, _ = cv2.findContours(thr, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
         quads = _contour_quads(contours, min_perimeter, max_perimeter, min_cover)
         if quads:
@@ -162,8 +173,14 @@ def _contour_quads(contours, min_perimeter, max_perimeter, min_cover) -> list[np
         poly = cv2.approxPolyDP(c, max(1.0, 0.01 * min(arc, 2.0 * max_perimeter)), True)
         if len(poly) < 4:
             continue
-        quads, n = _quads_from_polygon(poly.reshape(-1, 2).astype(np.float64), min_side,
-                                       min_perimeter, max_perimeter, min_cover, _MAX_SEGMENTS)
+        quads, n = _quads_from_polygon(
+            poly.reshape(-1, 2).astype(np.float64),
+            min_side,
+            min_perimeter,
+            max_perimeter,
+            min_cover,
+            _MAX_SEGMENTS,
+        )
         out.extend(np.ascontiguousarray(quads[k]) for k in range(n))
     return dedupe_quads(out)
 
@@ -182,16 +199,16 @@ def _bounding_boxes(contours) -> tuple[np.ndarray, np.ndarray]:
 _BLOB_PAD = 5
 
 
-def _blob_boxes(gray: np.ndarray, window: int, constant: float, min_perimeter: float,
-                max_perimeter: float) -> list[tuple[int, int, int, int]]:
+def _blob_boxes(
+    gray: np.ndarray, window: int, constant: float, min_perimeter: float, max_perimeter: float
+) -> list[tuple[int, int, int, int]]:
     """Boxes ``(u0, v0, u1, v1)`` (half-open, full-size pixels) around the blobs of a
     despeckled half-size threshold image that could be a marker, none inside another."""
-    small = cv2.resize(gray, (gray.shape[1] // 2, gray.shape[0] // 2),
-                       interpolation=cv2.INTER_AREA)
-    thr = cv2.adaptiveThreshold(small, 255, cv2.ADAPTIVE_THRESH_MEAN_C,
-                                cv2.THRESH_BINARY_INV, (window // 2) | 1, constant)
-    contours, _ = cv2.findContours(cv2.medianBlur(thr, 3), cv2.RETR_LIST,
-                                   cv2.CHAIN_APPROX_SIMPLE)
+    small = cv2.resize(gray, (gray.shape[1] // 2, gray.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    thr = cv2.adaptiveThreshold(
+        small, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV, (window // 2) | 1, constant
+    )
+    contours, _ = cv2.findContours(cv2.medianBlur(thr, 3), cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
     contours = [c for c in contours if len(c) >= 2]
     if not contours:
         return []
@@ -199,12 +216,19 @@ def _blob_boxes(gray: np.ndarray, window: int, constant: float, min_perimeter: f
     lo, hi = 2 * lo, 2 * hi + 1  # full-size pixels
     span = hi - lo + 1
     # Looser than the contour filter: the vote and the half size shave a pixel or two off.
-    keep = ((2 * span.sum(axis=1) >= 0.6 * min_perimeter)
-            & (span.max(axis=1) <= max_perimeter / 2 + 2 * _BLOB_PAD))
+    keep = (2 * span.sum(axis=1) >= 0.6 * min_perimeter) & (
+        span.max(axis=1) <= max_perimeter / 2 + 2 * _BLOB_PAD
+    )
     h, w = gray.shape
-    boxes = [[max(int(a[0]) - _BLOB_PAD, 0), max(int(a[1]) - _BLOB_PAD, 0),
-              min(int(b[0]) + _BLOB_PAD + 1, w), min(int(b[1]) + _BLOB_PAD + 1, h)]
-             for a, b in zip(lo[keep], hi[keep], strict=True)]
+    boxes = [
+        [
+            max(int(a[0]) - _BLOB_PAD, 0),
+            max(int(a[1]) - _BLOB_PAD, 0),
+            min(int(b[0]) + _BLOB_PAD + 1, w),
+            min(int(b[1]) + _BLOB_PAD + 1, h),
+        ]
+        for a, b in zip(lo[keep], hi[keep], strict=True)
+    ]
     # Overlapping boxes are merged: at half size a marker can fall apart into pieces (a
     # clipped corner, its white bits), and a box must hold the marker's whole contour. A
     # blob inside another (a marker on a dark plate) is traced with it.
@@ -215,8 +239,7 @@ def _blob_boxes(gray: np.ndarray, window: int, constant: float, min_perimeter: f
             for j in range(len(boxes) - 1, i, -1):
                 a, b = boxes[i], boxes[j]
                 if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
-                    boxes[i] = [min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]),
-                                max(a[3], b[3])]
+                    boxes[i] = [min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])]
                     del boxes[j]
                     merged = True
     return [tuple(b) for b in boxes]
@@ -334,8 +357,9 @@ def _quads_from_polygon(poly, min_side, min_perimeter, max_perimeter, min_cover,
     return out, n
 
 
-def dedupe_quads(quads: list[np.ndarray], seen: list[np.ndarray] = (),
-                 tol: float = 1.5) -> list[np.ndarray]:
+def dedupe_quads(
+    quads: list[np.ndarray], seen: list[np.ndarray] = (), tol: float = 1.5
+) -> list[np.ndarray]:
     """The quads without repeats.
 
     A quad is dropped when one of ``seen`` or an earlier one of ``quads`` has every corner
@@ -416,12 +440,19 @@ def _quantile(values: np.ndarray, q: float) -> float:
     return float(v[i] + (x - i) * (v[j] - v[i]))
 
 
-def side_ramps(gray: np.ndarray, quad: np.ndarray, cell_px: float,
-               min_contrast: float) -> tuple[float, float]:
+def side_ramps(
+    gray: np.ndarray, quad: np.ndarray, cell_px: float, min_contrast: float
+) -> tuple[float, float]:
     """Median edge-ramp widths across sides 0/2 and across sides 1/3 of a quad, pixels."""
     _, width = _sample_crossings(
-        np.ascontiguousarray(gray), np.ascontiguousarray(quad, dtype=np.float64), 8, 0.2,
-        max(1.0, 0.8 * cell_px), max(1.0, cell_px), float(min_contrast), _STEP,
+        np.ascontiguousarray(gray),
+        np.ascontiguousarray(quad, dtype=np.float64),
+        8,
+        0.2,
+        max(1.0, 0.8 * cell_px),
+        max(1.0, cell_px),
+        float(min_contrast),
+        _STEP,
     )
     out = []
     for pair in ((0, 2), (1, 3)):
@@ -827,8 +858,9 @@ def refine_robust(
     pts = np.full((4, n_samples, 2), np.nan)
     rms = np.full(4, np.nan)
     for _ in range(iterations):
-        pts, _ = _sample_crossings(gray, corners, n_samples, margin, w_in, w_out, min_contrast,
-                                   _STEP)
+        pts, _ = _sample_crossings(
+            gray, corners, n_samples, margin, w_in, w_out, min_contrast, _STEP
+        )
         lines, rms = _consensus_lines(pts, tol_px, min_inliers)
         if not np.all(np.isfinite(lines)):
             raise VisionError("too few consistent edge points on a marker side")
@@ -861,8 +893,14 @@ def estimate_smear(
         Grey levels.
     """
     _, width = _sample_crossings(
-        np.ascontiguousarray(gray), np.ascontiguousarray(corners_px, dtype=np.float64), 8,
-        0.2, max(1.0, 0.8 * cell_px), max(1.0, cell_px), float(min_contrast), _STEP,
+        np.ascontiguousarray(gray),
+        np.ascontiguousarray(corners_px, dtype=np.float64),
+        8,
+        0.2,
+        max(1.0, 0.8 * cell_px),
+        max(1.0, cell_px),
+        float(min_contrast),
+        _STEP,
     )
     out = 0.0
     for side in range(4):

@@ -113,9 +113,7 @@ class PoseTracker:
         """The state after the latest measurement."""
         return self.states[-1] if self.states else self.base
 
-    def add_pose(
-        self, t: float, pose: np.ndarray, sigma: np.ndarray | None = None
-    ) -> bool:
+    def add_pose(self, t: float, pose: np.ndarray, sigma: np.ndarray | None = None) -> bool:
         """Add a camera pose measured at time ``t`` (exposure mid-time).
 
         Parameters
@@ -185,8 +183,9 @@ class PoseTracker:
 
     def _apply(self, state: FilterState, m: LoggedMeasurement) -> tuple[FilterState, bool]:
         if m.kind == "pose":
-            return update_pose(state, m.t, np.array(m.values[:3]), np.array(m.values[3:]),
-                               self.config)
+            return update_pose(
+                state, m.t, np.array(m.values[:3]), np.array(m.values[3:]), self.config
+            )
         return update_odometry(state, m.t, m.values[0], m.values[1], self.config), True
 
     def _trim(self) -> int:
@@ -294,6 +293,5 @@ class VisionTracker:
             return self.trackers[int(marker_id)]
         except (KeyError, TypeError, ValueError):
             raise VisionError(
-                f"marker id {marker_id!r} is not tracked; expected one of "
-                f"{sorted(self.trackers)}"
+                f"marker id {marker_id!r} is not tracked; expected one of {sorted(self.trackers)}"
             ) from None

@@ -48,8 +48,7 @@ def _pose_at(records: np.ndarray):
     return pose_at
 
 
-def composite_image(scenario, records: np.ndarray, label: str,
-                    count: int = INSTANTS) -> np.ndarray:
+def composite_image(scenario, records: np.ndarray, label: str, count: int = INSTANTS) -> np.ndarray:
     """The stroboscopic picture of a run, (H, W, 3) uint8 BGR.
 
     Parameters
@@ -86,7 +85,8 @@ def composite_image(scenario, records: np.ndarray, label: str,
         img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     # The reference path on the floor (z = 0), through the lens model.
     ref = scenario.make_trajectory().evaluate(
-        np.linspace(0.0, scenario.duration, max(int(scenario.duration * 50), 2)))
+        np.linspace(0.0, scenario.duration, max(int(scenario.duration * 50), 2))
+    )
     px = camera.project(np.column_stack([ref.x, ref.y, np.zeros(len(ref.x))]))
     ok = np.all(np.isfinite(px), axis=1)
     pts = np.round(px[ok] * 16).astype(np.int32)
@@ -94,13 +94,13 @@ def composite_image(scenario, records: np.ndarray, label: str,
         cv2.polylines(img, [pts], False, RED, 2, cv2.LINE_AA, shift=4)
     text = f"{label}: {count} instants, 0-{t_last:.0f} s; red: reference"
     cv2.rectangle(img, (0, 0), (12 + 8 * len(text), 26), (0, 0, 0), -1)
-    cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1,
-                cv2.LINE_AA)
+    cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
     return img
 
 
-def write_composite(path: Path, scenario, records: np.ndarray, label: str,
-                    count: int = INSTANTS) -> None:
+def write_composite(
+    path: Path, scenario, records: np.ndarray, label: str, count: int = INSTANTS
+) -> None:
     """Write :func:`composite_image` to ``path`` (PNG)."""
     img = composite_image(scenario, records, label, count)
     if not cv2.imwrite(str(path), img):

@@ -95,22 +95,32 @@ def colours_for(controllers: list[str]) -> list[str]:
 def plot_run(path: Path, result: SimResult, run: int = 0) -> None:
     """Write the eight-panel figure of one run to ``path`` (PNG)."""
     s = result.scenario
-    curves = [Curves(s.controller, result.records[run], s.controller,
-                     s.make_controller().gains())]
-    title = (f"{s.name}: controller {s.controller}, condition {s.condition}, seed "
-             f"{result.seeds[run]}")
+    curves = [Curves(s.controller, result.records[run], s.controller, s.make_controller().gains())]
+    title = (
+        f"{s.name}: controller {s.controller}, condition {s.condition}, seed {result.seeds[run]}"
+    )
     plot_panels(path, curves, event_labels(s.selected_condition()), title, zoom_after=None)
 
 
-def plot_comparison(path: Path, curves: list[Curves], events: list[tuple[float, str]],
-                    title: str, zoom_after: float | None) -> None:
+def plot_comparison(
+    path: Path,
+    curves: list[Curves],
+    events: list[tuple[float, str]],
+    title: str,
+    zoom_after: float | None,
+) -> None:
     """Write the panels with every run of ``curves`` overlaid, plus the error panels from
     ``zoom_after`` (s) on if given."""
     plot_panels(path, curves, events, title, zoom_after)
 
 
-def plot_panels(path: Path, curves: list[Curves], events: list[tuple[float, str]], title: str,
-                zoom_after: float | None) -> None:
+def plot_panels(
+    path: Path,
+    curves: list[Curves],
+    events: list[tuple[float, str]],
+    title: str,
+    zoom_after: float | None,
+) -> None:
     single = len(curves) == 1
     colours = colours_for([c.controller for c in curves])
     rows = 5 if zoom_after is not None else 4
@@ -121,8 +131,16 @@ def plot_panels(path: Path, curves: list[Curves], events: list[tuple[float, str]
 
     fig = Figure(figsize=(13, 3.45 * rows + 0.9))
     FigureCanvasAgg(fig)
-    grid = fig.add_gridspec(rows, 6, left=0.075, right=0.985, bottom=0.035,
-                            top=1 - 1.05 / (3.45 * rows + 0.9), hspace=0.75, wspace=1.1)
+    grid = fig.add_gridspec(
+        rows,
+        6,
+        left=0.075,
+        right=0.985,
+        bottom=0.035,
+        top=1 - 1.05 / (3.45 * rows + 0.9),
+        hspace=0.75,
+        wspace=1.1,
+    )
     fig.suptitle(title, fontsize=13, y=0.997)
     ax_a = fig.add_subplot(grid[0, 0:3])
     panels = {
@@ -136,23 +154,33 @@ def plot_panels(path: Path, curves: list[Curves], events: list[tuple[float, str]
     }
     zoom = {}
     if zoom_after is not None:
-        zoom = {k: fig.add_subplot(grid[4, 2 * i:2 * i + 2]) for i, k in enumerate("bcd")}
+        zoom = {k: fig.add_subplot(grid[4, 2 * i : 2 * i + 2]) for i, k in enumerate("bcd")}
 
     # (a) trajectories.
     ref = curves[0]
     stride = max(len(ref.records) // MAX_POINTS, 1)
-    ax_a.plot(ref.col("x_r")[::stride], ref.col("y_r")[::stride], "k--", lw=1.2,
-              label="reference")
+    ax_a.plot(ref.col("x_r")[::stride], ref.col("y_r")[::stride], "k--", lw=1.2, label="reference")
     for cur, colour in zip(curves, colours, strict=True):
         st = max(len(cur.records) // MAX_POINTS, 1)
-        ax_a.plot(cur.col("x")[::st], cur.col("y")[::st], color=colour, lw=1.1,
-                  label="robot" if single else cur.label)
+        ax_a.plot(
+            cur.col("x")[::st],
+            cur.col("y")[::st],
+            color=colour,
+            lw=1.1,
+            label="robot" if single else cur.label,
+        )
         ax_a.plot(cur.col("x")[0], cur.col("y")[0], "o", color=colour, ms=4)
     ax_a.set(xlabel="x (m)", ylabel="y (m)", aspect="equal", adjustable="box")
     _title(ax_a, "(a) trajectory (dot: start)")
     # Below the x label: the equal-aspect box moves its top edge with the path's shape.
-    ax_a.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=min(len(curves) + 1, 5),
-                fontsize=7, frameon=False, borderaxespad=0.0)
+    ax_a.legend(
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.2),
+        ncol=min(len(curves) + 1, 5),
+        fontsize=7,
+        frameon=False,
+        borderaxespad=0.0,
+    )
 
     def errors(name: str) -> list[np.ndarray]:
         out = []
@@ -165,15 +193,18 @@ def plot_panels(path: Path, curves: list[Curves], events: list[tuple[float, str]
                 e3 = np.degrees(np.unwrap(cur.col("e3")))
                 # A start facing away unwraps to a final level at a multiple of 360 deg:
                 # shift the curve so that its second half sits around 0.
-                half = e3[len(e3) // 2:]
+                half = e3[len(e3) // 2 :]
                 if len(half):
                     e3 = e3 - 360.0 * np.round(np.median(half) / 360.0)
                 out.append(e3)
         return out
 
     err = {"b": errors("x"), "c": errors("y"), "d": errors("heading")}
-    err_meta = {"b": ("(b) x error", "x_r - x (m)"), "c": ("(c) y error", "y_r - y (m)"),
-                "d": ("(d) heading error (unwrapped)", "e3 (deg)")}
+    err_meta = {
+        "b": ("(b) x error", "x_r - x (m)"),
+        "c": ("(c) y error", "y_r - y (m)"),
+        "d": ("(d) heading error (unwrapped)", "e3 (deg)"),
+    }
     for key, (ttl, ylabel) in err_meta.items():
         ax = panels[key]
         for cur, colour, y in zip(curves, colours, err[key], strict=True):
@@ -188,11 +219,23 @@ def plot_panels(path: Path, curves: list[Curves], events: list[tuple[float, str]
         ax = panels[key]
         for cur, colour in zip(curves, colours, strict=True):
             t = cur.col("t")
-            _curve(ax, t, cur.col(name), color=colour,
-                   label=f"{name} (robot)" if single else f"{cur.label} {name}")
-            _curve(ax, t, cur.col(cname), color="C1" if single else colour, ls="--", lw=0.8,
-                   alpha=1.0 if single else 0.6,
-                   label=f"{cname} (command)" if single else f"{cur.label} {cname}")
+            _curve(
+                ax,
+                t,
+                cur.col(name),
+                color=colour,
+                label=f"{name} (robot)" if single else f"{cur.label} {name}",
+            )
+            _curve(
+                ax,
+                t,
+                cur.col(cname),
+                color="C1" if single else colour,
+                ls="--",
+                lw=0.8,
+                alpha=1.0 if single else 0.6,
+                label=f"{cname} (command)" if single else f"{cur.label} {cname}",
+            )
         _finish(ax, ttl, ylabel, events, legend=True)
 
     # (g) adaptive gains (or the SMDC's fixed K).
@@ -202,19 +245,37 @@ def plot_panels(path: Path, curves: list[Curves], events: list[tuple[float, str]
         t = cur.col("t")
         if cur.controller == "asmdc":
             _curve(ax, t, cur.col("c1"), color=colour, label=f"{cur.label} c1 (v)")
-            _curve(ax, t, cur.col("c2"), color=colour, ls="--",
-                   label=f"{cur.label} c2 (omega)")
+            _curve(ax, t, cur.col("c2"), color=colour, ls="--", label=f"{cur.label} c2 (omega)")
         elif cur.controller == "smdc":
             k1, k2 = cur.gains["K"]
-            ax.plot([t[0], t[-1]], [k1, k1], color=colour, lw=1.0,
-                    label=f"{cur.label} K1 = {k1:g} (fixed)")
-            ax.plot([t[0], t[-1]], [k2, k2], color=colour, lw=1.0, ls="--",
-                    label=f"{cur.label} K2 = {k2:g} (fixed)")
+            ax.plot(
+                [t[0], t[-1]],
+                [k1, k1],
+                color=colour,
+                lw=1.0,
+                label=f"{cur.label} K1 = {k1:g} (fixed)",
+            )
+            ax.plot(
+                [t[0], t[-1]],
+                [k2, k2],
+                color=colour,
+                lw=1.0,
+                ls="--",
+                label=f"{cur.label} K2 = {k2:g} (fixed)",
+            )
         else:
             notes.append(cur.label)
     if notes:
-        ax.text(0.99, 0.03, "no switching gain: " + ", ".join(notes), transform=ax.transAxes,
-                ha="right", va="bottom", fontsize=7, color="0.3")
+        ax.text(
+            0.99,
+            0.03,
+            "no switching gain: " + ", ".join(notes),
+            transform=ax.transAxes,
+            ha="right",
+            va="bottom",
+            fontsize=7,
+            color="0.3",
+        )
     ax.set_ylim(bottom=0.0)  # gains are >= 0; a flat K would otherwise fill the panel
     _finish(ax, "(g) switching gains", GAIN_UNITS, events, legend=True)
 
@@ -222,12 +283,23 @@ def plot_panels(path: Path, curves: list[Curves], events: list[tuple[float, str]
     ax = panels["h"]
     for cur, colour in zip(curves, colours, strict=True):
         t = cur.col("t")
-        _curve(ax, t, cur.col("tau_r"), color=colour,
-               label="tau right" if single else f"{cur.label} right")
-        _curve(ax, t, cur.col("tau_l"), color="C1" if single else colour, ls="--", lw=0.8,
-               label="tau left" if single else f"{cur.label} left")
-    _finish(ax, "(h) control torques (right solid, left dashed)", "tau (N m)", events,
-            legend=True)
+        _curve(
+            ax,
+            t,
+            cur.col("tau_r"),
+            color=colour,
+            label="tau right" if single else f"{cur.label} right",
+        )
+        _curve(
+            ax,
+            t,
+            cur.col("tau_l"),
+            color="C1" if single else colour,
+            ls="--",
+            lw=0.8,
+            label="tau left" if single else f"{cur.label} left",
+        )
+    _finish(ax, "(h) control torques (right solid, left dashed)", "tau (N m)", events, legend=True)
 
     # Error panels after the start transient.
     for key, ax in zoom.items():
@@ -236,8 +308,14 @@ def plot_panels(path: Path, curves: list[Curves], events: list[tuple[float, str]
             t = cur.col("t")
             keep = t >= zoom_after
             _curve(ax, t[keep], y[keep], color=colour, label=cur.label)
-        _finish(ax, f"{ttl}, t >= {zoom_after:g} s", ylabel, events, legend=False,
-                xlim=(zoom_after, None))
+        _finish(
+            ax,
+            f"{ttl}, t >= {zoom_after:g} s",
+            ylabel,
+            events,
+            legend=False,
+            xlim=(zoom_after, None),
+        )
     fig.savefig(path, dpi=100)
 
 
@@ -252,9 +330,18 @@ def _legend_above(ax) -> int:
     if not handles:
         return 0
     ncol = 2 if len(handles) == 4 else min(len(handles), 3)
-    ax.legend(handles, labels, loc="lower left", bbox_to_anchor=(0.0, 1.0, 1.0, 0.1),
-              ncol=ncol, fontsize=7, frameon=False, borderaxespad=0.1, handlelength=2.0,
-              columnspacing=1.0)
+    ax.legend(
+        handles,
+        labels,
+        loc="lower left",
+        bbox_to_anchor=(0.0, 1.0, 1.0, 0.1),
+        ncol=ncol,
+        fontsize=7,
+        frameon=False,
+        borderaxespad=0.1,
+        handlelength=2.0,
+        columnspacing=1.0,
+    )
     return -(-len(handles) // ncol)
 
 
@@ -269,9 +356,18 @@ def _finish(ax, title: str, ylabel: str, events, legend: bool, xlim=None) -> Non
     trans = blended_transform_factory(ax.transData, ax.transAxes)
     for te, label in events:
         ax.axvline(te, color="0.4", lw=0.8, ls=":")
-        ax.text(te, 0.98, f" {label}", transform=trans, rotation=90, va="top", ha="right",
-                fontsize=6.5, color="0.25",
-                bbox={"facecolor": "white", "alpha": 0.7, "edgecolor": "none", "pad": 0.5})
+        ax.text(
+            te,
+            0.98,
+            f" {label}",
+            transform=trans,
+            rotation=90,
+            va="top",
+            ha="right",
+            fontsize=6.5,
+            color="0.25",
+            bbox={"facecolor": "white", "alpha": 0.7, "edgecolor": "none", "pad": 0.5},
+        )
     ax.set(xlabel="t (s)", ylabel=ylabel)
     if xlim is not None:
         ax.set_xlim(*xlim)

@@ -75,8 +75,11 @@ class _Encoder:
         if codec == "av1":
             os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1's own logger: errors only
             self.cc = av.CodecContext.create("libsvtav1", "w")
-            self.cc.options = {"preset": "12", "crf": "35",
-                               "svtav1-params": "pred-struct=1:rtc=1:lp=1"}
+            self.cc.options = {
+                "preset": "12",
+                "crf": "35",
+                "svtav1-params": "pred-struct=1:rtc=1:lp=1",
+            }
         else:
             # A bare codec context (no MP4 muxer asking for global headers): x264 repeats SPS
             # and PPS in each keyframe and writes Annex B, the form rr.VideoStream takes.
@@ -137,9 +140,18 @@ class RerunRecorder:
         another encoder through :meth:`add_sample` (``OverlayVideo(packet_sink=...)``, H.264).
     """
 
-    def __init__(self, path: Path, camera, field_corners: np.ndarray, reference_xy: np.ndarray,
-                 marker_height: float, series_rate: float = 200.0, application_id="wmrlab",
-                 codec: str = "h264", encode: bool = True):
+    def __init__(
+        self,
+        path: Path,
+        camera,
+        field_corners: np.ndarray,
+        reference_xy: np.ndarray,
+        marker_height: float,
+        series_rate: float = 200.0,
+        application_id="wmrlab",
+        codec: str = "h264",
+        encode: bool = True,
+    ):
         if codec not in CODECS:
             raise ValueError(f"codec {codec!r}: expected one of {', '.join(CODECS)}")
         self.camera = camera
@@ -160,17 +172,25 @@ class RerunRecorder:
         self._corners: list[np.ndarray | None] = []
         self.frames_logged = 0
         rec = self.rec
-        rec.log("camera/image", rr.VideoStream(
-            codec=rr.VideoCodec.AV1 if codec == "av1" else rr.VideoCodec.H264), static=True)
+        rec.log(
+            "camera/image",
+            rr.VideoStream(codec=rr.VideoCodec.AV1 if codec == "av1" else rr.VideoCodec.H264),
+            static=True,
+        )
         ref_px = self._to_px(reference_xy)
-        rec.log("camera/reference", rr.LineStrips2D([ref_px], colors=[(170, 170, 170)]),
-                static=True)
+        rec.log(
+            "camera/reference", rr.LineStrips2D([ref_px], colors=[(170, 170, 170)]), static=True
+        )
         corners = np.asarray(field_corners)[:, :2]
         boundary = np.vstack([corners, corners[:1]])
-        rec.log("field/boundary", rr.LineStrips2D([boundary], colors=[(255, 255, 255)]),
-                static=True)
-        rec.log("field/reference", rr.LineStrips2D([reference_xy], colors=[(170, 170, 170)]),
-                static=True)
+        rec.log(
+            "field/boundary", rr.LineStrips2D([boundary], colors=[(255, 255, 255)]), static=True
+        )
+        rec.log(
+            "field/reference",
+            rr.LineStrips2D([reference_xy], colors=[(170, 170, 170)]),
+            static=True,
+        )
 
     def _to_px(self, xy: np.ndarray) -> np.ndarray:
         return self.camera.project(np.column_stack([xy, np.full(len(xy), self.height_z)]))
@@ -186,10 +206,13 @@ class RerunRecorder:
             return
         ts = np.array([t for t, _, _ in self._samples])
         self.rec.send_columns(
-            "camera/image", indexes=[rr.TimeColumn("sim_time", duration=ts)],
+            "camera/image",
+            indexes=[rr.TimeColumn("sim_time", duration=ts)],
             columns=rr.VideoStream.columns(
                 sample=[np.frombuffer(b, np.uint8) for _, b, _ in self._samples],
-                is_keyframe=[k for _, _, k in self._samples]))
+                is_keyframe=[k for _, _, k in self._samples],
+            ),
+        )
         self.samples_sent += len(self._samples)
         self._samples = []
 
@@ -226,35 +249,63 @@ class RerunRecorder:
         origin_px = self._to_px(truth[:, :2])
         tip_px = self._to_px(truth[:, :2] + head)
         green, red, yellow = (60, 200, 60), (230, 60, 60), (255, 220, 0)
-        rec.send_columns("camera/truth", indexes=index, columns=rr.Arrows2D.columns(
-            origins=origin_px, vectors=tip_px - origin_px, colors=[green] * len(t)))
-        rec.send_columns("field/truth", indexes=index, columns=rr.Arrows2D.columns(
-            origins=truth[:, :2], vectors=head, colors=[green] * len(t)))
+        rec.send_columns(
+            "camera/truth",
+            indexes=index,
+            columns=rr.Arrows2D.columns(
+                origins=origin_px, vectors=tip_px - origin_px, colors=[green] * len(t)
+            ),
+        )
+        rec.send_columns(
+            "field/truth",
+            indexes=index,
+            columns=rr.Arrows2D.columns(
+                origins=truth[:, :2], vectors=head, colors=[green] * len(t)
+            ),
+        )
         found = np.array([e is not None for e in self._estimate])
         lengths = found.astype(int)  # an empty batch at a time shows nothing then
         if found.any():
             est = np.array([e for e in self._estimate if e is not None])
             head_e = 0.12 * np.column_stack([np.cos(est[:, 2]), np.sin(est[:, 2])])
             o_px, tip = self._to_px(est[:, :2]), self._to_px(est[:, :2] + head_e)
-            rec.send_columns("camera/estimate", indexes=index, columns=rr.Arrows2D.columns(
-                origins=o_px, vectors=tip - o_px, colors=[red] * len(est)).partition(lengths))
-            rec.send_columns("field/estimate", indexes=index, columns=rr.Points2D.columns(
-                positions=est[:, :2], colors=[red] * len(est),
-                radii=[0.02] * len(est)).partition(lengths))
+            rec.send_columns(
+                "camera/estimate",
+                indexes=index,
+                columns=rr.Arrows2D.columns(
+                    origins=o_px, vectors=tip - o_px, colors=[red] * len(est)
+                ).partition(lengths),
+            )
+            rec.send_columns(
+                "field/estimate",
+                indexes=index,
+                columns=rr.Points2D.columns(
+                    positions=est[:, :2], colors=[red] * len(est), radii=[0.02] * len(est)
+                ).partition(lengths),
+            )
             d = est - truth[found]
             tf = t[found]
             vision_index = [rr.TimeColumn("sim_time", duration=tf)]
-            rec.send_columns("vision/position_error", indexes=vision_index,
-                             columns=rr.Scalars.columns(scalars=np.hypot(d[:, 0], d[:, 1])))
-            rec.send_columns("vision/heading_error", indexes=vision_index,
-                             columns=rr.Scalars.columns(
-                                 scalars=np.angle(np.exp(1j * d[:, 2]))))
+            rec.send_columns(
+                "vision/position_error",
+                indexes=vision_index,
+                columns=rr.Scalars.columns(scalars=np.hypot(d[:, 0], d[:, 1])),
+            )
+            rec.send_columns(
+                "vision/heading_error",
+                indexes=vision_index,
+                columns=rr.Scalars.columns(scalars=np.angle(np.exp(1j * d[:, 2]))),
+            )
         has_corners = np.array([c is not None for c in self._corners])
         if has_corners.any():
             strips = [np.vstack([c, c[:1]]) for c in self._corners if c is not None]
-            rec.send_columns("camera/marker", indexes=index, columns=rr.LineStrips2D.columns(
-                strips=strips, colors=[yellow] * len(strips)).partition(
-                    has_corners.astype(int)))
+            rec.send_columns(
+                "camera/marker",
+                indexes=index,
+                columns=rr.LineStrips2D.columns(
+                    strips=strips, colors=[yellow] * len(strips)
+                ).partition(has_corners.astype(int)),
+            )
 
     def finish(self, result) -> None:
         """Log the time series of run 0 of ``result`` and close the file."""
@@ -279,8 +330,11 @@ class RerunRecorder:
             "gains/c2": col["c2"],
         }
         for entity, values in series.items():
-            self.rec.send_columns(entity, indexes=[rr.TimeColumn("sim_time", duration=t)],
-                                  columns=rr.Scalars.columns(scalars=values))
+            self.rec.send_columns(
+                entity,
+                indexes=[rr.TimeColumn("sim_time", duration=t)],
+                columns=rr.Scalars.columns(scalars=values),
+            )
         self.close()
 
     def close(self) -> None:

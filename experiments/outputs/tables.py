@@ -40,8 +40,10 @@ def metrics(result: SimResult, run: int = 0) -> dict:
             "heading_max": float(acc.head_max[run, w]),
             "heading_rms_deg": math.degrees(head_rms),
             "heading_max_deg": math.degrees(acc.head_max[run, w]),
-            "peak_torque": {"right": float(acc.tau_peak[run, w, 0]),
-                            "left": float(acc.tau_peak[run, w, 1])},
+            "peak_torque": {
+                "right": float(acc.tau_peak[run, w, 0]),
+                "left": float(acc.tau_peak[run, w, 1]),
+            },
         }
 
     n_win = len(edges) - 1
@@ -56,14 +58,23 @@ def metrics(result: SimResult, run: int = 0) -> dict:
         "condition": s.condition,
         "seed": result.seeds[run],
         "duration": s.duration,
-        "units": {"position": "m", "heading": "rad", "torque": "N m",
-                  "adaptive_gains": "nu' units (m/s^2, rad/s^2)", "wall_time": "s"},
+        "units": {
+            "position": "m",
+            "heading": "rad",
+            "torque": "N m",
+            "adaptive_gains": "nu' units (m/s^2, rad/s^2)",
+            "wall_time": "s",
+        },
         "overall": stats(n_win, edges[0], edges[-1]),
         "windows": [stats(w, edges[w], edges[w + 1]) for w in range(n_win)],
-        "peak_torque": {"right": float(acc.tau_peak[run, n_win, 0]),
-                        "left": float(acc.tau_peak[run, n_win, 1])},
-        "final_adaptive_gains": {"c1": float(result.final_c[run, 0]),
-                                 "c2": float(result.final_c[run, 1])},
+        "peak_torque": {
+            "right": float(acc.tau_peak[run, n_win, 0]),
+            "left": float(acc.tau_peak[run, n_win, 1]),
+        },
+        "final_adaptive_gains": {
+            "c1": float(result.final_c[run, 0]),
+            "c2": float(result.final_c[run, 1]),
+        },
         "wall_time": result.wall_time,
     }
 
@@ -82,7 +93,7 @@ def format_rows(rows: np.ndarray) -> str:
     line = ",".join(["%.10g"] * rows.shape[1]) + "\n"
     parts = []
     for i in range(0, len(rows), _CSV_CHUNK):
-        chunk = rows[i:i + _CSV_CHUNK]
+        chunk = rows[i : i + _CSV_CHUNK]
         parts.append((line * len(chunk)) % tuple(chunk.ravel().tolist()))
     return "".join(parts)
 
@@ -115,15 +126,17 @@ class TimeseriesWriter:
 
     def _write(self, rows: np.ndarray) -> None:
         if len(rows) > self._written:
-            self._fh.write(format_rows(rows[self._written:]))
+            self._fh.write(format_rows(rows[self._written :]))
             self._written = len(rows)
             self._last = rows[-1].copy()
 
     def finish(self, result: SimResult) -> None:
         rows = result.records[0]
         streamed = self._written
-        if streamed and (len(rows) < streamed or not np.array_equal(
-                rows[streamed - 1], self._last, equal_nan=True)):
+        if streamed and (
+            len(rows) < streamed
+            or not np.array_equal(rows[streamed - 1], self._last, equal_nan=True)
+        ):
             # The result's series is not a continuation of what was written (a run cut short
             # and trimmed): write it again from the start.
             self._fh.seek(0)
@@ -147,8 +160,21 @@ def write_config(path: Path, config: dict) -> None:
     path.write_text(tomli_w.dumps(config))
 
 
-FRAME_COLUMNS = ("t", "x", "y", "theta", "x_est", "y_est", "theta_est", "found",
-                 "t_available", "status", "dropped", "search", "compute_ms")
+FRAME_COLUMNS = (
+    "t",
+    "x",
+    "y",
+    "theta",
+    "x_est",
+    "y_est",
+    "theta_est",
+    "found",
+    "t_available",
+    "status",
+    "dropped",
+    "search",
+    "compute_ms",
+)
 
 
 def write_frames(path: Path, frames) -> None:
@@ -162,11 +188,21 @@ def write_frames(path: Path, frames) -> None:
     lines = [",".join(FRAME_COLUMNS)]
     for f in frames:
         est = ["", "", ""] if f.estimate is None else [f"{v:.10g}" for v in f.estimate]
-        lines.append(",".join([
-            f"{f.t:.10g}", *(f"{v:.10g}" for v in f.truth), *est, str(int(f.found)),
-            f"{f.t_available:.10g}", f.status, str(int(f.dropped)), f.search,
-            f"{f.compute_time * 1000:.4f}",
-        ]))
+        lines.append(
+            ",".join(
+                [
+                    f"{f.t:.10g}",
+                    *(f"{v:.10g}" for v in f.truth),
+                    *est,
+                    str(int(f.found)),
+                    f"{f.t_available:.10g}",
+                    f.status,
+                    str(int(f.dropped)),
+                    f.search,
+                    f"{f.compute_time * 1000:.4f}",
+                ]
+            )
+        )
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -202,8 +238,9 @@ def vision_metrics(result, frames) -> dict:
         "exposure_to_host_p95": float(np.percentile(lat, 95)) if n else float("nan"),
         "exposure_to_host_max": float(lat.max()) if n else float("nan"),
         "vision_compute_median_ms": float(np.median(comp) * 1000) if len(comp) else float("nan"),
-        "vision_compute_p95_ms": float(np.percentile(comp, 95) * 1000) if len(comp) else float(
-            "nan"),
+        "vision_compute_p95_ms": float(np.percentile(comp, 95) * 1000)
+        if len(comp)
+        else float("nan"),
         "radio_mean": float(np.mean(arrival[ok] - sent[ok])) if ok.any() else float("nan"),
         "commands_sent": int(len(sent)),
         "commands_lost": int((~ok).sum()),

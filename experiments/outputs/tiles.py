@@ -88,13 +88,30 @@ def tile_videos(path: Path, videos: list[tuple[str, Path, Path]], crf: int = 26)
             for i, (label, _, _) in enumerate(videos):
                 r, c = divmod(i, cols)
                 y0, x0 = r * (th + LABEL_BAR), c * tw
-                canvas[y0 + LABEL_BAR:y0 + LABEL_BAR + th, x0:x0 + tw] = current[i]
-                cv2.putText(canvas, label, (x0 + 8, y0 + LABEL_BAR - 8),
-                            cv2.FONT_HERSHEY_SIMPLEX, 0.65, (255, 255, 255), 1, cv2.LINE_AA)
-            cv2.putText(canvas, f"t = {t:6.2f} s", (out_w - 150, LABEL_BAR - 8),
-                        cv2.FONT_HERSHEY_SIMPLEX, 0.6, (200, 200, 200), 1, cv2.LINE_AA)
-            vf = av.VideoFrame.from_ndarray(cv2.cvtColor(canvas, cv2.COLOR_BGR2YUV_I420),
-                                            format="yuv420p")
+                canvas[y0 + LABEL_BAR : y0 + LABEL_BAR + th, x0 : x0 + tw] = current[i]
+                cv2.putText(
+                    canvas,
+                    label,
+                    (x0 + 8, y0 + LABEL_BAR - 8),
+                    cv2.FONT_HERSHEY_SIMPLEX,
+                    0.65,
+                    (255, 255, 255),
+                    1,
+                    cv2.LINE_AA,
+                )
+            cv2.putText(
+                canvas,
+                f"t = {t:6.2f} s",
+                (out_w - 150, LABEL_BAR - 8),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.6,
+                (200, 200, 200),
+                1,
+                cv2.LINE_AA,
+            )
+            vf = av.VideoFrame.from_ndarray(
+                cv2.cvtColor(canvas, cv2.COLOR_BGR2YUV_I420), format="yuv420p"
+            )
             for packet in stream.encode(vf):
                 out.mux(packet)
             written += 1

@@ -83,15 +83,25 @@ class OverlayVideo:
         and ``close``.
     """
 
-    def __init__(self, path: Path, camera, reference_xy: np.ndarray, marker_height: float,
-                 label: str, crf: int = 23, adaptive_gains: bool = False,
-                 field_corners: np.ndarray | None = None, packet_sink=None):
+    def __init__(
+        self,
+        path: Path,
+        camera,
+        reference_xy: np.ndarray,
+        marker_height: float,
+        label: str,
+        crf: int = 23,
+        adaptive_gains: bool = False,
+        field_corners: np.ndarray | None = None,
+        packet_sink=None,
+    ):
         self.camera = camera
         self.height_z = marker_height
         self.label = label
         self.adaptive_gains = adaptive_gains
-        self.drawer = OverlayDrawer(camera, reference_xy, marker_height, label, adaptive_gains,
-                                    field_corners)
+        self.drawer = OverlayDrawer(
+            camera, reference_xy, marker_height, label, adaptive_gains, field_corners
+        )
         width, height = camera.width, camera.height + self.drawer.extra_rows
         self._container = av.open(str(path), "w", options={"movflags": "+faststart"})
         self._stream = self._container.add_stream("libx264", rate=frame_rate(camera.fps))
@@ -112,8 +122,9 @@ class OverlayVideo:
             return  # dropped frame: nothing reached the host, nothing to show
         img = self.drawer.draw(fr, series[-1] if len(series) else None)
         # I420 conversion by OpenCV is several times faster than PyAV's software scaler.
-        frame = av.VideoFrame.from_ndarray(cv2.cvtColor(img, cv2.COLOR_BGR2YUV_I420),
-                                           format="yuv420p")
+        frame = av.VideoFrame.from_ndarray(
+            cv2.cvtColor(img, cv2.COLOR_BGR2YUV_I420), format="yuv420p"
+        )
         if self._sink is not None:
             self._times[self.frames_written] = fr.t
         self._mux(self._stream.encode(frame))
@@ -144,8 +155,15 @@ class OverlayDrawer:
     needs a band below the image.
     """
 
-    def __init__(self, camera, reference_xy: np.ndarray, marker_height: float, label: str,
-                 adaptive_gains: bool = False, field_corners: np.ndarray | None = None):
+    def __init__(
+        self,
+        camera,
+        reference_xy: np.ndarray,
+        marker_height: float,
+        label: str,
+        adaptive_gains: bool = False,
+        field_corners: np.ndarray | None = None,
+    ):
         self.camera = camera
         self.height_z = marker_height
         self.label = label
@@ -181,26 +199,38 @@ class OverlayDrawer:
         corners = np.asarray(corners, dtype=np.float64)[:, :2]
         s = np.linspace(0.0, 1.0, 33)[:, None]
         # Each side sampled densely: lens distortion bends straight field edges.
-        outline = np.concatenate([a + s * (b - a) for a, b in
-                                  zip(corners, np.roll(corners, -1, axis=0), strict=True)])
+        outline = np.concatenate(
+            [a + s * (b - a) for a, b in zip(corners, np.roll(corners, -1, axis=0), strict=True)]
+        )
         mask = np.zeros((self.camera.height, self.camera.width), np.uint8)
         for z in (0.0, self.height_z):
             px = self._to_px(outline, z)
-            cv2.fillPoly(mask, [np.round(px * _ONE).astype(np.int32)], 255, cv2.LINE_8,
-                         shift=_SHIFT)
+            cv2.fillPoly(
+                mask, [np.round(px * _ONE).astype(np.int32)], 255, cv2.LINE_8, shift=_SHIFT
+            )
         return cv2.dilate(mask, np.ones((5, 5), np.uint8)) > 0
 
     # -- text ----------------------------------------------------------------------------------
 
     def _templates(self) -> list[str]:
         """The panel's items with their widest values (their slots never change size)."""
-        items = ["t = 8888.88 s", self.label, "position error 8888.8 mm",
-                 "heading error -188.8 deg", "command v -8.88 m/s",
-                 "command omega -88.88 rad/s"]
+        items = [
+            "t = 8888.88 s",
+            self.label,
+            "position error 8888.8 mm",
+            "heading error -188.8 deg",
+            "command v -8.88 m/s",
+            "command omega -88.88 rad/s",
+        ]
         if self.adaptive_gains:
             items += ["adaptive gain c1 8888.8", "adaptive gain c2 8888.8"]
-        items += ["vision: marker not found", "(pose predicted)", "true path (green)",
-                  "vision estimates (red)", "reference (blue)"]
+        items += [
+            "vision: marker not found",
+            "(pose predicted)",
+            "true path (green)",
+            "vision estimates (red)",
+            "reference (blue)",
+        ]
         return items
 
     def _items(self, fr, row) -> list[tuple[str, tuple[int, int, int]]]:
@@ -209,13 +239,17 @@ class OverlayDrawer:
             items += [("", WHITE)] * (4 + 2 * self.adaptive_gains)
         else:
             pos = np.hypot(row[_COL["e1"]], row[_COL["e2"]]) * 1000
-            items += [(f"position error {pos:.1f} mm", WHITE),
-                      (f"heading error {np.degrees(row[_COL['e3']]):.1f} deg", WHITE),
-                      (f"command v {row[_COL['v_c']]:.2f} m/s", WHITE),
-                      (f"command omega {row[_COL['omega_c']]:.2f} rad/s", WHITE)]
+            items += [
+                (f"position error {pos:.1f} mm", WHITE),
+                (f"heading error {np.degrees(row[_COL['e3']]):.1f} deg", WHITE),
+                (f"command v {row[_COL['v_c']]:.2f} m/s", WHITE),
+                (f"command omega {row[_COL['omega_c']]:.2f} rad/s", WHITE),
+            ]
             if self.adaptive_gains:
-                items += [(f"adaptive gain c1 {row[_COL['c1']]:.1f}", WHITE),
-                          (f"adaptive gain c2 {row[_COL['c2']]:.1f}", WHITE)]
+                items += [
+                    (f"adaptive gain c1 {row[_COL['c1']]:.1f}", WHITE),
+                    (f"adaptive gain c2 {row[_COL['c2']]:.1f}", WHITE),
+                ]
         if fr.found:
             vision = ("vision: marker found", "")
         elif fr.status == "coasting":
@@ -224,8 +258,13 @@ class OverlayDrawer:
             vision = ("vision: robot lost", "(stop commanded)")
         else:
             vision = ("vision: marker not found", "")
-        items += [(vision[0], WHITE), (vision[1], WHITE), ("true path (green)", GREEN),
-                  ("vision estimates (red)", RED), ("reference (blue)", REFERENCE)]
+        items += [
+            (vision[0], WHITE),
+            (vision[1], WHITE),
+            ("true path (green)", GREEN),
+            ("vision estimates (red)", RED),
+            ("reference (blue)", REFERENCE),
+        ]
         return items
 
     # -- drawing -------------------------------------------------------------------------------
@@ -238,20 +277,32 @@ class OverlayDrawer:
         self._ref.blend(img, REFERENCE)
         truth_px = self._to_px(fr.truth[:2])[0]
         if self._last_truth is not None:
-            self._truth.add(np.array([self._last_truth, truth_px]), lambda lay, pts: cv2.line(
-                lay, tuple(pts[0]), tuple(pts[1]), 255, 1, cv2.LINE_AA, shift=_SHIFT))
+            self._truth.add(
+                np.array([self._last_truth, truth_px]),
+                lambda lay, pts: cv2.line(
+                    lay, tuple(pts[0]), tuple(pts[1]), 255, 1, cv2.LINE_AA, shift=_SHIFT
+                ),
+            )
         self._last_truth = truth_px
         if fr.found:
             p = self._to_px(fr.estimate[:2])[0]
             if self._last_dot is None or np.hypot(*(p - self._last_dot)) >= DOT_SPACING:
-                self._est.add(p[None], lambda lay, pts: cv2.circle(
-                    lay, tuple(pts[0]), int(1.6 * _ONE), 255, -1, cv2.LINE_AA, shift=_SHIFT))
+                self._est.add(
+                    p[None],
+                    lambda lay, pts: cv2.circle(
+                        lay, tuple(pts[0]), int(1.6 * _ONE), 255, -1, cv2.LINE_AA, shift=_SHIFT
+                    ),
+                )
                 self._last_dot = p
         self._est.blend(img, RED)
         self._truth.blend(img, GREEN)
         if fr.corners_px is not None:
-            self._shape(img, fr.corners_px, YELLOW, lambda lay, pts: cv2.polylines(
-                lay, [pts], True, 255, 1, cv2.LINE_AA, shift=_SHIFT))
+            self._shape(
+                img,
+                fr.corners_px,
+                YELLOW,
+                lambda lay, pts: cv2.polylines(lay, [pts], True, 255, 1, cv2.LINE_AA, shift=_SHIFT),
+            )
         if fr.found:
             self._arrow(img, fr.estimate, RED, 2)
         self._arrow(img, fr.truth, GREEN, 1)
@@ -263,9 +314,21 @@ class OverlayDrawer:
     def _arrow(self, img, pose, colour, thickness: int, length: float = 0.12) -> None:
         tip = pose[:2] + length * np.array([np.cos(pose[2]), np.sin(pose[2])])
         px = self._to_px(np.array([pose[:2], tip]))
-        self._shape(img, px, colour, lambda lay, pts: cv2.arrowedLine(
-            lay, tuple(pts[0]), tuple(pts[1]), 255, thickness, cv2.LINE_AA, shift=_SHIFT,
-            tipLength=0.3))
+        self._shape(
+            img,
+            px,
+            colour,
+            lambda lay, pts: cv2.arrowedLine(
+                lay,
+                tuple(pts[0]),
+                tuple(pts[1]),
+                255,
+                thickness,
+                cv2.LINE_AA,
+                shift=_SHIFT,
+                tipLength=0.3,
+            ),
+        )
 
     def _shape(self, img, px: np.ndarray, colour, draw) -> None:
         """Draw a small shape's coverage in a scratch layer around ``px`` and blend it."""
@@ -354,8 +417,15 @@ def _dashed(layer, px: np.ndarray, on: float = 8.0, off: float = 5.0) -> None:
     for d in np.unique(dash[keep]):
         seg = pts[keep & (dash == d)]
         if len(seg) > 1:
-            cv2.polylines(layer, [np.round(seg * _ONE).astype(np.int32)], False, 255, 1,
-                          cv2.LINE_AA, shift=_SHIFT)
+            cv2.polylines(
+                layer,
+                [np.round(seg * _ONE).astype(np.int32)],
+                False,
+                255,
+                1,
+                cv2.LINE_AA,
+                shift=_SHIFT,
+            )
 
 
 class _Panel:

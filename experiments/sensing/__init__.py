@@ -24,6 +24,13 @@ from experiments.sensing.stage import IdealSensing, Observation, Pending, Sensin
 from experiments.sensing.timing import FrameTiming
 
 __all__ = [
-    "CameraSensing", "FramePipeline", "FrameRecord", "FrameTiming", "IdealSensing",
-    "Observation", "Pending", "PendingObservation", "SensingStage",
+    "CameraSensing",
+    "FramePipeline",
+    "FrameRecord",
+    "FrameTiming",
+    "IdealSensing",
+    "Observation",
+    "Pending",
+    "PendingObservation",
+    "SensingStage",
 ]

@@ -85,8 +85,18 @@ class CameraSensing:
     name = "camera"
     needs_history = True
 
-    def __init__(self, renderer, tracker, marker_id: int, latency, rng_camera, rng_vision,
-                 dt: float, blackouts=(), render_process: bool = True):
+    def __init__(
+        self,
+        renderer,
+        tracker,
+        marker_id: int,
+        latency,
+        rng_camera,
+        rng_vision,
+        dt: float,
+        blackouts=(),
+        render_process: bool = True,
+    ):
         self.blackouts = tuple(blackouts)
         self.renderer = renderer
         self.tracker = tracker
@@ -96,15 +106,17 @@ class CameraSensing:
         self.rng_vision = rng_vision
         self.dt = dt
         sensor = renderer.sensor
-        self.timing = FrameTiming.of(renderer.camera.fps, sensor.exposure,
-                                     sensor.field_offsets(renderer.camera.fps))
+        self.timing = FrameTiming.of(
+            renderer.camera.fps, sensor.exposure, sensor.field_offsets(renderer.camera.fps)
+        )
         self.next_index = 0
         self.frames: list[FrameRecord] = []
         self._new: list[FrameRecord] = []
         self._next_due = 0.0  # earliest time poll has anything to do, s
         self._jobs: list[_Job] = []  # in frame order, until collected and polled
-        self._pipeline = FramePipeline(renderer, tracker, marker_id, rng_camera,
-                                       self.blackouts, render_process)
+        self._pipeline = FramePipeline(
+            renderer, tracker, marker_id, rng_camera, self.blackouts, render_process
+        )
         self._render = self._pipeline.render  # the render process (None: the thread renders)
 
     def next_due(self) -> float:
@@ -123,8 +135,10 @@ class CameraSensing:
                 job.polled = True
                 due.append(PendingObservation(self.collect_through, job))
         self._drop_done()
-        self._next_due = min([self.timing.ready_time(self.next_index)]
-                             + [j.t_avail for j in self._jobs if not j.polled])
+        self._next_due = min(
+            [self.timing.ready_time(self.next_index)]
+            + [j.t_avail for j in self._jobs if not j.polled]
+        )
         return due
 
     def _submit_frame(self, k: int, history) -> None:
@@ -138,7 +152,8 @@ class CameraSensing:
         self.next_index += 1
         t_f = self.timing.mid_time(i)
         pose_at = render_worker.TrueTrajectory.from_history(
-            history, self.timing.first_shown(t_f), k, self.dt)
+            history, self.timing.first_shown(t_f), k, self.dt
+        )
         future = self._pipeline.submit(i, t_f, pose_at)
         compute = future.result()[0].compute_time if self.latency.mode == "measured" else 0.0
         t_avail = self.timing.available(t_f, self.latency.draw(self.rng_vision, compute))

@@ -86,8 +86,15 @@ class FramePipeline:
         Render in a render process (where available).
     """
 
-    def __init__(self, renderer, tracker, marker_id: int, rng_camera, blackouts=(),
-                 render_process: bool = True):
+    def __init__(
+        self,
+        renderer,
+        tracker,
+        marker_id: int,
+        rng_camera,
+        blackouts=(),
+        render_process: bool = True,
+    ):
         self.renderer = renderer
         self.tracker = tracker
         self.marker_id = marker_id
@@ -130,12 +137,20 @@ class FramePipeline:
         est = estimate_from_state(predict(state, max(t_f, state.t), cfg), cfg)
         found = measurement is not None
         record = FrameRecord(
-            index=i, t=t_f, image=None if dropped else frame.image, truth=truth, found=found,
-            estimate=None if not found else np.array([measurement.x, measurement.y,
-                                                      measurement.theta]),
+            index=i,
+            t=t_f,
+            image=None if dropped else frame.image,
+            truth=truth,
+            found=found,
+            estimate=None
+            if not found
+            else np.array([measurement.x, measurement.y, measurement.theta]),
             corners_px=None if not found else measurement.corners_px.copy(),
-            t_available=math.nan, status=est.status, compute_time=compute,
-            dropped=dropped, search=search,
+            t_available=math.nan,
+            status=est.status,
+            compute_time=compute,
+            dropped=dropped,
+            search=search,
         )
         if not est.valid:
             return record, Observation(t_f, math.nan, None)
@@ -144,8 +159,9 @@ class FramePipeline:
             e = estimate_from_state(predict(state, max(t_query, state.t), cfg), cfg)
             return e.pose[None, :]
 
-        return record, Observation(t_f, math.nan, est.pose[None, :],
-                                   np.array([[est.v, est.omega]]), predict_to)
+        return record, Observation(
+            t_f, math.nan, est.pose[None, :], np.array([[est.v, est.omega]]), predict_to
+        )
 
     def close(self) -> None:
         """Stop the worker thread and hand the render process back (idempotent)."""

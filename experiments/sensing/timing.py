@@ -27,8 +27,12 @@ class FrameTiming:
     def of(cls, fps: float, exposure: float, field_offsets) -> FrameTiming:
         """The clock of a camera at ``fps`` frames/s exposing each field ``exposure`` s at
         ``field_offsets`` s from the frame's mid-time."""
-        return cls(1.0 / fps, exposure / 2.0, max(field_offsets) + exposure / 2.0,
-                   min(field_offsets) - exposure / 2.0)
+        return cls(
+            1.0 / fps,
+            exposure / 2.0,
+            max(field_offsets) + exposure / 2.0,
+            min(field_offsets) - exposure / 2.0,
+        )
 
     def mid_time(self, i: int) -> float:
         """t_i, the instant frame i's measurement describes."""

@@ -36,8 +36,9 @@ class Task:
     runs: list[RunSpec]
 
 
-def make_tasks(runs: list[RunSpec], batch: int = DEFAULT_BATCH,
-               keep_runs: bool = False) -> list[Task]:
+def make_tasks(
+    runs: list[RunSpec], batch: int = DEFAULT_BATCH, keep_runs: bool = False
+) -> list[Task]:
     """Group the runs into tasks: the seeds of an ideal-sensing configuration together (up to
     ``batch`` per task, in one vectorised simulation), every other run alone."""
     tasks: list[Task] = []
@@ -103,8 +104,7 @@ LOCAL_WORKER_CONFIG = {
 
 
 @contextlib.contextmanager
-def connect(scheduler: str | None, workers: int | None,
-            worker_config: dict | None = None):
+def connect(scheduler: str | None, workers: int | None, worker_config: dict | None = None):
     """A :class:`distributed.Client`: to ``scheduler``, or to a new local cluster whose workers
     get ``worker_config`` (Dask settings; None: :data:`LOCAL_WORKER_CONFIG`)."""
     from distributed import Client, LocalCluster
@@ -122,14 +122,22 @@ def connect(scheduler: str | None, workers: int | None,
     import dask
 
     n = workers or os.cpu_count() or 1
-    with _sigint_ignored(), warnings.catch_warnings(), dask.config.set(
-            LOCAL_WORKER_CONFIG if worker_config is None else worker_config):
+    with (
+        _sigint_ignored(),
+        warnings.catch_warnings(),
+        dask.config.set(LOCAL_WORKER_CONFIG if worker_config is None else worker_config),
+    ):
         # The scheduler's HTTP server (health checks; no dashboard) binds 127.0.0.1 and takes
         # another port if 8787 is taken, with a warning the user cannot act on.
         warnings.filterwarnings("ignore", message="Port .* is already in use")
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               silence_logs=logging.ERROR)
+        cluster = LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
     try:
         with Client(cluster) as client:
             client.run(single_threaded)
@@ -146,12 +154,26 @@ class Counts:
 
 
 def _error_rows(task: Task, message: str) -> list[dict]:
-    return [{"run_id": r.run_id, "seed": r.seed, "outcome": "error", "wall_time": float("nan"),
-             "error": message, "metrics": {}} for r in task.runs]
+    return [
+        {
+            "run_id": r.run_id,
+            "seed": r.seed,
+            "outcome": "error",
+            "wall_time": float("nan"),
+            "error": message,
+            "metrics": {},
+        }
+        for r in task.runs
+    ]
 
 
-def execute(client, tasks: list[Task], store: ResultStore, keep_dir: str | None = None,
-            progress: bool = True) -> Counts:
+def execute(
+    client,
+    tasks: list[Task],
+    store: ResultStore,
+    keep_dir: str | None = None,
+    progress: bool = True,
+) -> Counts:
     """Submit ``tasks``, record each one's rows as it completes; show a progress bar.
 
     On Ctrl-C or SIGTERM the outstanding tasks are cancelled and
@@ -171,11 +193,23 @@ def execute(client, tasks: list[Task], store: ResultStore, keep_dir: str | None 
     counts = Counts(submitted=sum(len(t.runs) for t in tasks))
     futures = {}
     for t in tasks:
-        fut = client.submit(run_task, t.config, [r.seed for r in t.runs],
-                            [r.run_id for r in t.runs], keep_dir, pure=False)
+        fut = client.submit(
+            run_task,
+            t.config,
+            [r.seed for r in t.runs],
+            [r.run_id for r in t.runs],
+            keep_dir,
+            pure=False,
+        )
         futures[fut] = t
-    bar = tqdm(total=counts.submitted, desc="sweep", unit="run", disable=not progress or None,
-               file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(
+        total=counts.submitted,
+        desc="sweep",
+        unit="run",
+        disable=not progress or None,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
     bar.set_postfix_str("failed 0")
     try:
         with ctrl_c_at_safe_points() as interrupted:

@@ -115,8 +115,7 @@ class ResultStore:
         self.sweep = sweep
         self.parts = folder / "parts"
         self._kinds = {
-            p: _value_kind([r.values[p] for r in sweep.runs if p in r.values])
-            for p in sweep.swept
+            p: _value_kind([r.values[p] for r in sweep.runs if p in r.values]) for p in sweep.swept
         }
         self._specs = {r.run_id: r for r in sweep.runs}
         self._n = 0
@@ -126,8 +125,10 @@ class ResultStore:
         """Make the folder, write its marker and the copy of the sweep file."""
         self.parts.mkdir(parents=True, exist_ok=True)
         marker = {"command": COMMAND, "created": time.time(), "sweep": self.sweep.digest}
-        _atomic_write(self.folder / MARKER,
-                      lambda p: p.write_text(json.dumps(marker) + "\n", encoding="utf-8"))
+        _atomic_write(
+            self.folder / MARKER,
+            lambda p: p.write_text(json.dumps(marker) + "\n", encoding="utf-8"),
+        )
         text = self.sweep.path.read_text(encoding="utf-8")
         _atomic_write(self.folder / "sweep.toml", lambda p: p.write_text(text, encoding="utf-8"))
 
@@ -167,8 +168,11 @@ class ResultStore:
         table = self.read()
         if table is None:
             return {}
-        return dict(zip(table.column("run_id").to_pylist(),
-                        table.column("outcome").to_pylist(), strict=True))
+        return dict(
+            zip(
+                table.column("run_id").to_pylist(), table.column("outcome").to_pylist(), strict=True
+            )
+        )
 
     def _table(self, rows: list[dict]) -> pa.Table:
         metric_names: list[str] = []
@@ -178,27 +182,28 @@ class ResultStore:
                 if name not in seen:
                     seen.add(name)
                     metric_names.append(name)
-        cols: dict[str, pa.Array] = {"run_id": pa.array([r["run_id"] for r in rows],
-                                                        pa.string())}
+        cols: dict[str, pa.Array] = {"run_id": pa.array([r["run_id"] for r in rows], pa.string())}
         for path in self.sweep.swept:
             kind = self._kinds[path]
             vals = [self._specs[r["run_id"]].values.get(path) for r in rows]
             if kind == "float":
-                cols[path] = pa.array([None if v is None else float(v) for v in vals],
-                                      pa.float64())
+                cols[path] = pa.array([None if v is None else float(v) for v in vals], pa.float64())
             elif kind == "bool":
                 cols[path] = pa.array(vals, pa.bool_())
             elif kind == "string":
                 cols[path] = pa.array(vals, pa.string())
             else:
-                cols[path] = pa.array([None if v is None else canonical_json(v) for v in vals],
-                                      pa.string())
+                cols[path] = pa.array(
+                    [None if v is None else canonical_json(v) for v in vals], pa.string()
+                )
         if "controller" not in cols:
             cols["controller"] = pa.array(
-                [self._specs[r["run_id"]].config["controller"] for r in rows], pa.string())
+                [self._specs[r["run_id"]].config["controller"] for r in rows], pa.string()
+            )
         cols["seed"] = pa.array([r["seed"] for r in rows], pa.int64())
-        cols["condition"] = pa.array([self._specs[r["run_id"]].condition for r in rows],
-                                     pa.string())
+        cols["condition"] = pa.array(
+            [self._specs[r["run_id"]].condition for r in rows], pa.string()
+        )
         cols["outcome"] = pa.array([r["outcome"] for r in rows], pa.string())
         cols["wall_time"] = pa.array([float(r["wall_time"]) for r in rows], pa.float64())
         cols["error"] = pa.array([r["error"] for r in rows], pa.string())

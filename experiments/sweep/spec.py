@@ -106,6 +106,7 @@ def run_id(config: dict, seed: int) -> str:
 
 # -- dotted paths -------------------------------------------------------------------------------
 
+
 def _flatten_keys(table: dict, where: str, prefix: str = "") -> dict:
     """TOML ``a.b = ...`` (unquoted) arrives as ``{"a": {"b": ...}}``: flatten it to ``"a.b"``.
 
@@ -134,8 +135,9 @@ def set_path(config: dict, path: str, value) -> None:
     """Set the value at a dotted path, making missing tables (validation judges them)."""
     parts = path.split(".")
     if any(p == "" for p in parts):
-        raise ScenarioError(f"key {path!r} is invalid, expected a dotted path such as "
-                            "'processing.mean'")
+        raise ScenarioError(
+            f"key {path!r} is invalid, expected a dotted path such as 'processing.mean'"
+        )
     node = config
     for i, part in enumerate(parts[:-1]):
         child = node.get(part)
@@ -170,6 +172,7 @@ def apply_overrides(base: dict, overrides: dict) -> Scenario:
 
 # -- the sweep file -------------------------------------------------------------------------------
 
+
 def _seeds(value) -> list[int]:
     if isinstance(value, list):
         if not value:
@@ -199,8 +202,9 @@ def _random_values(table, grid: dict) -> tuple[list[str], list[dict]]:
     if not isinstance(table, dict):
         raise ScenarioError(f"random = {table!r} is invalid, expected a table")
     table = dict(table)
-    count = int(check_number(table.pop("count", None), "random.count", 1, integer=True,
-                             high=MAX_RUNS))
+    count = int(
+        check_number(table.pop("count", None), "random.count", 1, integer=True, high=MAX_RUNS)
+    )
     seed = int(check_number(table.pop("seed", 0), "random.seed", 0, integer=True))
     specs = _flatten_keys(table, "random")
     rng = np.random.default_rng(seed)
@@ -223,15 +227,20 @@ def _random_values(table, grid: dict) -> tuple[list[str], list[dict]]:
         else:
             if not (isinstance(arg, list) and len(arg) == 2):
                 raise ScenarioError(f"{where}.{kind} = {arg!r} is invalid, expected [low, high]")
-            lo = check_number(arg[0], f"{where}.{kind}[0]", 0 if kind == "log_uniform" else None,
-                              strict_low=kind == "log_uniform")
+            lo = check_number(
+                arg[0],
+                f"{where}.{kind}[0]",
+                0 if kind == "log_uniform" else None,
+                strict_low=kind == "log_uniform",
+            )
             hi = check_number(arg[1], f"{where}.{kind}[1]", lo)
             u = rng.random(count)
             if kind == "uniform":
                 values = [float(lo + (hi - lo) * x) for x in u]
             else:
-                values = [float(math.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * x))
-                          for x in u]
+                values = [
+                    float(math.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * x)) for x in u
+                ]
         for d, v in zip(draws, values, strict=True):
             d[path] = v
     return list(specs), draws
@@ -270,15 +279,19 @@ def _expand(path: Path, data: dict) -> Sweep:
     if "condition" in data and "conditions" in data:
         raise ScenarioError("give either condition or conditions, not both")
     conditions = data.get("conditions", [data.get("condition", base.condition)])
-    if not isinstance(conditions, list) or not conditions or not all(
-            isinstance(c, str) for c in conditions):
+    if (
+        not isinstance(conditions, list)
+        or not conditions
+        or not all(isinstance(c, str) for c in conditions)
+    ):
         raise ScenarioError(f"conditions = {conditions!r} is invalid, expected a list of names")
     if len(set(conditions)) != len(conditions):
         raise ScenarioError(f"conditions = {conditions!r} has repeated names")
     seeds = _seeds(data.get("seeds", 1))
 
-    fixed = _flatten_keys(data.get("set", {}), "set") if isinstance(data.get("set", {}),
-                                                                     dict) else None
+    fixed = (
+        _flatten_keys(data.get("set", {}), "set") if isinstance(data.get("set", {}), dict) else None
+    )
     if fixed is None:
         raise ScenarioError(f"set = {data['set']!r} is invalid, expected a table")
     grid = _grid(data.get("grid", {}))
@@ -316,8 +329,15 @@ def _expand(path: Path, data: dict) -> Sweep:
                 group = _digest(config)
                 for seed in seeds:
                     config_s = {**config, "seed": seed}
-                    sweep.runs.append(RunSpec(
-                        run_id(config_s, seed), config_s, seed, condition, values, group,
-                        scenario.sensing == "ideal",
-                    ))
+                    sweep.runs.append(
+                        RunSpec(
+                            run_id(config_s, seed),
+                            config_s,
+                            seed,
+                            condition,
+                            values,
+                            group,
+                            scenario.sensing == "ideal",
+                        )
+                    )
     return sweep

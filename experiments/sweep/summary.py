@@ -64,8 +64,9 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
     controllers = _order(cols["controller"])
     conditions = [c for c in sweep.conditions if c in set(cols["condition"])]
     variables = [p for p in sweep.swept if p != "controller" and p in cols]
-    metrics = [m for m in HEADLINE if m[0] in cols
-               and np.isfinite(np.array(cols[m[0]], dtype=float)).any()]
+    metrics = [
+        m for m in HEADLINE if m[0] in cols and np.isfinite(np.array(cols[m[0]], dtype=float)).any()
+    ]
     plots_dir = folder / "plots"
     plots_dir.mkdir(exist_ok=True)
     plots: list[Path] = []
@@ -84,8 +85,9 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
         numeric = var is not None and all(isinstance(v, int | float) for v in xs)
         pos = np.array(xs, dtype=float) if numeric else np.arange(len(xs))
         for m in metrics:
-            fig, axes = plt.subplots(1, len(conditions), figsize=(5.2 * len(conditions), 3.8),
-                                     squeeze=False, sharey=True)
+            fig, axes = plt.subplots(
+                1, len(conditions), figsize=(5.2 * len(conditions), 3.8), squeeze=False, sharey=True
+            )
             for ax, cond in zip(axes[0], conditions, strict=True):
                 series = controllers if var else [None]
                 for ctrl in series:
@@ -109,9 +111,11 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
             axes[0][0].set_ylabel(label(m))
             if var:
                 axes[0][-1].legend(fontsize=8)
-            fig.suptitle(f"{m[1]}: median and interquartile range over seeds"
-                         + (" (other swept keys pooled)" if len(variables) > 1 else ""),
-                         fontsize=10)
+            fig.suptitle(
+                f"{m[1]}: median and interquartile range over seeds"
+                + (" (other swept keys pooled)" if len(variables) > 1 else ""),
+                fontsize=10,
+            )
             fig.tight_layout()
             path = plots_dir / f"{safe_name(m[0])}--vs--{safe_name(var or 'controller')}.png"
             fig.savefig(path, dpi=110)
@@ -123,18 +127,24 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
         va, vb = variables
         xa, xb = _order(cols[va]), _order(cols[vb])
         for m in metrics:
-            fig, axes = plt.subplots(len(conditions), len(controllers), squeeze=False,
-                                     figsize=(4.2 * len(controllers) + 1.2,
-                                              3.4 * len(conditions) + 0.4),
-                                     layout="constrained")
+            fig, axes = plt.subplots(
+                len(conditions),
+                len(controllers),
+                squeeze=False,
+                figsize=(4.2 * len(controllers) + 1.2, 3.4 * len(conditions) + 0.4),
+                layout="constrained",
+            )
             grids = {}
             for cond in conditions:
                 for ctrl in controllers:
                     g = np.full((len(xb), len(xa)), np.nan)
                     for i, b in enumerate(xb):
                         for j, a in enumerate(xa):
-                            g[i, j] = _stats(values(m[0], m[3], condition=cond,
-                                                    controller=ctrl, **{va: a, vb: b}))[0]
+                            g[i, j] = _stats(
+                                values(
+                                    m[0], m[3], condition=cond, controller=ctrl, **{va: a, vb: b}
+                                )
+                            )[0]
                     grids[cond, ctrl] = g
             finite = np.concatenate([g[np.isfinite(g)] for g in grids.values()])
             vmin, vmax = (finite.min(), finite.max()) if len(finite) else (0.0, 1.0)
@@ -142,12 +152,14 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
                 for c, ctrl in enumerate(controllers):
                     ax = axes[r][c]
                     g = grids[cond, ctrl]
-                    im = ax.imshow(g, origin="lower", aspect="auto", vmin=vmin, vmax=vmax,
-                                   cmap="viridis")
+                    im = ax.imshow(
+                        g, origin="lower", aspect="auto", vmin=vmin, vmax=vmax, cmap="viridis"
+                    )
                     for i in range(len(xb)):
                         for j in range(len(xa)):
-                            ax.text(j, i, _fmt(g[i, j]), ha="center", va="center",
-                                    fontsize=7, color="w")
+                            ax.text(
+                                j, i, _fmt(g[i, j]), ha="center", va="center", fontsize=7, color="w"
+                            )
                     ax.set_xticks(range(len(xa)), [str(v) for v in xa], fontsize=7)
                     ax.set_yticks(range(len(xb)), [str(v) for v in xb], fontsize=7)
                     ax.set_xlabel(va)
@@ -169,10 +181,12 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
         "",
         f"Base scenario `{sweep.base}`; conditions {', '.join(f'`{c}`' for c in sweep.conditions)};"
         f" {len(sweep.seeds)} seeds; swept: "
-        + (", ".join(f"`{p}`" for p in sweep.swept) or "nothing (seeds only)") + ".",
+        + (", ".join(f"`{p}`" for p in sweep.swept) or "nothing (seeds only)")
+        + ".",
         "",
         f"Runs in this sweep: {len(ids)}; recorded: {n}; "
-        + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())) + ".",
+        + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items()))
+        + ".",
         "",
     ]
     errors = [(cols["run_id"][i], cols["error"][i]) for i in range(n) if outcome[i] == "error"]

@@ -18,8 +18,18 @@ DEFAULT_BATCH = 32
 
 #: Keys of metrics.json that are not results of the run (they are columns of their own, part of
 #: the configuration, or timings of the machine).
-NOT_METRICS = ("scenario", "controller", "condition", "seed", "duration", "units", "outcome",
-               "wall_time", "wall_time_with_outputs", "real_time_factor")
+NOT_METRICS = (
+    "scenario",
+    "controller",
+    "condition",
+    "seed",
+    "duration",
+    "units",
+    "outcome",
+    "wall_time",
+    "wall_time_with_outputs",
+    "real_time_factor",
+)
 
 
 def flatten_metrics(data: dict) -> dict[str, float]:
@@ -57,10 +67,22 @@ def single_threaded() -> None:
 
 def _row(run_id: str, seed: int, data: dict | None, wall: float, error: str = "") -> dict:
     if data is None:
-        return {"run_id": run_id, "seed": seed, "outcome": "error", "wall_time": wall,
-                "error": error, "metrics": {}}
-    return {"run_id": run_id, "seed": seed, "outcome": str(data.get("outcome", "ok")),
-            "wall_time": wall, "error": "", "metrics": flatten_metrics(data)}
+        return {
+            "run_id": run_id,
+            "seed": seed,
+            "outcome": "error",
+            "wall_time": wall,
+            "error": error,
+            "metrics": {},
+        }
+    return {
+        "run_id": run_id,
+        "seed": seed,
+        "outcome": str(data.get("outcome", "ok")),
+        "wall_time": wall,
+        "error": "",
+        "metrics": flatten_metrics(data),
+    }
 
 
 def _error_text(exc: BaseException) -> str:
@@ -93,8 +115,9 @@ def _write_run_folder(scenario, folder: Path) -> dict:
     return outcome.metrics
 
 
-def run_task(config: dict, seeds: list[int], run_ids: list[str],
-             keep_dir: str | None = None) -> list[dict]:
+def run_task(
+    config: dict, seeds: list[int], run_ids: list[str], keep_dir: str | None = None
+) -> list[dict]:
     """Run ``config`` (a resolved scenario configuration) once per seed.
 
     Parameters
@@ -125,8 +148,9 @@ def run_task(config: dict, seeds: list[int], run_ids: list[str],
         scenario = scenario_from_dict({**config, "seed": seeds[0]})
     except Exception as exc:  # noqa: BLE001  (recorded, the sweep goes on)
         wall = (time.perf_counter() - t0) / len(seeds)
-        return [_row(r, s, None, wall, _error_text(exc)) for r, s in zip(run_ids, seeds,
-                                                                           strict=True)]
+        return [
+            _row(r, s, None, wall, _error_text(exc)) for r, s in zip(run_ids, seeds, strict=True)
+        ]
     if scenario.sensing == "camera":
         from experiments.run_folder import start_render_process
 
@@ -153,4 +177,3 @@ def run_task(config: dict, seeds: list[int], run_ids: list[str],
         else:
             rows.append(_row(rid, seed, data, time.perf_counter() - t1))
     return rows
-
