@@ -6,7 +6,7 @@ process they contend for the GIL; in a render process, rendering runs on the sec
 while the loop's process runs vision and the control loop. The render process owns the
 camera's random generator and renders frames strictly in request order, so its images are
 byte-identical to rendering in the loop's process with the same generator
-(``tests/test_render_worker.py``).
+(``tests/experiments/test_render_worker.py``).
 
 Render processes are plain interpreters (``python -m experiments.render_worker``) that
 import the rendering code, load its compiled kernels and then serve one run after another

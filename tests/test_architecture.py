@@ -64,6 +64,7 @@ def test_packages_import_only_what_the_layering_allows(package):
     assert not bad, "\n".join(bad)
 
 
+@pytest.mark.slow
 def test_the_simulator_loads_no_vision_beyond_its_geometry():
     # The import statements are not the whole story: a package __init__ could pull detection in.
     # In a fresh interpreter, importing the whole simulator loads only the allowed modules.
@@ -92,6 +93,7 @@ def test_the_rules_see_imports():
     assert {"control", "vision", "sim_camera", "experiments"} <= found
 
 
+@pytest.mark.slow
 def test_scenario_registry_is_filled_by_importing_the_scenario_module():
     # A user's own script needs no side import to get a built-in scenario.
     import subprocess

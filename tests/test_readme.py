@@ -13,6 +13,8 @@ import shlex
 import tomllib
 from pathlib import Path
 
+import pytest
+
 from experiments.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -58,6 +60,7 @@ def short(argv: list[str]) -> list[str]:
     return argv[1:]
 
 
+@pytest.mark.slow
 def test_quickstart_lines_run_in_a_fresh_folder(tmp_path, monkeypatch, capsys):
     commands = quickstart_commands()
     names = [c[1] for c in commands]

@@ -33,6 +33,7 @@ REQUIRED_COLUMNS = [
 ]
 
 
+@pytest.mark.slow
 def test_batch_of_seeds_equals_single_runs():
     s = get_scenario("paper-round-rectangle").with_options(condition="disturbed", duration=27.0)
     seeds = [3, 11, 12]
@@ -59,6 +60,7 @@ def _run(tmp_path, *args, name="out"):
     return code, out
 
 
+@pytest.mark.slow
 def test_run_writes_all_outputs_consistent(tmp_path):
     code, out = _run(
         tmp_path,
@@ -104,6 +106,7 @@ def test_run_writes_all_outputs_consistent(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_config_toml_reproduces_the_run(tmp_path):
     code, out = _run(
         tmp_path,
@@ -121,6 +124,7 @@ def test_config_toml_reproduces_the_run(tmp_path):
     assert (out / "timeseries.csv").read_bytes() == (again / "timeseries.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_same_seed_byte_identical_different_seed_differs(tmp_path):
     args = ["paper-round-rectangle", "--condition", "disturbed", "--duration", "26"]
     _, a = _run(tmp_path, *args, "--seed", "1", name="a")

@@ -17,6 +17,7 @@ import math
 import os
 
 import numpy as np
+import pytest
 import tomli_w
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
@@ -177,6 +178,7 @@ def scenario_docs(draw):
 
 @FUZZ
 @given(doc=scenario_docs())
+@pytest.mark.slow
 def test_fuzz_scenario_documents(tmp_path_factory, doc):
     tmp = tmp_path_factory.mktemp("fuzz")
     try:
@@ -292,6 +294,7 @@ def near_valid_docs(draw):
 
 @FUZZ
 @given(doc=near_valid_docs())
+@pytest.mark.slow
 def test_fuzz_near_valid_scenarios_run_or_are_refused(tmp_path_factory, doc):
     tmp = tmp_path_factory.mktemp("fuzz")
     s = _accept_or_user_error(load_scenario_file, _write(tmp, tomli_w.dumps(doc)))

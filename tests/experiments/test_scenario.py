@@ -30,7 +30,7 @@ from vision.camera import camera_to_toml, default_camera
 from vision.markers import MarkerSpec
 from vision.tracker import TrackerConfig
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: Length of the contract runs, s: long enough for several camera frames (33 ms apart) and
 #: host periods, short enough to run every scenario and condition in the suite.
 CONTRACT_DURATION = 0.3
@@ -44,6 +44,7 @@ CASES = [
 
 
 @pytest.mark.parametrize("name,condition", CASES, ids=[f"{n}-{c}" for n, c in CASES])
+@pytest.mark.slow
 def test_every_registered_scenario_builds_and_runs_with_each_condition(name, condition):
     s = get_scenario(name).with_options(condition=condition, duration=CONTRACT_DURATION)
     assert s.name == name  # the registry key is the scenario's own name
@@ -175,6 +176,7 @@ def test_vision_params_file_is_read_when_loaded(tmp_path):
         get_scenario("paper-straight").with_options(vision_params=str(tmp_path / "p.toml"))
 
 
+@pytest.mark.slow
 def test_loading_a_scenario_does_not_import_the_renderer():
     code = (
         "import sys, experiments.scenario as m; m.load_scenario_file; "

@@ -54,6 +54,7 @@ def test_v1_non_increasing_under_ideal(paper_run):
 
 
 @pytest.mark.parametrize("controller", ["smdc", "asmdc"])
+@pytest.mark.slow
 def test_sliding_variable_driven_to_zero_in_nominal(paper_run, controller):
     r = paper_run("paper-straight", controller, "nominal")
     S, t = r.column("s1")[0], r.column("t")[0]
@@ -80,6 +81,7 @@ def test_asmdc_gains_non_decreasing_under_paper_law(paper_run, name, condition):
         assert c[-1] > c[0]  # they do adapt
 
 
+@pytest.mark.slow
 def test_asmdc_dead_zone_and_projection_options():
     base = get_scenario("paper-round-rectangle").with_options(condition="disturbed")
     paper = simulate(base.with_options(controller="asmdc"), [0])

@@ -106,6 +106,7 @@ def test_no_global_random_state_is_used():
     assert np.array_equal(cv2.randu(np.zeros(4, np.float32), 0, 1), cv_before)
 
 
+@pytest.mark.slow
 def test_dropped_frames():
     r = Renderer(CAM, default_scene(), SensorSpec(drop_probability=0.3))
     rng = np.random.default_rng(5)
@@ -172,6 +173,7 @@ def test_bgr_output_matches_grey():
     assert np.allclose(bgr.image[v, u], a.plate_colour, atol=1.0)
 
 
+@pytest.mark.slow
 def test_interlaced_fields_come_from_two_instants():
     kw = {"exposure": 0.0, "read_noise": 0.0, "shot_noise_gain": 0.0}
     motion = constant_twist(np.array([0.0, 0.0, 0.0]), 1.5, 0.0)

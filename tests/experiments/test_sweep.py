@@ -25,7 +25,7 @@ from experiments.outputs.tables import write_config
 from experiments.sweep.spec import load_sweep, run_id
 from experiments.sweep.task import flatten_metrics, run_task
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 # The metrics that are wall-clock times of the machine, not results of the simulation.
 TIMING = ("vision.latency.vision_compute_median_ms", "vision.latency.vision_compute_p95_ms")
@@ -131,6 +131,7 @@ controller = ["asmdc", "smdc", "kinematic-pi"]
     assert not {r.run_id for r in a.runs} & {r.run_id for r in c.runs}
 
 
+@pytest.mark.slow
 def test_random_draws_are_reproducible_and_in_range(tmp_path):
     text = """\
 base = "paper-straight"
@@ -232,6 +233,7 @@ def test_an_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_wmrlab_run_does_not_import_dask():
     code = (
         "import sys, experiments.cli as c; c.build_parser(); "

@@ -49,6 +49,7 @@ def test_render_writes_frame_truth_and_camera(tmp_path, capsys):
     assert np.allclose(np.array(robot["corners_px"]), expected, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_render_same_seed_same_png_and_options(tmp_path):
     args = ["render", "default", "--pose=-0.6,0.4,90", "--degrees", "--speed", "0.3", "--out"]
     assert main([*args, str(tmp_path / "a"), "--seed", "7"]) == 0

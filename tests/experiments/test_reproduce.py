@@ -21,6 +21,9 @@ from experiments.reproduce import (
 )
 from experiments.reproduce_report import evaluate_claims, report_links
 
+# Whole CLI runs (shared module fixtures): left out of the fast subset.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
@@ -29,6 +32,7 @@ def quick(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_quick_reproduce_writes_every_figure(quick):
     for folder, *_ in FIGURES:
         assert (quick / folder / "comparison.png").stat().st_size > 50_000, folder
@@ -95,6 +99,7 @@ def _verdicts(tmp_path, plan):
     return checks
 
 
+@pytest.mark.slow
 def test_a_weakened_asmdc_flips_its_verdicts_to_fail(tmp_path):
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()

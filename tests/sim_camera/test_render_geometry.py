@@ -132,6 +132,7 @@ def test_truth_corners_match_cv2_project_points(clean_renderer, pose):
     assert tr.visible and tr.id == 0 and tr.marker == MarkerSpec()
 
 
+@pytest.mark.slow
 def test_truth_pose_is_pose_at_exposure_mid_time():
     r = Renderer(
         CAM, default_scene(), SensorSpec(exposure=1 / 60, read_noise=0.0, shot_noise_gain=0.0)
@@ -145,6 +146,7 @@ def test_truth_pose_is_pose_at_exposure_mid_time():
 
 @pytest.mark.parametrize("pose", POSES)
 @pytest.mark.parametrize("height", [0.08, 0.12, 0.3])
+@pytest.mark.slow
 def test_dark_centroid_matches_exact_projection(pose, height):
     marker = MarkerSpec(height=height)
     r = _renderer_for(marker)
@@ -169,6 +171,7 @@ def _renderer_for(marker: MarkerSpec, appearance: RobotAppearance | None = None)
 
 
 @pytest.mark.parametrize("pose", POSES)
+@pytest.mark.slow
 def test_solid_marker_centroid_at_projected_centre(pose):
     """A marker printed all dark (paper = ink, no margin): its dark region is the marker square,
     symmetric about the marker centre.
@@ -210,6 +213,7 @@ def test_marker_appears_at_its_height_not_on_the_floor(clean_renderer):
 
 
 @pytest.mark.parametrize("pose", POSES)
+@pytest.mark.slow
 def test_aruco_detects_configured_id_with_corners_in_truth_order(noisy_renderer, pose):
     rng = np.random.default_rng(11)
     frame = noisy_renderer.render(0.0, static_poses(np.array([pose])), rng)
@@ -236,6 +240,7 @@ def test_floor_markers_detected_at_their_known_positions(noisy_renderer):
         assert np.max(np.linalg.norm(found[fm.id] - expected, axis=1)) < 1.5
 
 
+@pytest.mark.slow
 def test_floor_markers_rendered_exactly(clean_renderer):
     f = clean_renderer.scene.field
     for fm in clean_renderer.scene.floor_markers:
@@ -247,6 +252,7 @@ def test_floor_markers_rendered_exactly(clean_renderer):
         assert np.max(np.abs(measured - exact_dark_centroid(fm.spec, fm.pose))) < 0.08
 
 
+@pytest.mark.slow
 def test_several_robots_each_detected_with_its_marker():
     scene = Scene(robots=tuple(RobotSpec(id=10 + i, marker=MarkerSpec(id=i)) for i in range(3)))
     r = Renderer(CAM, scene, SensorSpec(exposure=0.0))

@@ -54,6 +54,7 @@ def floor_image(seed=1):
     ).image
 
 
+@pytest.mark.slow
 def test_one_board_and_one_floor_marker_definition():
     # The simulator renders the very objects calibration detects: no conversion in between.
     import sim_camera
@@ -114,6 +115,7 @@ def test_saddle_refinement_on_a_synthetic_corner():
     assert not ok[1]  # a flat region has no saddle
 
 
+@pytest.mark.slow
 def test_charuco_corners_are_accurate():
     cv = views()
     errs = []
@@ -144,6 +146,7 @@ def test_extrinsics_from_floor_markers_with_true_intrinsics():
     assert np.linalg.norm(centre - cam.centre_in_field()) < 5e-3
 
 
+@pytest.mark.slow
 def test_calibrated_camera_measures_poses_to_a_millimetre():
     cv = views()
     result = calibrate_camera(cv.images, floor_image(), cv.board)

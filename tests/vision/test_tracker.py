@@ -175,6 +175,7 @@ def test_bad_config_raises():
         TrackerConfig(reinit_after=0)
 
 
+@pytest.mark.slow
 def test_vision_tracker_on_rendered_frames_uses_roi_and_compensates_latency():
     camera = default_camera()
     sensor = SensorSpec(read_noise=3.0, shot_noise_gain=0.0, exposure=1.0 / 60.0)

@@ -86,6 +86,7 @@ def test_bad_parameters_are_rejected(field, value):
         RobotParams(**{field: value})
 
 
+@pytest.mark.slow
 def test_encoder_velocity_kernel_matches_counts_and_quantises():
     from control.encoders import EncoderSpec, encoder_velocity, velocity_from_counts, wheel_counts
 

@@ -51,6 +51,7 @@ def _coast(params: RobotParams, v0: float, w0: float, seconds: float, dt: float 
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_viscous_friction_decays_exponentially():
     # Both wheels at the same speed: v' = -2 b v / (m r^2), so v = v0 exp(-2 b t / (m r^2)).
     b = 0.01
@@ -186,6 +187,7 @@ def test_scenario_defaults_and_switches():
     assert again.robot == s.robot
 
 
+@pytest.mark.slow
 def test_friction_makes_the_mass_change_visible_on_the_straight_line():
     # paper-straight-friction, disturbed: m 4 -> 6 kg at 15 s, disturbance from 25 s. In
     # steady tracking the motors carry the friction, so between 20 and 25 s their total torque

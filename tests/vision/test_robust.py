@@ -75,6 +75,7 @@ def cell_px(corners, family):
 
 @pytest.mark.parametrize("family", MARKER_FAMILIES)
 @pytest.mark.parametrize("condition", CONDITIONS)
+@pytest.mark.slow
 def test_single_image_pose_under_each_condition(condition, family):
     n, least, max_pos, max_head = GOALS.get(condition, DEFAULT_GOAL)
     marker = MarkerSpec(family, 0, 0.15, 0.12)
@@ -158,6 +159,7 @@ def test_swept_square_fit_gives_the_mid_exposure_corners():
     assert rms < 0.3 and np.isfinite(points).any()
 
 
+@pytest.mark.slow
 def test_smear_estimate_separates_still_and_fast_markers():
     fast = _fast_frame("DICT_4X4_50")
     truth = fast.truth[0].corners_px
@@ -196,6 +198,7 @@ def test_candidates_survive_a_cable_touching_the_border():
     assert best < 2.0
 
 
+@pytest.mark.slow
 def test_candidates_without_the_noise_specks_still_find_hard_markers():
     # The contours are traced only around blobs of a marker's size in the despeckled
     # threshold image; a smeared 36h11 marker (smear about two cells) and a clipped corner
@@ -270,6 +273,7 @@ def test_predicted_corners_keep_an_occluded_marker_and_check_its_code():
 
 @pytest.mark.parametrize("family", ["DICT_4X4_50", "DICT_APRILTAG_36h11"])
 @pytest.mark.parametrize("case", ["fast", "cable", "corner"])
+@pytest.mark.slow
 def test_tracker_keeps_hard_markers_found(case, family):
     marker = MarkerSpec(family, 0, 0.15, 0.12)
     rng = np.random.default_rng(21)
@@ -366,6 +370,7 @@ def test_render_rejects_a_bad_occluder(tmp_path, capsys, text):
 
 
 @pytest.mark.parametrize("family", MARKER_FAMILIES)
+@pytest.mark.slow
 def test_scenario_marker_family_reaches_renderer_and_tracker(family):
     from experiments import vision_setup
 

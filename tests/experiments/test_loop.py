@@ -70,6 +70,7 @@ def test_compiled_ideal_run_equals_the_event_loop(tables):
     _assert_same(*_both(scenario_from_dict(tables)))
 
 
+@pytest.mark.slow
 def test_compiled_ideal_batch_equals_the_event_loop():
     s = scenario_from_dict(
         {"base": "paper-round-rectangle", "condition": "disturbed", "duration": 26.0}
@@ -150,6 +151,7 @@ def test_watchdog_stops_after_its_timeout_and_rearms_on_a_new_command():
     assert Watchdog(0.0, stopped).command(100.0, a) is a  # 0: never stops
 
 
+@pytest.mark.slow
 def test_every_sensing_stage_follows_the_protocol():
     assert isinstance(IdealSensing(1), SensingStage)
     s = get_scenario("field-round-rectangle").with_options(duration=0.1)
@@ -167,6 +169,7 @@ def test_every_sensing_stage_follows_the_protocol():
         ("field-round-rectangle", 0.6, 23),  # camera, render process, radio: the event loop
     ],
 )
+@pytest.mark.slow
 def test_stepping_an_experiment_to_the_end_is_simulate(name, duration, stretch):
     s = get_scenario(name).with_options(duration=duration)
     expected = simulate(s, [3])

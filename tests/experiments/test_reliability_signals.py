@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
 
 
@@ -66,6 +66,7 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.parametrize("signum,code,word", [(signal.SIGTERM, 143, "terminated")])
+@pytest.mark.slow
 def test_signal_during_a_camera_run(tmp_path, signum, code, word):
     proc = _start(
         ["run", "field-round-rectangle", "--duration", "60", "--out", "out", "--quiet"], tmp_path
@@ -85,6 +86,7 @@ def test_signal_during_a_camera_run(tmp_path, signum, code, word):
     assert not any(_alive(c) for c in children)  # the render process is gone too
 
 
+@pytest.mark.slow
 def test_double_ctrl_c_exits_130_with_one_line(tmp_path):
     proc = _start(
         ["run", "paper-straight", "--duration", "3000", "--out", "out", "--quiet"], tmp_path
@@ -100,6 +102,7 @@ def test_double_ctrl_c_exits_130_with_one_line(tmp_path):
 
 
 @pytest.mark.parametrize("delay", [0.3, 0.8])
+@pytest.mark.slow
 def test_ctrl_c_during_imports_is_one_line(tmp_path, delay):
     proc = _start(["scenarios"], tmp_path)
     time.sleep(delay)
@@ -112,6 +115,7 @@ def test_ctrl_c_during_imports_is_one_line(tmp_path, delay):
     assert len(lines) == 1 and "interrupted" in lines[0] and "Traceback" not in err, err
 
 
+@pytest.mark.slow
 def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path):
     proc = _start(
         ["run", "paper-straight", "--duration", "3000", "--out", "out", "--quiet"], tmp_path

@@ -125,6 +125,7 @@ def test_corners_from_edge_points_of_a_square():
 
 
 @pytest.mark.parametrize("side", [22.0, 30.0, 45.0])
+@pytest.mark.slow
 def test_edge_refinement_is_sub_pixel_and_beats_aruco(side):
     rng = np.random.default_rng(int(side))
     edges_det = MarkerDetector("DICT_4X4_50", DetectorParams(corner_refinement="edges"))
@@ -152,6 +153,7 @@ def test_edge_refinement_is_sub_pixel_and_beats_aruco(side):
     assert np.sqrt(np.mean(np.square(head_e))) < np.sqrt(np.mean(np.square(head_s)))
 
 
+@pytest.mark.slow
 def test_motion_blur_edge_fit_gives_mid_exposure_corners():
     rng = np.random.default_rng(3)
     det = MarkerDetector("DICT_4X4_50")

@@ -14,6 +14,9 @@ from experiments.compare import METRIC_COLUMNS
 from experiments.loop import COLUMNS
 from experiments.outdir import MARKER, OutputFolder
 
+# Whole CLI runs (shared module fixtures): left out of the fast subset.
+pytestmark = pytest.mark.slow
+
 # The camera experiment starting on the path, with frame drops so the drop stream is exercised.
 CAMERA = (
     'base = "field-round-rectangle"\nstart = [0.0, -0.95, 0.0]\nduration = 3.0\n'
@@ -81,6 +84,7 @@ def camera_compare(tmp_path_factory):
     return tmp, scenario, out
 
 
+@pytest.mark.slow
 def test_compare_runs_are_byte_identical_to_wmrlab_run(ideal_compare):
     tmp, out = ideal_compare
     for ctrl in ("smdc", "asmdc"):
@@ -152,6 +156,7 @@ def test_run_folders_carry_the_run_marker(ideal_compare):
         OutputFolder(out / ctrl, "run", force=True).check()  # `wmrlab run --force` accepts it
 
 
+@pytest.mark.slow
 def test_camera_compare_streams_and_outputs(camera_compare):
     tmp, scenario, out = camera_compare
     frames = {c: _csv(out / c / "frames.csv") for c in ("smdc", "asmdc")}
@@ -206,6 +211,7 @@ def test_camera_compare_streams_and_outputs(camera_compare):
         assert (out / f"composite-{ctrl}.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_composite_draws_the_robot_over_the_empty_field(camera_compare):
     from experiments.outputs.composite import composite_image
     from experiments.scenario import load_scenario_file

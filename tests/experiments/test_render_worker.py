@@ -69,6 +69,7 @@ def _renderer():
     ).renderer
 
 
+@pytest.mark.slow
 def test_frames_from_the_render_process_are_byte_identical():
     renderer = _renderer()
     h = _history()
@@ -89,6 +90,7 @@ def test_frames_from_the_render_process_are_byte_identical():
         proc.close()
 
 
+@pytest.mark.slow
 def test_render_errors_reach_the_loop_and_the_process_is_not_reused():
     renderer = _renderer()
     proc = RenderProcess(renderer, np.random.default_rng(0))
@@ -106,6 +108,7 @@ def test_render_errors_reach_the_loop_and_the_process_is_not_reused():
         proc.close()
 
 
+@pytest.mark.slow
 def test_closed_loop_is_the_same_with_and_without_the_render_process():
     scenario = get_scenario("field-round-rectangle").with_options(duration=1.5)
 
@@ -153,6 +156,7 @@ def _children(pid):
 
 
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to find the processes")
+@pytest.mark.slow
 def test_ctrl_c_stops_the_run_its_render_process_and_writes_nothing(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen(
@@ -199,6 +203,7 @@ def test_ctrl_c_stops_the_run_its_render_process_and_writes_nothing(tmp_path):
         assert not stat.exists() or stat.read_text().rsplit(")", 1)[1].split()[0] == "Z"
 
 
+@pytest.mark.slow
 def test_without_a_render_process_the_worker_thread_renders(monkeypatch):
     def no_process():
         raise OSError("cannot start processes here")

@@ -72,6 +72,7 @@ def heading_error(a, b):
 # marker side in the image: about 23 px (the default field), 33 px and 50 px
 @pytest.mark.parametrize("length", [3.0, 2.0, 1.4])
 @pytest.mark.parametrize("tilt", [0.0, 20.0])
+@pytest.mark.slow
 def test_pose_sweep_sub_pixel(length, tilt):
     renderer = sweep_renderer(length, tilt)
     cam = renderer.camera
@@ -96,6 +97,7 @@ def test_pose_sweep_sub_pixel(length, tilt):
     assert np.sqrt(np.mean(head_err**2)) < 0.15 and np.abs(head_err).max() < 0.4  # degrees
 
 
+@pytest.mark.slow
 def test_each_stage_on_a_rendered_frame():
     from vision.detect import MarkerDetector, detection_stages
 
@@ -134,6 +136,7 @@ def test_marker_height_parallax_is_corrected():
     assert np.hypot(wrong.x - pose[0], wrong.y - pose[1]) > 0.05
 
 
+@pytest.mark.slow
 def test_marker_offset_gives_the_axle_midpoint():
     marker = MarkerSpec(offset=(0.03, -0.015))
     scene = Scene(robots=(RobotSpec(marker=marker),))

@@ -11,6 +11,9 @@ from rerun.chunk import RrdReader
 
 from experiments.cli import main
 
+# Whole CLI runs (shared module fixtures): left out of the fast subset.
+pytestmark = pytest.mark.slow
+
 ON_PATH = 'base = "field-round-rectangle"\nstart = [0.0, -0.95, 0.0]\n'
 
 
@@ -41,6 +44,7 @@ def short_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_outputs_exist(short_run):
     for name in (
         "config.toml",
@@ -140,6 +144,7 @@ def test_rrd_reads_back_with_entities_and_samples(short_run):
     assert counts["/vision/position_error"] == m["vision"]["found"]
 
 
+@pytest.mark.slow
 def test_closed_loop_is_deterministic(tmp_path):
     scenario = _write(tmp_path, ON_PATH + "duration = 2.0\n")
     _, a = _run(tmp_path, scenario, "--no-video", "--no-rerun", "--seed", "4", out="a")
@@ -153,6 +158,7 @@ def test_closed_loop_is_deterministic(tmp_path):
     assert not (a / "overlay.mp4").exists() and not (a / "recording.rrd").exists()
 
 
+@pytest.mark.slow
 def test_vision_loss_triggers_failsafe(tmp_path):
     scenario = _write(tmp_path, ON_PATH + "duration = 5.0\n[camera]\nblackout = [[2.0, 3.5]]\n")
     code, out = _run(tmp_path, scenario, "--no-video", "--no-rerun")
@@ -206,6 +212,7 @@ def test_bad_camera_file_contents_exit_2(tmp_path, capsys):
     assert code == 2 and "K" in err and len(err.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_run_accepts_a_params_file_and_rejects_a_bad_one(tmp_path, capsys):
     from vision.params import DetectorParams, params_to_toml
 
@@ -226,6 +233,7 @@ def test_run_accepts_a_params_file_and_rejects_a_bad_one(tmp_path, capsys):
     assert not out2.exists()
 
 
+@pytest.mark.slow
 def test_interlaced_jpeg_camera_in_the_loop(tmp_path):
     # A DV-like camera: interlaced fields, JPEG artefacts; the loop still runs and tracks.
     scenario = _write(

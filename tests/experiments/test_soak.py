@@ -12,7 +12,7 @@ import pytest
 from experiments.scenario import get_scenario
 
 _SPEC = importlib.util.spec_from_file_location(
-    "soak", Path(__file__).resolve().parents[1] / "benchmarks" / "soak.py"
+    "soak", Path(__file__).resolve().parents[2] / "benchmarks" / "soak.py"
 )
 soak = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(soak)

@@ -11,6 +11,9 @@ import pytest
 from experiments.loop import COLUMNS
 from experiments.outputs.tables import TimeseriesWriter, format_rows, write_timeseries
 
+# Whole CLI runs (shared module fixtures): left out of the fast subset.
+pytestmark = pytest.mark.slow
+
 
 def _rows(n: int, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
@@ -115,6 +118,7 @@ def _frame_times(folder):
         return [float(r["t"]) for r in csv.DictReader(fh) if r["dropped"] == "0"]
 
 
+@pytest.mark.slow
 def test_rrd_logs_the_overlay_videos_packets(runs):
     import av
     import rerun as rr

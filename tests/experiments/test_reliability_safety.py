@@ -46,6 +46,7 @@ def test_watchdog_stops_the_robot_between_slow_commands():
     assert np.all(cmd0 > 0.0)
 
 
+@pytest.mark.slow
 def test_watchdog_failsafe_run_exits_3_with_its_folder(tmp_path, capsys):
     path = tmp_path / "s.toml"
     path.write_text(
@@ -58,6 +59,7 @@ def test_watchdog_failsafe_run_exits_3_with_its_folder(tmp_path, capsys):
     assert "outcome: failsafe" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_leaving_the_field_ends_the_run_exit_4(tmp_path):
     """paper-straight starts at (-3, -1): outside the field (1.5 + 0.5 m) from the start."""
     path = tmp_path / "s.toml"
@@ -70,6 +72,7 @@ def test_leaving_the_field_ends_the_run_exit_4(tmp_path):
     assert rows.shape == (10, len(COLUMNS))
 
 
+@pytest.mark.slow
 def test_torque_bound_ends_the_run_as_diverged_exit_5(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text('base = "paper-straight"\n[safety]\nmax_torque = 1.0\n')
@@ -122,6 +125,7 @@ def test_strict_json_replaces_non_finite_numbers():
     json.dumps(out, allow_nan=False)
 
 
+@pytest.mark.slow
 def test_camera_run_with_every_frame_dropped_writes_strict_json(tmp_path):
     """No frame processed: the median vision time is missing -> null, not NaN."""
     path = tmp_path / "s.toml"
@@ -138,6 +142,7 @@ def test_camera_run_with_every_frame_dropped_writes_strict_json(tmp_path):
     assert m["vision"]["found"] == 0
 
 
+@pytest.mark.slow
 def test_reported_unstable_camera_loop_is_left_field(tmp_path):
     """processing.mean = 2 s and radio.latency = 2 s: the loop goes unstable and the robot
     leaves the field (at 14.4 s with seed 0); the run says so (it exited 0 before)."""
@@ -156,6 +161,7 @@ def test_reported_unstable_camera_loop_is_left_field(tmp_path):
     assert m["outcome"] == "left_field" and m["t_end"] < 20.0
 
 
+@pytest.mark.slow
 def test_reported_lossy_radio_is_failsafe(tmp_path):
     """radio.loss = 0.99: the robot used to keep its last command and leave the field; its
     watchdog now stops it and the run is a recorded "failsafe"."""

@@ -17,6 +17,7 @@ def views():
     return calibration_views(default_camera(), np.random.default_rng(1), n_views=15)
 
 
+@pytest.mark.slow
 def test_calibrate_camera_recovers_intrinsics_and_board_poses(views):
     cam = views.camera
     board = views.board.cv_board()
@@ -54,6 +55,7 @@ def test_calibrate_camera_recovers_intrinsics_and_board_poses(views):
         assert np.allclose(t.ravel(), views.tvecs[k], atol=0.01)
 
 
+@pytest.mark.slow
 def test_views_are_varied_and_in_view(views):
     cam = views.camera
     assert len(views.images) == 15

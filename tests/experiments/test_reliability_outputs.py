@@ -73,6 +73,7 @@ def test_tune_vision_force_out_dot_keeps_the_current_folder(tmp_path, monkeypatc
     assert _snapshot(tmp_path) == before
 
 
+@pytest.mark.slow
 def test_run_into_existing_run_folder_refused_then_replaced_whole(tmp_path, capsys):
     out = tmp_path / "r"
     assert main(["run", "paper-straight", "--duration", "0.05", "--quiet", "--out", str(out)]) == 0
@@ -108,6 +109,7 @@ def test_run_into_existing_run_folder_refused_then_replaced_whole(tmp_path, caps
     assert sorted(os.listdir(tmp_path)) == ["r"]  # no staging or old folders left
 
 
+@pytest.mark.slow
 def test_force_refuses_a_previous_output_with_files_added_since(tmp_path, capsys):
     out = tmp_path / "r"
     assert main(["run", "paper-straight", "--duration", "0.05", "--quiet", "--out", str(out)]) == 0
@@ -138,6 +140,7 @@ def test_force_refuses_another_commands_output(tmp_path, capsys):
     assert _snapshot(out) == before
 
 
+@pytest.mark.slow
 def test_default_output_name_stays_under_runs(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "s.toml").write_text(

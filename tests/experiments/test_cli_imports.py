@@ -12,7 +12,7 @@ import pytest
 
 from experiments import cli
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 HEAVY = ("numba", "matplotlib", "scipy", "cv2", "rerun", "av", "importlib.metadata")
 
 
@@ -49,6 +49,7 @@ def test_run_help_imports_only_its_own_module_and_nothing_heavy():
     assert not {m for m in modules if m.split(".")[0] in HEAVY or m in HEAVY}
 
 
+@pytest.mark.slow
 def test_scenarios_does_not_import_matplotlib_or_the_outputs():
     rc, modules = _modules_after(["scenarios"])
     assert rc == 0
@@ -145,6 +146,7 @@ def test_first_compile_is_announced_once(capsys):
     assert "compiling" not in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_renderer_background_is_rendered_on_first_use_and_shared():
     import pickle
 

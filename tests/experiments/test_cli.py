@@ -64,6 +64,7 @@ def test_scenarios_in_plain_words(capsys):
     assert not re.search(r":(class|func|meth):|``|SPEC", out)
 
 
+@pytest.mark.slow
 def test_calibration_views_then_calibrate(tmp_path, capsys):
     out = tmp_path / "views"
     assert main(["calibration-views", "--out", str(out), "--views", "8", "--seed", "2"]) == 0
@@ -89,6 +90,7 @@ def test_calibration_views_then_calibrate(tmp_path, capsys):
     assert "--views 3 is out of range" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_render_takes_the_camera_scenarios_sensor_and_marker(tmp_path, capsys):
     scen = tmp_path / "scen.toml"
     scen.write_text(

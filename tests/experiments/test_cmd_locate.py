@@ -41,6 +41,7 @@ def files(tmp_path_factory):
     return d, frame
 
 
+@pytest.mark.slow
 def test_locate_json(files, capsys):
     d, frame = files
     code = main(
@@ -64,6 +65,7 @@ def test_locate_json(files, capsys):
     assert second == {"image": str(d / "blank.png"), "found": False}
 
 
+@pytest.mark.slow
 def test_locate_marker_options_and_text_output(files, capsys):
     d, _ = files
     assert (
@@ -110,6 +112,7 @@ def test_locate_marker_options_and_text_output(files, capsys):
         (["--params", "MISSING.toml"], "MISSING.toml"),
     ],
 )
+@pytest.mark.slow
 def test_locate_user_errors_are_one_line(files, capsys, extra, fragment):
     d, _ = files
     code = main(
@@ -151,6 +154,7 @@ def test_locate_bad_inputs(files, capsys, tmp_path):
         assert code == 2 and fragment in err, (argv, err)
 
 
+@pytest.mark.slow
 def test_calibrate_writes_a_camera_file(files, capsys, tmp_path):
     d, _ = files
     out = tmp_path / "calibrated.toml"
@@ -195,6 +199,7 @@ def test_calibrate_writes_a_camera_file(files, capsys, tmp_path):
     assert "exists" in capsys.readouterr().err and out.read_text() == before
 
 
+@pytest.mark.slow
 def test_calibrate_errors_leave_nothing(files, capsys, tmp_path):
     d, _ = files
     out = tmp_path / "cam.toml"
@@ -214,6 +219,7 @@ def test_calibrate_errors_leave_nothing(files, capsys, tmp_path):
         assert list(tmp_path.iterdir()) == [layout]
 
 
+@pytest.mark.slow
 def test_tune_vision_tiny_run(files, capsys, tmp_path):
     d, _ = files
     out = tmp_path / "tune"
