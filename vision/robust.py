@@ -440,10 +440,10 @@ def _quantile(values: np.ndarray, q: float) -> float:
     return float(v[i] + (x - i) * (v[j] - v[i]))
 
 
-def side_ramps(
-    gray: np.ndarray, quad: np.ndarray, cell_px: float, min_contrast: float
-) -> tuple[float, float]:
-    """Median edge-ramp widths across sides 0/2 and across sides 1/3 of a quad, pixels."""
+def _ramp_widths(gray, quad, cell_px: float, min_contrast: float) -> np.ndarray:
+    """Edge-ramp widths of 8 profiles across each side of a quad, (4, 8) pixels (NaN where a
+    profile has too little contrast): what :func:`side_ramps` and :func:`estimate_smear`
+    summarise."""
     _, width = _sample_crossings(
         np.ascontiguousarray(gray),
         np.ascontiguousarray(quad, dtype=np.float64),
@@ -454,6 +454,14 @@ def side_ramps(
         float(min_contrast),
         _STEP,
     )
+    return width
+
+
+def side_ramps(
+    gray: np.ndarray, quad: np.ndarray, cell_px: float, min_contrast: float
+) -> tuple[float, float]:
+    """Median edge-ramp widths across sides 0/2 and across sides 1/3 of a quad, pixels."""
+    width = _ramp_widths(gray, quad, cell_px, min_contrast)
     out = []
     for pair in ((0, 2), (1, 3)):
         w = width[list(pair)].ravel()
@@ -892,16 +900,7 @@ def estimate_smear(
     min_contrast : float
         Grey levels.
     """
-    _, width = _sample_crossings(
-        np.ascontiguousarray(gray),
-        np.ascontiguousarray(corners_px, dtype=np.float64),
-        8,
-        0.2,
-        max(1.0, 0.8 * cell_px),
-        max(1.0, cell_px),
-        float(min_contrast),
-        _STEP,
-    )
+    width = _ramp_widths(gray, corners_px, cell_px, min_contrast)
     out = 0.0
     for side in range(4):
         w = width[side][np.isfinite(width[side])]
