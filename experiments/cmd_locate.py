@@ -34,12 +34,21 @@ import numpy as np
 
 from experiments.argtypes import finite_float
 from experiments.errors import ScenarioError
-from experiments.files import load_toml_file, strict_json
-from vision.camera import camera_from_toml
+from experiments.files import strict_json
+
+# The input-file readers live with the camera tables (a scenario reads the same files); the
+# commands use them from here too.
+from experiments.vision_config import (  # noqa: F401
+    MAX_RVEC,
+    MAX_TVEC,
+    MIN_CAMERA_CLEARANCE,
+    check_marker_below,
+    read_camera,
+    read_params,
+)
 from vision.errors import VisionError
 from vision.locate import MarkerLocator
 from vision.markers import MARKER_FAMILIES, MarkerSpec
-from vision.params import DetectorParams, params_from_toml
 
 
 def register(sub) -> None:
@@ -89,58 +98,6 @@ def marker_from_args(args) -> MarkerSpec:
         height=args.marker_height,
         offset=tuple(args.marker_offset),
     )
-
-
-#: Least clearance between the marker plane and the camera centre, m.
-MIN_CAMERA_CLEARANCE = 0.1
-
-
-def check_marker_below(camera, marker: MarkerSpec, where: str = "--marker-height") -> None:
-    """Refuse a marker plane that is not below the camera (no image of it exists)."""
-    centre_z = float(camera.centre_in_field()[2])
-    if not marker.height < centre_z - MIN_CAMERA_CLEARANCE:
-        raise ScenarioError(
-            f"{where} = {marker.height!r} m is not below the camera (its centre is "
-            f"{centre_z:.3f} m above the floor), expected < {centre_z - MIN_CAMERA_CLEARANCE:.3f}"
-        )
-
-
-def read_params(path: Path | None, what: str = "--params file") -> DetectorParams:
-    """Detector settings from a params file, or the defaults; every problem one line naming
-    the file."""
-    if path is None:
-        return DetectorParams()
-    text, _ = load_toml_file(path, what)
-    try:
-        return params_from_toml(text)
-    except VisionError as exc:
-        raise VisionError(f"{path}: {exc}") from None
-
-
-#: Largest rotation vector accepted in a camera file, rad (OpenCV's are at most pi).
-MAX_RVEC = 4 * math.pi
-#: Largest camera translation accepted, m.
-MAX_TVEC = 1000.0
-
-
-def read_camera(path: Path, what: str = "--camera file"):
-    """A camera description file; every problem one line naming the file."""
-    text, data = load_toml_file(path, what)
-    for key, limit in (("rvec", MAX_RVEC), ("tvec", MAX_TVEC)):
-        value = data.get(key)
-        if (
-            isinstance(value, list)
-            and len(value) == 3
-            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-            and math.hypot(*value) > limit
-        ):
-            raise ScenarioError(
-                f"{path}: {key} = {value!r} is out of range, expected a length <= {limit:.4g}"
-            )
-    try:
-        return camera_from_toml(text)
-    except VisionError as exc:
-        raise VisionError(f"{path}: {exc}") from None
 
 
 #: Largest image decoded, pixels (width x height), and largest side.

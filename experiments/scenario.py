@@ -599,9 +599,7 @@ def validate(s: Scenario) -> Scenario:
     if s.sensing == "camera":
         # The marker plane must lie below the camera (cross-table; the files were read when
         # the tables were parsed).
-        from experiments.cmd_locate import check_marker_below
-
-        check_marker_below(s.camera.true, s.marker, "marker.height")
+        vision_config.check_marker_below(s.camera.true, s.marker, "marker.height")
         vision_config.check_tracker(s.tracker)
     elif s.vision_params.file:
         raise ScenarioError(_params_without_camera(s.vision_params.file, s.name, s.sensing))

@@ -24,16 +24,18 @@ Nothing here imports the renderer: :mod:`experiments.vision_setup` builds the se
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from experiments.errors import ScenarioError, check_number
+from experiments.files import load_toml_file
 from sim_camera.errors import SceneError
 from sim_camera.sensor import SensorSpec
-from vision.camera import Camera, default_camera
+from vision.camera import Camera, camera_from_toml, default_camera
 from vision.errors import VisionError
 from vision.markers import MarkerSpec
-from vision.params import DetectorParams
+from vision.params import DetectorParams, params_from_toml
 from vision.tracker import TrackerConfig
 
 CAMERA_KEYS = ("width", "height", "fps", "file", "vision_file", "blackout")
@@ -46,10 +48,59 @@ MIN_TRACKER_STEP = 1e-3
 MAX_TRACKER_HISTORY = 10.0
 
 
-def _read_camera(path, what: str) -> Camera:
-    # The camera file reader (with its range checks) lives with the locate command.
-    from experiments.cmd_locate import read_camera
+#: Least clearance between the marker plane and the camera centre, m.
+MIN_CAMERA_CLEARANCE = 0.1
 
+
+def check_marker_below(camera, marker: MarkerSpec, where: str = "--marker-height") -> None:
+    """Refuse a marker plane that is not below the camera (no image of it exists)."""
+    centre_z = float(camera.centre_in_field()[2])
+    if not marker.height < centre_z - MIN_CAMERA_CLEARANCE:
+        raise ScenarioError(
+            f"{where} = {marker.height!r} m is not below the camera (its centre is "
+            f"{centre_z:.3f} m above the floor), expected < {centre_z - MIN_CAMERA_CLEARANCE:.3f}"
+        )
+
+
+def read_params(path: Path | None, what: str = "--params file") -> DetectorParams:
+    """Detector settings from a params file, or the defaults; every problem one line naming
+    the file."""
+    if path is None:
+        return DetectorParams()
+    text, _ = load_toml_file(path, what)
+    try:
+        return params_from_toml(text)
+    except VisionError as exc:
+        raise VisionError(f"{path}: {exc}") from None
+
+
+#: Largest rotation vector accepted in a camera file, rad (OpenCV's are at most pi).
+MAX_RVEC = 4 * math.pi
+#: Largest camera translation accepted, m.
+MAX_TVEC = 1000.0
+
+
+def read_camera(path: Path, what: str = "--camera file"):
+    """A camera description file; every problem one line naming the file."""
+    text, data = load_toml_file(path, what)
+    for key, limit in (("rvec", MAX_RVEC), ("tvec", MAX_TVEC)):
+        value = data.get(key)
+        if (
+            isinstance(value, list)
+            and len(value) == 3
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+            and math.hypot(*value) > limit
+        ):
+            raise ScenarioError(
+                f"{path}: {key} = {value!r} is out of range, expected a length <= {limit:.4g}"
+            )
+    try:
+        return camera_from_toml(text)
+    except VisionError as exc:
+        raise VisionError(f"{path}: {exc}") from None
+
+
+def _read_camera(path, what: str) -> Camera:
     if not isinstance(path, str):
         raise ScenarioError(f"{what} = {path!r} is invalid, expected a file path")
     return read_camera(Path(path), what)
@@ -265,8 +316,6 @@ def vision_params_from_path(path) -> VisionParams:
         raise ScenarioError(f"vision_params = {path!r} is invalid, expected a file path")
     if not path:
         return VisionParams()
-    from experiments.cmd_locate import read_params
-
     try:
         return VisionParams(path, read_params(Path(path), "vision_params file"))
     except VisionError as exc:
