@@ -228,7 +228,36 @@ def user_error_message(exc: BaseException) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; returns its exit code. With ``argv`` given (a call from Python, e.g.
-    a test) the caller's signal handlers are restored afterwards."""
+    a test) the caller's signal handlers are restored afterwards.
+
+    Without ``argv`` (the ``wmrlab`` process itself) a command that returned its exit code
+    ends the process there (:func:`_end_process`): everything it writes is closed and
+    committed by then, and the interpreter's teardown (0.15-0.3 s of freeing numba's and
+    OpenCV's objects) would only add time and a moment in which Python has put the default
+    handlers back, so that a Ctrl-C would kill the finished command by signal."""
+    code = _run(argv)
+    if argv is None:
+        _end_process(code)
+    return code
+
+
+def _end_process(code: int) -> None:
+    """Flush stdout and stderr and exit with ``code`` without the interpreter's teardown.
+    A closed stdout (``wmrlab scenarios | head``) is not an error of the command."""
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        pass
+    except (OSError, ValueError):
+        code = code or 1
+    try:
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+    os._exit(code)
+
+
+def _run(argv: list[str] | None) -> int:
     previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     _finishing[0] = False
     _deferring[0] = True
@@ -246,6 +275,11 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         command = f"wmrlab {args.command}"
         return int(args.func(args) or 0)
+    except BrokenPipeError:
+        # The reader of stdout left (``wmrlab scenarios | head``): no message, and the exit
+        # code of a Unix tool stopped by SIGPIPE (128 + 13), as ``git log | head`` gives.
+        _silence_stdout()
+        return 141
     except Exception as exc:
         if isinstance(exc, user_errors()):
             print(f"{command}: error: {user_error_message(exc)}", file=sys.stderr)
@@ -271,6 +305,16 @@ def main(argv: list[str] | None = None) -> int:
             for sig, handler in previous.items():
                 if handler is not None:
                     signal.signal(sig, handler)
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so the buffered rest of the output is dropped quietly."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 def _quiet_stderr_from_now() -> None:

@@ -101,7 +101,9 @@ def test_double_ctrl_c_exits_130_with_one_line(tmp_path):
     assert os.listdir(tmp_path) == []
 
 
-@pytest.mark.parametrize("delay", [0.3, 0.8])
+# ``wmrlab scenarios`` takes 0.7-0.9 s as a whole process here, 0.5 s of it importing: both
+# delays land in the imports (a slower machine only moves them earlier in that phase).
+@pytest.mark.parametrize("delay", [0.2, 0.45])
 @pytest.mark.slow
 def test_ctrl_c_during_imports_is_one_line(tmp_path, delay):
     proc = _start(["scenarios"], tmp_path)
@@ -130,3 +132,37 @@ def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path):
     proc.communicate(timeout=120)
     assert proc.returncode == 0
     assert os.listdir(tmp_path) == ["out"]  # ...until the next run into the same place
+
+
+@pytest.mark.slow
+def test_ctrl_c_as_the_command_ends_never_kills_it_by_signal(tmp_path):
+    """From the moment the command has its result to the process's end a Ctrl-C is only noted:
+    the exit is the command's (0, its listing complete) or, earlier, 130 with one line, never a
+    death by SIGINT (exit -2, which Python's teardown used to allow once it had put the default
+    handlers back)."""
+    proc = _start(["scenarios"], tmp_path)
+    proc.communicate(timeout=60)
+    for delay in (0.6, 0.7, 0.8, 0.9, 1.0):  # around the end of a 0.7-0.9 s command
+        proc = _start(["scenarios"], tmp_path)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode in (0, 130), (delay, proc.returncode, err)
+        if proc.returncode == 0:
+            assert "paper-straight" in out and err == ""
+        else:
+            assert [ln for ln in err.splitlines() if ln.strip()] == [
+                "wmrlab scenarios: interrupted"
+            ]
+
+
+@pytest.mark.slow
+def test_a_closed_stdout_ends_quietly(tmp_path):
+    """``wmrlab scenarios | head -1``: no message, exit 141 (128 + SIGPIPE) as Unix tools."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = f"{sys.executable} -m experiments.cli scenarios | head -1; echo rc=${{PIPESTATUS[0]}}"
+    done = subprocess.run(
+        ["bash", "-c", cmd], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    assert done.stdout.splitlines()[-1] == "rc=141", done
+    assert done.stderr == "", done.stderr
