@@ -160,6 +160,18 @@ def _accumulate(out, e, tau, window):
 
 
 @njit(cache=True, inline="always")
+def _copy2(dst, src):
+    """``dst[:] = src`` for two (N, M) arrays of one shape, element by element: numba's
+    slice assignment compiles a shape-mismatch message (string formatting, about 3 s of the
+    first run's compilation) that a copy between arrays of one shape never needs."""
+    if dst.shape[0] != src.shape[0] or dst.shape[1] != src.shape[1]:
+        raise ValueError("_copy2: arrays of different shapes")
+    for i in range(dst.shape[0]):
+        for j in range(dst.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@njit(cache=True, inline="always")
 def record_step(out, k, x, ref, nu_c, dnu_c, step, d, m, I, dt, window):
     """Write row k of the time series (if ``out.rec`` has rows) and accumulate metrics.
 
@@ -201,8 +213,11 @@ def _command_rate(robot, st, nu_c, dnu_held):
         return dnu_held
     if robot.rate_mode == 1:
         if st.has_prev[0]:
-            st.rate[:] = filtered_difference(nu_c, st.prev_nu_c, st.rate, robot.dt, robot.rate_tc)
-        st.prev_nu_c[:] = nu_c
+            _copy2(
+                st.rate,
+                filtered_difference(nu_c, st.prev_nu_c, st.rate, robot.dt, robot.rate_tc),
+            )
+        _copy2(st.prev_nu_c, nu_c)
         st.has_prev[0] = 1
         return st.rate.copy()
     return np.zeros(nu_c.shape)
@@ -216,7 +231,7 @@ def robot_period(k, robot, inp, st, out, nu_c, dnu_held):
     x = st.x.copy()
     dt = robot.dt
     if out.history.shape[0] > 0:
-        out.history[k] = x
+        _copy2(out.history[k], x)
     if robot.counts_per_rev > 0:
         nu_meas = encoder_velocity(
             st.ring,
@@ -261,9 +276,9 @@ def robot_period(k, robot, inp, st, out, nu_c, dnu_held):
         for i in range(x.shape[0]):
             v_step = nu_c[i, 0] if robot.kind == IDEAL else 0.5 * (x[i, 3] + x_new[i, 3])
             st.arc[i] = st.arc[i] + v_step * dt
-    st.x[:] = x_new
-    st.integral[:] = integral
-    st.c[:] = c
+    _copy2(st.x, x_new)
+    _copy2(st.integral, integral)
+    _copy2(st.c, c)
 
 
 @njit(cache=True, nogil=True)
@@ -322,8 +337,8 @@ def ideal_run(k0, k1, host, robot, inp, st, out, held_nu, held_dnu, bounds):
                 host.k3,
                 host.analytic,
             )
-            held_nu[:] = nu_c
-            held_dnu[:] = dnu_c
+            _copy2(held_nu, nu_c)
+            _copy2(held_dnu, dnu_c)
         robot_period(k, robot, inp, st, out, held_nu, held_dnu)
         done = k + 1
         if bounds.every > 0 and (done % bounds.every == 0 or done == n_steps):
