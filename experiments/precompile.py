@@ -113,3 +113,12 @@ def warm_vision(frames: int = 4) -> None:
     for i in range(frames):
         frame = sensing.renderer.render(i * dt, motion, rng)
         sensing.tracker.process(frame.image, i * dt)
+    # Kernels the loop's process meets only once the first frames are in, so here rather than
+    # there (the loop's process is compiling its step meanwhile): the edge refinement's line
+    # consensus (frames with motion blur) and the host's kinematic law, for a run's argument
+    # types.
+    from control import kanayama_command
+    from vision.robust import _consensus_lines
+
+    _consensus_lines(np.full((4, 8, 2), np.nan), 1.0, 4)
+    kanayama_command(np.zeros((1, 3)), np.zeros((1, 2)), np.zeros(7), 1.0, 1.0, 1.0, True)

@@ -294,6 +294,13 @@ class Renderer:
         self._robots = tuple(self._robot_model(r) for r in scene.robots)
         self._lut = normal_quantile_table()
 
+    def __setstate__(self, state):
+        """Unpickled (in the loop's render process): pickling drops the gain's read-only flag,
+        which numba types as a distinct argument, so the kernels compiled (and cached) for the
+        renderer as built would be compiled a second time."""
+        self.__dict__.update(state)
+        self._gain.setflags(write=False)
+
     # ------------------------------------------------------------------ setup
 
     @functools.cached_property

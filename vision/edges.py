@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from vision.errors import VisionError
+from vision.order_stats import median
 
 # Spacing of the samples along each profile, pixels.
 PROFILE_STEP_PX = 0.25
@@ -102,8 +103,8 @@ def _sample_edges(gray, corners, n_samples, margin, half_width, min_contrast, st
     # shifted edge: drop it rather than let the line fit average it in.
     ok = np.isfinite(levels[:, :, 0])
     if ok.sum() >= 4:
-        dark = np.median(levels[:, :, 0].ravel()[ok.ravel()])
-        light = np.median(levels[:, :, 1].ravel()[ok.ravel()])
+        dark = median(levels[:, :, 0].ravel()[ok.ravel()])
+        light = median(levels[:, :, 1].ravel()[ok.ravel()])
         tol = PLATEAU_TOLERANCE * (light - dark)
         for side in range(4):
             for j in range(n_samples):
@@ -167,7 +168,7 @@ def _fit_lines(points, reject_sigma):
                 if valid[i]:
                     dist[m] = abs(a * pts[i, 0] + b * pts[i, 1] - c)
                     m += 1
-            sigma = 1.4826 * np.median(dist)
+            sigma = 1.4826 * median(dist)
             kept = 0
             for i in range(n_pts):
                 if valid[i]:

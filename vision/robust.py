@@ -46,6 +46,7 @@ from numba import njit
 
 from vision.edges import _bilinear, intersect_lines
 from vision.errors import VisionError
+from vision.order_stats import percentile
 
 # Spacing of the samples along each profile, pixels.
 _STEP = 0.25
@@ -632,36 +633,6 @@ def decode_quad(
 
 
 @njit(cache=True, nogil=True)
-def _percentile(a, q):
-    """``np.percentile(a, q)`` (linear interpolation between the closest ranks, NaN if ``a``
-    holds one) for a short 1-D array, with the arithmetic of numba's own: the same bits. A
-    sort by insertion rather than numba's selection, whose compilation took 4 s of a first
-    run."""
-    n = a.shape[0]
-    s = np.empty(n)
-    for i in range(n):
-        v = a[i]
-        if math.isnan(v):
-            return math.nan
-        j = i
-        while j > 0 and s[j - 1] > v:
-            s[j] = s[j - 1]
-            j -= 1
-        s[j] = v
-    if n == 1:
-        return s[0]
-    if q == 100.0:
-        return s[n - 1]
-    if q == 0.0:
-        return s[0]
-    rank = 1 + (n - 1) * (q / 100.0)
-    f = math.floor(rank)
-    m = rank - f
-    k = int(f - 1)
-    return s[k] * (1 - m) + s[k + 1] * m
-
-
-@njit(cache=True, nogil=True)
 def _sample_crossings(gray, corners, n_samples, margin, w_in, w_out, min_contrast, step):
     out = np.full((4, n_samples, 2), np.nan)
     width = np.full((4, n_samples), np.nan)
@@ -706,8 +677,8 @@ def _sample_crossings(gray, corners, n_samples, margin, w_in, w_out, min_contras
     # own (the smeared bits beyond the one-cell border lighten it), but the sides along the
     # smear do: the lower quartile of the profiles' minima is the ink. The upper quartile of
     # their maxima is the paper, even with a cable darkening part of the quiet zone.
-    dark = _percentile(lo.ravel(), 25.0)
-    light = _percentile(hi.ravel(), 75.0)
+    dark = percentile(lo.ravel(), 25.0)
+    light = percentile(hi.ravel(), 75.0)
     if light - dark < min_contrast:
         return out, width
     for side in range(4):

@@ -385,21 +385,3 @@ def test_scenario_marker_family_reaches_renderer_and_tracker(family):
     frame = sensing.renderer.render(0.0, constant_twist(pose[None]), rng)
     meas = sensing.tracker.process(frame.image, 0.0).measurements[2]
     assert math.hypot(meas.x - pose[0], meas.y - pose[1]) < 1e-3
-
-
-def test_percentile_matches_numpy_and_the_rank_rule():
-    """The crossings' ink / paper levels: ``_percentile`` is np.percentile's linear rule."""
-    from vision.robust import _percentile
-
-    # Analytic: 1..9, q = 25 -> rank 3 (value 3); q = 75 -> 7; q = 30 -> rank 3.4 -> 3.4.
-    a = np.arange(9, 0, -1, dtype=float)
-    assert _percentile(a, 25.0) == 3.0
-    assert _percentile(a, 75.0) == 7.0
-    assert _percentile(a, 30.0) == pytest.approx(3.4, abs=1e-12)
-    assert _percentile(np.array([5.0]), 25.0) == 5.0
-    assert math.isnan(_percentile(np.array([1.0, math.nan, 2.0]), 25.0))
-    rng = np.random.default_rng(3)
-    for n in (2, 3, 17, 40, 64):
-        x = rng.normal(100.0, 40.0, n)
-        for q in (0.0, 25.0, 50.0, 75.0, 100.0, 12.5):
-            assert _percentile(x, q) == pytest.approx(np.percentile(x, q), rel=1e-14, abs=1e-12)
