@@ -29,6 +29,7 @@ from pathlib import Path
 import av
 import cv2
 import numpy as np
+from numba import njit
 
 from experiments.loop import COLUMNS
 
@@ -358,13 +359,27 @@ def _box(px: np.ndarray, shape, pad: int = 6):
 def _blend_at(img, flat, coverage, colour) -> None:
     """``img = (1 - a) img + a colour`` at the flat pixel indices ``flat``, ``a = coverage/255``.
 
-    Blending by coverage is what keeps anti-aliased edges from fading into black."""
+    Blending by coverage is what keeps anti-aliased edges from fading into black. Each pixel
+    is blended on its own (the order of ``flat`` does not matter; its indices are distinct)."""
     if len(flat) == 0:
         return
     pixels = img.reshape(-1, img.shape[2])
-    a = coverage.astype(np.float32)[:, None] * np.float32(1.0 / 255.0)
-    px = pixels[flat].astype(np.float32)
-    pixels[flat] = (px + (np.asarray(colour, np.float32) - px) * a + 0.5).astype(np.uint8)
+    _blend_kernel(pixels, np.asarray(flat, np.intp), coverage, np.asarray(colour, np.float32))
+
+
+@njit(cache=True, nogil=True)
+def _blend_kernel(pixels, flat, coverage, colour):
+    """The blend in float32, as numpy would do it on the gathered pixels: the same bits
+    (``(p + (c - p) a + 0.5)`` truncated to uint8), without the gathers and copies, and
+    without the GIL, so the loop's thread runs meanwhile."""
+    scale = np.float32(1.0 / 255.0)
+    half = np.float32(0.5)
+    for i in range(flat.shape[0]):
+        a = np.float32(coverage[i]) * scale
+        row = flat[i]
+        for ch in range(pixels.shape[1]):
+            p = np.float32(pixels[row, ch])
+            pixels[row, ch] = np.uint8(p + (colour[ch] - p) * a + half)
 
 
 class _Coverage:
@@ -393,9 +408,10 @@ class _GrowingCoverage:
             return
         (x0, y0), (x1, y1) = box
         sub = self.layer[y0:y1, x0:x1]
+        before = sub != 0
         draw(sub, np.round((px - (x0, y0)) * _ONE).astype(np.int32))
-        ys, xs = np.nonzero(sub)
-        self.flat = np.union1d(self.flat, (ys + y0) * self.layer.shape[1] + xs + x0)
+        ys, xs = np.nonzero((sub != 0) & ~before)  # pixels covered for the first time
+        self.flat = np.concatenate([self.flat, (ys + y0) * self.layer.shape[1] + xs + x0])
 
     def blend(self, img, colour) -> None:
         _blend_at(img, self.flat, self.layer.ravel()[self.flat], colour)
