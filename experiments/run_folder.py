@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from control import CONTROLLERS
-from experiments import render_worker
+from experiments import figure_worker, render_worker
 from experiments.errors import Interrupted, signals_received
 from experiments.loop import SimResult, simulate
 from experiments.outputs.background import BackgroundObservers
-from experiments.outputs.figures import plot_run
+from experiments.outputs.figures import plot_run_async
 from experiments.outputs.tables import (
     TimeseriesWriter,
     metrics,
@@ -52,9 +52,12 @@ class RunOutcome:
 
 
 def start_render_process(scenario: Scenario) -> None:
-    """Start the render process early (it imports and loads its kernels while we set up)."""
+    """Start the helper processes early: the render process of a camera run (it imports and
+    loads its kernels while we set up) and the figure process (it imports matplotlib while
+    the run goes on, see :mod:`experiments.figure_worker`)."""
     if scenario.sensing == "camera":
         render_worker.start_server()
+    figure_worker.start()
 
 
 def observers_for(
@@ -224,6 +227,19 @@ def write_run(
             worker.close()
         if bar is not None:
             bar.close()
+    # The figure is drawn in the figure process (if one was started) while the other
+    # outputs are written here.
+    figure = plot_run_async(folder / "figure.png", result)
+    try:
+        outcome = _finish_outputs(scenario, folder, observers, result, wall0)
+        figure.wait()
+    except BaseException:
+        figure_worker.abort()  # it may be writing into the folder the caller will remove
+        raise
+    return outcome
+
+
+def _finish_outputs(scenario, folder: Path, observers, result, wall0: float) -> RunOutcome:
     for ob in observers:
         if hasattr(ob, "finish"):
             ob.finish(result)
@@ -241,7 +257,6 @@ def write_run(
     if not any(isinstance(ob, TimeseriesWriter) for ob in observers):
         write_timeseries(folder / "timeseries.csv", result)
     write_metrics(folder / "metrics.json", data)
-    plot_run(folder / "figure.png", result)
     return RunOutcome(result, data, summary_line(scenario, data))
 
 

@@ -31,43 +31,7 @@ from control import kanayama_command, robot_step
 from control.dynamic import IDEAL
 from control.encoders import encoder_velocity
 from control.kinematic import filtered_difference, posture_error
-
-#: Columns of ``timeseries.csv`` (SI units: m, rad, m/s, rad/s, N m, nu' units for d).
-#: ``tau_r, tau_l`` are the motor torques applied (after the actuator limit); ``sat_r, sat_l``
-#: are 1 where that wheel's torque was limited in the period, else 0; ``tau_f_r, tau_f_l`` the
-#: friction torque on each wheel, N m (negative when it brakes forward rotation).
-COLUMNS = (
-    "t",
-    "x",
-    "y",
-    "theta",
-    "x_r",
-    "y_r",
-    "theta_r",
-    "e1",
-    "e2",
-    "e3",
-    "v",
-    "omega",
-    "v_c",
-    "omega_c",
-    "tau_r",
-    "tau_l",
-    "c1",
-    "c2",
-    "s1",
-    "s2",
-    "dv_c",
-    "domega_c",
-    "d_v",
-    "d_omega",
-    "m_true",
-    "I_true",
-    "sat_r",
-    "sat_l",
-    "tau_f_r",
-    "tau_f_l",
-)
+from experiments.columns import COLUMNS  # noqa: F401  (re-exported)
 
 #: Codes of ``Robot.rate_mode``: how the dynamic controller gets the command's rate nu_c'.
 RATE_CODES = {"analytic": 0, "filtered-difference": 1, "zero": 2}

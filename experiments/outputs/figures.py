@@ -20,10 +20,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from experiments.loop import COLUMNS, SimResult
+from experiments.columns import COLUMNS
+
+if TYPE_CHECKING:
+    from experiments.loop import SimResult
 
 # matplotlib (0.4-0.8 s to import) is imported by plot_panels, when a figure is drawn: importing
 # this module for its colours or Curves costs nothing.
@@ -92,14 +96,27 @@ def colours_for(controllers: list[str]) -> list[str]:
     return out
 
 
-def plot_run(path: Path, result: SimResult, run: int = 0) -> None:
-    """Write the eight-panel figure of one run to ``path`` (PNG)."""
+def _run_panels(result: SimResult, run: int) -> tuple:
+    """The arguments of :func:`plot_panels` for run ``run`` of ``result``, path aside."""
     s = result.scenario
     curves = [Curves(s.controller, result.records[run], s.controller, s.make_controller().gains())]
     title = (
         f"{s.name}: controller {s.controller}, condition {s.condition}, seed {result.seeds[run]}"
     )
-    plot_panels(path, curves, event_labels(s.selected_condition()), title, zoom_after=None)
+    return curves, event_labels(s.selected_condition()), title, None
+
+
+def plot_run(path: Path, result: SimResult, run: int = 0) -> None:
+    """Write the eight-panel figure of one run to ``path`` (PNG)."""
+    plot_panels(path, *_run_panels(result, run))
+
+
+def plot_run_async(path: Path, result: SimResult, run: int = 0):
+    """:func:`plot_run`, drawn by the figure process when one runs
+    (:mod:`experiments.figure_worker`); call ``.wait()`` on the returned object."""
+    from experiments import figure_worker
+
+    return figure_worker.plot_panels_async(path, *_run_panels(result, run))
 
 
 def plot_comparison(

@@ -1,0 +1,78 @@
+"""experiments.figure_worker: figure.png drawn in a helper process is the figure drawn here, byte
+for byte; without a helper (never started, or dead) the figure is drawn here; an error of the
+drawing reaches the caller; abort stops the helper."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from experiments import figure_worker
+from experiments.columns import COLUMNS
+from experiments.outputs.figures import Curves, plot_panels
+
+pytestmark = pytest.mark.skipif(os.name != "posix", reason="the helper process is POSIX-only")
+
+
+def _panels():
+    """A short synthetic run: 2 s at 1 kHz, sinusoidal errors, a torque step."""
+    t = np.arange(0.0, 2.0, 0.001)
+    rec = np.zeros((len(t), len(COLUMNS)))
+    col = {n: i for i, n in enumerate(COLUMNS)}
+    rec[:, col["t"]] = t
+    rec[:, col["x"]], rec[:, col["y"]] = np.cos(t), np.sin(t)
+    rec[:, col["x_r"]], rec[:, col["y_r"]] = np.cos(t) * 1.01, np.sin(t) * 1.01
+    rec[:, col["e1"]] = 0.01 * np.sin(5 * t)
+    rec[:, col["e3"]] = 0.02 * np.cos(3 * t)
+    rec[:, col["tau_r"]] = np.where(t > 1.0, 1.5, 0.2)
+    rec[:, col["m_true"]], rec[:, col["I_true"]] = 4.0, 2.5
+    curves = [Curves("asmdc", rec, "asmdc", {})]
+    return curves, [(1.0, "m=6 kg, I=5 kg m^2")], "synthetic run", None
+
+
+@pytest.fixture
+def fresh_helper():
+    figure_worker.abort()
+    yield
+    figure_worker.abort()
+
+
+@pytest.mark.slow
+def test_the_helper_draws_the_same_bytes(tmp_path, fresh_helper):
+    args = _panels()
+    plot_panels(tmp_path / "here.png", *args)
+    figure_worker.start()
+    proc = figure_worker._PROCESS[0]
+    figure_worker.plot_panels_async(tmp_path / "there.png", *args).wait()
+    assert proc.poll() is None  # drawn by the helper, which is still serving
+    assert (tmp_path / "there.png").read_bytes() == (tmp_path / "here.png").read_bytes()
+    # The helper serves the next figure too.
+    figure_worker.plot_panels_async(tmp_path / "again.png", *args).wait()
+    assert (tmp_path / "again.png").read_bytes() == (tmp_path / "here.png").read_bytes()
+    assert figure_worker._PROCESS == [proc]
+
+
+@pytest.mark.slow
+def test_without_a_helper_the_figure_is_drawn_here(tmp_path, fresh_helper):
+    args = _panels()
+    figure_worker.plot_panels_async(tmp_path / "never.png", *args).wait()  # none started
+    assert (tmp_path / "never.png").stat().st_size > 10_000
+    figure_worker.start()
+    figure_worker._PROCESS[0].kill()
+    figure_worker._PROCESS[0].wait()
+    figure_worker.plot_panels_async(tmp_path / "dead.png", *args).wait()
+    assert (tmp_path / "dead.png").read_bytes() == (tmp_path / "never.png").read_bytes()
+
+
+@pytest.mark.slow
+def test_a_drawing_error_reaches_the_caller_and_abort_stops_the_helper(tmp_path, fresh_helper):
+    figure_worker.start()
+    proc = figure_worker._PROCESS[0]
+    pending = figure_worker.plot_panels_async(tmp_path / "missing" / "f.png", *_panels())
+    with pytest.raises(FileNotFoundError):
+        pending.wait()
+    assert proc.poll() is None  # the helper answered and goes on serving
+    figure_worker.abort()
+    assert proc.poll() is not None and figure_worker._PROCESS == []
