@@ -17,6 +17,8 @@ from control.errors import ControlConfigError
 #: Largest gain accepted (1/s, 1/m^2, 1/m): far beyond any stable design; larger values only
 #: make the command overflow.
 MAX_GAIN = 1e6
+#: Longest feedforward preview window, s (KanayamaGains.preview).
+MAX_PREVIEW = 10.0
 
 
 @dataclass(frozen=True)
@@ -25,13 +27,32 @@ class KanayamaGains:
 
     k1 in 1/s, k2 in 1/m^2, k3 in 1/m. Linearised on a straight line at speed v_r, the lateral
     loop has natural frequency v_r sqrt(k2) and damping k3 / (2 sqrt(k2)).
+
+    ``preview`` (s, default 0: off, the paper's law) is the width of a centred window over
+    which the reference's feedforward velocities (v_r, omega_r) and their rates are averaged
+    before they enter the law; the reference posture (x_r, y_r, theta_r) and the errors are
+    unchanged. The reference is known ahead, so a curvature step (a straight entering an arc,
+    an infinite yaw acceleration) becomes a ramp of ``preview`` seconds centred on it: a robot
+    with a torque limit can follow it, and starts turning half the window before the corner.
     """
 
     k1: float = 2.0
     k2: float = 4.0
     k3: float = 3.0
+    preview: float = 0.0
 
     def __post_init__(self) -> None:
+        p = self.preview
+        if not (
+            isinstance(p, int | float)
+            and not isinstance(p, bool)
+            and math.isfinite(p)
+            and 0 <= p <= MAX_PREVIEW
+        ):
+            raise ControlConfigError(
+                f"kinematic preview = {p!r} is invalid, must be a finite number of seconds "
+                f">= 0 and <= {MAX_PREVIEW:g}"
+            )
         for name in ("k1", "k2", "k3"):
             value = getattr(self, name)
             if not (

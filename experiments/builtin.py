@@ -2,8 +2,8 @@
 
 The ``paper-*`` scenarios keep the paper's conditions (no torque limit, no friction, the
 paper's adaptation law), except ``paper-straight-friction``, which adds wheel friction. The
-``field-*`` scenarios use the field robot's drive (:data:`control.params.FIELD_DRIVE`) and
-the ASMDC's bounded adaptation.
+``field-*`` scenarios use the field robot's drive (:data:`control.params.FIELD_DRIVE`), the
+ASMDC's bounded adaptation and a 0.3 s feedforward preview (:data:`FIELD_PREVIEW`).
 
 Start postures: the paper prints the straight-line start as "(3, 1, 180 deg)" and the round
 rectangle's as "(2, 1, 180 deg)" with signs lost in our copy (docs/model.md, "Choices"). We use
@@ -17,6 +17,7 @@ import math
 
 from control import ASMDC, ParameterChange, RandomDisturbance, RobotParams
 from control.encoders import EncoderSpec
+from control.kinematic import KanayamaGains
 from control.params import FIELD_DRIVE
 from experiments.links import LatencyModel, RadioLink
 from experiments.scenario import Condition, Controllers, Scenario, register
@@ -92,6 +93,21 @@ def paper_straight_friction() -> Scenario:
 FIELD_DISTURBANCE = 2.0
 
 
+#: Feedforward preview of the field scenarios, s (``[kinematic] preview``). The round
+#: rectangle's corners step the reference's turn rate from 0 to 0.75 rad/s; averaged over
+#: 0.3 s that is a ramp of 2.5 rad/s^2, which asks 1.25 N m per wheel of the robot with its
+#: inertia doubled (5 kg m^2), half the drive's 2.5 N m stall torque, leaving the rest for the
+#: disturbance and the friction. Without it every corner drives the wheels into their limit
+#: and most of the tracking error of the disturbed condition is made there (docs/control.md,
+#: "Feedforward preview").
+FIELD_PREVIEW = 0.3
+
+
+def field_kinematic() -> KanayamaGains:
+    """The kinematic law of the field scenarios: the default gains, with the preview."""
+    return KanayamaGains(preview=FIELD_PREVIEW)
+
+
 def field_robot() -> RobotParams:
     """The paper's robot with the field scenarios' drive: torque limit and friction."""
     return RobotParams(**FIELD_DRIVE)
@@ -114,6 +130,7 @@ def field_round_rectangle_ideal() -> Scenario:
         start=(-0.3, -1.05, 0.1),
         duration=60.0,
         robot=field_robot(),
+        kinematic=field_kinematic(),
         controllers=field_controllers(),
         conditions=paper_conditions(FIELD_DISTURBANCE),
     )
@@ -128,8 +145,8 @@ def _vision_experiment(
     vision processing 30 ms +- 5 ms after the exposure ends; radio 10 ms +- 2 ms with 1 %
     packet loss; wheel encoders of 40000 counts per wheel revolution differenced over 5 ms;
     latency compensation on (the tracker predicts the pose to when the command will apply);
-    the field robot's drive (2.5 N m stall torque per wheel, back-EMF, wheel friction) and the
-    ASMDC's bounded adaptation.
+    the field robot's drive (2.5 N m stall torque per wheel, back-EMF, wheel friction), the
+    ASMDC's bounded adaptation and the kinematic law's 0.3 s feedforward preview.
     """
     return Scenario(
         name=name,
@@ -144,6 +161,7 @@ def _vision_experiment(
         radio=RadioLink(latency=0.01, jitter=0.002, loss=0.01),
         processing=LatencyModel(mode="jitter", mean=0.03, jitter=0.005),
         robot=field_robot(),
+        kinematic=field_kinematic(),
         controllers=field_controllers(),
         conditions=paper_conditions(FIELD_DISTURBANCE),
     )

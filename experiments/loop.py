@@ -178,11 +178,22 @@ class _HostLaw:
         self.stopped = stopped
 
     def reference_at(self, k: int, t: float) -> np.ndarray:
-        """The reference row (7,) at time t (period k's row when t is its instant)."""
+        """The reference row (7,) at time t (period k's row when t is its instant). With a
+        feedforward preview the velocity columns between two rows are interpolated linearly
+        in the averaged table (the averages are piecewise linear where the reference's
+        velocities are piecewise constant); the posture is the reference's own."""
         if t == k * self.dt:
             return self.ref[k]
         r = self.trajectory.evaluate(np.array([t]))
-        return np.array([r.x[0], r.y[0], r.theta[0], r.v[0], r.omega[0], r.dv[0], r.domega[0]])
+        row = np.array([r.x[0], r.y[0], r.theta[0], r.v[0], r.omega[0], r.dv[0], r.domega[0]])
+        if self.kg.preview > 0:
+            last = len(self.ref) - 1
+            s = min(max(t / self.dt, 0.0), float(last))
+            i = min(int(s), max(last - 1, 0))
+            w = s - i
+            j = min(i + 1, last)
+            row[3:] = (1.0 - w) * self.ref[i, 3:] + w * self.ref[j, 3:]
+        return row
 
     def resolve(self, cmd: Command) -> None:
         """The content of a command: stop if the robot is lost, else the kinematic law."""

@@ -89,12 +89,36 @@ def check_memory(scenario: Scenario, n: int, record: bool) -> None:
         )
 
 
+def preview_feedforward(ref_table: np.ndarray, dt: float, window: float) -> None:
+    """Average the feedforward columns of a reference table (v_r, omega_r; rows every ``dt``)
+    over a centred window of ``window`` seconds, in place, and make their rates (dv_r,
+    domega_r) the derivatives of the averages (``KanayamaGains.preview``).
+
+    The window is the odd number of rows nearest to ``window / dt``; before the first row and
+    after the last the reference is taken to hold its first and last velocities. The posture
+    columns are left as they are: errors are still measured against the reference itself.
+    """
+    n = max(int(round(window / dt)) // 2 * 2 + 1, 1)
+    if n == 1 or len(ref_table) < 2:
+        return
+    kernel = np.full(n, 1.0 / n)
+    half = n // 2
+    for c in (3, 4):
+        col = ref_table[:, c]
+        padded = np.concatenate([np.full(half, col[0]), col, np.full(half, col[-1])])
+        ref_table[:, c] = np.convolve(padded, kernel, mode="valid")
+    ref_table[:, 5] = np.gradient(ref_table[:, 3], dt)
+    ref_table[:, 6] = np.gradient(ref_table[:, 4], dt)
+
+
 def _inputs(scenario: Scenario, seeds: list[int], t_grid: np.ndarray, trajectory) -> step.Inputs:
     """The per-period tables: reference, true mass and inertia, disturbance, window."""
     ref = trajectory.evaluate(t_grid)
     ref_table = np.ascontiguousarray(
         np.column_stack([ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.dv, ref.domega])
     )
+    if scenario.kinematic.preview > 0:
+        preview_feedforward(ref_table, scenario.timing.control_dt, scenario.kinematic.preview)
     condition = scenario.selected_condition()
     m_true, I_true = ParameterSchedule(scenario.robot, condition.parameter_changes).sample(t_grid)
     dist = condition.disturbance

@@ -279,6 +279,10 @@ class Scenario:
         out["trajectory_params"] = dict(self.trajectory_params)
         out["robot"] = {k: v for k, v in _dataclass_dict(self.robot).items() if v is not None}
         out["kinematic"] = _dataclass_dict(self.kinematic)
+        if out["kinematic"]["preview"] == 0:
+            # Off (the paper's law): not written, so the files and the sweep run ids of
+            # configurations from before the option existed stay the same.
+            del out["kinematic"]["preview"]
         out["timing"] = _dataclass_dict(self.timing)
         out["encoders"] = _dataclass_dict(self.encoders)
         out["radio"] = _dataclass_dict(self.radio)
