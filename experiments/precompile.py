@@ -21,7 +21,7 @@ import threading
 
 #: What the first run prints before it compiles. The time is that of a quiet 2-core machine.
 COMPILING_LINE = (
-    "wmrlab: compiling the simulation kernels once (about 20-40 s); later runs "
+    "wmrlab: compiling the simulation kernels once (about 10-30 s); later runs "
     "load them from the cache in a fraction of a second"
 )
 
