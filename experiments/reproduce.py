@@ -200,7 +200,7 @@ def job_batch(spec_: dict, seeds: list[int], claim_end: float) -> list[dict]:
     out = []
     if s.sensing == "camera":  # the camera loop runs one seed at a time
         groups = [[seed] for seed in seeds]
-        start_render_process(s)
+        start_render_process(s, figures=False)  # metrics only: no figure
     else:
         groups = [list(seeds)]
     for group in groups:

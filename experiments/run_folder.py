@@ -51,13 +51,15 @@ class RunOutcome:
     summary: str
 
 
-def start_render_process(scenario: Scenario) -> None:
+def start_render_process(scenario: Scenario, figures: bool = True) -> None:
     """Start the helper processes early: the render process of a camera run (it imports and
-    loads its kernels while we set up) and the figure process (it imports matplotlib while
-    the run goes on, see :mod:`experiments.figure_worker`)."""
+    loads its kernels while we set up) and, if the caller will write run folders
+    (``figures``), the figure process (it imports matplotlib while the run goes on, see
+    :mod:`experiments.figure_worker`)."""
     if scenario.sensing == "camera":
         render_worker.start_server()
-    figure_worker.start()
+    if figures:
+        figure_worker.start()
 
 
 def observers_for(
