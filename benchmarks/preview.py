@@ -27,11 +27,18 @@ from pathlib import Path
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
 import argparse
+import importlib.util
 
 import numpy as np
 
 from experiments.loop import COLUMNS, simulate
 from experiments.scenario import get_scenario
+
+# The soak's summary of a run (its windows, peak torque, share at the limit), loaded from the
+# file beside this one (this folder is off sys.path, see above).
+_SPEC = importlib.util.spec_from_file_location("soak", Path(__file__).with_name("soak.py"))
+soak = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(soak)
 
 
 def measure(controller: str, condition: str, preview: float, duration: float) -> dict:
@@ -41,24 +48,17 @@ def measure(controller: str, condition: str, preview: float, duration: float) ->
         duration=duration,
         kinematic={"preview": preview},
     )
-    result = simulate(s, [s.seed], record=True)
-    rec = result.records[0]
+    rec = simulate(s, [s.seed], record=True).records[0]
+    summary = soak.summarise(rec, s, wall=float("nan"))
     t = rec[:, COLUMNS.index("t")]
     e = np.hypot(rec[:, COLUMNS.index("e1")], rec[:, COLUMNS.index("e2")])
-    tau = np.abs(rec[:, [COLUMNS.index("tau_r"), COLUMNS.index("tau_l")]]).max(axis=1)
-    sat = rec[:, [COLUMNS.index("sat_r"), COLUMNS.index("sat_l")]].max(axis=1)
-    after5, last = t >= 5.0, t >= duration - 60.0
-
-    def rms(mask):
-        return 1000 * float(np.sqrt(np.mean(e[mask] ** 2)))
-
     return {
-        "rms_5_60": rms((t >= 5.0) & (t < 60.0)),
-        "rms_last": rms(last),
-        "max_last": 1000 * float(e[last].max()),
-        "at_limit": 100 * float(sat[after5].mean()),
-        "peak_tau": float(tau[after5].max()),
-        "outcome": result.outcome,
+        "rms_5_60": 1000 * summary["rms_5_60"],
+        "rms_last": 1000 * summary["rms_last_60"],
+        "max_last": 1000 * float(e[t >= duration - 60.0].max()),
+        "at_limit": 100 * summary["saturated"],
+        "peak_tau": summary["peak_torque"],
+        "outcome": summary["outcome"],
     }
 
 
