@@ -37,13 +37,12 @@ def start() -> None:
         if _PROCESS and _PROCESS[0].poll() is None:
             return
         _PROCESS.clear()
-        env = dict(os.environ)
-        root = str(Path(__file__).resolve().parent.parent)
-        env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
+        from experiments.render_worker import helper_env
+
         try:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "experiments.figure_worker"],
-                env=env,
+                env=helper_env(),
                 stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE,
                 close_fds=True,

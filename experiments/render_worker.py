@@ -92,19 +92,25 @@ class TrueTrajectory:
         return (q0 + w * (q1 - q0))[:, None, :]
 
 
+def helper_env() -> dict:
+    """The environment of a helper interpreter (render or figure process): this one's, with
+    this code's folder first on ``PYTHONPATH``, so that the helper imports this same code,
+    installed or not."""
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
+    return env
+
+
 class _Server:
     """One render process and the loop's end of its socket."""
 
     def __init__(self):
         ours, theirs = socket.socketpair()
-        env = dict(os.environ)
-        # The render process imports this same code, installed or not.
-        root = str(Path(__file__).resolve().parent.parent)
-        env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "experiments.render_worker", str(theirs.fileno())],
             pass_fds=(theirs.fileno(),),
-            env=env,
+            env=helper_env(),
             stdin=subprocess.DEVNULL,
             close_fds=True,
         )
