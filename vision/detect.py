@@ -292,19 +292,10 @@ class MarkerDetector:
                 # Smeared by motion (or not measurable): the whole-edge profiles are too short
                 # for the ramp; fit the swept square instead.
                 return self._refine_robust(gray, marker_id, quad, polish=False)
-        try:
-            corners, edges, rms = refine_corners_by_edges(
-                gray,
-                quad,
-                cell_px=side / self.cells,
-                n_samples=p.edge_samples,
-                margin=p.edge_margin,
-                half_width=p.edge_half_width,
-                iterations=p.edge_iterations,
-                min_contrast=p.min_contrast,
-            )
-        except VisionError:
+        fit = self._edge_fit(gray, quad, side / self.cells)
+        if fit is None:
             return None
+        corners, edges, rms = fit
         side = float(np.mean(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)))
         return MarkerDetection(marker_id, corners, quad, edges, rms, side)
 
@@ -449,11 +440,23 @@ class MarkerDetector:
         smear = estimate_smear(gray, corners, cell, p.min_contrast)
         if not smear <= p.smear_threshold_px:
             return None
+        fit = self._edge_fit(gray, corners, cell)
+        if fit is None:
+            return None
+        if np.max(np.linalg.norm(fit[0] - corners, axis=1)) > p.robust_tolerance_px:
+            return None
+        return fit
+
+    def _edge_fit(self, gray, corners, cell_px):
+        """The whole-edge fit (:func:`vision.edges.refine_corners_by_edges`) from ``corners``
+        with the detector's edge settings: ``(corners, edge_points, rms)``, or None where it
+        fails."""
+        p = self.params
         try:
-            new, edges, rms = refine_corners_by_edges(
+            return refine_corners_by_edges(
                 gray,
                 corners,
-                cell_px=cell,
+                cell_px=cell_px,
                 n_samples=p.edge_samples,
                 margin=p.edge_margin,
                 half_width=p.edge_half_width,
@@ -462,9 +465,6 @@ class MarkerDetector:
             )
         except VisionError:
             return None
-        if np.max(np.linalg.norm(new - corners, axis=1)) > p.robust_tolerance_px:
-            return None
-        return new, edges, rms
 
     def _aruco_for(self, ids) -> tuple[cv2.aruco.ArucoDetector, np.ndarray | None]:
         """The ArUco detector to search for ``ids`` with, and the ids of its dictionary's
