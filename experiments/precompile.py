@@ -105,14 +105,17 @@ def warm_vision(frames: int = 4) -> None:
     from sim_camera import constant_twist
 
     scenario = get_scenario("field-round-rectangle")
-    sensing = vision_setup.build(scenario, np.random.default_rng(0), np.random.default_rng(1))
+    # The renderer and tracker only: the whole sensing stage would start a render process,
+    # and this runs in one (a render process starting render processes, each compiling
+    # again where numba cannot cache, would never end).
+    renderer, tracker = vision_setup.parts(scenario)
     x, y, theta = scenario.start
     motion = constant_twist(np.array([[x, y, theta]]), 0.5, 0.2)
     rng = np.random.default_rng(0)
-    dt = 1.0 / sensing.renderer.camera.fps
+    dt = 1.0 / renderer.camera.fps
     for i in range(frames):
-        frame = sensing.renderer.render(i * dt, motion, rng)
-        sensing.tracker.process(frame.image, i * dt)
+        frame = renderer.render(i * dt, motion, rng)
+        tracker.process(frame.image, i * dt)
     # Kernels the loop's process meets only once the first frames are in, so here rather than
     # there (the loop's process is compiling its step meanwhile): the edge refinement's line
     # consensus (frames with motion blur) and the host's kinematic law, for a run's argument

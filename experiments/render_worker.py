@@ -44,9 +44,20 @@ _POOL: list[_Server] = []  # idle render processes
 _POOL_LOCK = threading.Lock()
 
 
+#: Set in a render process's environment: a render process never starts render processes
+#: of its own (its warm-up builds a renderer and a tracker, and anything that would start
+#: one there renders in its own thread instead).
+IN_RENDER_PROCESS = "WMRLAB_IN_RENDER_PROCESS"
+
+
 def available() -> bool:
-    """Whether frames can be rendered in a render process on this platform."""
-    return os.name == "posix" and hasattr(socket, "socketpair")
+    """Whether frames can be rendered in a render process here: on this platform, and not
+    from inside a render process."""
+    return (
+        os.name == "posix"
+        and hasattr(socket, "socketpair")
+        and os.environ.get(IN_RENDER_PROCESS) != "1"
+    )
 
 
 class TrueTrajectory:
@@ -110,7 +121,7 @@ class _Server:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "experiments.render_worker", str(theirs.fileno())],
             pass_fds=(theirs.fileno(),),
-            env=helper_env(),
+            env={**helper_env(), IN_RENDER_PROCESS: "1"},
             stdin=subprocess.DEVNULL,
             close_fds=True,
         )

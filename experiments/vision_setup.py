@@ -14,14 +14,10 @@ from vision import VisionError
 from vision.tracker import VisionTracker
 
 
-def build(scenario, rng_camera, rng_vision):
-    """The :class:`experiments.sensing.CameraSensing` stage of a camera scenario.
-
-    ``rng_camera`` draws the sensor noise and frame drops, ``rng_vision`` the processing
-    latencies (both :class:`numpy.random.Generator`).
-    """
-    from experiments.sensing import CameraSensing
-
+def parts(scenario):
+    """(renderer, tracker) of a camera scenario: the true camera's
+    :class:`sim_camera.Renderer` and the vision :class:`vision.tracker.VisionTracker`,
+    without the stage around them (no render process, no worker thread)."""
     camera = scenario.camera
     marker = scenario.marker
     try:
@@ -31,13 +27,25 @@ def build(scenario, rng_camera, rng_vision):
         )
     except (SceneError, VisionError) as exc:
         raise ScenarioError(f"camera setup: {exc}") from None
+    return renderer, tracker
+
+
+def build(scenario, rng_camera, rng_vision):
+    """The :class:`experiments.sensing.CameraSensing` stage of a camera scenario.
+
+    ``rng_camera`` draws the sensor noise and frame drops, ``rng_vision`` the processing
+    latencies (both :class:`numpy.random.Generator`).
+    """
+    from experiments.sensing import CameraSensing
+
+    renderer, tracker = parts(scenario)
     return CameraSensing(
         renderer,
         tracker,
-        marker.id,
+        scenario.marker.id,
         scenario.processing,
         rng_camera,
         rng_vision,
         scenario.timing.control_dt,
-        camera.blackout_intervals(),
+        scenario.camera.blackout_intervals(),
     )

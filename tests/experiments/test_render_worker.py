@@ -216,3 +216,34 @@ def test_without_a_render_process_the_worker_thread_renders(monkeypatch):
     # Frame i is complete at i / fps + 1/60 s; the last period is at 0.499 s.
     assert result.sensing["frames"] == int(np.floor((0.499 - 1 / 60) * 30000 / 1001)) + 1
     assert result.sensing["found"] == result.sensing["frames"]
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process's environment")
+@pytest.mark.slow
+def test_a_render_process_starts_no_render_process_of_its_own(monkeypatch):
+    # A render process that compiles warms the vision kernels up, and the kernels cannot
+    # always be cached (numba refuses some at NUMBA_OPT=0, a cache folder may be read-only):
+    # if its warm-up started a render process, that one would compile and start another,
+    # without end. The process is marked, and marked processes never start one.
+    server = render_worker._Server()
+    try:
+        environ = Path(f"/proc/{server.proc.pid}/environ").read_bytes().split(b"\0")
+        assert f"{render_worker.IN_RENDER_PROCESS}=1".encode() in environ
+    finally:
+        server.kill()
+    monkeypatch.setenv(render_worker.IN_RENDER_PROCESS, "1")
+    assert not render_worker.available()
+    scenario = get_scenario("field-round-rectangle")
+    sensing = vision_setup.build(scenario, run_generator(0, "camera"), run_generator(0, "vision"))
+    assert sensing._render is None  # the worker thread renders
+
+
+@pytest.mark.slow
+def test_the_vision_warm_up_starts_no_render_process(monkeypatch):
+    from experiments.precompile import warm_vision
+
+    def refuse():
+        raise AssertionError("warm_vision started a render process")
+
+    monkeypatch.setattr(render_worker, "_Server", refuse)
+    warm_vision(frames=2)
