@@ -84,7 +84,38 @@ def default_out_dir(scenario) -> Path:
     )
 
 
+def probably_camera(name_or_file: str) -> bool:
+    """A guess, without importing the simulation, whether ``name_or_file`` is a camera run:
+    the built-in camera scenarios are the ``field-*`` ones but ``*-ideal``; a scenario file
+    says ``sensing = "camera"``, or has a camera scenario as its ``base``. :func:`run` starts
+    the run's render process on this guess, before its imports; a wrong guess costs time only
+    (the process is stopped, or started late, once the scenario is read)."""
+    if name_or_file.endswith(".toml") or Path(name_or_file).is_file():
+        import tomllib
+
+        try:
+            with open(name_or_file, "rb") as fh:
+                data = tomllib.load(fh)
+        except (OSError, ValueError):
+            return False  # the scenario's own loading says what is wrong
+        if "sensing" in data:
+            return data["sensing"] == "camera"
+        base = data.get("base")
+        return isinstance(base, str) and not base.endswith(".toml") and probably_camera(base)
+    return name_or_file.startswith("field-") and not name_or_file.endswith("-ideal")
+
+
 def run(args) -> int:
+    # The helper processes first, before this process's imports (about half a second): the
+    # figure process imports matplotlib, the render process the rendering code and its
+    # kernels, on the other core meanwhile, and both are ready sooner (a paper run is done
+    # when its figure is drawn; a camera run's first frame waits for its render process).
+    from experiments import figure_worker, render_worker
+
+    camera_guess = probably_camera(args.scenario)
+    if camera_guess:
+        render_worker.start_server()
+    figure_worker.start()
     from experiments.outdir import OutputFolder
     from experiments.precompile import announce_compiling
     from experiments.run_folder import EXIT_CODES, start_render_process, write_run
@@ -101,7 +132,9 @@ def run(args) -> int:
     out = args.out if args.out is not None else default_out_dir(scenario)
     folder = OutputFolder(out, "run", force=args.force)
     folder.check()
-    start_render_process(scenario)
+    if camera_guess and scenario.sensing != "camera":
+        render_worker.shutdown_pool()
+    start_render_process(scenario)  # the render process if the guess missed it
     with folder.staging() as staging:
         outcome = write_run(
             scenario,

@@ -76,3 +76,16 @@ def test_a_drawing_error_reaches_the_caller_and_abort_stops_the_helper(tmp_path,
     assert proc.poll() is None  # the helper answered and goes on serving
     figure_worker.abort()
     assert proc.poll() is not None and figure_worker._PROCESS == []
+
+
+@pytest.mark.slow
+def test_figures_sent_back_to_back_are_each_drawn(tmp_path, fresh_helper):
+    curves, events, _, zoom = _panels()
+    figure_worker.start()
+    first = figure_worker.plot_panels_async(tmp_path / "a.png", curves, events, "first", zoom)
+    second = figure_worker.plot_panels_async(tmp_path / "b.png", curves, events, "second", zoom)
+    first.wait()
+    second.wait()
+    for name, title in (("a.png", "first"), ("b.png", "second")):
+        plot_panels(tmp_path / f"ref-{name}", curves, events, title, zoom)
+        assert (tmp_path / name).read_bytes() == (tmp_path / f"ref-{name}").read_bytes()
