@@ -96,8 +96,8 @@ def probably_camera(name_or_file: str) -> bool:
         try:
             with open(name_or_file, "rb") as fh:
                 data = tomllib.load(fh)
-        except (OSError, ValueError):
-            return False  # the scenario's own loading says what is wrong
+        except Exception:  # noqa: BLE001  (unreadable, not TOML, nested too deep: the
+            return False  # scenario's own loading says what is wrong, in one line)
         if "sensing" in data:
             return data["sensing"] == "camera"
         base = data.get("base")

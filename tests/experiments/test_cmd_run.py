@@ -37,3 +37,6 @@ def test_an_unreadable_file_is_guessed_ideal(tmp_path):
     bad.write_text("sensing = [unterminated\n")
     assert probably_camera(str(bad)) is False
     assert probably_camera(str(tmp_path / "missing.toml")) is False
+    deep = tmp_path / "deep.toml"
+    deep.write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")  # too deep for the parser
+    assert probably_camera(str(deep)) is False
