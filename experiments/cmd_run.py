@@ -110,11 +110,13 @@ def run(args) -> int:
     # figure process imports matplotlib, the render process the rendering code and its
     # kernels, on the other core meanwhile, and both are ready sooner (a paper run is done
     # when its figure is drawn; a camera run's first frame waits for its render process).
-    from experiments import figure_worker, render_worker
+    from experiments import figure_worker, render_worker, video_worker
 
     camera_guess = probably_camera(args.scenario)
     if camera_guess:
         render_worker.start_server()
+        if not args.no_video:
+            video_worker.start()
     figure_worker.start()
     from experiments.outdir import OutputFolder
     from experiments.precompile import announce_compiling
@@ -134,7 +136,8 @@ def run(args) -> int:
     folder.check()
     if camera_guess and scenario.sensing != "camera":
         render_worker.shutdown_pool()
-    start_render_process(scenario)  # the render process if the guess missed it
+        video_worker.shutdown()
+    start_render_process(scenario, video=not args.no_video)  # if the guess missed them
     with folder.staging() as staging:
         outcome = write_run(
             scenario,

@@ -115,7 +115,7 @@ def run_entries(
 
     entries = []
     for label, s in runs:
-        start_render_process(s)
+        start_render_process(s, video=video)
         sub = folder / safe_name(label)
         sub.mkdir()
         outcome = write_run(s, sub, video=video, rerun=rerun, progress_bar=progress_bar)

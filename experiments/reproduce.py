@@ -178,7 +178,7 @@ def job_run_folder(spec_: dict, folder: str, video: bool, claim_end: float) -> d
     from experiments.run_folder import start_render_process, write_run
 
     s = build(spec_)
-    start_render_process(s)
+    start_render_process(s, video=video)
     path = Path(folder)
     path.mkdir(parents=True)
     outcome = write_run(s, path, video=video, rerun=False, progress_bar=False)

@@ -51,13 +51,18 @@ class RunOutcome:
     summary: str
 
 
-def start_render_process(scenario: Scenario, figures: bool = True) -> None:
+def start_render_process(scenario: Scenario, figures: bool = True, video: bool = False) -> None:
     """Start the helper processes early: the render process of a camera run (it imports and
-    loads its kernels while we set up) and, if the caller will write run folders
+    loads its kernels while we set up), its video process if the caller will write the video
+    (``video``, see :mod:`experiments.video_worker`) and, if the caller will write run folders
     (``figures``), the figure process (it imports matplotlib while the run goes on, see
     :mod:`experiments.figure_worker`)."""
     if scenario.sensing == "camera":
         render_worker.start_server()
+        if video:
+            from experiments import video_worker
+
+            video_worker.start()
     if figures:
         figure_worker.start()
 
@@ -74,8 +79,8 @@ def observers_for(
     out: list = [TimeseriesWriter(folder / "timeseries.csv")]
     if not (video or rerun):
         return out
+    from experiments import video_worker
     from experiments.outputs.recording import RerunRecorder
-    from experiments.outputs.video import OverlayVideo
     from sim_camera import FieldSpec
 
     camera = scenario.camera.true
@@ -100,15 +105,17 @@ def observers_for(
         adaptive = "c0" in {f.name for f in dataclasses.fields(CONTROLLERS[scenario.controller])}
         # The video comes before the recording: it is closed first, so its last packets have
         # reached the recording before that is closed.
+        # Drawn and encoded in a video process where one can be started (see
+        # experiments.video_worker: the same file, without the drawing's lock traffic here).
         out.append(
-            OverlayVideo(
+            video_worker.open_video(
                 folder / "overlay.mp4",
                 camera,
                 ref_xy,
                 height,
                 label,
-                adaptive_gains=adaptive,
-                packet_sink=recorder.add_sample if shared else None,
+                adaptive,
+                recorder.add_sample if shared else None,
             )
         )
     if recorder is not None:
@@ -219,7 +226,7 @@ def write_run(
                     worker.close()
             for ob in observers:
                 with contextlib.suppress(Exception):
-                    ob.close()
+                    getattr(ob, "abort", ob.close)()  # a helper process: stopped, not finished
             observers.clear()
             workers.clear()
             gc.collect()

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from experiments.loop import COLUMNS
+from experiments.columns import COLUMNS
 
 _COL = {name: i for i, name in enumerate(COLUMNS)}
 # BGR colours of the overlays.

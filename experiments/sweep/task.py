@@ -154,7 +154,7 @@ def run_task(
     if scenario.sensing == "camera":
         from experiments.run_folder import start_render_process
 
-        start_render_process(scenario, figures=keep_dir is not None)
+        start_render_process(scenario, figures=keep_dir is not None, video=keep_dir is not None)
     if keep_dir is None and scenario.sensing == "ideal" and len(seeds) > 1:
         try:
             data = _simulate_metrics(scenario, seeds)

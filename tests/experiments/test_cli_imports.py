@@ -121,9 +121,14 @@ def test_noise_table_without_scipy_equals_scipy_ndtri():
 def test_first_compile_is_announced_once(capsys):
     """The first-run line: printed when numba first compiles in the process, then never."""
     import numba
+    from numba.core import event
 
     from experiments import precompile
 
+    # A run in this test process may have installed the listener with the real line already.
+    for listener in precompile._installed:
+        event.unregister("numba:compile", listener)
+    precompile._installed.clear()
     precompile._announced.clear()
     precompile.announce_compiling("compiling once (test)")
     precompile.announce_compiling("compiling once (test)")  # idempotent: one listener
@@ -144,6 +149,9 @@ def test_first_compile_is_announced_once(capsys):
         assert twice(5) == 10  # compiled already: no event, no line
     assert c.count == 0
     assert "compiling" not in capsys.readouterr().err
+    for listener in precompile._installed:  # later runs in this process install their own
+        event.unregister("numba:compile", listener)
+    precompile._installed.clear()
 
 
 @pytest.mark.slow
