@@ -37,19 +37,11 @@ def start() -> None:
         if _PROCESS and _PROCESS[0].poll() is None:
             return
         _PROCESS.clear()
-        from experiments.render_worker import helper_env
+        from experiments.render_worker import spawn_piped
 
-        try:
-            proc = subprocess.Popen(
-                [sys.executable, "-m", "experiments.figure_worker"],
-                env=helper_env(),
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                close_fds=True,
-            )
-        except OSError:
-            return
-        _PROCESS.append(proc)
+        proc = spawn_piped("experiments.figure_worker")
+        if proc is not None:
+            _PROCESS.append(proc)
 
 
 class Pending:
@@ -110,14 +102,9 @@ def _forget(proc: subprocess.Popen) -> None:
 
 
 def _stop(proc: subprocess.Popen) -> None:
-    for stream in (proc.stdin, proc.stdout):
-        try:
-            stream.close()
-        except OSError:
-            pass
-    if proc.poll() is None:
-        proc.kill()
-    proc.wait()
+    from experiments.render_worker import stop_piped
+
+    stop_piped(proc)
 
 
 def _plot_here(path, curves, events, title, zoom_after) -> None:

@@ -113,6 +113,35 @@ def helper_env() -> dict:
     return env
 
 
+def spawn_piped(module: str) -> subprocess.Popen | None:
+    """A helper interpreter ``python -m module`` (figure or video process) with pipes on its
+    standard input and output, in :func:`helper_env`; None if it cannot be started."""
+    try:
+        return subprocess.Popen(
+            [sys.executable, "-m", module],
+            env=helper_env(),
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            close_fds=True,
+        )
+    except OSError:
+        return None
+
+
+def stop_piped(proc: subprocess.Popen) -> None:
+    """Stop a helper of :func:`spawn_piped` now, then close its pipes. Killed first: a thread
+    blocked writing to its pipe holds the stream's lock, and closing the stream would wait for
+    it; the kill makes that write fail at once."""
+    if proc.poll() is None:
+        proc.kill()
+    proc.wait()
+    for stream in (proc.stdin, proc.stdout):
+        try:
+            stream.close()
+        except (OSError, ValueError):
+            pass
+
+
 class _Server:
     """One render process and the loop's end of its socket."""
 

@@ -46,18 +46,9 @@ def start() -> None:
 
 
 def _spawn() -> subprocess.Popen | None:
-    from experiments.render_worker import helper_env
+    from experiments.render_worker import spawn_piped
 
-    try:
-        return subprocess.Popen(
-            [sys.executable, "-m", "experiments.video_worker"],
-            env=helper_env(),
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            close_fds=True,
-        )
-    except OSError:
-        return None
+    return spawn_piped("experiments.video_worker")
 
 
 def _take() -> subprocess.Popen | None:
@@ -74,14 +65,9 @@ def _take() -> subprocess.Popen | None:
 
 
 def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.kill()
-    proc.wait()
-    for stream in (proc.stdin, proc.stdout):
-        try:
-            stream.close()
-        except (OSError, ValueError):
-            pass
+    from experiments.render_worker import stop_piped
+
+    stop_piped(proc)
 
 
 def shutdown() -> None:
