@@ -25,23 +25,15 @@ import sys
 import threading
 from pathlib import Path
 
+from experiments.render_worker import keep_started, picklable, stop_piped
+
 _LOCK = threading.Lock()
 _PROCESS: list[subprocess.Popen] = []  # at most one
 
 
 def start() -> None:
     """Have a figure process importing matplotlib in the background (no-op if one runs)."""
-    if os.name != "posix":
-        return
-    with _LOCK:
-        if _PROCESS and _PROCESS[0].poll() is None:
-            return
-        _PROCESS.clear()
-        from experiments.render_worker import spawn_piped
-
-        proc = spawn_piped("experiments.figure_worker")
-        if proc is not None:
-            _PROCESS.append(proc)
+    keep_started(_PROCESS, _LOCK, "experiments.figure_worker")
 
 
 class Pending:
@@ -91,19 +83,13 @@ def abort() -> None:
     with _LOCK:
         procs, _PROCESS[:] = list(_PROCESS), []
     for proc in procs:
-        _stop(proc)
+        stop_piped(proc)
 
 
 def _forget(proc: subprocess.Popen) -> None:
     with _LOCK:
         if proc in _PROCESS:
             _PROCESS.remove(proc)
-    _stop(proc)
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    from experiments.render_worker import stop_piped
-
     stop_piped(proc)
 
 
@@ -124,7 +110,7 @@ def _serve(inp, out) -> None:
             _plot_here(*args)
             answer = "ok"
         except Exception as exc:  # noqa: BLE001  (sent back and raised in the run's process)
-            answer = exc
+            answer = picklable(exc)
         try:
             pickle.dump(answer, out, protocol=pickle.HIGHEST_PROTOCOL)
             out.flush()

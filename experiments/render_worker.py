@@ -104,7 +104,7 @@ class TrueTrajectory:
 
 
 def helper_env() -> dict:
-    """The environment of a helper interpreter (render or figure process): this one's, with
+    """The environment of a helper interpreter (render, figure or video process): this one's, with
     this code's folder first on ``PYTHONPATH``, so that the helper imports this same code,
     installed or not."""
     env = dict(os.environ)
@@ -113,9 +113,22 @@ def helper_env() -> dict:
     return env
 
 
+def picklable(exc: BaseException) -> BaseException:
+    """``exc``, or a RuntimeError with its type and text where it does not survive pickling
+    (PyAV's errors, for one): what a helper process sends back to be raised in the run."""
+    try:
+        pickle.loads(pickle.dumps(exc))
+    except Exception:  # noqa: BLE001  (any failure to pickle or to rebuild it)
+        return RuntimeError(f"{type(exc).__name__}: {exc}")
+    return exc
+
+
 def spawn_piped(module: str) -> subprocess.Popen | None:
     """A helper interpreter ``python -m module`` (figure or video process) with pipes on its
-    standard input and output, in :func:`helper_env`; None if it cannot be started."""
+    standard input and output, in :func:`helper_env`; None if it cannot be started, or off
+    POSIX (the helpers' pipes and signal handling are written for it)."""
+    if os.name != "posix":
+        return None
     try:
         return subprocess.Popen(
             [sys.executable, "-m", module],
@@ -126,6 +139,18 @@ def spawn_piped(module: str) -> subprocess.Popen | None:
         )
     except OSError:
         return None
+
+
+def keep_started(slot: list, lock: threading.Lock, module: str) -> None:
+    """Have ``slot`` (a list of at most one process) hold a running helper of
+    :func:`spawn_piped` for ``module``, importing in the background; a no-op while it does."""
+    with lock:
+        if slot and slot[0].poll() is None:
+            return
+        slot.clear()
+        proc = spawn_piped(module)
+        if proc is not None:
+            slot.append(proc)
 
 
 def stop_piped(proc: subprocess.Popen) -> None:
@@ -380,7 +405,7 @@ def _serve(conn: Connection) -> None:
             try:
                 frame = renderer.render(t_mid, pose_at, rng)
             except Exception as exc:  # noqa: BLE001  (handed to the loop, which raises it)
-                conn.send(("error", exc))
+                conn.send(("error", picklable(exc)))
                 continue
             if frame.image is not None:
                 slots.view(slot)[...] = frame.image

@@ -28,46 +28,27 @@ import subprocess
 import sys
 import threading
 
+from experiments.render_worker import keep_started, picklable, spawn_piped, stop_piped
+
+_MODULE = "experiments.video_worker"
 _LOCK = threading.Lock()
 _IDLE: list[subprocess.Popen] = []  # at most one process started ahead of its run
 
 
 def start() -> None:
     """Have a video process importing in the background (no-op if one is waiting)."""
-    if os.name != "posix":
-        return
-    with _LOCK:
-        if _IDLE and _IDLE[0].poll() is None:
-            return
-        _IDLE.clear()
-        proc = _spawn()
-        if proc is not None:
-            _IDLE.append(proc)
-
-
-def _spawn() -> subprocess.Popen | None:
-    from experiments.render_worker import spawn_piped
-
-    return spawn_piped("experiments.video_worker")
+    keep_started(_IDLE, _LOCK, _MODULE)
 
 
 def _take() -> subprocess.Popen | None:
     """The waiting process (started by :func:`start`), else a new one; None if none starts."""
-    if os.name != "posix":
-        return None
     with _LOCK:
         procs, _IDLE[:] = list(_IDLE), []
     for proc in procs:
         if proc.poll() is None:
             return proc
-        _stop(proc)
-    return _spawn()
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    from experiments.render_worker import stop_piped
-
-    stop_piped(proc)
+        stop_piped(proc)
+    return spawn_piped(_MODULE)
 
 
 def shutdown() -> None:
@@ -75,7 +56,7 @@ def shutdown() -> None:
     with _LOCK:
         procs, _IDLE[:] = list(_IDLE), []
     for proc in procs:
-        _stop(proc)
+        stop_piped(proc)
 
 
 class VideoProcess:
@@ -93,17 +74,16 @@ class VideoProcess:
         self._sink = packet_sink
         self._error: BaseException | None = None
         self._closed = threading.Event()
-        self._send(("open", kwargs))
         self._reader = threading.Thread(target=self._read, name="wmrlab-video-read", daemon=True)
         self._reader.start()
+        self._send(("open", kwargs))
 
     def _send(self, msg) -> None:
         try:
             pickle.dump(msg, self._proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
         except (OSError, ValueError) as exc:  # the process ended: its reason comes first
-            if hasattr(self, "_reader"):
-                self._closed.wait(timeout=10.0)  # the reader takes in its last answer
-            _stop(self._proc)
+            self._closed.wait(timeout=10.0)  # the reader takes in its last answer
+            stop_piped(self._proc)
             raise self._error or RuntimeError(f"the video process ended: {exc}") from None
 
     def _read(self) -> None:
@@ -144,13 +124,13 @@ class VideoProcess:
             raise
         self._closed.wait()
         self._reader.join()
-        _stop(self._proc)
+        stop_piped(self._proc)
         if self._error is not None:
             raise self._error
 
     def abort(self) -> None:
         """Stop the process now (the run failed or was interrupted); nothing is finished."""
-        _stop(self._proc)
+        stop_piped(self._proc)
         self._closed.wait()
 
 
@@ -170,7 +150,7 @@ def open_video(path, camera, reference_xy, marker_height, label, adaptive_gains,
         try:
             return VideoProcess(proc, kwargs, packet_sink)
         except (OSError, RuntimeError):
-            _stop(proc)
+            stop_piped(proc)
     from experiments.outputs.video import OverlayVideo
 
     return OverlayVideo(packet_sink=packet_sink, **kwargs)
@@ -206,11 +186,7 @@ def _serve(inp, out) -> None:
                 return
         except Exception as exc:  # noqa: BLE001  (sent to the run's process, which raises it)
             try:
-                pickle.loads(pickle.dumps(exc))
-            except Exception:  # noqa: BLE001  (PyAV's errors do not survive pickling)
-                exc = RuntimeError(f"{type(exc).__name__}: {exc}")
-            try:
-                answer(("error", exc))
+                answer(("error", picklable(exc)))
                 answer(("closed",))
                 out.flush()
             except (OSError, pickle.PicklingError):

@@ -247,3 +247,17 @@ def test_the_vision_warm_up_starts_no_render_process(monkeypatch):
 
     monkeypatch.setattr(render_worker, "_Server", refuse)
     warm_vision(frames=2)
+
+
+class _NeedsTwo(Exception):
+    """An exception that pickles but cannot be rebuilt (PyAV's errors are like this)."""
+
+    def __init__(self, code, text):
+        super().__init__(f"{code}: {text}")
+
+
+def test_an_error_that_does_not_survive_pickling_is_sent_as_its_text():
+    plain = ValueError("bad frame")
+    assert render_worker.picklable(plain) is plain
+    sent = render_worker.picklable(_NeedsTwo(2, "No such file"))
+    assert type(sent) is RuntimeError and str(sent) == "_NeedsTwo: 2: No such file"
