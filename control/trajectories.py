@@ -52,6 +52,13 @@ class Trajectory:
     def evaluate(self, t) -> Reference:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def evaluate_steps(self, n: int, dt: float, size: int):
+        """The reference at ``t_k = k dt`` for ``k < n`` in blocks of at most ``size`` periods,
+        without the whole table in memory: yields ``(k0, Reference)`` of the periods ``k0, k0 +
+        1, ...``. The numbers are those of ``evaluate(np.arange(n) * dt)``."""
+        for k0 in range(0, n, size):
+            yield k0, self.evaluate(np.arange(k0, min(k0 + size, n)) * dt)
+
 
 class PiecewiseArcs(Trajectory):
     """Constant (v, omega) segments, optionally repeated periodically.
@@ -214,6 +221,19 @@ class FigureEight(Trajectory):
 
     def evaluate(self, t) -> Reference:
         t = np.asarray(t, dtype=float)
+        ref = self._evaluate(t)
+        theta = np.unwrap(ref.theta.ravel()).reshape(t.shape) if t.ndim else ref.theta
+        return _with_theta(ref, theta)
+
+    def evaluate_steps(self, n: int, dt: float, size: int):
+        # theta is unwrapped along the whole run: each block continues the last one's.
+        unwrap = _Unwrapper()
+        for k0 in range(0, n, size):
+            ref = self._evaluate(np.arange(k0, min(k0 + size, n)) * dt)
+            yield k0, _with_theta(ref, unwrap(ref.theta))
+
+    def _evaluate(self, t: np.ndarray) -> Reference:
+        """The reference at ``t``, its heading wrapped to (-pi, pi]."""
         W = 2 * math.pi / self.period
         a, b = self.a, self.b
         p = W * t
@@ -226,9 +246,7 @@ class FigureEight(Trajectory):
         w = (x1 * y2 - y1 * x2) / v**2
         dv = (x1 * x2 + y1 * y2) / v
         dw = (x1 * y3 - y1 * x3) / v**2 - 2.0 * w * dv / v
-        theta = (
-            np.unwrap(np.arctan2(y1, x1).ravel()).reshape(t.shape) if t.ndim else np.arctan2(y1, x1)
-        )
+        theta = np.arctan2(y1, x1)
         return Reference(
             x=self.centre[0] + x,
             y=self.centre[1] + y,
@@ -238,6 +256,42 @@ class FigureEight(Trajectory):
             dv=dv,
             domega=dw,
         )
+
+
+def _with_theta(ref: Reference, theta: np.ndarray) -> Reference:
+    return Reference(ref.x, ref.y, theta, ref.v, ref.omega, ref.dv, ref.domega)
+
+
+class _Unwrapper:
+    """``numpy.unwrap`` (period 2 pi) of a sequence given block by block: each call returns
+    its block of what ``numpy.unwrap`` of the whole sequence returns, to the last bit (the same
+    differences and corrections, summed in the same order)."""
+
+    def __init__(self):
+        self._last: float | None = None  # the previous block's last raw value
+        self._sum = 0.0  # the corrections summed so far
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        if len(p) == 0:
+            return p.copy()
+        first = self._last is None
+        dd = np.diff(p) if first else np.diff(np.concatenate([[self._last], p]))
+        # numpy.unwrap's correction of each difference.
+        ddmod = np.mod(dd + math.pi, 2 * math.pi) - math.pi
+        np.copyto(ddmod, math.pi, where=(ddmod == -math.pi) & (dd > 0))
+        ph_correct = ddmod - dd
+        np.copyto(ph_correct, 0, where=abs(dd) < math.pi)
+        up = np.array(p, dtype=float)
+        if first:
+            sums = ph_correct.cumsum()
+            up[1:] = p[1:] + sums
+        else:
+            sums = np.add.accumulate(np.concatenate([[self._sum], ph_correct]))[1:]
+            up = p + sums
+        if len(sums):
+            self._sum = float(sums[-1])
+        self._last = float(p[-1])
+        return up
 
 
 def paper_straight() -> Trajectory:

@@ -25,6 +25,7 @@ import sys
 import threading
 from pathlib import Path
 
+from experiments import spill
 from experiments.render_worker import keep_started, picklable, stop_piped
 
 _LOCK = threading.Lock()
@@ -69,7 +70,8 @@ def plot_panels_async(path: Path, curves, events, title: str, zoom_after) -> Pen
         proc = _PROCESS[0] if _PROCESS and _PROCESS[0].poll() is None else None
     if proc is not None:
         try:
-            pickle.dump(args, proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+            # A spilled series goes by its file (experiments.spill), not through the pipe.
+            spill.Pickler(proc.stdin, protocol=pickle.HIGHEST_PROTOCOL).dump(args)
             proc.stdin.flush()
         except (OSError, pickle.PicklingError):
             _forget(proc)

@@ -55,6 +55,7 @@ from experiments.run_tables import (  # noqa: F401  (re-exported: the loop's pub
 from experiments.scenario import Scenario
 from experiments.schedule import CHECK_PERIOD, Schedule  # noqa: F401  (CHECK_PERIOD: re-exported)
 from experiments.sensing import IdealSensing, SensingStage
+from experiments.spill import FORGET_EVERY, Spill
 from experiments.step import COLUMNS  # noqa: F401  (re-exported)
 
 #: Outcomes of a run, in increasing severity.
@@ -221,8 +222,10 @@ class _Driver:
     """Runs the periods of one run up to a period asked for (the part the two drivers
     share: the schedule, the bounds and the ending)."""
 
-    def __init__(self, scenario: Scenario, tables: RunTables, sensing, log: HostLog):
+    def __init__(self, scenario: Scenario, tables: RunTables, sensing, log: HostLog, spill=None):
         self.scenario, self.tables, self.sensing, self.log = scenario, tables, sensing, log
+        self.spill: Spill | None = spill  # forgets the rows behind the run (see _forget)
+        self._forget_at = FORGET_EVERY
         self.dt = scenario.timing.control_dt
         self.sched = Schedule(
             self.dt, tables.inputs.ref.shape[0], check=tables.state.x.shape[0] == 1
@@ -242,6 +245,9 @@ class _Driver:
         return self.end.stopped
 
     def _report(self, k: int, progress) -> None:
+        if self.spill is not None and k >= self._forget_at:
+            self.spill.forget_behind(k)
+            self._forget_at = k + FORGET_EVERY
         if progress is not None and self.sched.report_due(k):
             progress(k, self.sched.n_steps)
 
@@ -250,8 +256,8 @@ class _IdealDriver(_Driver):
     """An ideal-sensing run in compiled stretches (:func:`experiments.step.ideal_run`; one
     stretch per progress report)."""
 
-    def __init__(self, scenario, tables, sensing: IdealSensing, log):
-        super().__init__(scenario, tables, sensing, log)
+    def __init__(self, scenario, tables, sensing: IdealSensing, log, spill=None):
+        super().__init__(scenario, tables, sensing, log, spill)
         n = tables.state.x.shape[0]
         kg = scenario.kinematic
         self.host = step.Host(
@@ -278,6 +284,8 @@ class _IdealDriver(_Driver):
             k_end = k_stop
             if progress is not None:  # back to Python at each progress report
                 k_end = min(max(self.sched.next_report, k + 1), k_stop)
+            if self.spill is not None:  # and to forget the rows behind
+                k_end = min(k_end, max(self._forget_at, k + 1))
             k, crossed = step.ideal_run(
                 k, k_end, self.host, t.robot, t.inputs, t.state, t.outputs, *self.held, self.bounds
             )
@@ -300,8 +308,10 @@ class _EventDriver(_Driver):
     the sensing stage, the host and the radio act; then the robot runs until the next such
     period in one compiled call (:func:`experiments.step.advance`)."""
 
-    def __init__(self, scenario, tables, sensing: SensingStage, log, radio: Radio, observers):
-        super().__init__(scenario, tables, sensing, log)
+    def __init__(
+        self, scenario, tables, sensing: SensingStage, log, radio: Radio, observers, spill=None
+    ):
+        super().__init__(scenario, tables, sensing, log, spill)
         n = tables.state.x.shape[0]
         stopped = Command(0.0, np.zeros((n, 2)), np.zeros((n, 2)), stop=True)
         self.host = _HostLaw(scenario, tables, sensing.name, log, stopped)
@@ -420,10 +430,15 @@ class Experiment:
         Keep the full time series.
     observers : sequence
         Outputs fed with the camera frames (see :func:`simulate`).
+    spill : Spill or None
+        Where the per-period tables are made (:mod:`experiments.spill`); None: in memory.
     """
 
-    def __init__(self, scenario: Scenario, record: bool = True, observers=()):
+    def __init__(
+        self, scenario: Scenario, record: bool = True, observers=(), spill: Spill | None = None
+    ):
         self.scenario, self.record, self.observers = scenario, record, observers
+        self.spill = spill
         self._driver: _Driver | None = None
 
     def reset(self, seed=None, sensing: SensingStage | None = None) -> StepInfo:
@@ -436,17 +451,17 @@ class Experiment:
         check_memory(self.scenario, n, self.record)
         sensing = make_sensing(self.scenario, seeds, run_generator) if sensing is None else sensing
         try:
-            tables = set_up(self.scenario, seeds, self.record, sensing.needs_history)
+            tables = set_up(self.scenario, seeds, self.record, sensing.needs_history, self.spill)
             link = self.scenario.radio if sensing.name != "ideal" else IDEAL_RADIO
             radio = Radio(link, run_generator(seeds[0], "radio") if n == 1 else None)
             if not radio.ideal and n != 1:
                 raise ScenarioError("a lossy or delayed radio link is simulated one seed at a time")
             log = HostLog()
             if _compiled_ideal(self.scenario, sensing):
-                self._driver = _IdealDriver(self.scenario, tables, sensing, log)
+                self._driver = _IdealDriver(self.scenario, tables, sensing, log, self.spill)
             else:
                 self._driver = _EventDriver(
-                    self.scenario, tables, sensing, log, radio, self.observers
+                    self.scenario, tables, sensing, log, radio, self.observers, self.spill
                 )
         except BaseException:
             sensing.close()
@@ -559,6 +574,7 @@ def simulate(
     progress=None,
     sensing: SensingStage | None = None,
     observers=(),
+    spill: Spill | None = None,
 ) -> SimResult:
     """Run the scenario once per seed, all runs advancing together.
 
@@ -576,8 +592,11 @@ def simulate(
         Objects with ``on_frame(frame_record, series_so_far)``, called as each camera frame
         is processed (the outputs: video, recording); the computation never calls an output
         otherwise.
+    spill : Spill or None
+        Make the per-period tables in a scratch file (:mod:`experiments.spill`), so that the
+        run's memory does not grow with its length; None: in memory.
     """
-    experiment = Experiment(scenario, record, observers)
+    experiment = Experiment(scenario, record, observers, spill)
     experiment.reset([int(s) for s in seeds], sensing)
     experiment.step(1 << 62, progress)
     return experiment.result()

@@ -39,6 +39,7 @@ from experiments.outputs.tables import (
     write_timeseries,
 )
 from experiments.scenario import Scenario
+from experiments.spill import Spill
 
 
 @dataclass
@@ -188,6 +189,8 @@ def write_run(
     (see :mod:`experiments.outputs.recording`).
 
     ``folder`` must exist; callers pass a staging folder (see :mod:`experiments.outdir`).
+    The run's per-period tables are made in unnamed scratch files there
+    (:mod:`experiments.spill`), so that its memory does not grow with its length.
     """
     from tqdm import tqdm
 
@@ -209,10 +212,16 @@ def write_run(
     # time series is formatted while the loop waits for camera frames.
     workers = [BackgroundObservers([ob]) for ob in observers]
     wall0 = time.perf_counter()
+    spill = Spill(folder)
     try:
         with ctrl_c_at_safe_points() as interrupted:
             result = simulate(
-                scenario, [scenario.seed], record=True, observers=workers, progress=progress
+                scenario,
+                [scenario.seed],
+                record=True,
+                observers=workers,
+                progress=progress,
+                spill=spill,
             )
     except BaseException:
         # Interrupted or failed: close the outputs now, with what their C libraries print on
@@ -229,6 +238,7 @@ def write_run(
                     getattr(ob, "abort", ob.close)()  # a helper process: stopped, not finished
             observers.clear()
             workers.clear()
+            spill.close()
             gc.collect()
         raise
     finally:
@@ -245,6 +255,8 @@ def write_run(
     except BaseException:
         figure_worker.abort()  # it may be writing into the folder the caller will remove
         raise
+    finally:
+        spill.close()
     return outcome
 
 

@@ -19,6 +19,7 @@ from control.encoders import wheel_counts
 from experiments import step
 from experiments.errors import ScenarioError
 from experiments.scenario import Scenario
+from experiments.spill import CHUNK_ROWS, Spill, forget
 from experiments.step import COLUMNS
 
 #: Child index of each consumer's random stream in ``SeedSequence(seed).spawn``.
@@ -89,7 +90,9 @@ def check_memory(scenario: Scenario, n: int, record: bool) -> None:
         )
 
 
-def preview_feedforward(ref_table: np.ndarray, dt: float, window: float) -> None:
+def preview_feedforward(
+    ref_table: np.ndarray, dt: float, window: float, block: int = CHUNK_ROWS
+) -> None:
     """Average the feedforward columns of a reference table (v_r, omega_r; rows every ``dt``)
     over a centred window of ``window`` seconds, in place, and make their rates (dv_r,
     domega_r) the derivatives of the averages (``KanayamaGains.preview``).
@@ -97,48 +100,83 @@ def preview_feedforward(ref_table: np.ndarray, dt: float, window: float) -> None
     The window is the odd number of rows nearest to ``window / dt``; before the first row and
     after the last the reference is taken to hold its first and last velocities. The posture
     columns are left as they are: errors are still measured against the reference itself.
+
+    The table is worked on ``block`` rows at a time (each forgotten once done, see
+    :mod:`experiments.spill`), with the rows around each block it needs: the numbers are those
+    of ``numpy.convolve`` and ``numpy.gradient`` on the whole columns.
     """
     n = max(int(round(window / dt)) // 2 * 2 + 1, 1)
-    if n == 1 or len(ref_table) < 2:
+    rows = len(ref_table)
+    if n == 1 or rows < 2:
         return
     kernel = np.full(n, 1.0 / n)
     half = n // 2
+    block = max(int(block), 1)
     for c in (3, 4):
         col = ref_table[:, c]
-        padded = np.concatenate([np.full(half, col[0]), col, np.full(half, col[-1])])
-        ref_table[:, c] = np.convolve(padded, kernel, mode="valid")
-    ref_table[:, 5] = np.gradient(ref_table[:, 3], dt)
-    ref_table[:, 6] = np.gradient(ref_table[:, 4], dt)
+        first, last = col[0], col[-1]
+        behind = np.full(half, first)  # the `half` values before the block, as they were
+        for a in range(0, rows, block):
+            b = min(a + block, rows)
+            ahead = col[b : min(b + half, rows)]
+            padded = np.concatenate([behind, col[a:b], ahead, np.full(half - len(ahead), last)])
+            behind = padded[b - a : b - a + half].copy()  # col[b - half : b], not yet averaged
+            col[a:b] = np.convolve(padded, kernel, mode="valid")
+            forget(ref_table[a:b])
+    # numpy.gradient with uniform spacing, edge order 1.
+    for c, d in ((3, 5), (4, 6)):
+        for a in range(0, rows, block):
+            b = min(a + block, rows)
+            lo, hi = max(a - 1, 0), min(b + 1, rows)
+            f = ref_table[lo:hi, c]
+            out = np.empty(hi - lo)
+            out[1:-1] = (f[2:] - f[:-2]) / (2.0 * dt)
+            if lo == 0:
+                out[0] = (f[1] - f[0]) / dt
+            if hi == rows:
+                out[-1] = (f[-1] - f[-2]) / dt
+            ref_table[a:b, d] = out[a - lo : a - lo + (b - a)]
+            forget(ref_table[a:b])
 
 
-def _inputs(scenario: Scenario, seeds: list[int], t_grid: np.ndarray, trajectory) -> step.Inputs:
-    """The per-period tables: reference, true mass and inertia, disturbance, window."""
-    ref = trajectory.evaluate(t_grid)
-    ref_table = np.ascontiguousarray(
-        np.column_stack([ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.dv, ref.domega])
-    )
-    if scenario.kinematic.preview > 0:
-        preview_feedforward(ref_table, scenario.timing.control_dt, scenario.kinematic.preview)
+def _inputs(
+    scenario: Scenario, seeds: list[int], n_steps: int, trajectory, spill: Spill
+) -> step.Inputs:
+    """The per-period tables: reference, true mass and inertia, disturbance, window.
+
+    Filled in blocks of :data:`experiments.spill.CHUNK_ROWS` periods (each forgotten once
+    written), so that setting up a long run needs no more memory than a short one; the
+    numbers are those of the whole table at once (``t_k = k dt``, every formula per period).
+    """
+    dt = scenario.timing.control_dt
+    ref_table = spill.zeros((n_steps, 7))
+    m_true, I_true = spill.zeros(n_steps), spill.zeros(n_steps)
+    d_index, window = spill.zeros(n_steps, np.int64), spill.zeros(n_steps, np.int64)
     condition = scenario.selected_condition()
-    m_true, I_true = ParameterSchedule(scenario.robot, condition.parameter_changes).sample(t_grid)
+    schedule = ParameterSchedule(scenario.robot, condition.parameter_changes)
     dist = condition.disturbance
+    edges = np.asarray(scenario.window_edges())
+    for k0, ref in trajectory.evaluate_steps(n_steps, dt, CHUNK_ROWS):
+        k1 = k0 + len(ref.x)
+        t = np.arange(k0, k1) * dt
+        block = ref_table[k0:k1]
+        for c, col in enumerate((ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.dv, ref.domega)):
+            block[:, c] = col
+        m_true[k0:k1], I_true[k0:k1] = schedule.sample(t)
+        d_index[k0:k1] = [dist.index(tk) for tk in t] if dist is not None else -1
+        window[k0:k1] = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(edges) - 2)
+        for table in (block, m_true[k0:k1], I_true[k0:k1], d_index[k0:k1], window[k0:k1]):
+            forget(table)
+    if scenario.kinematic.preview > 0:
+        preview_feedforward(ref_table, dt, scenario.kinematic.preview)
     if dist is not None:
         tables = np.stack(
             [dist.sample(run_generator(s, "disturbance"), scenario.duration) for s in seeds]
         )
-        d_index = np.array([dist.index(t) for t in t_grid])
     else:
         tables = np.zeros((len(seeds), 1, 2))
-        d_index = np.full(len(t_grid), -1)
-    edges = np.asarray(scenario.window_edges())
-    window = np.clip(np.searchsorted(edges, t_grid, side="right") - 1, 0, len(edges) - 2)
     return step.Inputs(
-        ref_table,
-        np.ascontiguousarray(m_true, float),
-        np.ascontiguousarray(I_true, float),
-        np.ascontiguousarray(tables, float),
-        d_index.astype(np.int64),
-        window.astype(np.int64),
+        ref_table, m_true, I_true, np.ascontiguousarray(tables, float), d_index, window
     )
 
 
@@ -185,19 +223,26 @@ def _state(scenario: Scenario, controller, n: int) -> step.State:
     )
 
 
-def set_up(scenario: Scenario, seeds: list[int], record: bool, needs_history: bool) -> RunTables:
-    """Every table and record of a run of the scenario for these seeds."""
+def set_up(
+    scenario: Scenario,
+    seeds: list[int],
+    record: bool,
+    needs_history: bool,
+    spill: Spill | None = None,
+) -> RunTables:
+    """Every table and record of a run of the scenario for these seeds. The per-period ones
+    (inputs, time series, history) are made by ``spill`` (in memory when None; see
+    :mod:`experiments.spill`)."""
+    spill = spill if spill is not None else Spill(None)
     n = len(seeds)
-    dt = scenario.timing.control_dt
-    n_steps = int(round(scenario.duration / dt))
-    t_grid = np.arange(n_steps) * dt
+    n_steps = int(round(scenario.duration / scenario.timing.control_dt))
     trajectory = scenario.make_trajectory()
-    inputs = _inputs(scenario, seeds, t_grid, trajectory)
+    inputs = _inputs(scenario, seeds, n_steps, trajectory, spill)
     controller = scenario.make_controller()
     acc = Accumulator.zeros(n, scenario.window_edges())
-    history = np.zeros((n_steps + 1, n, 5)) if needs_history else None
+    history = spill.zeros((n_steps + 1, n, 5)) if needs_history else None
     outputs = step.Outputs(
-        np.zeros((n, n_steps if record else 0, len(COLUMNS))),
+        spill.zeros((n, n_steps if record else 0, len(COLUMNS)), period_axis=1),
         history if history is not None else np.zeros((0, n, 5)),
         acc.count,
         acc.pos_sq,

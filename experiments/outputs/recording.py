@@ -17,9 +17,10 @@ Timeline ``sim_time`` (simulated seconds). Entities:
 - ``errors/...``, ``velocity/...``, ``torque/...``, ``gains/...``: the controller's time series
   (decimated to ``series_rate`` Hz); ``vision/...``: per-frame vision error against the truth.
 
-Video samples are sent as they come, in columns of :data:`SAMPLES_PER_SEND` (the memory held
-does not grow with the run's length); the other per-frame entities are sent as columns when the
-run ends, then the file is closed (footer written) by :meth:`close`.
+Video samples are sent as they come, in columns of :data:`SAMPLES_PER_SEND`; the other
+per-frame entities and the time series are sent as columns when the run ends, or every
+:data:`SERIES_SECONDS_PER_SEND` simulated seconds in a longer run (so the memory held does not
+grow with the run's length), then the file is closed (footer written) by :meth:`close`.
 """
 
 from __future__ import annotations
@@ -33,10 +34,14 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from experiments import spill
 from experiments.loop import COLUMNS
 from experiments.outputs.video import frame_rate
 
 _COL = {name: i for i, name in enumerate(COLUMNS)}
+#: Longest stretch of the time series, and of the per-frame entities, sent in one column per
+#: entity, simulated s (the memory held for them does not grow beyond it).
+SERIES_SECONDS_PER_SEND = 300.0
 
 
 def blueprint() -> rrb.Blueprint:
@@ -233,13 +238,19 @@ class RerunRecorder:
         self._truth.append(fr.truth)
         self._estimate.append(fr.estimate if fr.found else None)
         self._corners.append(fr.corners_px)
+        if self._t[-1] - self._t[0] >= SERIES_SECONDS_PER_SEND:
+            self._send_frame_columns()  # a long run: what it holds does not grow
 
     def _send_frames(self) -> None:
-        """The per-frame entities, as columns on ``sim_time``."""
-        rec = self.rec
+        """The rest of the video and the per-frame entities."""
         if self._enc is not None:
             self._add_encoded(self._enc.flush())
         self._send_samples()
+        self._send_frame_columns()
+
+    def _send_frame_columns(self) -> None:
+        """The per-frame entities kept so far, as columns on ``sim_time``."""
+        rec = self.rec
         if not self._t:
             return
         t = np.array(self._t)
@@ -306,13 +317,27 @@ class RerunRecorder:
                     strips=strips, colors=[yellow] * len(strips)
                 ).partition(has_corners.astype(int)),
             )
+        self._t, self._truth, self._estimate, self._corners = [], [], [], []
 
     def finish(self, result) -> None:
-        """Log the time series of run 0 of ``result`` and close the file."""
+        """Log the time series of run 0 of ``result`` and close the file.
+
+        The series is read in blocks (forgotten once read, see :mod:`experiments.spill`) and
+        sent in columns of at most :data:`SERIES_SECONDS_PER_SEND` simulated seconds, so the
+        memory this takes does not grow with the run's length (a run up to that long is sent
+        in one column per entity)."""
         rows = result.records[0]
         dt = result.scenario.timing.control_dt
         every = max(int(round(1.0 / (self.series_rate * dt))), 1)
-        rows = rows[::every]
+        span = every * max(int(round(SERIES_SECONDS_PER_SEND / dt)) // every, 1)
+        read = every * max(spill.CHUNK_ROWS // every, 1)
+        for a in range(0, max(len(rows), 1), span):  # an empty series: one empty send
+            # Blocks of multiples of `every` rows: together, rows[::every] of this span.
+            part = [b[::every].copy() for b in spill.chunks(rows[a : a + span], read)]
+            self._send_series(np.concatenate(part) if part else rows[:0])
+        self.close()
+
+    def _send_series(self, rows: np.ndarray) -> None:
         t = rows[:, _COL["t"]]
         col = {name: rows[:, i] for name, i in _COL.items()}
         series = {
@@ -335,7 +360,6 @@ class RerunRecorder:
                 indexes=[rr.TimeColumn("sim_time", duration=t)],
                 columns=rr.Scalars.columns(scalars=values),
             )
-        self.close()
 
     def close(self) -> None:
         """Send the frames' columns and write the file's footer."""

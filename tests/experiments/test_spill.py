@@ -1,0 +1,206 @@
+"""experiments.spill: a run's per-period tables in a scratch file, forgotten behind the run.
+
+What is checked: the values a spilled array holds survive forgetting (they come back from the
+file), forgetting does give the memory back (the process's resident set, read from /proc),
+a spilled run computes the same numbers as one in memory, the tables built in blocks are the
+whole-table ones to the last bit, and a spilled array crosses to another process by reference.
+"""
+
+from __future__ import annotations
+
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from control.trajectories import TRAJECTORIES, _Unwrapper, make_trajectory
+from experiments import run_tables, spill
+from experiments.loop import simulate
+from experiments.run_tables import set_up
+from experiments.scenario import get_scenario
+
+linux = pytest.mark.skipif(not spill.available(), reason="spilling needs Linux")
+
+
+def _rss_mib() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    raise AssertionError("no VmRSS")
+
+
+@linux
+def test_a_spilled_array_is_in_an_unnamed_file_and_keeps_its_values_when_forgotten(tmp_path):
+    s = spill.Spill(tmp_path)
+    arr = s.zeros((1 << 17, 32))  # 32 MiB
+    assert spill._mapping(arr) is not None
+    assert list(tmp_path.iterdir()) == []  # nothing a user could see or would have to remove
+    assert not arr.any()  # zero-filled
+    spill.forget(arr)
+    before = _rss_mib()
+    arr[:] = np.arange(arr.size, dtype=float).reshape(arr.shape)
+    written = _rss_mib()
+    assert written - before > 24  # the pages are in memory once written
+    spill.forget(arr)
+    assert written - _rss_mib() > 24  # ... and leave it when forgotten
+    # The data stays in the file: reading brings it back.
+    assert np.array_equal(arr, np.arange(arr.size, dtype=float).reshape(arr.shape))
+    s.close()
+    assert arr[-1, -1] == arr.size - 1  # the mapping outlives the file's handle
+
+
+@linux
+def test_forget_behind_keeps_the_recent_rows_and_ignores_other_arrays(tmp_path):
+    s = spill.Spill(tmp_path)
+    rec = s.zeros((1, 50_000, 30), period_axis=1)
+    hist = s.zeros((50_001, 1, 5))
+    rec[:] = 1.0
+    hist[:] = 2.0
+    s.forget_behind(40_000)
+    assert (rec == 1.0).all() and (hist == 2.0).all()
+    plain = np.ones(10_000)
+    spill.forget(plain)  # not spilled: left alone
+    spill.forget(rec[0, ::2])  # not contiguous: left alone
+    assert plain.all()
+    small = s.zeros(10)  # too small to be worth a file: in memory
+    assert spill._mapping(small) is None
+    assert spill._mapping(spill.Spill(None).zeros((1 << 17, 8))) is None
+
+
+@linux
+def test_a_spilled_array_goes_to_another_process_by_reference(tmp_path):
+    s = spill.Spill(tmp_path)
+    arr = s.zeros((100_000, 3))
+    arr[:] = np.random.default_rng(3).normal(size=arr.shape)
+    data = pickle.dumps(arr[10:20_010], protocol=pickle.HIGHEST_PROTOCOL)
+    assert len(data) > arr[10:20_010].nbytes  # by value with a plain pickler
+    import io
+
+    buf = io.BytesIO()
+    spill.Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL).dump({"rows": arr[10:20_010]})
+    assert len(buf.getvalue()) < 1000  # by reference: the file's path, offset and shape
+    code = (
+        "import pickle, sys; d = pickle.load(sys.stdin.buffer); "
+        "sys.stdout.write(d['rows'].tobytes().hex())"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], input=buf.getvalue(), capture_output=True, check=True
+    )
+    assert bytes.fromhex(out.stdout.decode()) == arr[10:20_010].tobytes()
+
+
+class _Counting(spill.Spill):
+    def __init__(self, folder):
+        super().__init__(folder)
+        self.calls = []
+
+    def forget_behind(self, k):
+        self.calls.append(k)
+        super().forget_behind(k)
+
+
+@linux
+@pytest.mark.parametrize("progress", [None, lambda done, total: None])
+def test_a_spilled_run_computes_the_numbers_of_one_in_memory(tmp_path, progress):
+    s = get_scenario("paper-round-rectangle").with_options(condition="disturbed", duration=12.0)
+    plain = simulate(s, [0], progress=progress)
+    counting = _Counting(tmp_path)
+    spilled = simulate(s, [0], progress=progress, spill=counting)
+    assert spill._mapping(spilled.records) is not None
+    # Forgotten every FORGET_EVERY periods, as the run went.
+    assert len(counting.calls) >= 12_000 // spill.FORGET_EVERY - 1
+    assert np.array_equal(plain.records, spilled.records)
+    assert np.array_equal(plain.acc.pos_sq, spilled.acc.pos_sq)
+    assert np.array_equal(plain.final_c, spilled.final_c)
+
+
+@pytest.mark.parametrize(
+    "name", ["paper-round-rectangle", "field-figure-eight", "field-circle", "paper-straight"]
+)
+def test_tables_built_in_blocks_are_the_whole_tables(monkeypatch, name):
+    """Blocks of 997 periods (preview, parameter changes and disturbance included) give the
+    tables of one block, to the last bit."""
+    s = get_scenario(name).with_options(duration=8.0)
+    if s.selected_condition().disturbance is None and "disturbed" in s.conditions:
+        s = s.with_options(condition="disturbed")
+    whole = set_up(s, [0, 1], record=False, needs_history=False).inputs
+    monkeypatch.setattr(run_tables, "CHUNK_ROWS", 997)
+    blocks = set_up(s, [0, 1], record=False, needs_history=False).inputs
+    for field in whole._fields:
+        assert np.array_equal(getattr(whole, field), getattr(blocks, field)), field
+
+
+@pytest.mark.parametrize("name", sorted(TRAJECTORIES))
+def test_a_reference_evaluated_in_blocks_is_the_whole_evaluation(name):
+    traj = make_trajectory(name)
+    n, dt = 70_001, 0.001
+    whole = traj.evaluate(np.arange(n) * dt)
+    for size in (1_000, 4_096, 65_536):
+        parts = list(traj.evaluate_steps(n, dt, size))
+        assert [k0 for k0, _ in parts] == list(range(0, n, size))
+        for field in ("x", "y", "theta", "v", "omega", "dv", "domega"):
+            got = np.concatenate([getattr(ref, field) for _, ref in parts])
+            assert np.array_equal(got, getattr(whole, field)), (size, field)
+
+
+def test_unwrapping_in_blocks_is_numpy_unwrap():
+    rng = np.random.default_rng(7)
+    # A heading that turns many times, wrapped, with jumps of exactly +-pi on the boundary.
+    p = np.angle(np.exp(1j * np.cumsum(rng.normal(0.0, 1.2, 5000))))
+    p[100], p[101] = -np.pi, 0.0
+    unwrap = _Unwrapper()
+    cuts = np.sort(rng.choice(np.arange(1, len(p)), 40, replace=False))
+    got = np.concatenate([unwrap(b) for b in np.split(p, cuts)])
+    assert np.array_equal(got, np.unwrap(p))
+
+
+@linux
+def test_a_full_disk_makes_the_table_in_memory(tmp_path, monkeypatch):
+    import errno
+    import os
+
+    def full(fd, offset, length):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "posix_fallocate", full)
+    arr = spill.Spill(tmp_path).zeros((1 << 16, 8))
+    assert spill._mapping(arr) is None and arr.shape == (1 << 16, 8) and not arr.any()
+
+
+@pytest.mark.slow
+def test_a_long_runs_recording_is_sent_in_blocks_with_the_same_values(tmp_path, monkeypatch):
+    """With blocks of 1 s (a long run's 300 s, shrunk) and reads of 1000 rows, the recording
+    holds every sample of the time series and of the frames, with the values of the run."""
+    from rerun.chunk import RrdReader
+
+    from experiments.loop import COLUMNS
+    from experiments.outputs import recording
+    from experiments.run_folder import write_run
+    from experiments.scenario import load_scenario_file
+
+    monkeypatch.setattr(recording, "SERIES_SECONDS_PER_SEND", 1.0)
+    monkeypatch.setattr(spill, "CHUNK_ROWS", 1000)
+    path = tmp_path / "s.toml"
+    path.write_text('base = "field-round-rectangle"\nstart = [0.0, -0.95, 0.0]\nduration = 3.5\n')
+    folder = tmp_path / "out"
+    folder.mkdir()
+    outcome = write_run(load_scenario_file(path), folder, video=False, progress_bar=False)
+    rows = np.array(outcome.result.records[0][::5])  # 200 Hz of 1 kHz
+    e1, times, chunks, frames = [], [], {}, 0
+    for chunk in RrdReader(folder / "recording.rrd").stream():
+        chunks[chunk.entity_path] = chunks.get(chunk.entity_path, 0) + 1
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == "/errors/e1":
+            e1 += [x[0] for x in batch.column("Scalars:scalars").to_pylist()]
+            times += batch.column("sim_time").cast("int64").to_pylist()
+        elif chunk.entity_path == "/camera/truth":
+            frames += chunk.num_rows
+    order = np.argsort(times, kind="stable")
+    assert np.array_equal(np.array(e1)[order], rows[:, COLUMNS.index("e1")])  # to the last bit
+    # Every sample's time once (Rerun keeps whole nanoseconds).
+    assert np.abs(np.sort(times) - rows[:, COLUMNS.index("t")] * 1e9).max() <= 1.0
+    assert frames == outcome.metrics["vision"]["frames"]
+    assert chunks["/errors/e1"] >= 4 and chunks["/camera/truth"] >= 3  # sent in blocks
