@@ -8,7 +8,7 @@ and the frames in flight; the work on each frame (render process, vision thread)
 from __future__ import annotations
 
 from experiments import render_worker
-from experiments.sensing.pipeline import FramePipeline, FrameRecord
+from experiments.sensing.pipeline import FrameLog, FramePipeline, FrameRecord
 from experiments.sensing.stage import Observation
 from experiments.sensing.timing import FrameTiming
 
@@ -110,7 +110,7 @@ class CameraSensing:
             renderer.camera.fps, sensor.exposure, sensor.field_offsets(renderer.camera.fps)
         )
         self.next_index = 0
-        self.frames: list[FrameRecord] = []
+        self.frames = FrameLog()  # every frame's numbers (the records go to the outputs)
         self._new: list[FrameRecord] = []
         self._next_due = 0.0  # earliest time poll has anything to do, s
         self._jobs: list[_Job] = []  # in frame order, until collected and polled

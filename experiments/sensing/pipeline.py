@@ -39,7 +39,8 @@ class FrameRecord:
     estimate : ndarray of shape (3,) or None
         That measurement (x, y, theta) for the instant ``t``.
     corners_px : ndarray of shape (4, 2) or None
-        Detected marker corners, pixels.
+        Detected marker corners, pixels. Like the image, for the observers only: the run's
+        :class:`FrameLog` does not keep them.
     t_available : float
         When the result reached the host (exposure end + processing latency), s.
     status : str
@@ -64,6 +65,75 @@ class FrameRecord:
     compute_time: float
     dropped: bool
     search: str = ""
+
+
+class FrameLog:
+    """The frame records of a run, kept as numbers: about 100 bytes a frame instead of the
+    kilobyte of a :class:`FrameRecord` with its arrays, so that a long camera run's memory does
+    not grow with the frames. A sequence of :class:`FrameRecord` (``len``, iteration,
+    indexing), each rebuilt with the values it was appended with, without its image and
+    marker corners."""
+
+    #: index, t, truth x y theta, found, estimate x y theta (nan: none), t_available, status,
+    #: compute_time, dropped, search (status and search: codes into ``_texts``).
+    _WIDTH = 14
+
+    def __init__(self):
+        self._rows = np.empty((256, self._WIDTH))
+        self._n = 0
+        self._texts: list[str] = []
+        self._codes: dict[str, int] = {}
+
+    def _code(self, text: str) -> int:
+        code = self._codes.get(text)
+        if code is None:
+            code = self._codes[text] = len(self._texts)
+            self._texts.append(text)
+        return code
+
+    def append(self, f: FrameRecord) -> None:
+        if self._n == len(self._rows):
+            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
+        est = (math.nan,) * 3 if f.estimate is None else tuple(f.estimate)
+        self._rows[self._n] = (
+            f.index,
+            f.t,
+            *f.truth,
+            f.found,
+            *est,
+            f.t_available,
+            self._code(f.status),
+            f.compute_time,
+            f.dropped,
+            self._code(f.search),
+        )
+        self._n += 1
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, i: int) -> FrameRecord:
+        if not -self._n <= i < self._n:
+            raise IndexError(i)
+        r = self._rows[i % self._n]
+        found = bool(r[5])
+        return FrameRecord(
+            index=int(r[0]),
+            t=float(r[1]),
+            image=None,
+            truth=r[2:5].copy(),
+            found=found,
+            estimate=r[6:9].copy() if found else None,
+            corners_px=None,
+            t_available=float(r[9]),
+            status=self._texts[int(r[10])],
+            compute_time=float(r[11]),
+            dropped=bool(r[12]),
+            search=self._texts[int(r[13])],
+        )
+
+    def __iter__(self):
+        return (self[i] for i in range(self._n))
 
 
 class FramePipeline:
