@@ -204,3 +204,44 @@ def test_a_long_runs_recording_is_sent_in_blocks_with_the_same_values(tmp_path, 
     assert np.abs(np.sort(times) - rows[:, COLUMNS.index("t")] * 1e9).max() <= 1.0
     assert frames == outcome.metrics["vision"]["frames"]
     assert chunks["/errors/e1"] >= 4 and chunks["/camera/truth"] >= 3  # sent in blocks
+
+
+def test_the_frame_log_gives_back_the_records_it_was_given():
+    from experiments.sensing.pipeline import FrameLog, FrameRecord
+
+    rng = np.random.default_rng(5)
+    log, given = FrameLog(), []
+    for i in range(600):  # past the first allocation of 256 rows
+        found = bool(i % 3)
+        rec = FrameRecord(
+            index=i,
+            t=i / 29.97 + 1e-17 * i,
+            image=np.zeros((2, 2), np.uint8),
+            truth=rng.normal(size=3),
+            found=found,
+            estimate=rng.normal(size=3) if found else None,
+            corners_px=rng.normal(size=(4, 2)) if found else None,
+            t_available=i / 29.97 + 0.05,
+            status=("tracking", "coasting", "lost")[i % 3],
+            compute_time=float(rng.random()),
+            dropped=i % 7 == 0,
+            search=("roi", "full", "")[i % 3],
+        )
+        log.append(rec)
+        given.append(rec)
+    assert len(log) == 600 and log[-1].index == 599
+    for a, b in zip(log, given, strict=True):
+        assert a.image is None and a.corners_px is None  # the outputs' only
+        assert (a.index, a.t, a.found, a.t_available) == (b.index, b.t, b.found, b.t_available)
+        assert (a.status, a.compute_time, a.dropped, a.search) == (
+            b.status,
+            b.compute_time,
+            b.dropped,
+            b.search,
+        )
+        assert np.array_equal(a.truth, b.truth)
+        assert (a.estimate is None) == (b.estimate is None)
+        if b.estimate is not None:
+            assert np.array_equal(a.estimate, b.estimate)
+    with pytest.raises(IndexError):
+        log[600]
