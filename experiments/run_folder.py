@@ -39,7 +39,7 @@ from experiments.outputs.tables import (
     write_timeseries,
 )
 from experiments.scenario import Scenario
-from experiments.spill import Spill
+from experiments.spill import Spill, steady_heap
 
 
 @dataclass
@@ -213,6 +213,7 @@ def write_run(
     workers = [BackgroundObservers([ob]) for ob in observers]
     wall0 = time.perf_counter()
     spill = Spill(folder)
+    steady_heap()
     try:
         with ctrl_c_at_safe_points() as interrupted:
             result = simulate(

@@ -109,6 +109,37 @@ class Spill:
         self._arrays.clear()
 
 
+#: glibc's ``M_MMAP_THRESHOLD`` option of ``mallopt`` and the value :func:`steady_heap` sets.
+_M_MMAP_THRESHOLD = -3
+MMAP_THRESHOLD = 256 * 1024
+_HEAP: list[bool] = []
+
+
+def steady_heap() -> None:
+    """Have glibc map every block of 256 KiB or more on its own, and unmap it when freed.
+
+    A camera run's frames pass through buffers of a megabyte or more (the image, its copies,
+    what is pickled to the helper processes), allocated and freed on several threads. By
+    default glibc raises its mapping threshold to the largest block freed so far, so these
+    come from the heap after the first, which then grows with the run (about 0.05 MiB per
+    simulated second with every output on) although nothing in it is live. A fixed threshold
+    keeps the process's memory flat; the whole command measured no slower (farm-bench A/B 0.99
+    over 4 pairs). Once per process; no-op without glibc."""
+    if _HEAP:
+        return
+    _HEAP.append(True)
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import ctypes.util
+
+    try:
+        mallopt = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").mallopt
+        mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)
+    except (OSError, AttributeError):
+        pass
+
+
 def _mapping(arr: np.ndarray):
     """(start address, mmap, file) of the spilled mapping ``arr`` lies in, or None."""
     if not isinstance(arr, np.ndarray) or arr.size == 0:

@@ -41,7 +41,7 @@ from experiments.outputs.video import frame_rate
 _COL = {name: i for i, name in enumerate(COLUMNS)}
 #: Longest stretch of the time series, and of the per-frame entities, sent in one column per
 #: entity, simulated s (the memory held for them does not grow beyond it).
-SERIES_SECONDS_PER_SEND = 300.0
+SERIES_SECONDS_PER_SEND = 60.0
 
 
 def blueprint() -> rrb.Blueprint:

@@ -172,7 +172,7 @@ def test_a_full_disk_makes_the_table_in_memory(tmp_path, monkeypatch):
 
 @pytest.mark.slow
 def test_a_long_runs_recording_is_sent_in_blocks_with_the_same_values(tmp_path, monkeypatch):
-    """With blocks of 1 s (a long run's 300 s, shrunk) and reads of 1000 rows, the recording
+    """With blocks of 1 s (a long run's 60 s, shrunk) and reads of 1000 rows, the recording
     holds every sample of the time series and of the frames, with the values of the run."""
     from rerun.chunk import RrdReader
 
