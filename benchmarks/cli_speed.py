@@ -17,8 +17,10 @@ cache loading, the run, writing the outputs, teardown), printed as min / median 
 - with ``--long``, the peak memory of a 600 s run (``--no-video --no-rerun`` and all outputs)
   and its growth per simulated second against the 60 s runs.
 
-Peak RSS is the largest resident set of the ``wmrlab`` process (``wait4``'s ``ru_maxrss``);
-the render process is a child of it and not counted. The load average is printed first and
+Peak RSS is the largest resident set of the ``wmrlab`` process (``wait4``'s ``ru_maxrss``: the
+process itself, or a child it waited for if that was larger, never a sum). The 600 s runs also
+print the peak of each helper process (render, video, figure), read from ``/proc`` (their
+``VmHWM``, every 0.2 s) while the run goes. The load average is printed first and
 last: on a busy machine the figures are pessimistic.
 
 Floors (issue 14): cold default run under 20 s; paper run / naive loop at most 0.6; default
@@ -36,6 +38,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -45,17 +48,66 @@ HERE = Path(__file__).resolve().parent
 COMPILING = "compiling the simulation kernels once"
 
 
+class HelperPeaks(threading.Thread):
+    """Peak resident set (``VmHWM``, MiB) of each descendant of ``pid``, by its module name
+    (``experiments.render_worker`` ...), read from ``/proc`` every 0.2 s until :meth:`stop`."""
+
+    def __init__(self, pid: int):
+        super().__init__(daemon=True)
+        self.pid, self.peaks = pid, {}
+        self._done = threading.Event()
+
+    def _children(self, pid: int) -> list[int]:
+        try:
+            kids = [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+        except OSError:
+            return []
+        return kids + [g for k in kids for g in self._children(k)]
+
+    def run(self) -> None:
+        while not self._done.wait(0.2):
+            for pid in self._children(self.pid):
+                try:
+                    argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                    status = Path(f"/proc/{pid}/status").read_text()
+                except OSError:
+                    continue
+                name = next((a.decode() for a in argv if a.startswith(b"experiments.")), None)
+                if name is None or "VmHWM:" not in status:
+                    continue
+                hwm = int(status.split("VmHWM:")[1].split()[0]) / 1024.0
+                short = name.removeprefix("experiments.").removesuffix("_worker")
+                self.peaks[short] = max(self.peaks.get(short, 0.0), hwm)
+
+    def stop(self) -> dict:
+        self._done.set()
+        self.join()
+        return self.peaks
+
+
 def timed(
-    cmd: list[str], env: dict | None = None, cwd: Path | None = None, compiles: bool | None = None
+    cmd: list[str],
+    env: dict | None = None,
+    cwd: Path | None = None,
+    compiles: bool | None = None,
+    helpers: dict | None = None,
 ):
     """(wall s, peak RSS MiB) of one process; raises if it fails, or if ``compiles`` is given
-    and the first-run line is not printed exactly once (True) or printed at all (False)."""
+    and the first-run line is not printed exactly once (True) or printed at all (False).
+    ``helpers``, if given, receives the helper processes' peaks (:class:`HelperPeaks`)."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(
         cmd, env=env, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
     )
+    watch = None
+    if helpers is not None and Path("/proc/self/status").exists():
+        watch = HelperPeaks(proc.pid)
+        watch.start()
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
+    if watch is not None:
+        for name, peak in watch.stop().items():
+            helpers[name] = max(helpers.get(name, 0.0), peak)
     proc.returncode = os.waitstatus_to_exitcode(status)
     err = proc.stderr.read().decode(errors="replace")
     proc.stderr.close()
@@ -83,12 +135,15 @@ def series(
     env_for=None,
     simulated: float | None = None,
     compiles: bool | None = None,
+    helpers: dict | None = None,
 ):
     walls, rss = [], []
     for i in range(repeat):
         with tempfile.TemporaryDirectory() as tmp:
             env = dict(os.environ) if env_for is None else env_for(i)
-            wall, mem = timed(make_cmd(Path(tmp)), env=env, cwd=Path(tmp), compiles=compiles)
+            wall, mem = timed(
+                make_cmd(Path(tmp)), env=env, cwd=Path(tmp), compiles=compiles, helpers=helpers
+            )
         walls.append(wall)
         rss.append(mem)
     med = statistics.median(walls)
@@ -217,6 +272,7 @@ def main() -> None:
                 ("--no-video --no-rerun", ["--no-video", "--no-rerun"], rss_bare),
                 ("all outputs", [], rss_all),
             ):
+                peaks: dict = {}
                 _, rss600 = series(
                     f"warm: 600 s run, {label}",
                     lambda tmp, flags=flags: [
@@ -233,11 +289,15 @@ def main() -> None:
                     lambda i: warm_env,
                     simulated=600.0,
                     compiles=False,
+                    helpers=peaks,
                 )
                 print(
                     f"{'  peak RSS growth, 60 s -> 600 s':46s} "
                     f"{(rss600 - rss60) / 540.0:.3f} MiB per simulated second"
                 )
+                if peaks:
+                    listed = ", ".join(f"{k} {v:.0f}" for k, v in sorted(peaks.items()))
+                    print(f"{'  helper processes, peak RSS (MiB)':46s} {listed}")
         print(load())
     finally:
         for d in cache.parent.glob(f"{cache.name}*"):
