@@ -185,40 +185,50 @@ def write_frames(path: Path, frames) -> None:
     when the result reached the host, s; ``status`` of the tracker, ``dropped`` 0/1,
     ``search`` "roi", "predicted" or "full", ``compute_ms`` wall time of the vision step.
     """
-    lines = [",".join(FRAME_COLUMNS)]
-    for f in frames:
-        est = ["", "", ""] if f.estimate is None else [f"{v:.10g}" for v in f.estimate]
-        lines.append(
-            ",".join(
-                [
-                    f"{f.t:.10g}",
-                    *(f"{v:.10g}" for v in f.truth),
-                    *est,
-                    str(int(f.found)),
-                    f"{f.t_available:.10g}",
-                    f.status,
-                    str(int(f.dropped)),
-                    f.search,
-                    f"{f.compute_time * 1000:.4f}",
-                ]
-            )
-        )
-    path.write_text("\n".join(lines) + "\n")
+    with open(path, "w") as fh:  # line by line: a long run's frames are not all held at once
+        fh.write(",".join(FRAME_COLUMNS) + "\n")
+        for f in frames:
+            fh.write(_frame_line(f) + "\n")
+
+
+def _frame_line(f) -> str:
+    est = ["", "", ""] if f.estimate is None else [f"{v:.10g}" for v in f.estimate]
+    return ",".join(
+        [
+            f"{f.t:.10g}",
+            *(f"{v:.10g}" for v in f.truth),
+            *est,
+            str(int(f.found)),
+            f"{f.t_available:.10g}",
+            f.status,
+            str(int(f.dropped)),
+            f.search,
+            f"{f.compute_time * 1000:.4f}",
+        ]
+    )
 
 
 def vision_metrics(result, frames) -> dict:
     """Vision accuracy, detection rate, latencies and fail-safe events of a camera run."""
-    n = len(frames)
-    dropped = sum(f.dropped for f in frames)
-    found = [f for f in frames if f.found]
+    # One pass, keeping numbers only: a long run's frames are not all held as records at once.
+    n = dropped = 0
+    errors, latency, compute = [], [], []
+    for f in frames:
+        n += 1
+        dropped += f.dropped
+        if f.found:
+            errors.append(tuple(f.estimate - f.truth))
+        latency.append(f.t_available - f.t)
+        if not f.dropped:
+            compute.append(f.compute_time)
     out: dict = {
         "frames": n,
         "dropped": dropped,
-        "found": len(found),
-        "detection_rate": len(found) / max(n - dropped, 1),
+        "found": len(errors),
+        "detection_rate": len(errors) / max(n - dropped, 1),
     }
-    if found:
-        d = np.array([f.estimate - f.truth for f in found])
+    if errors:
+        d = np.array(errors)
         pos = np.hypot(d[:, 0], d[:, 1])
         head = np.angle(np.exp(1j * d[:, 2]))
         out["position_rmse"] = float(np.sqrt(np.mean(pos**2)))
@@ -226,8 +236,8 @@ def vision_metrics(result, frames) -> dict:
         out["heading_rmse"] = float(np.sqrt(np.mean(head**2)))
         out["heading_rmse_deg"] = math.degrees(out["heading_rmse"])
         out["heading_max_deg"] = math.degrees(float(np.abs(head).max()))
-    lat = np.array([f.t_available - f.t for f in frames])
-    comp = np.array([f.compute_time for f in frames if not f.dropped])
+    lat = np.array(latency)
+    comp = np.array(compute)
     host = result.host
     sent = np.array(host.t_sent)
     arrival = np.array(host.t_arrival)
