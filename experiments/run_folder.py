@@ -213,7 +213,8 @@ def write_run(
     workers = [BackgroundObservers([ob]) for ob in observers]
     wall0 = time.perf_counter()
     spill = Spill(folder)
-    steady_heap()
+    if scenario.sensing == "camera" and (video or rerun):
+        steady_heap()
     try:
         with ctrl_c_at_safe_points() as interrupted:
             result = simulate(

@@ -118,13 +118,15 @@ _HEAP: list[bool] = []
 def steady_heap() -> None:
     """Have glibc map every block of 256 KiB or more on its own, and unmap it when freed.
 
-    A camera run's frames pass through buffers of a megabyte or more (the image, its copies,
-    what is pickled to the helper processes), allocated and freed on several threads. By
-    default glibc raises its mapping threshold to the largest block freed so far, so these
-    come from the heap after the first, which then grows with the run (about 0.05 MiB per
-    simulated second with every output on) although nothing in it is live. A fixed threshold
-    keeps the process's memory flat; the whole command measured no slower (farm-bench A/B 0.99
-    over 4 pairs). Once per process; no-op without glibc."""
+    A camera run with the video or the recording passes its frames through buffers of a
+    megabyte (the image, its copies, what is pickled to the helper processes), allocated and
+    freed on several threads. By default glibc raises its mapping threshold to the largest
+    block freed so far, so these come from the heap after the first, which then grew with the
+    run (about 0.05 MiB per simulated second) although nothing in it was live. A fixed
+    threshold keeps the process's memory flat (peak 313 MiB against 342 MiB for the default
+    run), at no cost in wall time there (farm-bench A/B 0.99, 6 pairs). Without those outputs
+    there is no growth to stop and the extra page faults cost 6 % (A/B 1.06): the run calls
+    this only with them. Once per process; no-op without glibc."""
     if _HEAP:
         return
     _HEAP.append(True)
