@@ -30,6 +30,7 @@ import pickle
 import sys
 import tempfile
 import threading
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -182,7 +183,25 @@ def chunks(rows: np.ndarray, size: int = CHUNK_ROWS):
 
 
 def _open_shared(path: str, offset: int, shape: tuple, dtype: str) -> np.ndarray:
-    return np.memmap(path, dtype=np.dtype(dtype), mode="r", offset=offset, shape=shape)
+    """The array :func:`reducer` sent: the sender's file mapped read-only, and registered so
+    that :func:`forget` works on it here too."""
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    base = offset // mmap.ALLOCATIONGRANULARITY * mmap.ALLOCATIONGRANULARITY
+    with open(path, "rb") as fh:
+        mm = mmap.mmap(fh.fileno(), offset - base + nbytes, access=mmap.ACCESS_READ, offset=base)
+    arr = np.frombuffer(mm, dtype, count=nbytes // dtype.itemsize, offset=offset - base)
+    arr = arr.reshape(shape)
+    start = arr.ctypes.data - (offset - base)
+    with _LOCK:
+        _MAPS[start] = (start + len(mm), mm, None)
+    weakref.finalize(arr, _unregister, start)
+    return arr
+
+
+def _unregister(start: int) -> None:
+    with _LOCK:
+        _MAPS.pop(start, None)
 
 
 def reducer(obj):
@@ -194,6 +213,8 @@ def reducer(obj):
     if found is None:
         return NotImplemented
     start, _, fh = found
+    if fh is None:  # a mapping received from another process: sent by value
+        return NotImplemented
     path = f"/proc/{os.getpid()}/fd/{fh.fileno()}"
     return _open_shared, (path, obj.ctypes.data - start, obj.shape, obj.dtype.str)
 

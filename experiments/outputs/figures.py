@@ -173,20 +173,14 @@ def plot_panels(
     if zoom_after is not None:
         zoom = {k: fig.add_subplot(grid[4, 2 * i : 2 * i + 2]) for i, k in enumerate("bcd")}
 
+    # What is drawn of each curve, read from its series block by block.
+    pts = [_points(cur, zoom_after) for cur in curves]
+
     # (a) trajectories.
-    ref = curves[0]
-    stride = max(len(ref.records) // MAX_POINTS, 1)
-    ax_a.plot(ref.col("x_r")[::stride], ref.col("y_r")[::stride], "k--", lw=1.2, label="reference")
-    for cur, colour in zip(curves, colours, strict=True):
-        st = max(len(cur.records) // MAX_POINTS, 1)
-        ax_a.plot(
-            cur.col("x")[::st],
-            cur.col("y")[::st],
-            color=colour,
-            lw=1.1,
-            label="robot" if single else cur.label,
-        )
-        ax_a.plot(cur.col("x")[0], cur.col("y")[0], "o", color=colour, ms=4)
+    ax_a.plot(*pts[0]["ref"], "k--", lw=1.2, label="reference")
+    for cur, colour, p in zip(curves, colours, pts, strict=True):
+        ax_a.plot(*p["xy"], color=colour, lw=1.1, label="robot" if single else cur.label)
+        ax_a.plot(*p["start"], "o", color=colour, ms=4)
     ax_a.set(xlabel="x (m)", ylabel="y (m)", aspect="equal", adjustable="box")
     _title(ax_a, "(a) trajectory (dot: start)")
     # Below the x label: the equal-aspect box moves its top edge with the path's shape.
@@ -199,24 +193,6 @@ def plot_panels(
         borderaxespad=0.0,
     )
 
-    def errors(name: str) -> list[np.ndarray]:
-        out = []
-        for cur in curves:
-            if name == "x":
-                out.append(cur.col("x_r") - cur.col("x"))
-            elif name == "y":
-                out.append(cur.col("y_r") - cur.col("y"))
-            else:
-                e3 = np.degrees(np.unwrap(cur.col("e3")))
-                # A start facing away unwraps to a final level at a multiple of 360 deg:
-                # shift the curve so that its second half sits around 0.
-                half = e3[len(e3) // 2 :]
-                if len(half):
-                    e3 = e3 - 360.0 * np.round(np.median(half) / 360.0)
-                out.append(e3)
-        return out
-
-    err = {"b": errors("x"), "c": errors("y"), "d": errors("heading")}
     err_meta = {
         "b": ("(b) x error", "x_r - x (m)"),
         "c": ("(c) y error", "y_r - y (m)"),
@@ -224,8 +200,8 @@ def plot_panels(
     }
     for key, (ttl, ylabel) in err_meta.items():
         ax = panels[key]
-        for cur, colour, y in zip(curves, colours, err[key], strict=True):
-            _curve(ax, cur.col("t"), y, color=colour, label=cur.label)
+        for cur, colour, p in zip(curves, colours, pts, strict=True):
+            _curve(ax, p[key], color=colour, label=cur.label)
         _finish(ax, ttl, ylabel, events, legend=not single)
 
     # (e), (f) velocities: robot solid, command dashed.
@@ -234,19 +210,16 @@ def plot_panels(
         ("f", "omega", "omega_c", "(f) angular velocity", "omega (rad/s)"),
     ):
         ax = panels[key]
-        for cur, colour in zip(curves, colours, strict=True):
-            t = cur.col("t")
+        for cur, colour, p in zip(curves, colours, pts, strict=True):
             _curve(
                 ax,
-                t,
-                cur.col(name),
+                p[name],
                 color=colour,
                 label=f"{name} (robot)" if single else f"{cur.label} {name}",
             )
             _curve(
                 ax,
-                t,
-                cur.col(cname),
+                p[cname],
                 color="C1" if single else colour,
                 ls="--",
                 lw=0.8,
@@ -258,22 +231,22 @@ def plot_panels(
     # (g) adaptive gains (or the SMDC's fixed K).
     ax = panels["g"]
     notes = []
-    for cur, colour in zip(curves, colours, strict=True):
-        t = cur.col("t")
+    for cur, colour, p in zip(curves, colours, pts, strict=True):
         if cur.controller == "asmdc":
-            _curve(ax, t, cur.col("c1"), color=colour, label=f"{cur.label} c1 (v)")
-            _curve(ax, t, cur.col("c2"), color=colour, ls="--", label=f"{cur.label} c2 (omega)")
+            _curve(ax, p["c1"], color=colour, label=f"{cur.label} c1 (v)")
+            _curve(ax, p["c2"], color=colour, ls="--", label=f"{cur.label} c2 (omega)")
         elif cur.controller == "smdc":
             k1, k2 = cur.gains["K"]
+            t_ends = p["t_ends"]
             ax.plot(
-                [t[0], t[-1]],
+                t_ends,
                 [k1, k1],
                 color=colour,
                 lw=1.0,
                 label=f"{cur.label} K1 = {k1:g} (fixed)",
             )
             ax.plot(
-                [t[0], t[-1]],
+                t_ends,
                 [k2, k2],
                 color=colour,
                 lw=1.0,
@@ -298,19 +271,16 @@ def plot_panels(
 
     # (h) torques: right solid, left dashed (both visible where they coincide).
     ax = panels["h"]
-    for cur, colour in zip(curves, colours, strict=True):
-        t = cur.col("t")
+    for cur, colour, p in zip(curves, colours, pts, strict=True):
         _curve(
             ax,
-            t,
-            cur.col("tau_r"),
+            p["tau_r"],
             color=colour,
             label="tau right" if single else f"{cur.label} right",
         )
         _curve(
             ax,
-            t,
-            cur.col("tau_l"),
+            p["tau_l"],
             color="C1" if single else colour,
             ls="--",
             lw=0.8,
@@ -321,10 +291,8 @@ def plot_panels(
     # Error panels after the start transient.
     for key, ax in zoom.items():
         ttl, ylabel = err_meta[key]
-        for cur, colour, y in zip(curves, colours, err[key], strict=True):
-            t = cur.col("t")
-            keep = t >= zoom_after
-            _curve(ax, t[keep], y[keep], color=colour, label=cur.label)
+        for cur, colour, p in zip(curves, colours, pts, strict=True):
+            _curve(ax, p["zoom_" + key], color=colour, label=cur.label)
         _finish(
             ax,
             f"{ttl}, t >= {zoom_after:g} s",
@@ -362,9 +330,145 @@ def _legend_above(ax) -> int:
     return -(-len(handles) // ncol)
 
 
-def _curve(ax, t, y, **style) -> None:
+def _curve(ax, points, **style) -> None:
+    """Draw a curve's points (``(t, y)`` as :func:`min_max_decimate` gave them)."""
     style.setdefault("lw", 1.0)
-    ax.plot(*min_max_decimate(t, y, MAX_POINTS // 2), **style)
+    ax.plot(*points, **style)
+
+
+#: Series columns the panels draw from.
+_USED = ("t", "x_r", "y_r", "x", "y", "e3", "v", "v_c", "omega", "omega_c", "c1", "c2")
+_USED += ("tau_r", "tau_l")
+
+
+def _points(cur: Curves, zoom_after: float | None) -> dict:
+    """What the panels draw of one curve: each time curve as :func:`min_max_decimate` reduces
+    it, the trajectories strided, the start point, the first and last time.
+
+    The series is read in blocks (forgotten once read, see :mod:`experiments.spill`) and each
+    curve reduced as the blocks come (:class:`_MinMaxBlocks`), so a long run's figure needs
+    no more memory than a short one's, but for one number a period: the heading error, which is
+    shifted by the median of its second half once the whole curve is known. The points are
+    those of :func:`min_max_decimate` on the whole columns, to the last bit.
+    """
+    from control.trajectories import _Unwrapper
+    from experiments import spill
+
+    rec = cur.records
+    n = len(rec)
+    col = {name: COLUMNS.index(name) for name in _USED}
+    stride = max(n // MAX_POINTS, 1)
+    curves = {k: _MinMaxBlocks(n, MAX_POINTS // 2) for k in ("b", "c") + _USED[6:]}
+    paths = {k: (_Stride(stride), _Stride(stride)) for k in ("xy", "ref")}
+    heading = np.empty(n)  # e3 unwrapped, degrees
+    unwrap = _Unwrapper()
+    k = 0
+    for block in spill.chunks(rec, spill.CHUNK_ROWS):
+        c = {name: block[:, i] for name, i in col.items()}
+        t = c["t"]
+        curves["b"].add(t, c["x_r"] - c["x"])
+        curves["c"].add(t, c["y_r"] - c["y"])
+        for name in _USED[6:]:
+            curves[name].add(t, c[name])
+        for key, (xs, ys) in (("xy", ("x", "y")), ("ref", ("x_r", "y_r"))):
+            paths[key][0].add(c[xs])
+            paths[key][1].add(c[ys])
+        heading[k : k + len(block)] = np.degrees(unwrap(c["e3"]))
+        k += len(block)
+    # A start facing away unwraps to a final level at a multiple of 360 deg: shift the curve
+    # so that its second half sits around 0.
+    half = heading[n // 2 :]
+    if len(half):
+        heading -= 360.0 * np.round(np.median(half) / 360.0)
+    out = {key: acc.result() for key, acc in curves.items()}
+    out.update({key: (xs.result(), ys.result()) for key, (xs, ys) in paths.items()})
+    if n:
+        first, last = rec[0], rec[-1]
+        out["start"] = (first[col["x"]], first[col["y"]])
+        out["t_ends"] = [first[col["t"]], last[col["t"]]]
+    # Second pass: the heading curve (now shifted) and the panels after the start transient.
+    d = _MinMaxBlocks(n, MAX_POINTS // 2)
+    k0 = n
+    if zoom_after is not None and n:
+        k0 = int(np.searchsorted(rec[:, col["t"]], zoom_after, side="left"))
+    zoom = {key: _MinMaxBlocks(n - k0, MAX_POINTS // 2) for key in "bcd"}
+    k = 0
+    for block in spill.chunks(rec, spill.CHUNK_ROWS):
+        t = block[:, col["t"]]
+        e3 = heading[k : k + len(block)]
+        d.add(t, e3)
+        j = max(k0 - k, 0)
+        if j < len(block):
+            zoom["b"].add(t[j:], block[j:, col["x_r"]] - block[j:, col["x"]])
+            zoom["c"].add(t[j:], block[j:, col["y_r"]] - block[j:, col["y"]])
+            zoom["d"].add(t[j:], e3[j:])
+        k += len(block)
+    out["d"] = d.result()
+    out.update({"zoom_" + key: acc.result() for key, acc in zoom.items()})
+    return out
+
+
+class _Stride:
+    """``values[::stride]`` of a sequence given block by block, in order."""
+
+    def __init__(self, stride: int):
+        self.stride, self._pos, self._parts = stride, 0, []
+
+    def add(self, values: np.ndarray) -> None:
+        first = -self._pos % self.stride
+        self._parts.append(values[first :: self.stride].copy())
+        self._pos += len(values)
+
+    def result(self) -> np.ndarray:
+        return np.concatenate(self._parts) if self._parts else np.empty(0)
+
+
+class _MinMaxBlocks:
+    """:func:`min_max_decimate` ``(t, y, blocks)`` of a curve of ``n`` points given block by
+    block, in order (blocks of any length): the same points, to the last bit, holding only
+    what is left of a block between two calls."""
+
+    def __init__(self, n: int, blocks: int):
+        self.size = int(np.ceil(n / blocks)) if n else 0
+        self.whole = self.size <= 2  # min_max_decimate returns the curve as it is
+        self.m = 0 if self.whole else (n // self.size) * self.size
+        self._pos = 0  # index of the first point not yet reduced (the carried ones)
+        self._carry = (np.empty(0), np.empty(0))
+        self._t: list[np.ndarray] = []
+        self._y: list[np.ndarray] = []
+
+    def add(self, t: np.ndarray, y: np.ndarray) -> None:
+        if self.whole:
+            self._t.append(np.array(t, float))
+            self._y.append(np.array(y, float))
+            return
+        if len(self._carry[0]):
+            t = np.concatenate([self._carry[0], t])
+            y = np.concatenate([self._carry[1], y])
+        size, p = self.size, self._pos
+        k = ((min(p + len(t), self.m) - p) // size) * size if p < self.m else 0
+        if k:
+            tb, yb = t[:k].reshape(-1, size), y[:k].reshape(-1, size)
+            i_lo, i_hi = yb.argmin(axis=1), yb.argmax(axis=1)
+            first, second = np.minimum(i_lo, i_hi), np.maximum(i_lo, i_hi)
+            rows = np.arange(len(tb))
+            self._t.append(np.column_stack([tb[rows, first], tb[rows, second]]).ravel())
+            self._y.append(np.column_stack([yb[rows, first], yb[rows, second]]).ravel())
+            p += k
+        rest_t, rest_y = t[k:], y[k:]
+        if p >= self.m:  # the points after the last whole block: kept as they are
+            self._t.append(np.array(rest_t, float))
+            self._y.append(np.array(rest_y, float))
+            p += len(rest_t)
+            self._carry = (np.empty(0), np.empty(0))
+        else:  # less than a block: carried to the next call
+            self._carry = (np.array(rest_t, float), np.array(rest_y, float))
+        self._pos = p
+
+    def result(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self._t:
+            return np.empty(0), np.empty(0)
+        return np.concatenate(self._t), np.concatenate(self._y)
 
 
 def _finish(ax, title: str, ylabel: str, events, legend: bool, xlim=None) -> None:

@@ -245,3 +245,82 @@ def test_the_frame_log_gives_back_the_records_it_was_given():
             assert np.array_equal(a.estimate, b.estimate)
     with pytest.raises(IndexError):
         log[600]
+
+
+# -- figure.png from a series read in blocks ------------------------------------------------
+
+
+def _series(n: int, seed: int = 0) -> np.ndarray:
+    """n periods of a run-like series: smooth curves with noise and spikes, the heading
+    error turning past +-pi (so that it unwraps), a start facing away."""
+    from experiments.columns import COLUMNS
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 1e-3
+    rec = rng.normal(0.0, 0.01, size=(n, len(COLUMNS)))
+    col = {name: i for i, name in enumerate(COLUMNS)}
+    rec[:, col["t"]] = t
+    rec[:, col["x"]], rec[:, col["y"]] = np.cos(t / 3), np.sin(t / 3)
+    rec[:, col["x_r"]] = np.cos(t / 3) * 1.01
+    rec[:, col["y_r"]] = np.sin(t / 3) * 1.01
+    rec[:, col["e3"]] = np.angle(np.exp(1j * (np.pi + 0.3 * np.sin(t) + 0.02 * rec[:, 5])))
+    rec[::997, col["tau_r"]] += 3.0  # spikes that must survive the reduction
+    return rec
+
+
+def test_a_curve_reduced_block_by_block_is_min_max_decimate():
+    from experiments.outputs.figures import _MinMaxBlocks, _Stride, min_max_decimate
+
+    rng = np.random.default_rng(11)
+    for n in (0, 1, 3999, 4000, 4001, 10_007, 123_457):
+        t, y = np.arange(n) * 1e-3, rng.normal(size=n)
+        expected = min_max_decimate(t, y, 2000)
+        acc, strided = _MinMaxBlocks(n, 2000), _Stride(7)
+        cuts = np.sort(rng.integers(0, n + 1, size=12)) if n else []
+        for tb, yb in zip(np.split(t, cuts), np.split(y, cuts), strict=True):
+            acc.add(tb, yb)
+            strided.add(yb)
+        got = acc.result()
+        assert np.array_equal(got[0], expected[0]) and np.array_equal(got[1], expected[1]), n
+        assert np.array_equal(strided.result(), y[::7])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("zoom_after", [None, 3.0])
+def test_the_figure_drawn_from_blocks_is_the_figure_drawn_at_once(
+    tmp_path, monkeypatch, zoom_after
+):
+    from experiments.outputs.figures import Curves, plot_panels
+
+    curves = [
+        Curves("asmdc", _series(20_000), "asmdc", {}),
+        Curves("smdc", _series(20_000, seed=1), "smdc", {"K": (1.0, 2.0)}),
+    ]
+    args = (curves, [(5.0, "m=6 kg")], "blocks", zoom_after)
+    plot_panels(tmp_path / "whole.png", *args)
+    monkeypatch.setattr(spill, "CHUNK_ROWS", 997)
+    plot_panels(tmp_path / "blocks.png", *args)
+    assert (tmp_path / "blocks.png").read_bytes() == (tmp_path / "whole.png").read_bytes()
+
+
+@linux
+@pytest.mark.slow
+def test_the_figure_process_draws_a_spilled_series_by_reference(tmp_path):
+    """The figure process maps the run's file and draws the bytes drawn here."""
+    from experiments import figure_worker
+    from experiments.outputs.figures import Curves, plot_panels
+
+    s = spill.Spill(tmp_path)
+    rec = s.zeros((30_000, _series(1).shape[1]))
+    rec[:] = _series(30_000)
+    args = ([Curves("asmdc", rec, "asmdc", {})], [], "spilled", None)
+    plot_panels(tmp_path / "here.png", *args)
+    figure_worker.abort()
+    figure_worker.start()
+    proc = figure_worker._PROCESS[0]
+    try:
+        figure_worker.plot_panels_async(tmp_path / "there.png", *args).wait()
+        assert proc.poll() is None  # drawn there, not here after a failure
+    finally:
+        figure_worker.abort()
+    assert (tmp_path / "there.png").read_bytes() == (tmp_path / "here.png").read_bytes()
