@@ -130,6 +130,7 @@ if __name__ == "__main__":
         import matplotlib.figure  # noqa: F401
         import matplotlib.transforms  # noqa: F401
 
+        import control.trajectories  # noqa: F401  (figures._points unwraps with it; numba)
         import experiments.outputs.figures  # noqa: F401
     except Exception:  # noqa: BLE001  (the first request raises it, and is drawn in the run)
         pass
