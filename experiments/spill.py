@@ -7,7 +7,8 @@ simulated second. :class:`Spill` makes them in an anonymous file (``O_TMPFILE``:
 name, and disappears with the process) in the run's own staging folder, mapped shared into
 memory. The file's space is reserved when it is made (a 600 s camera run takes about 220 MB of
 disk while it runs); where that or the mapping fails (a full disk, a file system that cannot
-map files) the table is made in memory instead.
+map files) the table is made in memory instead. On a file system kept in memory (``tmpfs``)
+the file's pages are memory too: the process no longer holds them, the system does.
 
 The arrays are ordinary numpy arrays over the mapping, so the compiled step reads and writes
 them as before and computes the same numbers; what changes is only where the rows live once
