@@ -19,14 +19,12 @@ from __future__ import annotations
 
 import os
 import pickle
-import signal
 import subprocess
-import sys
 import threading
 from pathlib import Path
 
 from experiments import spill
-from experiments.render_worker import keep_started, picklable, stop_piped
+from experiments.render_worker import keep_started, picklable, serve_piped, stop_piped
 
 _LOCK = threading.Lock()
 _PROCESS: list[subprocess.Popen] = []  # at most one
@@ -121,17 +119,13 @@ def _serve(inp, out) -> None:
 
 
 if __name__ == "__main__":
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the run's to handle (see abort)
-    _inp, _out = sys.stdin.buffer, sys.stdout.buffer
-    sys.stdout = sys.stderr  # nothing but answers on the pipe
-    try:
-        # What the first figure would import: loaded while the run goes on.
-        import matplotlib.backends.backend_agg  # noqa: F401
-        import matplotlib.figure  # noqa: F401
-        import matplotlib.transforms  # noqa: F401
-
-        import control.trajectories  # noqa: F401  (figures._points unwraps with it; numba)
-        import experiments.outputs.figures  # noqa: F401
-    except Exception:  # noqa: BLE001  (the first request raises it, and is drawn in the run)
-        pass
-    _serve(_inp, _out)
+    serve_piped(
+        _serve,
+        (  # what the first figure imports (figures._points unwraps with control: numba)
+            "matplotlib.backends.backend_agg",
+            "matplotlib.figure",
+            "matplotlib.transforms",
+            "control.trajectories",
+            "experiments.outputs.figures",
+        ),
+    )

@@ -24,6 +24,7 @@ states of the periods around the frame's exposure, linearly interpolated.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
 import mmap
 import os
@@ -139,6 +140,23 @@ def spawn_piped(module: str) -> subprocess.Popen | None:
         )
     except OSError:
         return None
+
+
+def serve_piped(serve, preload: tuple[str, ...]) -> None:
+    """The ``__main__`` of a helper of :func:`spawn_piped`: Ctrl-C ignored (it is the run's to
+    handle, and the run stops its helpers), standard output kept for the answers alone, the
+    modules in ``preload`` imported (what the first request needs, loaded while the run goes
+    on), then ``serve(requests, answers)`` on the two pipes. A failed import is left to the
+    first request, which raises it and answers it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    inp, out = sys.stdin.buffer, sys.stdout.buffer
+    sys.stdout = sys.stderr  # nothing but answers on the pipe
+    try:
+        for module in preload:
+            importlib.import_module(module)
+    except Exception:  # noqa: BLE001  (raised again, and answered, by the first request)
+        pass
+    serve(inp, out)
 
 
 def keep_started(slot: list, lock: threading.Lock, module: str) -> None:

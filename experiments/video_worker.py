@@ -23,12 +23,16 @@ from __future__ import annotations
 
 import os
 import pickle
-import signal
 import subprocess
-import sys
 import threading
 
-from experiments.render_worker import keep_started, picklable, spawn_piped, stop_piped
+from experiments.render_worker import (
+    keep_started,
+    picklable,
+    serve_piped,
+    spawn_piped,
+    stop_piped,
+)
 
 _MODULE = "experiments.video_worker"
 _LOCK = threading.Lock()
@@ -195,11 +199,4 @@ def _serve(inp, out) -> None:
 
 
 if __name__ == "__main__":
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the run's to handle (see abort)
-    _inp, _out = sys.stdin.buffer, sys.stdout.buffer
-    sys.stdout = sys.stderr  # nothing but answers on the pipe
-    try:
-        import experiments.outputs.video  # noqa: F401  (what the first frame needs)
-    except Exception:  # noqa: BLE001  (the "open" request raises it and is answered)
-        pass
-    _serve(_inp, _out)
+    serve_piped(_serve, ("experiments.outputs.video",))  # what the first frame needs
