@@ -224,7 +224,7 @@ class _Driver:
 
     def __init__(self, scenario: Scenario, tables: RunTables, sensing, log: HostLog, spill=None):
         self.scenario, self.tables, self.sensing, self.log = scenario, tables, sensing, log
-        self.spill: Spill | None = spill  # forgets the rows behind the run (see _forget)
+        self.spill: Spill | None = spill  # forgets the rows behind the run (see _report)
         self._forget_at = FORGET_EVERY
         self.dt = scenario.timing.control_dt
         self.sched = Schedule(

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from experiments import spill
 from experiments.columns import COLUMNS
 
 if TYPE_CHECKING:
@@ -336,9 +337,10 @@ def _curve(ax, points, **style) -> None:
     ax.plot(*points, **style)
 
 
-#: Series columns the panels draw from.
-_USED = ("t", "x_r", "y_r", "x", "y", "e3", "v", "v_c", "omega", "omega_c", "c1", "c2")
-_USED += ("tau_r", "tau_l")
+#: Series columns drawn against time as they are (panels e-h).
+_AS_IS = ("v", "v_c", "omega", "omega_c", "c1", "c2", "tau_r", "tau_l")
+#: Every series column the panels draw from.
+_USED = ("t", "x_r", "y_r", "x", "y", "e3") + _AS_IS
 
 
 def _points(cur: Curves, zoom_after: float | None) -> dict:
@@ -351,14 +353,13 @@ def _points(cur: Curves, zoom_after: float | None) -> dict:
     shifted by the median of its second half once the whole curve is known. The points are
     those of :func:`min_max_decimate` on the whole columns, to the last bit.
     """
-    from control.trajectories import _Unwrapper
-    from experiments import spill
+    from control.trajectories import _Unwrapper  # here: it imports numba
 
     rec = cur.records
     n = len(rec)
     col = {name: COLUMNS.index(name) for name in _USED}
     stride = max(n // MAX_POINTS, 1)
-    curves = {k: _MinMaxBlocks(n, MAX_POINTS // 2) for k in ("b", "c") + _USED[6:]}
+    curves = {k: _MinMaxBlocks(n, MAX_POINTS // 2) for k in ("b", "c") + _AS_IS}
     paths = {k: (_Stride(stride), _Stride(stride)) for k in ("xy", "ref")}
     heading = np.empty(n)  # e3 unwrapped, degrees
     unwrap = _Unwrapper()
@@ -368,7 +369,7 @@ def _points(cur: Curves, zoom_after: float | None) -> dict:
         t = c["t"]
         curves["b"].add(t, c["x_r"] - c["x"])
         curves["c"].add(t, c["y_r"] - c["y"])
-        for name in _USED[6:]:
+        for name in _AS_IS:
             curves[name].add(t, c[name])
         for key, (xs, ys) in (("xy", ("x", "y")), ("ref", ("x_r", "y_r"))):
             paths[key][0].add(c[xs])
