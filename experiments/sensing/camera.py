@@ -196,5 +196,5 @@ class CameraSensing:
 
     def report(self) -> dict:
         n = len(self.frames)
-        found = sum(f.found for f in self.frames)
+        found = self.frames.found()  # counted from the log's numbers, no record rebuilt
         return {"kind": self.name, "frames": n, "found": found, "frame_records": self.frames}

@@ -112,6 +112,10 @@ class FrameLog:
     def __len__(self) -> int:
         return self._n
 
+    def found(self) -> int:
+        """How many of the frames the vision step found the robot in."""
+        return int(np.count_nonzero(self._rows[: self._n, 5]))
+
     def __getitem__(self, i: int) -> FrameRecord:
         if not -self._n <= i < self._n:
             raise IndexError(i)

@@ -230,6 +230,7 @@ def test_the_frame_log_gives_back_the_records_it_was_given():
         log.append(rec)
         given.append(rec)
     assert len(log) == 600 and log[-1].index == 599
+    assert log.found() == sum(r.found for r in given) == 400
     for a, b in zip(log, given, strict=True):
         assert a.image is None and a.corners_px is None  # the outputs' only
         assert (a.index, a.t, a.found, a.t_available) == (b.index, b.t, b.found, b.t_available)
