@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from control import kanayama_command
-from experiments import step
+from experiments import precompile, step
 from experiments.errors import ScenarioError
 from experiments.links import IDEAL_RADIO
 from experiments.radio import Command, HostLog, Radio, Watchdog
@@ -319,6 +319,8 @@ class _EventDriver(_Driver):
         self.watchdog = Watchdog(scenario.safety.watchdog, stopped)
         self.held: Command | None = None
         self.unresolved: list[Command] = []  # sent, content not computed yet
+        if sensing.name == "camera" and precompile.compiled_here():
+            precompile.warm_host()  # this process's share, while the render process compiles
 
     def _send(self, polled, k: int, t: float) -> None:
         """The host: each observation that has reached it produces one command, sent at

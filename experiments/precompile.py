@@ -1,4 +1,4 @@
-"""The compiled kernels' first run: said once, and shared between the two processes of a run.
+"""The compiled kernels' first run: said once, quicker, and shared between the two processes.
 
 numba compiles each kernel the first time it is called and keeps the machine code in its cache
 (``__pycache__/*.nbi, *.nbc`` beside the sources, or under ``NUMBA_CACHE_DIR``); every later
@@ -8,16 +8,28 @@ editing a kernel) pays the compilation:
 - :func:`announce_compiling` prints one line the moment the first kernel starts compiling
   (numba's ``numba:compile`` event, which fires on a cache miss only: a run whose kernels are
   all cached prints nothing and pays nothing for the check);
-- :func:`warm_vision` compiles the vision step's kernels in the render process while the loop's
-  process compiles the loop's, so the two halves are compiled on the two cores at once; the
-  loop's process then finds them in the cache when its first frame arrives (if it gets there
-  first, it compiles them itself, as before).
+- :func:`quick_compiles` has the ``wmrlab`` process and its helpers compile at LLVM's ``-O2``
+  (``NUMBA_OPT=2``) instead of numba's default ``-O3``, unless the user set ``NUMBA_OPT``:
+  measured on this code, ``-O2`` compiles the loop's step in 6 s instead of 8 s and the render
+  process's share in 10.8 s instead of 12.1 s, gives byte-identical outputs, and runs as fast
+  (see ``docs/benchmarks.md``);
+- the kernels a camera run needs before its first frame is processed are compiled in two
+  shares, on the two cores at once: the render process compiles the renderer's and the
+  detection's (:func:`warm_vision`), the loop's process its step, the lens and
+  :func:`warm_host` (the tracker's prediction, the edge refinement's line consensus and
+  the host's kinematic law). Each process
+  then finds the other's share in the cache when it needs it (a kernel it gets to first it
+  compiles itself, as before). Both processes see the kernels' arguments with the same types
+  (a renderer sent to the render process keeps its read-only flags), so no kernel is compiled
+  twice.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
+from contextlib import contextmanager
 
 #: What the first run prints before it compiles. The time is that of a quiet 2-core machine.
 COMPILING_LINE = (
@@ -25,8 +37,24 @@ COMPILING_LINE = (
     "load them from the cache in a fraction of a second"
 )
 
+#: The LLVM optimisation level :func:`quick_compiles` asks numba for (``NUMBA_OPT``).
+OPT_LEVEL = "2"
+
 _announced = threading.Event()
 _installed: list = []
+
+
+def quick_compiles() -> None:
+    """Have numba compile at ``-O2`` (:data:`OPT_LEVEL`) in this process and in the helper
+    processes it starts later, unless ``NUMBA_OPT`` is set already. Effective only before numba
+    is first imported in this process (numba reads its settings then)."""
+    os.environ.setdefault("NUMBA_OPT", OPT_LEVEL)
+
+
+def compiled_here() -> bool:
+    """Whether :func:`announce_compiling`'s listener has seen numba compile in this process
+    (an empty or stale cache)."""
+    return _announced.is_set()
 
 
 def announce_compiling(line: str = COMPILING_LINE) -> None:
@@ -92,17 +120,20 @@ class compiles:
 
 
 def warm_vision(frames: int = 4) -> None:
-    """Run the default experiment's vision step on a few rendered frames: compiles (or loads)
-    every kernel the loop's process calls per frame (detection, pose, tracker, projection).
+    """The render process's share of a camera run's compilation: the default experiment's
+    renderer and vision step on a few rendered frames, which compiles (or loads) the rendering
+    and detection kernels the loop's process calls per frame (detection, pose, projection).
 
     The first frame is a full-image search, the next ones the tracker's region of interest, as
-    in a run. Computation only; nothing is written but numba's cache.
+    in a run. The tracker's prediction runs interpreted here: it is in :func:`warm_host`, the
+    loop's process's share. Computation only; nothing is written but numba's cache.
     """
     import numpy as np
 
     from experiments import vision_setup
     from experiments.scenario import get_scenario
     from sim_camera import constant_twist
+    from vision import ekf
 
     scenario = get_scenario("field-round-rectangle")
     # The renderer and tracker only: the whole sensing stage would start a render process,
@@ -113,15 +144,36 @@ def warm_vision(frames: int = 4) -> None:
     motion = constant_twist(np.array([[x, y, theta]]), 0.5, 0.2)
     rng = np.random.default_rng(0)
     dt = 1.0 / renderer.camera.fps
-    for i in range(frames):
-        frame = renderer.render(i * dt, motion, rng)
-        tracker.process(frame.image, i * dt)
-    # Kernels the loop's process meets only once the first frames are in, so here rather than
-    # there (the loop's process is compiling its step meanwhile): the edge refinement's line
-    # consensus (frames with motion blur) and the host's kinematic law, for a run's argument
-    # types.
+    with _interpreted(ekf, "_predict_steps"):
+        for i in range(frames):
+            frame = renderer.render(i * dt, motion, rng)
+            tracker.process(frame.image, i * dt)
+
+
+def warm_host() -> None:
+    """The loop's process's share of a camera run's compilation (besides its step and the
+    lens, which it compiles as it sets the run up): the tracker's prediction, the edge
+    refinement's line consensus (met in a run only on frames with motion blur) and the host's
+    kinematic law, each called once with a run's argument types. About 3 s of compiling on an
+    empty cache, which balances the render process's share (:func:`warm_vision`)."""
+    import numpy as np
+
     from control import kanayama_command
+    from vision.ekf import _predict_steps
     from vision.robust import _consensus_lines
 
+    _predict_steps(np.zeros(5), np.eye(5), 0.01, 1, 1.0, 1.0, 1.0)
     _consensus_lines(np.full((4, 8, 2), np.nan), 1.0, 4)
     kanayama_command(np.zeros((1, 3)), np.zeros((1, 2)), np.zeros(7), 1.0, 1.0, 1.0, True)
+
+
+@contextmanager
+def _interpreted(module, name: str):
+    """Within the block, ``module.name`` (a numba kernel) is its Python function: the same
+    numbers, nothing compiled."""
+    kernel = getattr(module, name)
+    setattr(module, name, kernel.py_func)
+    try:
+        yield
+    finally:
+        setattr(module, name, kernel)

@@ -295,11 +295,12 @@ class Renderer:
         self._lut = normal_quantile_table()
 
     def __setstate__(self, state):
-        """Unpickled (in the loop's render process): pickling drops the gain's read-only flag,
-        which numba types as a distinct argument, so the kernels compiled (and cached) for the
-        renderer as built would be compiled a second time."""
+        """Unpickled (in the loop's render process): pickling drops the read-only flags of the
+        gain and the noise table, which numba types as distinct arguments, so the kernels
+        compiled (and cached) for the renderer as built would be compiled a second time."""
         self.__dict__.update(state)
-        self._gain.setflags(write=False)
+        for table in (self._gain, self._lut):
+            table.setflags(write=False)
 
     # ------------------------------------------------------------------ setup
 

@@ -209,6 +209,15 @@ class Camera:
         object.__setattr__(self, "_R", R)
         self._check_distortion_invertible()
 
+    def __setstate__(self, state) -> None:
+        """Unpickled (in the loop's render process): pickling drops the arrays' read-only
+        flags, which numba types as distinct arguments, so the kernels compiled (and cached)
+        for the camera as built would be compiled a second time."""
+        self.__dict__.update(state)
+        for value in state.values():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+
     def _check_distortion_invertible(self) -> None:
         """Distorted -> undistorted -> distorted must round-trip along the image border."""
         w, h = self.width, self.height
