@@ -191,13 +191,20 @@ COMMAND_RATE_MODES = ("analytic", "filtered-difference", "zero")
 
 @njit(cache=True)
 def filtered_difference(nu_c, prev_nu_c, prev_rate, dt, time_constant):
-    """First-order filtered backward difference of the command, shape (N, 2).
+    """First-order filtered backward difference of the command, shape (N, 2) (all three
+    arrays (N, 2)).
 
     rate_k = a rate_{k-1} + (1 - a) (nu_c - prev_nu_c) / dt with a = T / (T + dt); with
     ``time_constant`` 0 it is the plain backward difference.
     """
     a = time_constant / (time_constant + dt)
-    return a * prev_rate + (1.0 - a) * (nu_c - prev_nu_c) / dt
+    # Element by element: the same arithmetic as the array expression
+    # ``a * prev_rate + (1 - a) * (nu_c - prev_nu_c) / dt``, which numba takes 0.6 s to compile.
+    out = np.empty_like(prev_rate)
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[i, j] = a * prev_rate[i, j] + (1.0 - a) * (nu_c[i, j] - prev_nu_c[i, j]) / dt
+    return out
 
 
 @njit(cache=True)

@@ -207,7 +207,11 @@ def robot_step(
         )
     elif drive[_D_COULOMB] > 0.0 or drive[_D_ROLLING] > 0.0 or drive[_D_VISCOUS] > 0.0:
         tau_f = wheel_friction(x, true_m, true_I, R, r, drive, dt)
-        x_new = plant_step(x, tau + tau_f, d, true_m, true_I, R, r, drive[_D_W_MAX], dt, n_sub)
+        total = np.empty((n, 2))  # tau + tau_f, element by element (quicker to compile)
+        for i in range(n):
+            total[i, 0] = tau[i, 0] + tau_f[i, 0]
+            total[i, 1] = tau[i, 1] + tau_f[i, 1]
+        x_new = plant_step(x, total, d, true_m, true_I, R, r, drive[_D_W_MAX], dt, n_sub)
     else:
         x_new = plant_step(x, tau, d, true_m, true_I, R, r, drive[_D_W_MAX], dt, n_sub)
     return x_new, tau, integral, c, S, sat, tau_f

@@ -105,3 +105,22 @@ def test_lyapunov_derivative_is_negative_semidefinite():
     expected = -g.k1 * e[:, 0] ** 2 - g.k3 * vr / g.k2 * np.sin(e[:, 2]) ** 2
     np.testing.assert_allclose(dV, expected, atol=1e-12)
     assert np.all(lyapunov_v1(e, g.k2) >= 0)
+
+
+def test_filtered_difference_is_the_first_order_filter_to_the_last_bit():
+    """rate_k = a rate_(k-1) + (1 - a) (nu_c - nu_prev) / dt, a = T / (T + dt), elementwise, for
+    the (N, 2) arrays the loop passes; T = 0 gives the plain backward difference."""
+    from control import filtered_difference
+
+    rng = np.random.default_rng(7)
+    nu_c, prev, rate = (rng.normal(size=(3, 2)) for _ in range(3))
+    dt = 1e-3
+    for T in (0.0, 0.02, 1.5):
+        a = T / (T + dt)
+        expected = a * rate + (1.0 - a) * (nu_c - prev) / dt
+        got = filtered_difference(nu_c, prev, rate, dt, T)
+        assert got.shape == (3, 2)
+        np.testing.assert_array_equal(got, expected)
+    np.testing.assert_array_equal(
+        filtered_difference(nu_c, prev, rate, dt, 0.0), (nu_c - prev) / dt
+    )
