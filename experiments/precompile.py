@@ -10,9 +10,9 @@ editing a kernel) pays the compilation:
   all cached prints nothing and pays nothing for the check);
 - :func:`quick_compiles` has the ``wmrlab`` process and its helpers compile at LLVM's ``-O2``
   (``NUMBA_OPT=2``) instead of numba's default ``-O3``, unless the user set ``NUMBA_OPT``:
-  measured on this code, ``-O2`` compiles the loop's step in 6 s instead of 8 s and the render
-  process's share in 10.8 s instead of 12.1 s, gives byte-identical outputs, and runs as fast
-  (see ``docs/benchmarks.md``);
+  measured alone (``benchmarks/compile_time.py``, medians of 5), the render process's share
+  compiles in 7.7 s instead of 8.5 s and the loop's process's in 8.1 s instead of 8.3 s; the
+  outputs are byte-identical and the compiled loop as fast;
 - the kernels a camera run needs before its first frame is processed are compiled in two
   shares, on the two cores at once: the render process compiles the renderer's and the
   detection's (:func:`warm_vision`), the loop's process its step, the lens and
