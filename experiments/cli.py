@@ -269,7 +269,10 @@ def _run(argv: list[str] | None) -> int:
     command = "wmrlab"
     try:
         args_in = sys.argv[1:] if argv is None else argv
-        parser = build_parser(only=command_in(args_in))  # imports that command's module
+        named = command_in(args_in)
+        if named in COMMANDS:  # named from the start: a Ctrl-C while importing says which
+            command = f"wmrlab {named}"
+        parser = build_parser(only=named)  # imports that command's module
         _deferring[0] = False
         if _interrupted:  # a signal while importing
             return _interrupted_exit(command, Interrupted(_interrupted[0]))

@@ -147,3 +147,25 @@ def test_render_takes_the_camera_scenarios_sensor_and_marker(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "has no camera" in err and err.count("\n") == 1
     assert not (tmp_path / "p").exists()
+
+
+def test_a_ctrl_c_while_the_command_is_imported_names_the_command(monkeypatch, capsys):
+    """A signal that lands while ``wmrlab scenarios`` still imports its module (noted, and
+    acted on once the import is in) ends it with exit 130 and the line naming the
+    sub-command, as a Ctrl-C at any later moment does."""
+    import signal
+
+    from experiments import cli
+
+    real = cli.build_parser
+
+    def importing_when_ctrl_c_lands(only=None):
+        parser = real(only=only)
+        cli._interrupted.append(signal.SIGINT)  # what _on_signal does while deferring
+        return parser
+
+    monkeypatch.setattr(cli, "build_parser", importing_when_ctrl_c_lands)
+    assert cli.main(["scenarios"]) == 130
+    assert capsys.readouterr().err.splitlines() == ["wmrlab scenarios: interrupted"]
+    assert cli.main(["no-such-command"]) == 130  # not a command: the program's name alone
+    assert capsys.readouterr().err.splitlines() == ["wmrlab: interrupted"]
