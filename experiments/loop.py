@@ -320,7 +320,10 @@ class _EventDriver(_Driver):
         self.held: Command | None = None
         self.unresolved: list[Command] = []  # sent, content not computed yet
         if sensing.name == "camera" and precompile.compiled_here():
-            precompile.warm_host()  # this process's share, while the render process compiles
+            try:  # this process's share of the compiling, while the render process does its
+                precompile.warm_host()
+            except Exception:  # noqa: BLE001  (a warm-up only: the run compiles as it needs)
+                pass
 
     def _send(self, polled, k: int, t: float) -> None:
         """The host: each observation that has reached it produces one command, sent at

@@ -114,3 +114,19 @@ def test_the_host_share_compiles_the_signatures_a_camera_run_calls():
     assert result.outcome == "ok" and result.sensing["frames"] > 20  # frames were processed
     assert len(result.host.stop) > 20  # and the host computed commands from them
     assert _signatures(*watched) == before
+
+
+@pytest.mark.slow
+def test_a_failing_host_warm_up_does_not_fail_the_run(monkeypatch):
+    """``warm_host`` only saves time: if it fails, the run compiles what it needs as it goes."""
+    calls = []
+
+    def broken():
+        calls.append(1)
+        raise RuntimeError("warm-up broke")
+
+    monkeypatch.setattr(precompile, "warm_host", broken)
+    monkeypatch.setattr(precompile, "compiled_here", lambda: True)
+    scenario = get_scenario("field-round-rectangle").with_options(duration=0.5)
+    result = simulate(scenario, [0], record=False)
+    assert calls == [1] and result.outcome == "ok" and result.sensing["frames"] > 10
