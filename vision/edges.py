@@ -101,14 +101,24 @@ def _sample_edges(gray, corners, n_samples, margin, half_width, min_contrast, st
     # A profile whose light plateau is darker than the marker's paper (a cable or an object
     # lying in the quiet zone), or whose dark plateau is lighter than its ink, measures a
     # shifted edge: drop it rather than let the line fit average it in.
-    ok = np.isfinite(levels[:, :, 0])
-    if ok.sum() >= 4:
-        dark = median(levels[:, :, 0].ravel()[ok.ravel()])
-        light = median(levels[:, :, 1].ravel()[ok.ravel()])
+    # The kept profiles' plateaus gathered side by side, in order, by loops: boolean-mask
+    # indexing and whole-array ufuncs here took about 0.5 s of the first run's compile.
+    darks = np.empty(4 * n_samples)
+    lights = np.empty(4 * n_samples)
+    n_ok = 0
+    for side in range(4):
+        for j in range(n_samples):
+            if np.isfinite(levels[side, j, 0]):
+                darks[n_ok] = levels[side, j, 0]
+                lights[n_ok] = levels[side, j, 1]
+                n_ok += 1
+    if n_ok >= 4:
+        dark = median(darks[:n_ok])
+        light = median(lights[:n_ok])
         tol = PLATEAU_TOLERANCE * (light - dark)
         for side in range(4):
             for j in range(n_samples):
-                if ok[side, j] and (
+                if np.isfinite(levels[side, j, 0]) and (
                     levels[side, j, 1] < light - tol or levels[side, j, 0] > dark + tol
                 ):
                     out[side, j, 0] = np.nan
@@ -154,13 +164,14 @@ def _fit_lines(points, reject_sigma):
     for li in range(n_lines):
         pts = points[li]
         valid = np.zeros(n_pts, dtype=np.bool_)
+        n_valid = 0  # counted here: valid.sum() compiles numba's array sum (0.15 s)
         for i in range(n_pts):
             valid[i] = np.isfinite(pts[i, 0]) and np.isfinite(pts[i, 1])
+            n_valid += valid[i]
         a, b, c = _tls(pts, valid)
         if not np.isfinite(a):
             continue
         keep = valid.copy()
-        n_valid = valid.sum()
         if n_valid >= 6:
             dist = np.empty(n_valid)
             m = 0

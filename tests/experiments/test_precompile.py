@@ -20,7 +20,7 @@ from experiments.loop import simulate
 from experiments.scenario import get_scenario
 from sim_camera import constant_twist, kernels
 from vision import camera as vision_camera
-from vision import ekf
+from vision import ekf, robust
 
 
 def _as_sent(renderer):
@@ -102,11 +102,15 @@ def test_interpreted_swaps_a_kernel_for_its_python_function_within_the_block():
 
 
 @pytest.mark.slow
-def test_the_host_share_compiles_the_signatures_a_camera_run_calls():
-    """:func:`warm_host` compiles the tracker's prediction and the host's law for exactly
-    the argument types of a camera run: a run then adds no signature to either."""
+def test_the_two_shares_compile_the_signatures_a_camera_run_calls():
+    """After both shares (:func:`warm_vision` in the render process, :func:`warm_host` in the
+    loop's, which compiles these three), the tracker's prediction, the line consensus and the
+    host's law have exactly the argument types of a camera run: a run then adds no signature
+    to any of them."""
+    render_worker._warm_up()
+    precompile.warm_vision(frames=2)
     precompile.warm_host()
-    watched = (ekf._predict_steps, kanayama_command)
+    watched = (ekf._predict_steps, robust._consensus_lines, kanayama_command)
     before = _signatures(*watched)
     assert all(len(s) >= 1 for s in before.values())
     scenario = get_scenario("field-round-rectangle").with_options(duration=1.0)
