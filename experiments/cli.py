@@ -235,10 +235,6 @@ def main(argv: list[str] | None = None) -> int:
     committed by then, and the interpreter's teardown (0.15-0.3 s of freeing numba's and
     OpenCV's objects) would only add time and a moment in which Python has put the default
     handlers back, so that a Ctrl-C would kill the finished command by signal."""
-    if argv is None:
-        from experiments.precompile import quick_compiles  # light: no heavy imports
-
-        quick_compiles()  # before numba is imported: -O2 for this process and its helpers
     code = _run(argv)
     if argv is None:
         _end_process(code)

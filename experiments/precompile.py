@@ -1,4 +1,4 @@
-"""The compiled kernels' first run: said once, quicker, and shared between the two processes.
+"""The compiled kernels' first run: said once, and shared between the two processes.
 
 numba compiles each kernel the first time it is called and keeps the machine code in its cache
 (``__pycache__/*.nbi, *.nbc`` beside the sources, or under ``NUMBA_CACHE_DIR``); every later
@@ -8,11 +8,6 @@ editing a kernel) pays the compilation:
 - :func:`announce_compiling` prints one line the moment the first kernel starts compiling
   (numba's ``numba:compile`` event, which fires on a cache miss only: a run whose kernels are
   all cached prints nothing and pays nothing for the check);
-- :func:`quick_compiles` has the ``wmrlab`` process and its helpers compile at LLVM's ``-O2``
-  (``NUMBA_OPT=2``) instead of numba's default ``-O3``, unless the user set ``NUMBA_OPT``:
-  measured alone (``benchmarks/compile_time.py``, medians of 5), the render process's share
-  compiles in 7.7 s instead of 8.5 s and the loop's process's in 8.1 s instead of 8.3 s; the
-  outputs are byte-identical and the compiled loop as fast;
 - the kernels a camera run needs before its first frame is processed are compiled in two
   shares, on the two cores at once: the render process compiles the renderer's and the
   detection's (:func:`warm_vision`), the loop's process its step, the lens and
@@ -26,7 +21,6 @@ editing a kernel) pays the compilation:
 
 from __future__ import annotations
 
-import os
 import sys
 import threading
 from contextlib import contextmanager
@@ -37,18 +31,8 @@ COMPILING_LINE = (
     "load them from the cache in a fraction of a second"
 )
 
-#: The LLVM optimisation level :func:`quick_compiles` asks numba for (``NUMBA_OPT``).
-OPT_LEVEL = "2"
-
 _announced = threading.Event()
 _installed: list = []
-
-
-def quick_compiles() -> None:
-    """Have numba compile at ``-O2`` (:data:`OPT_LEVEL`) in this process and in the helper
-    processes it starts later, unless ``NUMBA_OPT`` is set already. Effective only before numba
-    is first imported in this process (numba reads its settings then)."""
-    os.environ.setdefault("NUMBA_OPT", OPT_LEVEL)
 
 
 def compiled_here() -> bool:

@@ -1,4 +1,4 @@
-"""The first run's compilation: quicker (-O2), split between the two processes, never twice.
+"""The first run's compilation: split between the two processes, no kernel compiled twice.
 
 numba compiles a kernel once per argument types; an array's read-only flag is part of its type.
 These tests check that the two shares of a camera run's compilation (the render process's
@@ -30,22 +30,6 @@ def _as_sent(renderer):
 
 def _signatures(*kernels_):
     return {k.py_func.__name__: set(k.signatures) for k in kernels_}
-
-
-def test_quick_compiles_asks_for_o2_unless_the_user_chose(monkeypatch):
-    monkeypatch.delenv("NUMBA_OPT", raising=False)
-    precompile.quick_compiles()
-    import os
-
-    assert os.environ["NUMBA_OPT"] == precompile.OPT_LEVEL == "2"
-    monkeypatch.setenv("NUMBA_OPT", "3")
-    precompile.quick_compiles()
-    assert os.environ["NUMBA_OPT"] == "3"  # the user's choice stands
-
-
-def test_helpers_inherit_the_optimisation_level(monkeypatch):
-    monkeypatch.setenv("NUMBA_OPT", "2")
-    assert render_worker.helper_env()["NUMBA_OPT"] == "2"
 
 
 def test_a_pickled_renderer_keeps_its_read_only_tables():
