@@ -32,6 +32,12 @@ def _signatures(*kernels_):
     return {k.py_func.__name__: set(k.signatures) for k in kernels_}
 
 
+def test_helpers_inherit_a_numba_setting_of_the_user(monkeypatch):
+    """A user's ``NUMBA_OPT`` (or any numba setting) applies to the helper processes too."""
+    monkeypatch.setenv("NUMBA_OPT", "2")
+    assert render_worker.helper_env()["NUMBA_OPT"] == "2"
+
+
 def test_a_pickled_renderer_keeps_its_read_only_tables():
     """The render process gets the run's renderer through pickle, which drops read-only
     flags; without them numba would compile the rendering kernels a second time there."""
