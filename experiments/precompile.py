@@ -11,12 +11,11 @@ editing a kernel) pays the compilation:
 - the kernels a camera run needs before its first frame is processed are compiled in two
   shares, on the two cores at once: the render process compiles the renderer's and the
   detection's (:func:`warm_vision`), the loop's process its step, the lens and
-  :func:`warm_host` (the tracker's prediction, the edge refinement's line consensus and
-  the host's kinematic law). Each process
-  then finds the other's share in the cache when it needs it (a kernel it gets to first it
-  compiles itself, as before). Both processes see the kernels' arguments with the same types
-  (a renderer sent to the render process keeps its read-only flags), so no kernel is compiled
-  twice.
+  :func:`warm_host` (the tracker's prediction, the edge refinement's line consensus and the
+  host's kinematic law). Each process then finds the other's share in the cache when it
+  needs it (a kernel it gets to first it compiles itself, as before). Both processes see the
+  kernels' arguments with the same types (a renderer sent to the render process keeps its
+  read-only flags), so no kernel is compiled twice.
 """
 
 from __future__ import annotations

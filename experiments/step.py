@@ -128,8 +128,8 @@ def _copy2(dst, src):
     """``dst[:] = src`` for two (N, M) arrays of one shape, element by element: numba's
     slice assignment compiles a shape-mismatch message (string formatting, about 3 s of the
     first run's compilation) that a copy between arrays of one shape never needs. Called, not
-    inlined by numba, which copies a function's whole IR into each call site (0.5-0.7 s more
-    of the first compile, for no measurable speed)."""
+    inlined by numba, which copies a function's whole IR into each of its six call sites
+    (0.5-0.7 s more of the first compile, for no speed measurable out of the noise)."""
     if dst.shape[0] != src.shape[0] or dst.shape[1] != src.shape[1]:
         raise ValueError("_copy2: arrays of different shapes")
     for i in range(dst.shape[0]):
@@ -242,13 +242,9 @@ def robot_period(k, robot, inp, st, out, nu_c, dnu_held):
         for i in range(x.shape[0]):
             v_step = nu_c[i, 0] if robot.kind == IDEAL else 0.5 * (x[i, 3] + x_new[i, 3])
             st.arc[i] = st.arc[i] + v_step * dt
-    # The state at t_(k+1), in one loop rather than three calls of _copy2 (quicker to compile).
-    for i in range(x.shape[0]):
-        for j in range(5):
-            st.x[i, j] = x_new[i, j]
-        for j in range(2):
-            st.integral[i, j] = integral[i, j]
-            st.c[i, j] = c[i, j]
+    _copy2(st.x, x_new)
+    _copy2(st.integral, integral)
+    _copy2(st.c, c)
 
 
 @njit(cache=True, nogil=True)
