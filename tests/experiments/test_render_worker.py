@@ -227,7 +227,14 @@ def test_a_render_process_starts_no_render_process_of_its_own(monkeypatch):
     # without end. The process is marked, and marked processes never start one.
     server = render_worker._Server()
     try:
-        environ = Path(f"/proc/{server.proc.pid}/environ").read_bytes().split(b"\0")
+        # Read once the child has exec'd: in the moment between fork and exec its environ
+        # reads empty (this read came back [b''] once in CI, on a loaded machine).
+        path = Path(f"/proc/{server.proc.pid}/environ")
+        deadline = time.monotonic() + 10.0
+        environ = path.read_bytes().split(b"\0")
+        while environ == [b""] and time.monotonic() < deadline:
+            time.sleep(0.01)
+            environ = path.read_bytes().split(b"\0")
         assert f"{render_worker.IN_RENDER_PROCESS}=1".encode() in environ
     finally:
         server.kill()
