@@ -10,8 +10,8 @@ editing a kernel) pays the compilation:
   all cached prints nothing and pays nothing for the check);
 - the kernels a camera run needs before its first frame is processed are compiled in two
   shares, on the two cores at once: the render process compiles the renderer's and the
-  detection's (:func:`warm_vision`), the loop's process its step, the lens and
-  :func:`warm_host` (the tracker's prediction, the edge refinement's line consensus and the
+  detection's, the edge refinement's line consensus included (:func:`warm_vision`), the
+  loop's process its step, the lens and :func:`warm_host` (the tracker's prediction and the
   host's kinematic law). Each process then finds the other's share in the cache when it
   needs it (a kernel it gets to first it compiles itself, as before). Both processes see the
   kernels' arguments with the same types (a renderer sent to the render process keeps its
@@ -108,8 +108,9 @@ def warm_vision(frames: int = 4) -> None:
     and detection kernels the loop's process calls per frame (detection, pose, projection).
 
     The first frame is a full-image search, the next ones the tracker's region of interest, as
-    in a run. The tracker's prediction runs interpreted here: it is in :func:`warm_host`, the
-    loop's process's share. Computation only; nothing is written but numba's cache.
+    in a run; then the edge refinement's line consensus, which a run meets only on frames with
+    motion blur. The tracker's prediction runs interpreted here: it is in :func:`warm_host`,
+    the loop's process's share. Computation only; nothing is written but numba's cache.
     """
     import numpy as np
 
@@ -117,6 +118,7 @@ def warm_vision(frames: int = 4) -> None:
     from experiments.scenario import get_scenario
     from sim_camera import constant_twist
     from vision import ekf
+    from vision.robust import _consensus_lines
 
     scenario = get_scenario("field-round-rectangle")
     # The renderer and tracker only: the whole sensing stage would start a render process,
@@ -131,22 +133,22 @@ def warm_vision(frames: int = 4) -> None:
         for i in range(frames):
             frame = renderer.render(i * dt, motion, rng)
             tracker.process(frame.image, i * dt)
+    _consensus_lines(np.full((4, 8, 2), np.nan), 1.0, 4)
 
 
 def warm_host() -> None:
     """The loop's process's share of a camera run's compilation (besides its step and the
-    lens, which it compiles as it sets the run up): the tracker's prediction, the edge
-    refinement's line consensus (met in a run only on frames with motion blur) and the host's
-    kinematic law, each called once with a run's argument types. About 3 s of compiling on an
-    empty cache, which balances the render process's share (:func:`warm_vision`)."""
+    lens, which it compiles as it sets the run up): the tracker's prediction and the host's
+    kinematic law, each called once with a run's argument types. About 1.5 s of compiling on
+    an empty cache; with the step's 5-7 s it balances the render process's share
+    (:func:`warm_vision`). The line consensus (1 s) was here too until measured: the loop's
+    process then finished compiling 2.3 s after the render process."""
     import numpy as np
 
     from control import kanayama_command
     from vision.ekf import _predict_steps
-    from vision.robust import _consensus_lines
 
     _predict_steps(np.zeros(5), np.eye(5), 0.01, 1, 1.0, 1.0, 1.0)
-    _consensus_lines(np.full((4, 8, 2), np.nan), 1.0, 4)
     kanayama_command(np.zeros((1, 3)), np.zeros((1, 2)), np.zeros(7), 1.0, 1.0, 1.0, True)
 
 

@@ -93,10 +93,10 @@ def test_interpreted_swaps_a_kernel_for_its_python_function_within_the_block():
 
 @pytest.mark.slow
 def test_the_two_shares_compile_the_signatures_a_camera_run_calls():
-    """After both shares (:func:`warm_vision` in the render process, :func:`warm_host` in the
-    loop's, which compiles these three), the tracker's prediction, the line consensus and the
-    host's law have exactly the argument types of a camera run: a run then adds no signature
-    to any of them."""
+    """After both shares (:func:`warm_vision` in the render process, which compiles the line
+    consensus, :func:`warm_host` in the loop's, which compiles the other two), the tracker's
+    prediction, the line consensus and the host's law have exactly the argument types of a
+    camera run: a run then adds no signature to any of them."""
     render_worker._warm_up()
     precompile.warm_vision(frames=2)
     precompile.warm_host()
