@@ -121,7 +121,7 @@ def _serve(inp, out) -> None:
 if __name__ == "__main__":
     serve_piped(
         _serve,
-        (  # what the first figure imports (figures._points unwraps with control: numba)
+        (  # what the first figure imports (no numba: control imports it only when used)
             "matplotlib.backends.backend_agg",
             "matplotlib.figure",
             "matplotlib.transforms",

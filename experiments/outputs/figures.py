@@ -353,7 +353,7 @@ def _points(cur: Curves, zoom_after: float | None) -> dict:
     shifted by the median of its second half once the whole curve is known. The points are
     those of :func:`min_max_decimate` on the whole columns, to the last bit.
     """
-    from control.trajectories import _Unwrapper  # here: it imports numba
+    from control.trajectories import _Unwrapper
 
     rec = cur.records
     n = len(rec)

@@ -1,0 +1,40 @@
+"""The ``control`` package's names: each importable from the package, each module's own, and
+none importing numba before it is used."""
+
+import subprocess
+import sys
+
+import pytest
+
+import control
+
+
+@pytest.mark.parametrize("name", control.__all__)
+def test_every_public_name_is_the_one_its_module_defines(name):
+    home = control._HOME[name]
+    module = sys.modules.get(home) or __import__(home, fromlist=[name])
+    assert getattr(control, name) is getattr(module, name)
+
+
+def test_the_modules_are_attributes_of_the_package():
+    import control.encoders
+
+    assert control.encoders is sys.modules["control.encoders"]
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        control.nope  # noqa: B018
+
+
+def test_the_trajectories_alone_do_not_import_numba():
+    """What the figure process imports of ``control``: no numba (0.3-0.5 s to import)."""
+    code = (
+        "import sys, control, control.trajectories\n"
+        "from control.trajectories import _Unwrapper, make_trajectory\n"
+        "print(sorted(m for m in ('numba', 'scipy') if m in sys.modules))\n"
+        "from control import kanayama_command\n"
+        "print('numba' in sys.modules)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.split("\n")
+    assert out[0] == "[]"
+    assert out[1] == "True"  # and a compiled name brings it in
