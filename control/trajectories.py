@@ -12,6 +12,7 @@ from its name and keyword parameters.
 
 from __future__ import annotations
 
+import bisect
 import inspect
 import math
 from collections.abc import Callable
@@ -52,6 +53,12 @@ class Trajectory:
     def evaluate(self, t) -> Reference:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def row_at(self, t: float) -> np.ndarray:
+        """The reference at the one time ``t`` as a row (7,): x, y, theta, v, omega, dv,
+        domega, the numbers of :meth:`evaluate` at ``[t]``. Subclasses may answer faster."""
+        r = self.evaluate(np.array([t]))
+        return np.array([r.x[0], r.y[0], r.theta[0], r.v[0], r.omega[0], r.dv[0], r.domega[0]])
+
     def evaluate_steps(self, n: int, dt: float, size: int):
         """The reference at ``t_k = k dt`` for ``k < n`` in blocks of at most ``size`` periods,
         without the whole table in memory: yields ``(k0, Reference)`` of the periods ``k0, k0 +
@@ -89,6 +96,8 @@ class PiecewiseArcs(Trajectory):
         self.periodic = periodic
         self._segs = segs
         self._starts = np.concatenate([[0.0], np.cumsum(segs[:, 0])])
+        self._start_list = self._starts.tolist()  # for bisect (row_at)
+        self._period_starts: dict[int, tuple] = {}  # see _period_start
         self.period = float(self._starts[-1]) if periodic else None
         # Posture at the start of every segment of the first period, and after one period.
         q = [np.asarray(q0, dtype=float)]
@@ -142,34 +151,80 @@ class PiecewiseArcs(Trajectory):
             domega=zeros.reshape(shape),
         )
 
+    def row_at(self, t: float) -> np.ndarray:
+        """:meth:`evaluate` at the one time ``t``, as a row (7,), to the last bit: the same
+        operations on numpy scalars (numpy's own sine and cosine, so that no libm difference
+        creeps in) without the array machinery, about 5x faster. The host calls it once a
+        frame (the reference at the command's time of application)."""
+        t = np.float64(t)
+        if self.periodic:
+            n_per = max(np.ceil(t / self.period) - 1.0, 0.0)
+            tau = t - n_per * self.period
+        else:
+            n_per = 0.0
+            tau = t
+        k = min(max(bisect.bisect_left(self._start_list, tau) - 1, 0), len(self._segs) - 1)
+        dt = tau - self._starts[k]
+        x0, y0, th0 = self._q_starts[k]
+        if n_per != 0.0:
+            x0, y0, th0 = self._moved(int(n_per), x0, y0, th0)
+        v, w = self._segs[k, 1], self._segs[k, 2]
+        th = th0 + w * dt
+        if np.abs(w) < 1e-12:
+            dx, dy = v * dt * np.cos(th0), v * dt * np.sin(th0)
+        else:
+            dx = v / w * (np.sin(th) - np.sin(th0))
+            dy = -v / w * (np.cos(th) - np.cos(th0))
+        return np.array([x0 + dx, y0 + dy, th, v, w, 0.0, 0.0])
+
     def _shift_periods(self, q_start, n_per):
         """Apply n_per whole periods of displacement to segment-start postures."""
-        q0, q1 = self._q_starts[0], self._q_starts[-1]
-        dth = q1[2] - q0[2]
-        c, s = math.cos(-q0[2]), math.sin(-q0[2])
-        # Net displacement of one period in the frame of the initial heading.
-        dl = np.array(
-            [c * (q1[0] - q0[0]) - s * (q1[1] - q0[1]), s * (q1[0] - q0[0]) + c * (q1[1] - q0[1])]
-        )
         out = q_start.copy()
         for n in np.unique(n_per):
             if n == 0:
                 continue
             sel = n_per == n
-            # Pose of the start of period n (composing the period transform n times).
+            out[sel, 0], out[sel, 1], out[sel, 2] = self._moved(
+                int(n), q_start[sel, 0], q_start[sel, 1], q_start[sel, 2]
+            )
+        return out
+
+    def _moved(self, n: int, x, y, theta):
+        """Postures (x, y, theta) of the first period (arrays or numbers), moved to period n:
+        taken relative to the first period's start, then placed at period n's start."""
+        q0 = self._q_starts[0]
+        px, py, pth = self._period_start(n)
+        rot = pth - q0[2]
+        rel_x = x - q0[0]
+        rel_y = y - q0[1]
+        return (
+            px + math.cos(rot) * rel_x - math.sin(rot) * rel_y,
+            py + math.sin(rot) * rel_x + math.cos(rot) * rel_y,
+            theta + rot,
+        )
+
+    def _period_start(self, n: int) -> tuple:
+        """Pose of the start of period n: the period transform composed n times (kept: a
+        run asks for the same few periods over and over)."""
+        pose = self._period_starts.get(n)
+        if pose is None:
+            q0, q1 = self._q_starts[0], self._q_starts[-1]
+            dth = q1[2] - q0[2]
+            c, s = math.cos(-q0[2]), math.sin(-q0[2])
+            # Net displacement of one period in the frame of the initial heading.
+            dl = np.array(
+                [
+                    c * (q1[0] - q0[0]) - s * (q1[1] - q0[1]),
+                    s * (q1[0] - q0[0]) + c * (q1[1] - q0[1]),
+                ]
+            )
             px, py, pth = q0[0], q0[1], q0[2]
-            for _ in range(int(n)):
+            for _ in range(n):
                 px += math.cos(pth) * dl[0] - math.sin(pth) * dl[1]
                 py += math.sin(pth) * dl[0] + math.cos(pth) * dl[1]
                 pth += dth
-            # Segment starts relative to the first period's start, moved to period n's start.
-            rot = pth - q0[2]
-            rel_x = q_start[sel, 0] - q0[0]
-            rel_y = q_start[sel, 1] - q0[1]
-            out[sel, 0] = px + math.cos(rot) * rel_x - math.sin(rot) * rel_y
-            out[sel, 1] = py + math.sin(rot) * rel_x + math.cos(rot) * rel_y
-            out[sel, 2] = q_start[sel, 2] + rot
-        return out
+            pose = self._period_starts[n] = (px, py, pth)
+        return pose
 
 
 class Circle(Trajectory):

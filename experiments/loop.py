@@ -185,8 +185,7 @@ class _HostLaw:
         velocities are piecewise constant); the posture is the reference's own."""
         if t == k * self.dt:
             return self.ref[k]
-        r = self.trajectory.evaluate(np.array([t]))
-        row = np.array([r.x[0], r.y[0], r.theta[0], r.v[0], r.omega[0], r.dv[0], r.domega[0]])
+        row = self.trajectory.row_at(t)
         if self.kg.preview > 0:
             last = len(self.ref) - 1
             s = min(max(t / self.dt, 0.0), float(last))

@@ -84,3 +84,40 @@ def test_field_round_rectangle_configurable_size():
 def test_bad_trajectories_are_rejected(name, params, word):
     with pytest.raises(ControlConfigError, match=word):
         make_trajectory(name, **params)
+
+
+def _row_by_evaluate(traj, t):
+    r = traj.evaluate(np.array([t]))
+    return np.array([r.x[0], r.y[0], r.theta[0], r.v[0], r.omega[0], r.dv[0], r.domega[0]])
+
+
+@pytest.mark.parametrize("name", sorted(TRAJECTORIES))
+def test_row_at_is_evaluate_at_one_time_to_the_last_bit(name):
+    """The host's one-time lookup (a fast path for piecewise arcs) gives exactly the numbers
+    of ``evaluate``: random times over many periods, the segment boundaries and their
+    neighbours, whole periods, 0 and a negative time."""
+    from control.trajectories import PiecewiseArcs
+
+    traj = make_trajectory(name)
+    rng = np.random.default_rng(7)
+    times = list(rng.uniform(0.0, 400.0, 400)) + [0.0, -0.5, 1e-9]
+    if isinstance(traj, PiecewiseArcs):
+        bounds = traj._starts
+        period = traj.period or 0.0
+        for n in range(4):
+            for b in bounds:
+                tb = b + n * period
+                times += [tb, np.nextafter(tb, -np.inf), np.nextafter(tb, np.inf)]
+    for t in times:
+        got, want = traj.row_at(float(t)), _row_by_evaluate(traj, float(t))
+        assert got.dtype == want.dtype and got.shape == (7,)
+        assert got.tobytes() == want.tobytes(), (name, t, got - want)
+
+
+def test_a_straight_segment_takes_the_straight_formula_in_row_at():
+    """omega = 0 exactly (the paper's straight line, the round rectangle's straights): the
+    posture moves along the heading, as ``evaluate`` computes it."""
+    traj = make_trajectory("paper-straight")
+    row = traj.row_at(2.0)
+    np.testing.assert_allclose(row[:2], [2.0 * 0.5 * np.cos(np.pi / 4)] * 2, rtol=0, atol=1e-15)
+    assert row[2] == np.pi / 4 and row[3] == 0.5 and row[4] == 0.0
