@@ -108,7 +108,7 @@ class _Encoder:
             yuv = np.concatenate([image, self._chroma])
         else:
             yuv = cv2.cvtColor(image, cv2.COLOR_BGR2YUV_I420)
-        frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
+        frame = av.VideoFrame.from_numpy_buffer(yuv, format="yuv420p")  # no copy: yuv is new
         frame.pts = self.n
         self.n += 1
         return self._samples(self.cc.encode(frame))

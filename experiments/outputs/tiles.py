@@ -109,7 +109,7 @@ def tile_videos(path: Path, videos: list[tuple[str, Path, Path]], crf: int = 26)
                 1,
                 cv2.LINE_AA,
             )
-            vf = av.VideoFrame.from_ndarray(
+            vf = av.VideoFrame.from_numpy_buffer(  # wraps the new array, no copy
                 cv2.cvtColor(canvas, cv2.COLOR_BGR2YUV_I420), format="yuv420p"
             )
             for packet in stream.encode(vf):
