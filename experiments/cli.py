@@ -30,12 +30,33 @@ _deferring = [True]
 
 def _on_signal(signum, frame):
     """SIGINT / SIGTERM: raise :class:`experiments.errors.Interrupted` once; later signals
-    (a second Ctrl-C while cleaning up) are noted but do not interrupt the clean-up."""
+    (a second Ctrl-C while cleaning up) are noted but do not interrupt the clean-up.
+
+    A signal that arrives while the garbage collector runs an object's ``__del__`` (numba's
+    and llvmlite's objects have them) is delivered again a few milliseconds later instead:
+    raised there, the interrupt would be printed as "Exception ignored in ..." with a
+    traceback and then lost, and the command would run on to its end."""
+    if not _interrupted and not _finishing[0] and not _deferring[0] and _in_finalizer(frame):
+        import _thread
+        import threading
+
+        threading.Timer(0.005, _thread.interrupt_main, (signum,)).start()
+        return
     _interrupted.append(signum)
     if len(_interrupted) == 1 and not _finishing[0] and not _deferring[0]:
         from experiments.errors import Interrupted
 
         raise Interrupted(signum)
+
+
+def _in_finalizer(frame) -> bool:
+    """Whether ``frame`` (where a signal interrupted the main thread) runs inside a
+    ``__del__``, where an exception is printed and dropped instead of propagated."""
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
 
 
 def _install_handlers() -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib.metadata
 import json
 import re
+import sys
 
 import cv2
 import numpy as np
@@ -169,3 +170,56 @@ def test_a_ctrl_c_while_the_command_is_imported_names_the_command(monkeypatch, c
     assert capsys.readouterr().err.splitlines() == ["wmrlab scenarios: interrupted"]
     assert cli.main(["no-such-command"]) == 130  # not a command: the program's name alone
     assert capsys.readouterr().err.splitlines() == ["wmrlab: interrupted"]
+
+
+def test_a_ctrl_c_inside_a_finalizer_is_delivered_again_after_it(monkeypatch):
+    """A signal that lands in an object's ``__del__`` (the garbage collector's: an exception
+    raised there is printed as "Exception ignored" and dropped) is not raised there: it comes
+    back a few milliseconds later and interrupts the code that runs then."""
+    import signal
+    import time
+
+    from experiments import cli
+    from experiments.errors import Interrupted
+
+    seen_in_del = []
+
+    class Finalised:
+        def __del__(self):
+            try:
+                cli._on_signal(signal.SIGINT, sys._getframe())
+                seen_in_del.append("not raised")
+            except BaseException as exc:  # noqa: BLE001  (what the test checks is absent)
+                seen_in_del.append(exc)
+
+    monkeypatch.setattr(cli, "_interrupted", [])
+    monkeypatch.setattr(cli, "_finishing", [False])
+    monkeypatch.setattr(cli, "_deferring", [False])
+    previous = signal.signal(signal.SIGINT, cli._on_signal)
+    try:
+        with pytest.raises(Interrupted):
+            obj = Finalised()
+            del obj  # the finalizer runs here and takes the signal
+            assert seen_in_del == ["not raised"] and cli._interrupted == []
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline:  # the signal comes back and is raised here
+                time.sleep(0.001)
+        assert cli._interrupted == [signal.SIGINT]
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def test_the_finalizer_test_is_only_about_finalizers():
+    from experiments import cli
+
+    def plain():
+        return cli._in_finalizer(sys._getframe())
+
+    class Finalised:
+        def __del__(self):
+            found.append(cli._in_finalizer(sys._getframe()))
+
+    found = []
+    assert plain() is False
+    Finalised()
+    assert found == [True]
