@@ -40,6 +40,7 @@ from control.dynamic import DynamicController
 from control.encoders import EncoderSpec
 from control.trajectories import Trajectory
 from experiments import vision_config
+from experiments.columns import COLUMNS
 from experiments.errors import ScenarioError, check_finite_tree, check_number
 from experiments.files import MAX_TOML_DEPTH, load_toml_file
 from experiments.links import LatencyModel, RadioLink
@@ -611,17 +612,19 @@ def validate(s: Scenario) -> Scenario:
     return s
 
 
-#: Most memory a single run may need for its time series and tables, bytes (about 6,700 s at
-#: the default 1 kHz): beyond it a run is refused before it starts.
+#: Most memory a single run may need for its time series and tables, bytes (about 5,800 s at
+#: the default 1 kHz with camera sensing, 6,500 s without): beyond it a run is refused before
+#: it starts.
 MAX_RUN_MEMORY = 2 * 2**30
 
 
 def run_memory(s: Scenario, runs: int = 1, record: bool = True) -> float:
-    """Bytes a run of ``s`` needs for its per-period arrays: the time series (26 columns)
-    when recorded, the reference table (7), the true parameters, disturbance index and
-    window (4), and with camera sensing the state history (5), all float64 / int64."""
+    """Bytes a run of ``s`` needs for its per-period arrays: the time series (one column of
+    :data:`experiments.columns.COLUMNS` each) when recorded, the reference table (7), the true
+    mass and inertia, the disturbance index and the metric window (4), and with camera sensing
+    the state history (5), all float64 / int64."""
     n_steps = s.duration / s.timing.control_dt
-    per_step = 8 * (7 + 4 + 1) + 8 * runs * (26 if record else 0)
+    per_step = 8 * (7 + 4) + 8 * runs * (len(COLUMNS) if record else 0)
     if s.sensing == "camera":
         per_step += 8 * 5 * runs
     return n_steps * per_step

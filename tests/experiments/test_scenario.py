@@ -194,3 +194,23 @@ def test_scenario_defaults_are_a_valid_scenario():
     s = Scenario(name="x", trajectory="circle")
     assert s.controllers == Controllers() and s.camera == CameraConfig()
     assert s.to_dict()["controllers"] == Controllers().to_dict()
+
+
+@pytest.mark.parametrize("name", ["field-round-rectangle", "paper-round-rectangle"])
+@pytest.mark.parametrize("record", [True, False])
+def test_run_memory_is_what_the_run_allocates(name, record):
+    """The estimate the duration limit is checked against is the bytes of the per-period
+    arrays a run's set-up makes (ground truth: their ``nbytes``), within one history row."""
+    from experiments import run_tables
+    from experiments.scenario import run_memory
+
+    s = get_scenario(name).with_options(duration=10.0)
+    tables = run_tables.set_up(s, [0], record, s.sensing == "camera")
+    made = sum(
+        v.nbytes
+        for group in (tables.inputs, tables.outputs)
+        for v in group
+        if isinstance(v, np.ndarray) and v.size >= 10_000
+    )
+    assert made > 0
+    assert abs(run_memory(s, 1, record) - made) <= 8 * 5
