@@ -38,3 +38,27 @@ def test_the_trajectories_alone_do_not_import_numba():
     ).stdout.split("\n")
     assert out[0] == "[]"
     assert out[1] == "True"  # and a compiled name brings it in
+
+
+def test_the_static_view_of_the_names_is_the_runtime_one():
+    """The package lists its names three times, each for its reader: ``_HOME`` for the lazy
+    import, the ``TYPE_CHECKING`` imports and ``__all__`` for static tools (which do not run
+    ``__getattr__``). All three name the same names, each from the same module."""
+    import ast
+    from pathlib import Path
+
+    tree = ast.parse(Path(control.__file__).read_text())
+    block = next(
+        node
+        for node in tree.body
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING"
+    )
+    static = {
+        alias.name: imp.module
+        for imp in block.body
+        if isinstance(imp, ast.ImportFrom)
+        for alias in imp.names
+    }
+    assert static == control._HOME
+    assert sorted(control.__all__) == sorted(control._HOME)
+    assert len(control.__all__) == len(set(control.__all__))
