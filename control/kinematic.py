@@ -191,8 +191,8 @@ COMMAND_RATE_MODES = ("analytic", "filtered-difference", "zero")
 
 @njit(cache=True)
 def filtered_difference(nu_c, prev_nu_c, prev_rate, dt, time_constant):
-    """First-order filtered backward difference of the command, shape (N, 2) (all three
-    arrays (N, 2)).
+    """First-order filtered backward difference of the command: three (N, 2) arrays in, the
+    (N, 2) rate out.
 
     rate_k = a rate_{k-1} + (1 - a) (nu_c - prev_nu_c) / dt with a = T / (T + dt); with
     ``time_constant`` 0 it is the plain backward difference.

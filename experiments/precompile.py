@@ -141,8 +141,7 @@ def warm_host() -> None:
     lens, which it compiles as it sets the run up): the tracker's prediction and the host's
     kinematic law, each called once with a run's argument types. About 1.5 s of compiling on
     an empty cache; with the step's 5-7 s it balances the render process's share
-    (:func:`warm_vision`). The line consensus (1 s) was here too until measured: the loop's
-    process then finished compiling 2.3 s after the render process."""
+    (:func:`warm_vision`), which is why the line consensus (1 s) is there, not here."""
     import numpy as np
 
     from control import kanayama_command
