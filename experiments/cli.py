@@ -275,7 +275,31 @@ def _end_process(code: int) -> None:
         sys.stderr.flush()
     except (OSError, ValueError):
         pass
+    _stop_helpers()
     os._exit(code)
+
+
+#: The helper processes' modules and what stops the ones they keep (idle by the time a
+#: command ends: it has waited for every output).
+_HELPERS = (
+    ("experiments.render_worker", "shutdown_pool"),
+    ("experiments.figure_worker", "abort"),
+    ("experiments.video_worker", "shutdown"),
+)
+
+
+def _stop_helpers() -> None:
+    """Stop the helper processes this command kept (a render process in its pool, the figure
+    process), so that none outlives it. Left alone, each would end when its pipe closes, after
+    0.2-0.3 s of its interpreter's teardown that the next command would share the cores with.
+    Only modules already imported are asked (nothing is imported here)."""
+    for name, stop in _HELPERS:
+        module = sys.modules.get(name)
+        if module is not None:
+            try:
+                getattr(module, stop)()
+            except Exception:  # noqa: BLE001  (the command's result stands; exiting anyway)
+                pass
 
 
 def _run(argv: list[str] | None) -> int:

@@ -1,6 +1,6 @@
 """Signals in a real ``wmrlab`` process: SIGTERM like Ctrl-C (exit 143 / 130, one line, no
 output or staging folder left, the render process gone), Ctrl-C during the imports, a double
-Ctrl-C, and the clean-up of what a SIGKILL leaves."""
+Ctrl-C, the clean-up of what a SIGKILL leaves, and no helper process outliving a command."""
 
 from __future__ import annotations
 
@@ -166,3 +166,39 @@ def test_a_closed_stdout_ends_quietly(tmp_path):
     )
     assert done.stdout.splitlines()[-1] == "rc=141", done
     assert done.stderr == "", done.stderr
+
+
+def _group(pgid: int) -> list[int]:
+    """The live processes of process group ``pgid``."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            out.append(int(stat.parent.name))
+    return out
+
+
+@pytest.mark.slow
+def test_no_helper_process_outlives_the_command(tmp_path):
+    """The render, video and figure processes of a camera run are gone when ``wmrlab`` has
+    exited (they used to end a moment later, when their pipes closed)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "experiments.cli", "run", "--duration", "1", "--out", "o"],
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,  # its own group, which its helpers join
+    )
+    seen: set[int] = set()
+    while proc.poll() is None:
+        seen.update(_group(proc.pid))
+        time.sleep(0.02)
+    left = _group(proc.pid)  # at once: nothing may have had the time to end by itself
+    assert proc.returncode == 0, proc.stderr.read()
+    proc.stderr.close()
+    assert len(seen - {proc.pid}) >= 3, seen  # the helpers ran (render, video, figure)
+    assert left == []
