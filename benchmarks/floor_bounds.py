@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import pickle
 import statistics
 import subprocess
 import sys
@@ -50,19 +49,21 @@ from types import SimpleNamespace
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-sys.path.insert(0, str(ROOT))
+# Run as a script, this folder comes first on sys.path, and benchmarks/vision.py would shadow
+# the vision package.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != HERE]
 
-from experiments import spill  # noqa: E402
-from experiments.render_worker import TrueTrajectory, helper_env  # noqa: E402
+from experiments import figure_worker  # noqa: E402
+from experiments.columns import COLUMNS  # noqa: E402
+from experiments.render_worker import TrueTrajectory  # noqa: E402
 
 PAPER = ["paper-round-rectangle", "--controller", "asmdc", "--condition", "disturbed"]
 
 
-def whole(cmd: list[str], env: dict | None = None, cwd: Path | None = None) -> float:
+def whole(cmd: list[str], env: dict | None = None) -> float:
     """Wall seconds of one process; raises if it fails."""
     t0 = time.perf_counter()
-    done = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True)
+    done = subprocess.run(cmd, env=env, capture_output=True)
     wall = time.perf_counter() - t0
     if done.returncode != 0:
         raise SystemExit(f"{' '.join(map(str, cmd))} failed: {done.stderr.decode()[-500:]}")
@@ -76,23 +77,16 @@ def line(label: str, values: list[float], unit: str = "s", extra: str = "") -> f
 
 
 def figure_alone(args: tuple, png: Path) -> float:
-    """Wall seconds from the figure process's start until it answers for ``args``."""
+    """Wall seconds from the figure process's start until it has written ``png`` for ``args``:
+    started and sent the panels as ``wmrlab run`` does (:mod:`experiments.figure_worker`), then
+    stopped, so that the next one starts from nothing."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "experiments.figure_worker"],
-        env=helper_env(),
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-    )
-    spill.Pickler(proc.stdin, protocol=pickle.HIGHEST_PROTOCOL).dump((png, *args))
-    proc.stdin.flush()
-    answer = pickle.load(proc.stdout)
+    figure_worker.start()
+    figure_worker.plot_panels_async(png, *args).wait()
     wall = time.perf_counter() - t0
-    proc.stdin.close()
-    proc.wait()
-    proc.stdout.close()
-    if answer != "ok":
-        raise SystemExit(f"the figure process answered {answer!r}")
+    if not figure_worker._PROCESS:  # it failed, and the figure was drawn here instead
+        raise SystemExit("the figure process failed: no bound measured")
+    figure_worker.abort()
     return wall
 
 
@@ -190,7 +184,7 @@ def frame_costs(frames: int = 300) -> dict:
                 status="tracking",
             )
         )
-    row = np.zeros((1, 30))
+    row = np.zeros((1, len(COLUMNS)))
     with tempfile.TemporaryDirectory() as d:
         video = OverlayVideo(
             Path(d) / "v.mp4",
