@@ -29,8 +29,8 @@ import dataclasses
 
 import numpy as np
 
-from experiments.loop import simulate
-from experiments.scenario import get_scenario
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.sim.loop import simulate
 
 #: name -> (label, ASMDC options, robot options).
 VARIANTS = {

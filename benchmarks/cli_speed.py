@@ -50,7 +50,8 @@ COMPILING = "compiling the simulation kernels once"
 
 class HelperPeaks(threading.Thread):
     """Peak resident set (``VmHWM``, MiB) of each descendant of ``pid``, by its module name
-    (``experiments.render_worker`` ...), read from ``/proc`` every 0.2 s until :meth:`stop`."""
+    (``wmrlab.experiments.processes.render`` ...), read from ``/proc`` every 0.2 s until
+    :meth:`stop`."""
 
     def __init__(self, pid: int):
         super().__init__(daemon=True)
@@ -165,7 +166,7 @@ def main() -> None:
     args = p.parse_args()
     if args.repeat < 3:
         p.error(f"--repeat {args.repeat}: expected at least 3 (min / median of >= 3 runs)")
-    wmrlab = [sys.executable, "-m", "experiments.cli"]
+    wmrlab = [sys.executable, "-m", "wmrlab.experiments.cli.main"]
     cache = Path(tempfile.mkdtemp(prefix="wmrlab-numba-warm-"))
     warm_env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
     print(

@@ -1,13 +1,13 @@
 """The first run's compilation, share by share, and the compiled loop's speed after it.
 
 A camera run's kernels are compiled in two shares on the two cores at once (see
-``experiments/precompile.py``): the loop's process compiles the lens, its step
-(``experiments.step.advance``) and ``warm_host``; the render process the rendering kernels and
-``warm_vision``. This script times each share alone, in a fresh interpreter with an empty numba
-cache (``NUMBA_CACHE_DIR`` pointed at a new folder), at each optimisation level asked for
-(``NUMBA_OPT``), and prints min / median of ``--repeat`` runs with the kernels that took longest.
-Then, for each level, the speed of the code it compiled, in-process and warm: microseconds per
-controller period of the paper run's ideal-sensing loop (``ideal_run``) and of ``advance`` in
+``experiments/sim/precompile.py``): the loop's process compiles the lens, its step
+(``wmrlab.experiments.sim.step.advance``) and ``warm_host``; the render process the rendering
+kernels and ``warm_vision``. This script times each share alone, in a fresh interpreter with an
+empty numba cache (``NUMBA_CACHE_DIR`` pointed at a new folder), at each optimisation level asked
+for (``NUMBA_OPT``), and prints min / median of ``--repeat`` runs with the kernels that took
+longest. Then, for each level, the speed of the code it compiled, in-process and warm: microseconds
+per controller period of the paper run's ideal-sensing loop (``ideal_run``) and of ``advance`` in
 stretches of 33 periods (a camera run's 30 Hz events at 1 kHz), min / median of 7.
 
 The two shares run one after the other here, each on an otherwise idle machine; in a cold run
@@ -60,17 +60,18 @@ t0 = time.perf_counter()
 if share == "loop":
     import numpy as np
 
-    from experiments import builtin, precompile, run_tables, step  # noqa: F401
-    from experiments.scenario import get_scenario
+    from wmrlab.experiments import builtin, precompile, run_tables, step  # noqa: F401
+    from wmrlab.experiments.config.load import get_scenario
 
     tables = run_tables.set_up(get_scenario("field-round-rectangle"), [0], True, True)
     z = np.zeros((1, 2))
     step.advance(0, 10, tables.robot, tables.inputs, tables.state, tables.outputs, z, z)
     precompile.warm_host()
 elif share == "render":
-    from experiments import precompile, render_worker
+    from wmrlab.experiments.processes import render_server
+    from wmrlab.experiments.sim import precompile
 
-    render_worker._warm_up()
+    render_server._warm_up()
     precompile.warm_vision()
 else:
     raise SystemExit(f"unknown share {share!r}")
@@ -83,8 +84,8 @@ _LOOP_SPEED = r"""
 import json, time
 import numpy as np
 
-from experiments import builtin, run_tables, step  # noqa: F401
-from experiments.scenario import get_scenario
+from wmrlab.experiments import builtin, run_tables, step  # noqa: F401
+from wmrlab.experiments.config.load import get_scenario
 
 scenario = get_scenario("paper-round-rectangle")
 

@@ -24,8 +24,8 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # one core
 
-from experiments.loop import simulate  # noqa: E402
-from experiments.scenario import get_scenario  # noqa: E402
+from wmrlab.experiments.config.load import get_scenario  # noqa: E402
+from wmrlab.experiments.sim.loop import simulate  # noqa: E402
 
 
 def main() -> None:

@@ -28,7 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from experiments.cli import main as wmrlab
+from wmrlab.experiments.cli.main import main as wmrlab
 
 
 def run(scenario: str, duration: float, out: Path, *flags: str) -> tuple[float, dict]:

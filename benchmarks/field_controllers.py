@@ -18,10 +18,10 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 
 import argparse
 
-from control import CONTROLLERS
-from experiments.loop import simulate
-from experiments.outputs.tables import metrics, vision_metrics
-from experiments.scenario import get_scenario
+from wmrlab.control import CONTROLLERS
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.outputs.tables import metrics, vision_metrics
+from wmrlab.experiments.sim.loop import simulate
 
 
 def main() -> None:

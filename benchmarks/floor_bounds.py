@@ -7,7 +7,7 @@ byte-identical for the same seed, and prints the bound each gives against its fl
 1. the paper run (``run paper-round-rectangle --controller asmdc --condition disturbed``) at
    most 0.6 x the naive scalar loop (``benchmarks/naive_loop.py``, timed here too):
 
-   - ``figure.png``: the figure process (``python -m experiments.figure_worker``, the one
+   - ``figure.png``: the figure process (``python -m wmrlab.experiments.processes.figure``, the one
      ``wmrlab run`` starts as it starts) started alone with the paper run's panels waiting in
      its pipe, timed from its start until it answers that the PNG is written. The PNG is
      checked to be byte-identical to the ``figure.png`` of ``wmrlab run``. The command returns
@@ -53,9 +53,9 @@ HERE = Path(__file__).resolve().parent
 # the vision package.
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != HERE]
 
-from experiments import figure_worker  # noqa: E402
-from experiments.columns import COLUMNS  # noqa: E402
-from experiments.render_worker import TrueTrajectory  # noqa: E402
+from wmrlab.experiments.processes import figure as figure_worker  # noqa: E402
+from wmrlab.experiments.processes.render import TrueTrajectory  # noqa: E402
+from wmrlab.experiments.sim.columns import COLUMNS  # noqa: E402
 
 PAPER = ["paper-round-rectangle", "--controller", "asmdc", "--condition", "disturbed"]
 
@@ -78,8 +78,8 @@ def line(label: str, values: list[float], unit: str = "s", extra: str = "") -> f
 
 def figure_alone(args: tuple, png: Path) -> float:
     """Wall seconds from the figure process's start until it has written ``png`` for ``args``:
-    started and sent the panels as ``wmrlab run`` does (:mod:`experiments.figure_worker`), then
-    stopped, so that the next one starts from nothing."""
+    started and sent the panels as ``wmrlab run`` does (:mod:`wmrlab.experiments.processes.figure`),
+    then stopped, so that the next one starts from nothing."""
     t0 = time.perf_counter()
     figure_worker.start()
     figure_worker.plot_panels_async(png, *args).wait()
@@ -91,20 +91,30 @@ def figure_alone(args: tuple, png: Path) -> float:
 
 
 def paper_bounds(repeat: int, tmp: Path) -> None:
-    from experiments.loop import simulate
-    from experiments.outputs.figures import _run_panels
-    from experiments.scenario import get_scenario
+    from wmrlab.experiments.config.load import get_scenario
+    from wmrlab.experiments.outputs.figures import run_panels
+    from wmrlab.experiments.sim.loop import simulate
 
     naive = [whole([sys.executable, str(HERE / "naive_loop.py")]) for _ in range(repeat)]
     naive_med = line("naive scalar numpy loop, 40 s run (whole process)", naive)
 
     # The CLI's figure, and the same panels from the same run simulated here.
-    whole([sys.executable, "-m", "experiments.cli", "run", *PAPER, "--out", str(tmp / "p")])
+    whole(
+        [
+            sys.executable,
+            "-m",
+            "wmrlab.experiments.cli.main",
+            "run",
+            *PAPER,
+            "--out",
+            str(tmp / "p"),
+        ]
+    )
     scenario = get_scenario(PAPER[0]).with_options(
         controller="asmdc", condition="disturbed", seed=None, duration=None, vision_params=None
     )
     result = simulate(scenario, [scenario.seed], record=True)
-    args = _run_panels(result, 0)
+    args = run_panels(result, 0)
     walls = []
     for i in range(repeat + 1):  # the first fills the bytecode and font caches: not counted
         png = tmp / f"figure-{i}.png"
@@ -143,9 +153,9 @@ def paper_bounds(repeat: int, tmp: Path) -> None:
 
 def frame_costs(frames: int = 300) -> dict:
     """CPU seconds per camera frame of the default scenario: render, vision, video."""
-    from experiments import vision_setup
-    from experiments.outputs.video import OverlayVideo
-    from experiments.scenario import get_scenario
+    from wmrlab.experiments.config.load import get_scenario
+    from wmrlab.experiments.outputs.video import OverlayVideo
+    from wmrlab.experiments.sim.sensing import setup as vision_setup
 
     scenario = get_scenario("field-round-rectangle")
     renderer, tracker = vision_setup.parts(scenario)
@@ -206,7 +216,15 @@ def camera_bounds(repeat: int, tmp: Path) -> None:
     cores = os.cpu_count() or 1
     for name in ("render", "vision", "video"):
         print(f"{'CPU per frame: ' + name:52s} {cost[name] * 1e3:7.3f} ms")
-    wmrlab = [sys.executable, "-m", "experiments.cli", "run", "--duration", "0.2", "--quiet"]
+    wmrlab = [
+        sys.executable,
+        "-m",
+        "wmrlab.experiments.cli.main",
+        "run",
+        "--duration",
+        "0.2",
+        "--quiet",
+    ]
     for label, extra, parts, floor in (
         ("--no-video --no-rerun", ["--no-video", "--no-rerun"], ("render", "vision"), 3.0),
         ("all outputs", [], ("render", "vision", "video"), 7.5),

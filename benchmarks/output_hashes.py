@@ -141,7 +141,7 @@ def main() -> None:
         shutil.rmtree(out)
     out.mkdir(parents=True)
     (out / STAMP).write_text("made by benchmarks/output_hashes.py\n")
-    wmrlab = [sys.executable, "-m", "experiments.cli"]
+    wmrlab = [sys.executable, "-m", "wmrlab.experiments.cli.main"]
     for cmd in COMMANDS:
         subprocess.run(wmrlab + cmd, cwd=out, check=True, stdout=subprocess.DEVNULL)
     located = subprocess.run(

@@ -21,10 +21,10 @@ import math
 
 import numpy as np
 
-from control import CONTROLLERS
-from experiments.loop import simulate
-from experiments.outputs.tables import metrics
-from experiments.scenario import get_scenario
+from wmrlab.control import CONTROLLERS
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.outputs.tables import metrics
+from wmrlab.experiments.sim.loop import simulate
 
 
 def main() -> None:

@@ -31,8 +31,8 @@ import importlib.util
 
 import numpy as np
 
-from experiments.loop import COLUMNS, simulate
-from experiments.scenario import get_scenario
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.sim.loop import COLUMNS, simulate
 
 # The soak's summary of a run (its windows, peak torque, share at the limit), loaded from the
 # file beside this one (this folder is off sys.path, see above).

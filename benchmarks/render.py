@@ -30,11 +30,11 @@ import time  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sim_camera.motion import constant_twist  # noqa: E402
-from sim_camera.render import Renderer  # noqa: E402
-from sim_camera.scene import default_scene  # noqa: E402
-from sim_camera.sensor import SensorSpec  # noqa: E402
-from vision.camera import default_camera  # noqa: E402
+from wmrlab.sim_camera.motion import constant_twist  # noqa: E402
+from wmrlab.sim_camera.render import Renderer  # noqa: E402
+from wmrlab.sim_camera.scene import default_scene  # noqa: E402
+from wmrlab.sim_camera.sensor import SensorSpec  # noqa: E402
+from wmrlab.vision.camera import default_camera  # noqa: E402
 
 
 def bench(width: int, height: int, frames: int, speed: float, omega: float) -> tuple:

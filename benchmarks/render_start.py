@@ -1,8 +1,8 @@
 """How long the loop's process waits for the render process at the start of a camera run.
 
 A run asks ``wmrlab``'s render process (started as the command starts) to serve it by
-handing it the renderer: :class:`experiments.render_worker.RenderProcess`. The render process
-reads the renderer only once it has imported the rendering code and loaded its kernels. This
+handing it the renderer: :class:`wmrlab.experiments.processes.render.RenderProcess`. The render
+process reads the renderer only once it has imported the rendering code and loaded its kernels. This
 script starts a fresh render process, then at once builds a ``RenderProcess`` for the default
 720 x 480 camera (as a run does), and prints, as min / median over ``--repeat`` fresh
 processes:
@@ -28,9 +28,10 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 
 import numpy as np
 
-from experiments import render_worker, vision_setup
-from experiments.scenario import get_scenario
-from sim_camera import Renderer, RobotSpec, Scene, SensorSpec
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.processes import render as render_worker
+from wmrlab.experiments.sim.sensing import setup as vision_setup
+from wmrlab.sim_camera import Renderer, RobotSpec, Scene, SensorSpec
 
 
 def main() -> None:

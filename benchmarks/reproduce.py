@@ -46,7 +46,7 @@ def main() -> None:
                     [
                         sys.executable,
                         "-m",
-                        "experiments.cli",
+                        "wmrlab.experiments.cli.main",
                         "reproduce",
                         *mode,
                         "--quiet",

@@ -37,8 +37,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
-from experiments.loop import simulate
-from experiments.scenario import get_scenario
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.sim.loop import simulate
 
 #: Half-extents of the field (its centre is the field frame's origin), m.
 FIELD_HALF = (1.5, 1.25)
@@ -72,7 +72,7 @@ def soak_run(
 
 def summarise(rec: np.ndarray, scenario, wall: float) -> dict:
     """Summary of one run's time series ``rec`` (T, len(COLUMNS)) of ``scenario``."""
-    from experiments.loop import COLUMNS
+    from wmrlab.experiments.sim.loop import COLUMNS
 
     col = {name: rec[:, i] for i, name in enumerate(COLUMNS)}
     t = col["t"]

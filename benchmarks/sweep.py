@@ -4,7 +4,7 @@ A grid of short camera runs (the field round rectangle; 2 controllers x 2 proces
 ``--seeds`` seeds, ``--duration`` s each) is run through the sweep engine (tasks submitted to a
 :class:`distributed.LocalCluster`, rows recorded as parquet part files) with 1 and with 2
 single-threaded worker processes, and the same runs are simulated directly in this process
-(:func:`experiments.sweep.task._simulate_metrics`, the call a task makes).
+(:func:`wmrlab.experiments.studies.sweep.task._simulate_metrics`, the call a task makes).
 
 Printed:
 
@@ -18,7 +18,8 @@ Printed:
   doing, so it is the figure to trust on a loaded machine.
 
 ``--dask-defaults`` starts the local cluster with Dask's own worker settings instead of the
-engine's (:data:`experiments.sweep.engine.LOCAL_WORKER_CONFIG`), to measure what those cost.
+engine's (:data:`wmrlab.experiments.studies.sweep.engine.LOCAL_WORKER_CONFIG`), to measure what
+those cost.
 
 Each cluster is started and warmed up (one run per worker: numba kernels loaded, render
 process started) before the timed sweeps; the direct runs are warmed up the same way. The
@@ -98,10 +99,10 @@ def direct_child(path: Path) -> None:
     """``--direct GRID``: the grid's runs called directly, one after the other, in this fresh
     process without Dask (after a warm-up pass over them); prints ``wall_s cpu_s faults`` per
     run."""
-    from experiments.run_folder import start_render_process
-    from experiments.scenario import scenario_from_dict
-    from experiments.sweep.spec import load_sweep
-    from experiments.sweep.task import _simulate_metrics, single_threaded
+    from wmrlab.experiments.config.load import scenario_from_dict
+    from wmrlab.experiments.studies.run_folder import start_render_process
+    from wmrlab.experiments.studies.sweep.spec import load_sweep
+    from wmrlab.experiments.studies.sweep.task import _simulate_metrics, single_threaded
 
     runs = load_sweep(path).runs
     single_threaded()  # as the local cluster's workers are
@@ -137,8 +138,8 @@ def direct(path: Path) -> tuple[float, float, float]:
 
 
 def timed_sweep(client, sweep, folder: Path) -> float:
-    from experiments.sweep.engine import execute, make_tasks
-    from experiments.sweep.results import ResultStore
+    from wmrlab.experiments.studies.sweep.engine import execute, make_tasks
+    from wmrlab.experiments.studies.sweep.results import ResultStore
 
     store = ResultStore(folder, sweep)
     store.open()
@@ -170,9 +171,9 @@ def main() -> None:
         if not (value > 0 and value < float("inf")):
             ap.error(f"--{name} {value!r}: expected a number > 0")
 
-    from experiments.sweep.engine import connect
-    from experiments.sweep.spec import load_sweep
-    from experiments.sweep.task import run_task
+    from wmrlab.experiments.studies.sweep.engine import connect
+    from wmrlab.experiments.studies.sweep.spec import load_sweep
+    from wmrlab.experiments.studies.sweep.task import run_task
 
     tmp = Path(tempfile.mkdtemp(prefix="wmrlab-bench-sweep-"))
     path = tmp / "grid.toml"

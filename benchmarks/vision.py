@@ -16,7 +16,7 @@ and one view of the field's floor markers (pose), exactly as ``wmrlab calibrate`
    of three repeats of each frame's search (what the machine does without other processes'
    interference).
 4. Hard conditions, single images (``MarkerLocator.locate`` without a prior, true camera), per
-   condition of :mod:`sim_camera.conditions` (fast: 1 m/s, +-2 rad/s, 1/30 s exposure; dim;
+   condition of :mod:`wmrlab.sim_camera.conditions` (fast: 1 m/s, +-2 rad/s, 1/30 s exposure; dim;
    lighting gradient; JPEG q35; cable across the quiet zone; object clipping a corner; image
    corners) and per marker family (``DICT_4X4_50`` and the three AprilTag families side by
    side): found rate, mean / max position error, mean / max heading error, median ms/frame.
@@ -51,7 +51,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sim_camera import (  # noqa: E402
+from wmrlab.sim_camera import (  # noqa: E402
     Renderer,
     RobotSpec,
     SensorSpec,
@@ -60,12 +60,13 @@ from sim_camera import (  # noqa: E402
     default_scene,
     static_poses,
 )
-from sim_camera.conditions import CONDITIONS, condition_sample  # noqa: E402
-from vision.calibration import calibrate_camera  # noqa: E402
-from vision.camera import camera_from_toml, camera_to_toml, default_camera  # noqa: E402
-from vision.locate import MarkerLocator  # noqa: E402
-from vision.markers import MarkerSpec  # noqa: E402
-from vision.tracker import VisionTracker  # noqa: E402
+from wmrlab.sim_camera.conditions import CONDITIONS, condition_sample  # noqa: E402
+from wmrlab.vision.calibration import calibrate_camera  # noqa: E402
+from wmrlab.vision.camera import default_camera  # noqa: E402
+from wmrlab.vision.camera_file import camera_from_toml, camera_to_toml  # noqa: E402
+from wmrlab.vision.locate import MarkerLocator  # noqa: E402
+from wmrlab.vision.markers import MarkerSpec  # noqa: E402
+from wmrlab.vision.tracker import VisionTracker  # noqa: E402
 
 GOALS = {
     "static position RMSE": (1.0, "mm"),

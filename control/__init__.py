@@ -3,8 +3,8 @@
 Pure computation on numpy arrays with a leading batch axis; knows nothing of cameras or files.
 
 The names below are imported from their modules when first used (``from control import
-kanayama_command`` imports :mod:`control.kinematic` then): most of these modules import numba
-(0.3-0.5 s), which a process that needs only, say, :mod:`control.trajectories` (the figure
+kanayama_command`` imports :mod:`wmrlab.control.kinematic` then): most of these modules import numba
+(0.3-0.5 s), which a process that needs only, say, :mod:`wmrlab.control.trajectories` (the figure
 process) does not pay.
 """
 
@@ -15,62 +15,62 @@ from typing import TYPE_CHECKING
 
 #: Where each public name is defined.
 _HOME = {
-    "DISTRIBUTIONS": "control.disturbance",
-    "ParameterChange": "control.disturbance",
-    "ParameterSchedule": "control.disturbance",
-    "RandomDisturbance": "control.disturbance",
-    "ASMDC": "control.dynamic",
-    "CONTROLLERS": "control.dynamic",
-    "SMDC": "control.dynamic",
-    "ComputedTorque": "control.dynamic",
-    "DynamicController": "control.dynamic",
-    "DynamicState": "control.dynamic",
-    "Ideal": "control.dynamic",
-    "KinematicPI": "control.dynamic",
-    "dynamic_step": "control.dynamic",
-    "make_controller": "control.dynamic",
-    "ControlConfigError": "control.errors",
-    "COMMAND_RATE_MODES": "control.kinematic",
-    "KanayamaGains": "control.kinematic",
-    "error_dynamics": "control.kinematic",
-    "filtered_difference": "control.kinematic",
-    "kanayama": "control.kinematic",
-    "kanayama_command": "control.kinematic",
-    "kanayama_rate": "control.kinematic",
-    "lyapunov_v1": "control.kinematic",
-    "posture_error": "control.kinematic",
-    "wrap_angle": "control.kinematic",
-    "body_velocity": "control.model",
-    "dynamics": "control.model",
-    "input_matrix": "control.model",
-    "input_matrix_inverse": "control.model",
-    "plant_step": "control.model",
-    "wheel_speeds": "control.model",
-    "NOMINAL": "control.params",
-    "RobotParams": "control.params",
-    "robot_step": "control.robot",
-    "TRAJECTORIES": "control.trajectories",
-    "Circle": "control.trajectories",
-    "FigureEight": "control.trajectories",
-    "PiecewiseArcs": "control.trajectories",
-    "Reference": "control.trajectories",
-    "Trajectory": "control.trajectories",
-    "make_trajectory": "control.trajectories",
+    "DISTRIBUTIONS": "wmrlab.control.disturbance",
+    "ParameterChange": "wmrlab.control.disturbance",
+    "ParameterSchedule": "wmrlab.control.disturbance",
+    "RandomDisturbance": "wmrlab.control.disturbance",
+    "ASMDC": "wmrlab.control.dynamic",
+    "CONTROLLERS": "wmrlab.control.dynamic",
+    "SMDC": "wmrlab.control.dynamic",
+    "ComputedTorque": "wmrlab.control.dynamic",
+    "DynamicController": "wmrlab.control.dynamic",
+    "DynamicState": "wmrlab.control.dynamic",
+    "Ideal": "wmrlab.control.dynamic",
+    "KinematicPI": "wmrlab.control.dynamic",
+    "dynamic_step": "wmrlab.control.dynamic",
+    "make_controller": "wmrlab.control.dynamic",
+    "ControlConfigError": "wmrlab.control.errors",
+    "COMMAND_RATE_MODES": "wmrlab.control.kinematic",
+    "KanayamaGains": "wmrlab.control.kinematic",
+    "error_dynamics": "wmrlab.control.kinematic",
+    "filtered_difference": "wmrlab.control.kinematic",
+    "kanayama": "wmrlab.control.kinematic",
+    "kanayama_command": "wmrlab.control.kinematic",
+    "kanayama_rate": "wmrlab.control.kinematic",
+    "lyapunov_v1": "wmrlab.control.kinematic",
+    "posture_error": "wmrlab.control.kinematic",
+    "wrap_angle": "wmrlab.control.kinematic",
+    "body_velocity": "wmrlab.control.model",
+    "dynamics": "wmrlab.control.model",
+    "input_matrix": "wmrlab.control.model",
+    "input_matrix_inverse": "wmrlab.control.model",
+    "plant_step": "wmrlab.control.model",
+    "wheel_speeds": "wmrlab.control.model",
+    "NOMINAL": "wmrlab.control.params",
+    "RobotParams": "wmrlab.control.params",
+    "robot_step": "wmrlab.control.robot",
+    "TRAJECTORIES": "wmrlab.control.trajectories",
+    "Circle": "wmrlab.control.trajectories",
+    "FigureEight": "wmrlab.control.trajectories",
+    "PiecewiseArcs": "wmrlab.control.trajectories",
+    "Reference": "wmrlab.control.trajectories",
+    "Trajectory": "wmrlab.control.trajectories",
+    "make_trajectory": "wmrlab.control.trajectories",
 }
-#: The modules, reachable as attributes of the package (``control.dynamic``) as before.
+#: The modules, reachable as attributes of the package (``wmrlab.control.dynamic``) as before.
 _SUBMODULES = frozenset(
     ("disturbance", "dynamic", "encoders", "errors", "kinematic", "model", "params")
     + ("robot", "trajectories")
 )
 
 if TYPE_CHECKING:  # what static tools see: the same names, imported eagerly
-    from control.disturbance import (
+    from wmrlab.control.disturbance import (
         DISTRIBUTIONS,
         ParameterChange,
         ParameterSchedule,
         RandomDisturbance,
     )
-    from control.dynamic import (
+    from wmrlab.control.dynamic import (
         ASMDC,
         CONTROLLERS,
         SMDC,
@@ -82,8 +82,8 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported eagerly
         dynamic_step,
         make_controller,
     )
-    from control.errors import ControlConfigError
-    from control.kinematic import (
+    from wmrlab.control.errors import ControlConfigError
+    from wmrlab.control.kinematic import (
         COMMAND_RATE_MODES,
         KanayamaGains,
         error_dynamics,
@@ -95,7 +95,7 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported eagerly
         posture_error,
         wrap_angle,
     )
-    from control.model import (
+    from wmrlab.control.model import (
         body_velocity,
         dynamics,
         input_matrix,
@@ -103,9 +103,9 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported eagerly
         plant_step,
         wheel_speeds,
     )
-    from control.params import NOMINAL, RobotParams
-    from control.robot import robot_step
-    from control.trajectories import (
+    from wmrlab.control.params import NOMINAL, RobotParams
+    from wmrlab.control.robot import robot_step
+    from wmrlab.control.trajectories import (
         TRAJECTORIES,
         Circle,
         FigureEight,
@@ -120,7 +120,7 @@ def __getattr__(name: str):
     home = _HOME.get(name)
     if home is not None:
         value = getattr(importlib.import_module(home), name)
-    elif name in _SUBMODULES:  # ``import control; control.dynamic``, as before
+    elif name in _SUBMODULES:  # ``import control; wmrlab.control.dynamic``, as before
         value = importlib.import_module(f"{__name__}.{name}")
     else:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from control.errors import ControlConfigError
-from control.params import PARAM_RANGES, RobotParams
+from wmrlab.control.errors import ControlConfigError
+from wmrlab.control.params import PARAM_RANGES, RobotParams
 
 
 def _is_number(x) -> bool:

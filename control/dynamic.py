@@ -15,7 +15,7 @@ Laws (docs/model.md, "Dynamic laws"), with e_c = nu_c - nu and S = e_c + beta * 
   value (- sigma (c_i - c0_i)), projection of c_i onto [0, c_max_i], c_max_i derived from
   the torque limit, no change of c while a wheel is at its torque limit, and a torque demand
   beyond the limit scaled as a whole (both wheels by one factor) instead of clipped wheel by
-  wheel (the last two applied in :mod:`control.robot`; see :class:`ASMDC`). The first three
+  wheel (the last two applied in :mod:`wmrlab.control.robot`; see :class:`ASMDC`). The first three
   can also be set on their own.
 - ``kinematic-pi``: a PI loop per wheel on wheel speed, tau = kp e_w + ki integral(e_w).
 - ``ideal``: the robot's velocity equals the command exactly (the plant's velocity is
@@ -33,8 +33,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numba import njit
 
-from control.errors import ControlConfigError
-from control.params import RobotParams
+from wmrlab.control.errors import ControlConfigError
+from wmrlab.control.params import RobotParams
 
 # Kind codes shared with the compiled kernel.
 IDEAL, KINEMATIC_PI, COMPUTED_TORQUE, SMDC_KIND, ASMDC_KIND = 0, 1, 2, 3, 4
@@ -312,7 +312,7 @@ class ASMDC(DynamicController):
 
     The bounded law also holds c while a wheel's torque is at its limit (the error then comes
     from the clipped torque, not from too small a gain), and scales a torque demand beyond the
-    limits of the measured wheel speeds as a whole (:func:`control.robot.scale_to_limits`:
+    limits of the measured wheel speeds as a whole (:func:`wmrlab.control.robot.scale_to_limits`:
     a turning demand then turns at the limit instead of braking the robot). ``c0`` is c(0)
     (nu' units, m/s^2 and rad/s^2).
     """
@@ -394,9 +394,9 @@ class ASMDC(DynamicController):
         g[_G_SIGMA] = law["sigma"]
         g[_G_CMAX], g[_G_CMAX2] = law["c_max"]
         g[_G_DEADZONE] = self.eps if law["dead_zone"] else 0.0
-        # Adaptation hold while a wheel's torque is limited (applied in control.robot).
+        # Adaptation hold while a wheel's torque is limited (applied in wmrlab.control.robot).
         g[_G_FREEZE] = 1.0 if self.adaptation == "bounded" else 0.0
-        # Direction-preserving torque scaling at the limit (applied in control.robot).
+        # Direction-preserving torque scaling at the limit (applied in wmrlab.control.robot).
         g[_G_SCALE] = 1.0 if self.adaptation == "bounded" else 0.0
         return g
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from control.errors import ControlConfigError
-from control.params import RobotParams
+from wmrlab.control.errors import ControlConfigError
+from wmrlab.control.params import RobotParams
 
 
 @dataclass(frozen=True)

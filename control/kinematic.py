@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from control.errors import ControlConfigError
+from wmrlab.control.errors import ControlConfigError
 
 #: Largest gain accepted (1/s, 1/m^2, 1/m): far beyond any stable design; larger values only
 #: make the command overflow.

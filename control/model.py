@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from control.params import RobotParams
+from wmrlab.control.params import RobotParams
 
 
 def input_matrix(params: RobotParams) -> np.ndarray:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from control.errors import ControlConfigError
+from wmrlab.control.errors import ControlConfigError
 
 #: Standard gravity, m/s^2 (rolling resistance is proportional to the weight).
 GRAVITY = 9.81

@@ -3,7 +3,7 @@
 This is what the DSP on the robot does at its rate (about 1 kHz) plus the physics over the
 same period, fused into one compiled call so a 40 s run at 1 kHz costs a fraction of a second.
 
-Drive model (parameters in :class:`control.params.RobotParams`, packed by its ``drive()``):
+Drive model (parameters in :class:`wmrlab.control.params.RobotParams`, packed by its ``drive()``):
 
 - actuator: the torque the controller asks of wheel j is clipped to [lo_j, hi_j] with
   hi_j = min(tau_max, tau_max (1 - w_j / w_0)), lo_j = max(-tau_max, -tau_max (1 + w_j / w_0)),
@@ -27,11 +27,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from control.dynamic import _G_FREEZE, _G_SCALE, IDEAL, dynamic_step
-from control.model import plant_step
-from control.params import GRAVITY
+from wmrlab.control.dynamic import _G_FREEZE, _G_SCALE, IDEAL, dynamic_step
+from wmrlab.control.model import plant_step
+from wmrlab.control.params import GRAVITY
 
-# Layout of the packed drive vector (control.params.RobotParams.drive).
+# Layout of the packed drive vector (wmrlab.control.params.RobotParams.drive).
 _D_TAU_MAX, _D_W0, _D_W_MAX, _D_COULOMB, _D_ROLLING, _D_VISCOUS, _D_SMOOTH = range(7)
 
 
@@ -135,7 +135,7 @@ def robot_step(
     Parameters
     ----------
     kind, g : int, ndarray
-        Controller kind code and packed gains (see :mod:`control.dynamic`).
+        Controller kind code and packed gains (see :mod:`wmrlab.control.dynamic`).
     nu_c, dnu_c : ndarray of shape (N, 2)
         Command (v_c, omega_c) held by the robot and its rate.
     nu_meas : ndarray of shape (N, 2)
@@ -149,7 +149,7 @@ def robot_step(
     nom_m, nom_I : float
         The controller's model; ``true_m``, ``true_I`` the plant's.
     drive : ndarray of shape (7,)
-        Actuator limits and friction, :meth:`control.params.RobotParams.drive`.
+        Actuator limits and friction, :meth:`wmrlab.control.params.RobotParams.drive`.
     n_sub : int
         Plant sub-steps per period.
 

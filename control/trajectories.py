@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from control.errors import ControlConfigError
+from wmrlab.control.errors import ControlConfigError
 
 
 @dataclass(frozen=True)

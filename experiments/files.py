@@ -8,7 +8,7 @@ import tempfile
 import tomllib
 from pathlib import Path
 
-from experiments.errors import ScenarioError, check_finite_tree
+from wmrlab.experiments.errors import ScenarioError, check_finite_tree
 
 #: Largest text input (scenario, camera, params, layout file) read, bytes: ours are a few kB.
 MAX_TEXT_BYTES = 4 * 1024 * 1024

@@ -9,10 +9,10 @@ import importlib
 import sys
 import types
 
-from sim_camera.errors import SceneError
-from sim_camera.motion import PoseAt, constant_twist, static_poses
-from sim_camera.occluders import Occluder
-from sim_camera.scene import (
+from wmrlab.sim_camera.errors import SceneError
+from wmrlab.sim_camera.motion import PoseAt, constant_twist, static_poses
+from wmrlab.sim_camera.occluders import Occluder
+from wmrlab.sim_camera.scene import (
     FieldSpec,
     FloorMarker,
     RobotAppearance,
@@ -22,11 +22,10 @@ from sim_camera.scene import (
     default_floor_markers,
     default_scene,
 )
-from sim_camera.sensor import SensorSpec
+from wmrlab.sim_camera.sensor import SensorSpec
 
 __all__ = [
     "CalibrationViews",
-    "CharucoSpec",
     "FieldSpec",
     "FloorMarker",
     "Frame",
@@ -52,10 +51,12 @@ __all__ = [
 # The renderer and the calibration views built on it load on first use (PEP 562), so code that
 # only needs the specs (a scenario's [sensor] table is a SensorSpec) does not import them.
 _LAZY = {
-    **dict.fromkeys(("Frame", "Renderer", "RenderQuality", "RobotTruth"), "sim_camera.render"),
     **dict.fromkeys(
-        ("CalibrationViews", "CharucoSpec", "calibration_views", "random_board_poses"),
-        "sim_camera.calibration_views",
+        ("Frame", "Renderer", "RenderQuality", "RobotTruth"), "wmrlab.sim_camera.render"
+    ),
+    **dict.fromkeys(
+        ("CalibrationViews", "calibration_views", "random_board_poses"),
+        "wmrlab.sim_camera.calibration_views",
     ),
 }
 
@@ -67,7 +68,7 @@ def __getattr__(name: str):
 
 
 class _Package(types.ModuleType):
-    # Importing the submodule sim_camera.calibration_views binds it on the package, over the
+    # Importing the submodule wmrlab.sim_camera.calibration_views binds it on the package, over the
     # function of the same name: keep the function there, as the eager import always did.
     def __setattr__(self, name, value):
         if name == "calibration_views" and isinstance(value, types.ModuleType):

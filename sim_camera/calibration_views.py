@@ -19,18 +19,17 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from sim_camera import kernels
-from sim_camera.errors import SceneError
-from sim_camera.sampling import subsample_weights
-from sim_camera.sensor import SensorSpec, lighting_gain, normal_quantile_table, uniform_u16
-from vision.camera import Camera
-from vision.rotations import rodrigues, rotation_to_rvec
-from vision.targets import BoardSpec
+from wmrlab.sim_camera import kernels
+from wmrlab.sim_camera.errors import SceneError
+from wmrlab.sim_camera.sampling import subsample_weights
+from wmrlab.sim_camera.sensor import SensorSpec, lighting_gain, normal_quantile_table, uniform_u16
+from wmrlab.vision.camera import Camera
+from wmrlab.vision.rotations import rodrigues, rotation_to_rvec
+from wmrlab.vision.targets import BoardSpec
 
 __all__ = [
     "TEXELS_PER_SQUARE",
     "CalibrationViews",
-    "CharucoSpec",
     "board_pattern",
     "calibration_views",
     "random_board_poses",
@@ -39,11 +38,6 @@ __all__ = [
 #: Texels per board square of the pattern texture: with marker = 0.75 square and 4x4 markers
 #: (6 cells) every pattern edge falls on a texel edge, so texture lookup is exact.
 TEXELS_PER_SQUARE = 48
-
-
-#: The old name of :class:`vision.targets.BoardSpec` (the one board definition), kept for
-#: existing scripts.
-CharucoSpec = BoardSpec
 
 
 def board_pattern(board: BoardSpec) -> np.ndarray:

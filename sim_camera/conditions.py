@@ -30,12 +30,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_camera.errors import SceneError
-from sim_camera.motion import PoseAt, constant_twist, static_poses
-from sim_camera.occluders import Occluder
-from sim_camera.scene import FieldSpec, RobotAppearance, RobotSpec, Scene
-from sim_camera.sensor import SensorSpec
-from vision.markers import MarkerSpec
+from wmrlab.sim_camera.errors import SceneError
+from wmrlab.sim_camera.motion import PoseAt, constant_twist, static_poses
+from wmrlab.sim_camera.occluders import Occluder
+from wmrlab.sim_camera.scene import FieldSpec, RobotAppearance, RobotSpec, Scene
+from wmrlab.sim_camera.sensor import SensorSpec
+from wmrlab.vision.markers import MarkerSpec
 
 __all__ = ["CONDITIONS", "ConditionSample", "condition_sample"]
 

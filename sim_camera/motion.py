@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sim_camera.errors import SceneError
+from wmrlab.sim_camera.errors import SceneError
 
 __all__ = ["PoseAt", "constant_twist", "static_poses"]
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from sim_camera.errors import SceneError
+from wmrlab.sim_camera.errors import SceneError
 
 __all__ = ["Occluder", "draw_occluders"]
 
@@ -129,7 +129,7 @@ def draw_occluders(
         Height of the robot's top plate (the marker plane) above the floor, metres.
     poses : ndarray of shape (T, 3)
         Robot poses ``(x, y, theta)`` at the T time samples of the exposure.
-    camera : vision.camera.Camera
+    camera : wmrlab.vision.camera.Camera
     gain : ndarray of shape (H, W), float32
         Lighting gain applied to the occluder colour.
     row_parity : int

@@ -10,7 +10,7 @@ How a frame is made
    its top plate at the marker's real height, two wheels), so perspective, lens distortion and
    parallax are exact; pixels whose four corners see the same surface take its colour, the
    others are supersampled ``n x n``; the time samples are averaged (motion blur).
-3. The sensor (:mod:`sim_camera.sensor`): lighting gain, shot and read noise, 8-bit
+3. The sensor (:mod:`wmrlab.sim_camera.sensor`): lighting gain, shot and read noise, 8-bit
    quantisation, optional JPEG; optional interlacing renders the robots once per field at the
    field's own instant; optional frame drops.
 
@@ -26,22 +26,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_camera import kernels
-from sim_camera.blur import exposure_times, interleaved_schedule, time_samples_needed
-from sim_camera.errors import SceneError
-from sim_camera.motion import PoseAt
-from sim_camera.occluders import draw_occluders
-from sim_camera.sampling import subsample_weights
-from sim_camera.scene import RobotSpec, Scene, check_field_in_view, luminance
-from sim_camera.sensor import (
+from wmrlab.sim_camera import kernels
+from wmrlab.sim_camera.blur import exposure_times, interleaved_schedule, time_samples_needed
+from wmrlab.sim_camera.errors import SceneError
+from wmrlab.sim_camera.motion import PoseAt
+from wmrlab.sim_camera.occluders import draw_occluders
+from wmrlab.sim_camera.sampling import subsample_weights
+from wmrlab.sim_camera.scene import RobotSpec, Scene, check_field_in_view, luminance
+from wmrlab.sim_camera.sensor import (
     SensorSpec,
     jpeg_roundtrip,
     lighting_gain,
     normal_quantile_table,
     uniform_u16,
 )
-from vision.camera import Camera
-from vision.markers import MarkerSpec, marker_cells
+from wmrlab.vision.camera import Camera
+from wmrlab.vision.markers import MarkerSpec, marker_cells
 
 __all__ = ["Frame", "RenderQuality", "Renderer", "RobotTruth", "floor_texture"]
 

@@ -1,10 +1,10 @@
 """Sub-pixel sampling: where inside a pixel the renderers' rays go.
 
 A pixel is sampled at the centres of an ``n x n`` grid of equal cells (stratified sampling).
-The kernels (:mod:`sim_camera.kernels`) interpolate the rays precomputed at the four pixel
+The kernels (:mod:`wmrlab.sim_camera.kernels`) interpolate the rays precomputed at the four pixel
 corners bilinearly, so a sample position is handed to them as its four corner weights
 (top-left, top-right, bottom-left, bottom-right). The order of the positions matters for
-motion blur: see :func:`spread_order` and :mod:`sim_camera.blur`.
+motion blur: see :func:`spread_order` and :mod:`wmrlab.sim_camera.blur`.
 """
 
 from __future__ import annotations

@@ -14,16 +14,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_camera.errors import SceneError
-from sim_camera.occluders import Occluder
-from vision.camera import Camera
-from vision.markers import MarkerSpec
-from vision.targets import FloorMarker, default_floor_layout
+from wmrlab.sim_camera.errors import SceneError
+from wmrlab.sim_camera.occluders import Occluder
+from wmrlab.vision.camera import Camera
+from wmrlab.vision.markers import MarkerSpec
+from wmrlab.vision.targets import FloorMarker, default_floor_layout
 
 __all__ = [
     "BGR",
     "FieldSpec",
-    "FloorMarker",  # vision.targets' one definition, re-exported (old import path)
+    "FloorMarker",  # wmrlab.vision.targets' one definition, re-exported (old import path)
     "RobotAppearance",
     "RobotSpec",
     "Scene",
@@ -143,7 +143,7 @@ class FieldSpec:
 
 def default_floor_markers(field_spec: FieldSpec | None = None) -> tuple[FloorMarker, ...]:
     """The documented default floor layout for ``field_spec``'s size
-    (:func:`vision.targets.default_floor_layout`, the one source of it): four 0.12 m
+    (:func:`wmrlab.vision.targets.default_floor_layout`, the one source of it): four 0.12 m
     DICT_4X4_50 markers (ids 40..43) 0.18 m inside each field corner.
 
     Order: id 40 at (-x, -y), 41 at (+x, -y), 42 at (+x, +y), 43 at (-x, +y).
@@ -218,7 +218,7 @@ class RobotSpec:
     appearance : RobotAppearance
     occluders : tuple of Occluder
         Thin dark objects lying on the top plate (cables, tape), drawn over the marker and
-        plate, see :mod:`sim_camera.occluders` (default none).
+        plate, see :mod:`wmrlab.sim_camera.occluders` (default none).
     """
 
     id: int = 0

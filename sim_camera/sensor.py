@@ -28,7 +28,7 @@ from statistics import NormalDist
 import cv2
 import numpy as np
 
-from sim_camera.errors import SceneError
+from wmrlab.sim_camera.errors import SceneError
 
 __all__ = [
     "FIELD_ORDERS",

@@ -6,8 +6,8 @@ import functools
 
 import pytest
 
-from experiments.loop import simulate
-from experiments.scenario import get_scenario
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.sim.loop import simulate
 
 
 @functools.cache

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from experiments.cli import main
+from wmrlab.experiments.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")

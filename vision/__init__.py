@@ -4,16 +4,18 @@ Knows nothing of simulation: everything here must work on a real camera's images
 
 Modules, by layer:
 
-- geometry (no OpenCV detection): :mod:`vision.rotations`, :mod:`vision.lens` (the distortion
-  model), :mod:`vision.camera` (:class:`Camera`, the default mount), :mod:`vision.camera_file`
-  (the TOML description), :mod:`vision.markers` (dictionaries, the marker frame),
-  :mod:`vision.targets` (the ChArUco board, the floor markers and their layout file);
-- measurement: :mod:`vision.detect`, :mod:`vision.robust`, :mod:`vision.edges`,
-  :mod:`vision.pose`, :mod:`vision.locate`, :mod:`vision.params` (detector settings);
-- estimation: :mod:`vision.ekf` (the pose filter), :mod:`vision.tracker`;
-- :mod:`vision.calibration` (intrinsics from board views, pose from the floor markers).
+- geometry (no OpenCV detection): :mod:`wmrlab.vision.rotations`, :mod:`wmrlab.vision.lens` (the
+  distortion model), :mod:`wmrlab.vision.camera` (:class:`Camera`, the default mount),
+  :mod:`wmrlab.vision.camera_file` (the TOML description), :mod:`wmrlab.vision.markers`
+  (dictionaries, the marker frame), :mod:`wmrlab.vision.targets` (the ChArUco board, the floor
+  markers and their layout file);
+- measurement: :mod:`wmrlab.vision.detect`, :mod:`wmrlab.vision.robust`, :mod:`wmrlab.vision.edges`,
+  :mod:`wmrlab.vision.pose`, :mod:`wmrlab.vision.locate`, :mod:`wmrlab.vision.params` (detector
+  settings);
+- estimation: :mod:`wmrlab.vision.ekf` (the pose filter), :mod:`wmrlab.vision.tracker`;
+- :mod:`wmrlab.vision.calibration` (intrinsics from board views, pose from the floor markers).
 
-The names below are imported on first use, so ``import vision.camera`` (the simulator does)
+The names below are imported on first use, so ``import wmrlab.vision.camera`` (the simulator does)
 loads the geometry only, not detection or calibration.
 """
 
@@ -24,41 +26,40 @@ from typing import Any
 
 # Public name -> the module defining it.
 _EXPORTS = {
-    "MARKER_FAMILIES": "vision.markers",
-    "MarkerSpec": "vision.markers",
-    "aruco_dictionary": "vision.markers",
-    "dictionary_names": "vision.markers",
-    "marker_cells": "vision.markers",
-    "Camera": "vision.camera",
-    "default_camera": "vision.camera",
-    "camera_from_toml": "vision.camera_file",
-    "camera_to_toml": "vision.camera_file",
-    "VisionError": "vision.errors",
-    "BoardSpec": "vision.targets",
-    "FloorMarker": "vision.targets",
-    "default_floor_layout": "vision.targets",
-    "floor_layout_from_toml": "vision.targets",
-    "floor_layout_to_toml": "vision.targets",
-    "CalibrationResult": "vision.calibration",
-    "FloorMarkerPosition": "vision.calibration",
-    "calibrate_camera": "vision.calibration",
-    "calibrate_extrinsics": "vision.calibration",
-    "calibrate_intrinsics": "vision.calibration",
-    "DetectionResult": "vision.detect",
-    "MarkerDetection": "vision.detect",
-    "MarkerDetector": "vision.detect",
-    "detection_stages": "vision.detect",
-    "FrameResult": "vision.locate",
-    "MarkerLocator": "vision.locate",
-    "DetectorParams": "vision.params",
-    "params_from_toml": "vision.params",
-    "params_to_toml": "vision.params",
-    "MarkerMeasurement": "vision.pose",
-    "measure_pose": "vision.pose",
-    "PoseEstimate": "vision.ekf",
-    "TrackerConfig": "vision.ekf",
-    "PoseTracker": "vision.tracker",
-    "VisionTracker": "vision.tracker",
+    "MARKER_FAMILIES": "wmrlab.vision.markers",
+    "MarkerSpec": "wmrlab.vision.markers",
+    "aruco_dictionary": "wmrlab.vision.markers",
+    "dictionary_names": "wmrlab.vision.markers",
+    "marker_cells": "wmrlab.vision.markers",
+    "Camera": "wmrlab.vision.camera",
+    "default_camera": "wmrlab.vision.camera",
+    "camera_from_toml": "wmrlab.vision.camera_file",
+    "camera_to_toml": "wmrlab.vision.camera_file",
+    "VisionError": "wmrlab.vision.errors",
+    "BoardSpec": "wmrlab.vision.targets",
+    "FloorMarker": "wmrlab.vision.targets",
+    "default_floor_layout": "wmrlab.vision.targets",
+    "floor_layout_from_toml": "wmrlab.vision.targets",
+    "floor_layout_to_toml": "wmrlab.vision.targets",
+    "CalibrationResult": "wmrlab.vision.calibration",
+    "calibrate_camera": "wmrlab.vision.calibration",
+    "calibrate_extrinsics": "wmrlab.vision.calibration",
+    "calibrate_intrinsics": "wmrlab.vision.calibration",
+    "DetectionResult": "wmrlab.vision.detect",
+    "MarkerDetection": "wmrlab.vision.detect",
+    "MarkerDetector": "wmrlab.vision.detect",
+    "detection_stages": "wmrlab.vision.detect",
+    "FrameResult": "wmrlab.vision.locate",
+    "MarkerLocator": "wmrlab.vision.locate",
+    "DetectorParams": "wmrlab.vision.params",
+    "params_from_toml": "wmrlab.vision.params",
+    "params_to_toml": "wmrlab.vision.params",
+    "MarkerMeasurement": "wmrlab.vision.pose",
+    "measure_pose": "wmrlab.vision.pose",
+    "PoseEstimate": "wmrlab.vision.ekf",
+    "TrackerConfig": "wmrlab.vision.ekf",
+    "PoseTracker": "wmrlab.vision.tracker",
+    "VisionTracker": "wmrlab.vision.tracker",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -67,7 +68,7 @@ __all__ = sorted(_EXPORTS)
 def __getattr__(name: str) -> Any:
     module = _EXPORTS.get(name)
     if module is None:
-        try:  # a submodule, e.g. ``vision.calibration`` after a bare ``import vision``
+        try:  # a submodule, e.g. ``wmrlab.vision.calibration`` after a bare ``import vision``
             return importlib.import_module(f"{__name__}.{name}")
         except ModuleNotFoundError as exc:
             if exc.name != f"{__name__}.{name}":

@@ -2,19 +2,17 @@
 fixed floor markers.
 
 1. :func:`calibrate_intrinsics`: ChArUco corners of several views of a board
-   (:class:`vision.targets.BoardSpec`) feed ``cv2.calibrateCamera``; the RMS reprojection error
-   is reported.
-2. :func:`calibrate_extrinsics`: the floor markers (:class:`vision.targets.FloorMarker`, at
-   known field positions, :func:`~vision.targets.default_floor_layout` or a layout file, see
-   :mod:`vision.targets`) are detected in one image of the field, their corners refined by
+   (:class:`wmrlab.vision.targets.BoardSpec`) feed ``cv2.calibrateCamera``; the RMS reprojection
+   error is reported.
+2. :func:`calibrate_extrinsics`: the floor markers (:class:`wmrlab.vision.targets.FloorMarker`, at
+   known field positions, :func:`~wmrlab.vision.targets.default_floor_layout` or a layout file, see
+   :mod:`wmrlab.vision.targets`) are detected in one image of the field, their corners refined by
    whole-edge line fits in undistorted coordinates, and ``cv2.solvePnP`` gives the camera pose
    ``camera_from_field``.
-3. :func:`calibrate_camera` does both and returns a :class:`~vision.camera.Camera`, ready for
-   :func:`~vision.camera_file.camera_to_toml`.
+3. :func:`calibrate_camera` does both and returns a :class:`~wmrlab.vision.camera.Camera`, ready for
+   :func:`~wmrlab.vision.camera_file.camera_to_toml`.
 
-The targets (board, floor markers, layout file) live in :mod:`vision.targets`; their names are
-re-exported here for existing scripts (``FloorMarkerPosition`` is the old name of
-:class:`~vision.targets.FloorMarker`).
+The targets (board, floor markers, layout file) live in :mod:`wmrlab.vision.targets`.
 """
 
 from __future__ import annotations
@@ -25,13 +23,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from vision.camera import Camera
-from vision.detect import MarkerDetector, as_gray
-from vision.edges import corners_from_edge_points
-from vision.errors import VisionError
-from vision.lens import undistort_normalized
-from vision.params import DetectorParams
-from vision.targets import (
+from wmrlab.vision.camera import Camera
+from wmrlab.vision.detect import MarkerDetector, as_gray
+from wmrlab.vision.edges import corners_from_edge_points
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.lens import undistort_normalized
+from wmrlab.vision.params import DetectorParams
+from wmrlab.vision.targets import (
     BoardSpec,
     FloorMarker,
     default_floor_layout,
@@ -47,7 +45,6 @@ __all__ = [
     "CalibrationResult",
     "ExtrinsicsResult",
     "FloorMarker",
-    "FloorMarkerPosition",
     "IntrinsicsResult",
     "calibrate_camera",
     "calibrate_extrinsics",
@@ -58,9 +55,6 @@ __all__ = [
     "floor_layout_to_toml",
     "refine_saddle_points",
 ]
-
-#: The old name of :class:`vision.targets.FloorMarker`, kept for existing scripts.
-FloorMarkerPosition = FloorMarker
 
 # Fewest ChArUco corners a view needs to count, and fewest views for a calibration.
 MIN_BOARD_CORNERS = 8
@@ -142,7 +136,7 @@ def detect_board(image: np.ndarray, board: BoardSpec) -> BoardView:
     Parameters
     ----------
     image : ndarray
-        Grey or colour image (see :func:`vision.detect.as_gray`).
+        Grey or colour image (see :func:`wmrlab.vision.detect.as_gray`).
     board : BoardSpec
 
     Returns

@@ -1,8 +1,8 @@
 """Pinhole camera with OpenCV lens distortion, mounted above the field.
 
-The pieces it builds on have their own modules: :mod:`vision.rotations` (rotation vectors),
-:mod:`vision.lens` (the distortion model) and :mod:`vision.camera_file` (the TOML description
-file). Their public names stay importable from here for existing scripts.
+The pieces it builds on have their own modules: :mod:`wmrlab.vision.rotations` (rotation vectors)
+and :mod:`wmrlab.vision.lens` (the distortion model); the TOML description file is
+:mod:`wmrlab.vision.camera_file`'s.
 
 Frames and conventions
 ----------------------
@@ -14,8 +14,8 @@ Frames and conventions
   ``[-0.5, width - 0.5] x [-0.5, height - 0.5]``.
 - Distortion: OpenCV's five-coefficient model ``(k1, k2, p1, p2, k3)``.
 
-The camera description (:meth:`Camera.to_dict`, and the file of :mod:`vision.camera_file`) has
-exactly the keys ``width``, ``height``, ``fps``, ``K`` (3x3 list), ``dist`` (5 values),
+The camera description (:meth:`Camera.to_dict`, and the file of :mod:`wmrlab.vision.camera_file`)
+has exactly the keys ``width``, ``height``, ``fps``, ``K`` (3x3 list), ``dist`` (5 values),
 ``rvec`` (3), ``tvec`` (3, metres); see ``docs/camera.md``.
 
 Image sizes: width and height must be even integers with ``16 <= width <= 1920`` and
@@ -33,9 +33,14 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from vision.errors import VisionError
-from vision.lens import distort_normalized, distort_point, radial_profile, undistort_normalized
-from vision.rotations import axis_rotation, rodrigues, rotation_to_rvec
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.lens import (
+    distort_normalized,
+    distort_point,
+    radial_profile,
+    undistort_normalized,
+)
+from wmrlab.vision.rotations import axis_rotation, rodrigues, rotation_to_rvec
 
 __all__ = [
     "CAMERA_KEYS",
@@ -49,19 +54,6 @@ __all__ = [
     "rotation_to_rvec",
     "undistort_normalized",
 ]
-
-# The file format moved to vision.camera_file, which imports this module: its two functions are
-# served lazily (PEP 562) so that ``from vision.camera import camera_to_toml`` keeps working.
-_FILE_FORMAT_NAMES = ("camera_from_toml", "camera_to_toml")
-
-
-def __getattr__(name: str) -> Any:
-    if name in _FILE_FORMAT_NAMES:
-        from vision import camera_file
-
-        return getattr(camera_file, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
 
 MAX_WIDTH = 1920
 MAX_HEIGHT = 1080

@@ -1,4 +1,4 @@
-"""The camera description file: TOML text to and from a :class:`~vision.camera.Camera`.
+"""The camera description file: TOML text to and from a :class:`~wmrlab.vision.camera.Camera`.
 
 The file has exactly the keys ``width``, ``height``, ``fps``, ``K`` (3x3 list, pixels),
 ``dist`` (5 values ``k1, k2, p1, p2, k3``), ``rvec`` (3, radians) and ``tvec`` (3, metres) of
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import tomllib
 
-from vision.camera import CAMERA_KEYS, Camera
+from wmrlab.vision.camera import CAMERA_KEYS, Camera
 
 __all__ = ["CAMERA_KEYS", "camera_from_toml", "camera_to_toml"]
 

@@ -1,13 +1,13 @@
 """Marker detection: image checks, ArUco candidates and ids, sub-pixel corners.
 
 :class:`MarkerDetector` wraps ``cv2.aruco.ArucoDetector`` for one dictionary and one set of
-:class:`~vision.params.DetectorParams`; :meth:`MarkerDetector.detect` searches the whole image or
-a region of interest and returns :class:`MarkerDetection` records in full-image pixels.
+:class:`~wmrlab.vision.params.DetectorParams`; :meth:`MarkerDetector.detect` searches the whole
+image or a region of interest and returns :class:`MarkerDetection` records in full-image pixels.
 :func:`detection_stages` returns pictures of the intermediate stages for tuning.
 
 With ``robust_fallback`` (the default) a detection whose edges are smeared by motion is fitted
 as a swept square, and wanted ids ArUco did not return are looked for among quadrilaterals of
-straight contour runs (smeared or partly occluded markers); see :mod:`vision.robust`.
+straight contour runs (smeared or partly occluded markers); see :mod:`wmrlab.vision.robust`.
 
 Pixels follow the OpenCV convention: ``u`` right, ``v`` down, integer coordinates at pixel
 centres. Corner order is ArUco's: top-left, top-right, bottom-right, bottom-left of the marker's
@@ -23,11 +23,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from vision.edges import refine_corners_by_edges
-from vision.errors import VisionError
-from vision.markers import aruco_dictionary
-from vision.params import DetectorParams
-from vision.robust import (
+from wmrlab.vision.edges import refine_corners_by_edges
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.markers import aruco_dictionary
+from wmrlab.vision.params import DetectorParams
+from wmrlab.vision.robust import (
     decode_quad,
     estimate_smear,
     iter_quad_candidates,
@@ -324,7 +324,7 @@ class MarkerDetector:
         return self._refine_robust(as_gray(image), int(marker_id), quad)
 
     def codes(self, ids) -> dict[int, np.ndarray]:
-        """Inner bits of some ids (cached), see :func:`vision.robust.marker_codes`."""
+        """Inner bits of some ids (cached), see :func:`wmrlab.vision.robust.marker_codes`."""
         for i in ids:
             if i not in self._codes:
                 self._codes.update(marker_codes(self.dictionary, [i]))
@@ -333,7 +333,7 @@ class MarkerDetector:
     def verify(self, gray: np.ndarray, marker_id: int, corners_px: np.ndarray) -> bool:
         """Whether the quad shows marker ``marker_id`` in the expected rotation (decoded
         through the smear model when its edges are smeared, see
-        :func:`vision.robust.decode_quad`)."""
+        :func:`wmrlab.vision.robust.decode_quad`)."""
         corners_px = np.asarray(corners_px, np.float64)
         side = float(np.mean(np.linalg.norm(np.roll(corners_px, -1, axis=0) - corners_px, axis=1)))
 
@@ -351,7 +351,7 @@ class MarkerDetector:
         return dec is not None and np.max(np.abs(dec[1] - corners_px)) < 1e-9
 
     def _fallback(self, gray, prepared, offset, missing, perimeter_px=None):
-        """Smeared or occluded markers ArUco did not return, see :mod:`vision.robust`.
+        """Smeared or occluded markers ArUco did not return, see :mod:`wmrlab.vision.robust`.
 
         Returns a list of MarkerDetection."""
         p = self.params
@@ -448,7 +448,7 @@ class MarkerDetector:
         return fit
 
     def _edge_fit(self, gray, corners, cell_px):
-        """The whole-edge fit (:func:`vision.edges.refine_corners_by_edges`) from ``corners``
+        """The whole-edge fit (:func:`wmrlab.vision.edges.refine_corners_by_edges`) from ``corners``
         with the detector's edge settings: ``(corners, edge_points, rms)``, or None where it
         fails."""
         p = self.params
@@ -507,7 +507,7 @@ class MarkerDetector:
 
 
 def refine_corners_robust(gray, quad, cell_px, params: DetectorParams):
-    """:func:`vision.robust.refine_robust` with the detector's settings."""
+    """:func:`wmrlab.vision.robust.refine_robust` with the detector's settings."""
     return refine_robust(
         gray,
         quad,

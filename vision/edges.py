@@ -22,8 +22,8 @@ import math
 import numpy as np
 from numba import njit
 
-from vision.errors import VisionError
-from vision.order_stats import median
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.order_stats import median
 
 # Spacing of the samples along each profile, pixels.
 PROFILE_STEP_PX = 0.25
@@ -295,7 +295,7 @@ def refine_corners_by_edges(
         Size of one marker cell (bit) in pixels; the profiles are kept within 45 % of it so
         they stay inside the black border on one side and the white margin on the other.
     n_samples, margin, half_width, iterations, min_contrast
-        See :class:`vision.params.DetectorParams` (``edge_*`` fields).
+        See :class:`wmrlab.vision.params.DetectorParams` (``edge_*`` fields).
 
     Returns
     -------

@@ -5,7 +5,7 @@ of the last accepted camera pose, consecutive gated poses. :func:`predict`,
 :func:`update_pose`, :func:`update_odometry` and :func:`initialise` map states to states;
 :func:`estimate_from_state` reads a :class:`PoseEstimate` (pose, covariance, status) off one.
 The bookkeeping around it (late measurements, several robots, the camera) is
-:mod:`vision.tracker`.
+:mod:`wmrlab.vision.tracker`.
 
 Process model: the unicycle driven by white along-track and angular accelerations plus a small
 sideways noise (slip); camera poses measure ``(x, y, theta)``, odometry ``(v, omega)``.
@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from vision.errors import VisionError
-from vision.pose import wrap_angle
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.pose import wrap_angle
 
 __all__ = [
     "FilterState",

@@ -18,12 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vision.camera import Camera
-from vision.detect import MarkerDetector, as_gray
-from vision.errors import VisionError
-from vision.markers import MarkerSpec
-from vision.params import DetectorParams
-from vision.pose import MarkerMeasurement, measure_pose
+from wmrlab.vision.camera import Camera
+from wmrlab.vision.detect import MarkerDetector, as_gray
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.markers import MarkerSpec
+from wmrlab.vision.params import DetectorParams
+from wmrlab.vision.pose import MarkerMeasurement, measure_pose
 
 
 @dataclass(frozen=True)
@@ -153,7 +153,7 @@ class MarkerLocator:
         Parameters
         ----------
         image : ndarray
-            Grey or colour image (see :func:`vision.detect.as_gray`), of the camera's size.
+            Grey or colour image (see :func:`wmrlab.vision.detect.as_gray`), of the camera's size.
         t : float, optional
             Exposure mid-time, seconds; stamped on the measurements.
         predictions : mapping of int to ndarray of shape (3,), optional

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from vision.errors import VisionError
+from wmrlab.vision.errors import VisionError
 
 __all__ = [
     "MARKER_FAMILIES",

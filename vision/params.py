@@ -21,7 +21,7 @@ import tomllib
 from dataclasses import dataclass, fields
 from typing import Any
 
-from vision.errors import VisionError
+from wmrlab.vision.errors import VisionError
 
 CORNER_REFINEMENTS = ("none", "subpix", "contour", "apriltag", "edges")
 PREFILTERS = ("none", "gaussian", "median", "vertical")
@@ -82,7 +82,7 @@ class DetectorParams:
     robust_fallback : bool
         When ArUco returns none of the wanted ids, look for them among quadrilaterals made of
         four straight contour runs (motion-smeared or partly occluded markers, see
-        :mod:`vision.robust`), and refit a marker whose whole-edge fit failed with consensus
+        :mod:`wmrlab.vision.robust`), and refit a marker whose whole-edge fit failed with consensus
         lines.
     robust_window : int
         Adaptive-threshold window of the fallback's first candidate search, pixels (odd;

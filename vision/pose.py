@@ -19,12 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vision.camera import Camera
-from vision.detect import MarkerDetection
-from vision.edges import corners_from_edge_points
-from vision.errors import VisionError
-from vision.markers import MarkerSpec
-from vision.params import DetectorParams
+from wmrlab.vision.camera import Camera
+from wmrlab.vision.detect import MarkerDetection
+from wmrlab.vision.edges import corners_from_edge_points
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.markers import MarkerSpec
+from wmrlab.vision.params import DetectorParams
 
 
 @dataclass(frozen=True)

@@ -44,9 +44,9 @@ import cv2
 import numpy as np
 from numba import njit
 
-from vision.edges import _bilinear, intersect_lines
-from vision.errors import VisionError
-from vision.order_stats import percentile
+from wmrlab.vision.edges import _bilinear, intersect_lines
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.order_stats import percentile
 
 # Spacing of the samples along each profile, pixels.
 _STEP = 0.25

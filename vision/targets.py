@@ -1,15 +1,15 @@
 """Calibration targets: the ChArUco board and the floor markers, defined once.
 
-Both the calibration (:mod:`vision.calibration`, which detects them in real or rendered images)
-and the simulated camera (:mod:`sim_camera`, which draws them) use these classes, so a board or
-a floor layout means the same thing on both sides.
+Both the calibration (:mod:`wmrlab.vision.calibration`, which detects them in real or rendered
+images) and the simulated camera (:mod:`sim_camera`, which draws them) use these classes, so a board
+or a floor layout means the same thing on both sides.
 
 Board frame (OpenCV's ``CharucoBoard``): origin at the printed pattern's top-left corner, x to
 the right, y down (as in the printed image), z into the board, metres.
 
 Floor markers lie flat on the floor (z = 0) in the field frame (origin at the field centre, x
 along the 3 m side, y along the 2.5 m side, z up, metres); a floor marker's frame follows
-:class:`vision.markers.MarkerSpec` with its x-axis at ``yaw`` radians from field +x.
+:class:`wmrlab.vision.markers.MarkerSpec` with its x-axis at ``yaw`` radians from field +x.
 
 The floor-layout file is TOML with one ``[[marker]]`` table per marker::
 
@@ -32,8 +32,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from vision.errors import VisionError
-from vision.markers import MarkerSpec, aruco_dictionary
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.markers import MarkerSpec, aruco_dictionary
 
 __all__ = [
     "BoardSpec",
@@ -140,7 +140,7 @@ class BoardSpec:
 class FloorMarker:
     """A fiducial marker printed on white paper, lying flat on the floor at a known place.
 
-    Its marker frame follows :class:`vision.markers.MarkerSpec`: x-axis at ``yaw`` from field
+    Its marker frame follows :class:`wmrlab.vision.markers.MarkerSpec`: x-axis at ``yaw`` from field
     +x, y-axis to its left, z up; so corner c0 is at ``(-s/2, +s/2)`` in that frame.
 
     Parameters
@@ -188,7 +188,7 @@ class FloorMarker:
 
     @property
     def spec(self) -> MarkerSpec:
-        """The marker as a :class:`~vision.markers.MarkerSpec` at height 0."""
+        """The marker as a :class:`~wmrlab.vision.markers.MarkerSpec` at height 0."""
         return MarkerSpec(self.dictionary, self.id, self.size, 0.0)
 
     @property

@@ -3,8 +3,8 @@
 Every measurement carries the time it belongs to: a camera pose the exposure mid-time of its
 image, an odometry sample the time of its encoder reading. The filter state is explicit:
 
-- :mod:`vision.ekf` holds the filter itself as pure functions on a frozen
-  :class:`~vision.ekf.FilterState` (its names are re-exported here).
+- :mod:`wmrlab.vision.ekf` holds the filter itself as pure functions on a frozen
+  :class:`~wmrlab.vision.ekf.FilterState` (its names are re-exported here).
 - :class:`PoseTracker` keeps a short, visible log of measurements and the state after each, so
   a measurement that arrives late (a camera pose after odometry of later times) is inserted in
   time order and the later ones are replayed; :meth:`PoseTracker.pose_at` answers the pose at any
@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vision.camera import Camera
-from vision.ekf import (
+from wmrlab.vision.camera import Camera
+from wmrlab.vision.ekf import (
     FilterState,
     PoseEstimate,
     TrackerConfig,
@@ -41,10 +41,10 @@ from vision.ekf import (
     update_odometry,
     update_pose,
 )
-from vision.errors import VisionError
-from vision.locate import FrameResult, MarkerLocator
-from vision.markers import MarkerSpec
-from vision.params import DetectorParams
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.locate import FrameResult, MarkerLocator
+from wmrlab.vision.markers import MarkerSpec
+from wmrlab.vision.params import DetectorParams
 
 __all__ = [
     "FilterState",
@@ -264,7 +264,7 @@ class VisionTracker:
         Returns
         -------
         FrameResult
-            The frame's raw measurements (see :class:`vision.locate.FrameResult`), including
+            The frame's raw measurements (see :class:`wmrlab.vision.locate.FrameResult`), including
             any the filter then rejects as outliers.
         """
         t = _time(t)

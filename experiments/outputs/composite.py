@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from experiments.loop import COLUMNS
+from wmrlab.experiments.sim.loop import COLUMNS
 
 #: Robot instants per picture (the paper's composites hold 25 to 30).
 INSTANTS = 28
@@ -62,7 +62,7 @@ def composite_image(scenario, records: np.ndarray, label: str, count: int = INST
     count : int
         Number of robot instants.
     """
-    from sim_camera import Renderer, RobotSpec, Scene, SceneError
+    from wmrlab.sim_camera import Renderer, RobotSpec, Scene, SceneError
 
     camera, sensor, marker = scenario.camera.true, scenario.sensor, scenario.marker
     renderer = Renderer(camera, Scene(robots=(RobotSpec(marker=marker),)), sensor)

@@ -24,11 +24,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from experiments import spill
-from experiments.columns import COLUMNS
+from wmrlab.experiments.sim import spill
+from wmrlab.experiments.sim.columns import COLUMNS
 
 if TYPE_CHECKING:
-    from experiments.loop import SimResult
+    from wmrlab.experiments.sim.loop import SimResult
 
 # matplotlib (0.4-0.8 s to import) is imported by plot_panels, when a figure is drawn: importing
 # this module for its colours or Curves costs nothing.
@@ -97,7 +97,7 @@ def colours_for(controllers: list[str]) -> list[str]:
     return out
 
 
-def _run_panels(result: SimResult, run: int) -> tuple:
+def run_panels(result: SimResult, run: int) -> tuple:
     """The arguments of :func:`plot_panels` for run ``run`` of ``result``, path aside."""
     s = result.scenario
     curves = [Curves(s.controller, result.records[run], s.controller, s.make_controller().gains())]
@@ -109,15 +109,7 @@ def _run_panels(result: SimResult, run: int) -> tuple:
 
 def plot_run(path: Path, result: SimResult, run: int = 0) -> None:
     """Write the eight-panel figure of one run to ``path`` (PNG)."""
-    plot_panels(path, *_run_panels(result, run))
-
-
-def plot_run_async(path: Path, result: SimResult, run: int = 0):
-    """:func:`plot_run`, drawn by the figure process when one runs
-    (:mod:`experiments.figure_worker`); call ``.wait()`` on the returned object."""
-    from experiments import figure_worker
-
-    return figure_worker.plot_panels_async(path, *_run_panels(result, run))
+    plot_panels(path, *run_panels(result, run))
 
 
 def plot_comparison(
@@ -347,13 +339,13 @@ def _points(cur: Curves, zoom_after: float | None) -> dict:
     """What the panels draw of one curve: each time curve as :func:`min_max_decimate` reduces
     it, the trajectories strided, the start point, the first and last time.
 
-    The series is read in blocks (forgotten once read, see :mod:`experiments.spill`) and each
-    curve reduced as the blocks come (:class:`_MinMaxBlocks`), so a long run's figure needs
+    The series is read in blocks (forgotten once read, see :mod:`wmrlab.experiments.sim.spill`) and
+    each curve reduced as the blocks come (:class:`_MinMaxBlocks`), so a long run's figure needs
     no more memory than a short one's, but for one number a period: the heading error, which is
     shifted by the median of its second half once the whole curve is known. The points are
     those of :func:`min_max_decimate` on the whole columns, to the last bit.
     """
-    from control.trajectories import _Unwrapper
+    from wmrlab.control.trajectories import _Unwrapper
 
     rec = cur.records
     n = len(rec)

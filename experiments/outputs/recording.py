@@ -34,9 +34,9 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from experiments import spill
-from experiments.loop import COLUMNS
-from experiments.outputs.video import frame_rate
+from wmrlab.experiments.outputs.video import frame_rate
+from wmrlab.experiments.sim import spill
+from wmrlab.experiments.sim.loop import COLUMNS
 
 _COL = {name: i for i, name in enumerate(COLUMNS)}
 #: Longest stretch of the time series, and of the per-frame entities, sent in one column per
@@ -128,7 +128,7 @@ class RerunRecorder:
     ----------
     path : Path
         Output ``.rrd``.
-    camera : vision.Camera
+    camera : wmrlab.vision.Camera
         Projects the field overlays into the image (pixels).
     field_corners : ndarray of shape (4, 2 or 3)
         The field's boundary, m.
@@ -322,8 +322,8 @@ class RerunRecorder:
     def finish(self, result) -> None:
         """Log the time series of run 0 of ``result`` and close the file.
 
-        The series is read in blocks (forgotten once read, see :mod:`experiments.spill`) and
-        sent in columns of at most :data:`SERIES_SECONDS_PER_SEND` simulated seconds, so the
+        The series is read in blocks (forgotten once read, see :mod:`wmrlab.experiments.sim.spill`)
+        and sent in columns of at most :data:`SERIES_SECONDS_PER_SEND` simulated seconds, so the
         memory this takes does not grow with the run's length (a run up to that long is sent
         in one column per entity)."""
         rows = result.records[0]

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from experiments.files import strict_json
-from experiments.loop import COLUMNS, SimResult
+from wmrlab.experiments.files import strict_json
+from wmrlab.experiments.sim.loop import COLUMNS, SimResult
 
 __all__ = ["strict_json"]  # re-exported: metrics.json goes through it
 
@@ -99,7 +99,8 @@ def format_rows(rows: np.ndarray) -> str:
 
 
 def write_timeseries(path: Path, result: SimResult, run: int = 0) -> None:
-    """One row per controller step, columns :data:`experiments.loop.COLUMNS`, SI units."""
+    """One row per controller step, columns :data:`wmrlab.experiments.sim.loop.COLUMNS`, SI
+    units."""
     rows = result.records[run]
     with open(path, "w") as fh:
         fh.write(",".join(COLUMNS) + "\n")

@@ -17,7 +17,7 @@ import av
 import cv2
 import numpy as np
 
-from experiments.outputs.video import frame_rate
+from wmrlab.experiments.outputs.video import frame_rate
 
 #: Widest output, pixels: three 720-pixel tiles side by side.
 MAX_WIDTH = 2160

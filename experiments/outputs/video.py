@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from experiments.columns import COLUMNS
+from wmrlab.experiments.sim.columns import COLUMNS
 
 _COL = {name: i for i, name in enumerate(COLUMNS)}
 # BGR colours of the overlays.
@@ -59,7 +59,7 @@ class OverlayVideo:
     ----------
     path : Path
         Output ``.mp4``.
-    camera : vision.Camera
+    camera : wmrlab.vision.Camera
         The camera model used to project field points into the image.
     reference_xy : ndarray of shape (M, 2)
         The reference path in the field, m.
@@ -194,7 +194,7 @@ class OverlayDrawer:
     def _field_mask(self, corners: np.ndarray | None) -> np.ndarray:
         """Pixels the field covers, at floor level and at the marker's height, plus a margin."""
         if corners is None:
-            from sim_camera import FieldSpec
+            from wmrlab.sim_camera import FieldSpec
 
             f = FieldSpec()
             hx, hy = f.length / 2 + f.boundary_width, f.width / 2 + f.boundary_width
@@ -273,8 +273,8 @@ class OverlayDrawer:
     # -- drawing -------------------------------------------------------------------------------
 
     def draw(self, fr, row) -> np.ndarray:
-        """The frame ``fr`` (a :class:`experiments.sensing.FrameRecord` with its image) with the
-        overlays; ``row`` the time-series row of its exposure time (or None)."""
+        """The frame ``fr`` (a :class:`wmrlab.experiments.sim.sensing.FrameRecord` with its image)
+        with the overlays; ``row`` the time-series row of its exposure time (or None)."""
         img = fr.image
         img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
         self._ref.blend(img, REFERENCE)

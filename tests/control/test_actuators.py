@@ -1,4 +1,5 @@
-"""Actuator limits and wheel friction of the plant (control.robot), against analytic results."""
+"""Actuator limits and wheel friction of the plant (wmrlab.control.robot), against analytic
+results."""
 
 from __future__ import annotations
 
@@ -7,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from control import ControlConfigError, RobotParams, robot_step
-from control.dynamic import COMPUTED_TORQUE, KINEMATIC_PI, ComputedTorque, KinematicPI
-from control.params import FIELD_DRIVE, GRAVITY
-from experiments.loop import simulate
-from experiments.scenario import get_scenario, scenario_from_dict
+from wmrlab.control import ControlConfigError, RobotParams, robot_step
+from wmrlab.control.dynamic import COMPUTED_TORQUE, KINEMATIC_PI, ComputedTorque, KinematicPI
+from wmrlab.control.params import FIELD_DRIVE, GRAVITY
+from wmrlab.experiments.config.load import get_scenario, scenario_from_dict
+from wmrlab.experiments.sim.loop import simulate
 
 P = RobotParams()
 

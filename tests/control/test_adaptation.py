@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from control import ASMDC, ControlConfigError, RobotParams, dynamic_step, robot_step
-from control.dynamic import ASMDC_KIND, BOUNDED_SIGMA
-from control.robot import scale_to_limits
-from experiments.errors import ScenarioError
-from experiments.scenario import get_scenario, scenario_from_dict
+from wmrlab.control import ASMDC, ControlConfigError, RobotParams, dynamic_step, robot_step
+from wmrlab.control.dynamic import ASMDC_KIND, BOUNDED_SIGMA
+from wmrlab.control.robot import scale_to_limits
+from wmrlab.experiments.config.load import get_scenario, scenario_from_dict
+from wmrlab.experiments.errors import ScenarioError
 
 P = RobotParams()
 DT = 0.001

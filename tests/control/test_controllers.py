@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from control import (
+from wmrlab.control import (
     ASMDC,
     CONTROLLERS,
     SMDC,
@@ -13,9 +13,9 @@ from control import (
     lyapunov_v1,
     make_controller,
 )
-from control.errors import ControlConfigError
-from experiments.loop import simulate
-from experiments.scenario import get_scenario
+from wmrlab.control.errors import ControlConfigError
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.sim.loop import simulate
 
 
 def _col(result, name):

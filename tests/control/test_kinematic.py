@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from control import (
+from wmrlab.control import (
     KanayamaGains,
     error_dynamics,
     kanayama,
@@ -110,7 +110,7 @@ def test_lyapunov_derivative_is_negative_semidefinite():
 def test_filtered_difference_is_the_first_order_filter_to_the_last_bit():
     """rate_k = a rate_(k-1) + (1 - a) (nu_c - nu_prev) / dt, a = T / (T + dt), elementwise, for
     the (N, 2) arrays the loop passes; T = 0 gives the plain backward difference."""
-    from control import filtered_difference
+    from wmrlab.control import filtered_difference
 
     rng = np.random.default_rng(7)
     nu_c, prev, rate = (rng.normal(size=(3, 2)) for _ in range(3))

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from control import (
+from wmrlab.control import (
     RobotParams,
     body_velocity,
     dynamics,
@@ -14,7 +14,7 @@ from control import (
     plant_step,
     wheel_speeds,
 )
-from control.errors import ControlConfigError
+from wmrlab.control.errors import ControlConfigError
 
 
 @pytest.mark.parametrize("params", [RobotParams(), RobotParams(m=6.0, I=5.0, R=0.2, r=0.05)])
@@ -88,7 +88,12 @@ def test_bad_parameters_are_rejected(field, value):
 
 @pytest.mark.slow
 def test_encoder_velocity_kernel_matches_counts_and_quantises():
-    from control.encoders import EncoderSpec, encoder_velocity, velocity_from_counts, wheel_counts
+    from wmrlab.control.encoders import (
+        EncoderSpec,
+        encoder_velocity,
+        velocity_from_counts,
+        wheel_counts,
+    )
 
     p = RobotParams()
     spec = EncoderSpec(counts_per_rev=4000, window=5)
@@ -114,7 +119,7 @@ def test_encoder_velocity_kernel_matches_counts_and_quantises():
 
 
 def test_parameter_schedule_sample_matches_at():
-    from control import ParameterChange, ParameterSchedule
+    from wmrlab.control import ParameterChange, ParameterSchedule
 
     sched = ParameterSchedule(
         RobotParams(),

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-import control
+from wmrlab import control
 
 
 @pytest.mark.parametrize("name", control.__all__)
@@ -17,9 +17,9 @@ def test_every_public_name_is_the_one_its_module_defines(name):
 
 
 def test_the_modules_are_attributes_of_the_package():
-    import control.encoders
+    import wmrlab.control.encoders
 
-    assert control.encoders is sys.modules["control.encoders"]
+    assert control.encoders is sys.modules["wmrlab.control.encoders"]
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         control.nope  # noqa: B018
 
@@ -27,10 +27,10 @@ def test_the_modules_are_attributes_of_the_package():
 def test_the_trajectories_alone_do_not_import_numba():
     """What the figure process imports of ``control``: no numba (0.3-0.5 s to import)."""
     code = (
-        "import sys, control, control.trajectories\n"
-        "from control.trajectories import _Unwrapper, make_trajectory\n"
+        "import sys, wmrlab.control, wmrlab.control.trajectories\n"
+        "from wmrlab.control.trajectories import _Unwrapper, make_trajectory\n"
         "print(sorted(m for m in ('numba', 'scipy') if m in sys.modules))\n"
-        "from control import kanayama_command\n"
+        "from wmrlab.control import kanayama_command\n"
         "print('numba' in sys.modules)\n"
     )
     out = subprocess.run(

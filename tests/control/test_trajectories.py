@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from control import TRAJECTORIES, make_trajectory
-from control.errors import ControlConfigError
+from wmrlab.control import TRAJECTORIES, make_trajectory
+from wmrlab.control.errors import ControlConfigError
 
 
 @pytest.mark.parametrize("name", sorted(TRAJECTORIES))
@@ -96,7 +96,7 @@ def test_row_at_is_evaluate_at_one_time_to_the_last_bit(name):
     """The host's one-time lookup (a fast path for piecewise arcs) gives exactly the numbers
     of ``evaluate``: random times over many periods, the segment boundaries and their
     neighbours, whole periods, 0 and a negative time."""
-    from control.trajectories import PiecewiseArcs
+    from wmrlab.control.trajectories import PiecewiseArcs
 
     traj = make_trajectory(name)
     rng = np.random.default_rng(7)

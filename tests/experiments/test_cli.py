@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from experiments.cli import build_parser, main
+from wmrlab.experiments.cli.main import build_parser, main
 
 
 def test_version_is_the_package_metadata(capsys):
@@ -156,7 +156,7 @@ def test_a_ctrl_c_while_the_command_is_imported_names_the_command(monkeypatch, c
     sub-command, as a Ctrl-C at any later moment does."""
     import signal
 
-    from experiments import cli
+    from wmrlab.experiments.cli import main as cli
 
     real = cli.build_parser
 
@@ -179,8 +179,8 @@ def test_a_ctrl_c_inside_a_finalizer_is_delivered_again_after_it(monkeypatch):
     import signal
     import time
 
-    from experiments import cli
-    from experiments.errors import Interrupted
+    from wmrlab.experiments.cli import main as cli
+    from wmrlab.experiments.errors import Interrupted
 
     seen_in_del = []
 
@@ -210,7 +210,7 @@ def test_a_ctrl_c_inside_a_finalizer_is_delivered_again_after_it(monkeypatch):
 
 
 def test_the_finalizer_test_is_only_about_finalizers():
-    from experiments import cli
+    from wmrlab.experiments.cli import main as cli
 
     def plain():
         return cli._in_finalizer(sys._getframe())

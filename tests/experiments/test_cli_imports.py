@@ -10,16 +10,18 @@ from pathlib import Path
 
 import pytest
 
-from experiments import cli
+from wmrlab.experiments.cli import main as cli
 
 ROOT = Path(__file__).resolve().parents[2]
+#: The modules of the sub-commands.
+COMMAND_MODULES = {module for module, _ in cli.COMMANDS.values()}
 HEAVY = ("numba", "matplotlib", "scipy", "cv2", "rerun", "av", "importlib.metadata")
 
 
 def _modules_after(argv: list[str]) -> tuple[int, set[str]]:
     """Exit code and imported module names of ``wmrlab ARGV`` in a fresh interpreter."""
     code = (
-        "import json, sys, experiments.cli as c\n"
+        "import json, sys, wmrlab.experiments.cli.main as c\n"
         "try:\n"
         f"    rc = c.main({argv!r})\n"
         "except SystemExit as e:\n"
@@ -38,14 +40,14 @@ def _modules_after(argv: list[str]) -> tuple[int, set[str]]:
 def test_help_lists_every_command_without_importing_any():
     rc, modules = _modules_after(["--help"])
     assert rc == 0
-    assert not {m for m in modules if m.startswith("experiments.cmd_")}
+    assert not modules & COMMAND_MODULES
     assert not {m for m in modules if m.split(".")[0] in HEAVY or m in HEAVY}
 
 
 def test_run_help_imports_only_its_own_module_and_nothing_heavy():
     rc, modules = _modules_after(["run", "--help"])
     assert rc == 0
-    assert {m for m in modules if m.startswith("experiments.cmd_")} == {"experiments.cmd_run"}
+    assert modules & COMMAND_MODULES == {"wmrlab.experiments.cli.run"}
     assert not {m for m in modules if m.split(".")[0] in HEAVY or m in HEAVY}
 
 
@@ -53,7 +55,10 @@ def test_run_help_imports_only_its_own_module_and_nothing_heavy():
 def test_scenarios_does_not_import_matplotlib_or_the_outputs():
     rc, modules = _modules_after(["scenarios"])
     assert rc == 0
-    assert "experiments.cmd_run" not in modules and "experiments.cmd_sweep" not in modules
+    assert (
+        "wmrlab.experiments.cli.run" not in modules
+        and "wmrlab.experiments.cli.sweep" not in modules
+    )
     assert "matplotlib" not in modules and "rerun" not in modules and "av" not in modules
 
 
@@ -81,10 +86,10 @@ def test_command_in(argv, name):
 
 
 def test_user_errors_lists_every_package_error():
-    from control.errors import ControlConfigError
-    from experiments.errors import ScenarioError
-    from sim_camera.errors import SceneError
-    from vision.errors import VisionError
+    from wmrlab.control.errors import ControlConfigError
+    from wmrlab.experiments.errors import ScenarioError
+    from wmrlab.sim_camera.errors import SceneError
+    from wmrlab.vision.errors import VisionError
 
     errors = cli.USER_ERRORS
     for cls in (ControlConfigError, ScenarioError, SceneError, VisionError, OSError):
@@ -109,7 +114,7 @@ def test_noise_table_without_scipy_equals_scipy_ndtri():
     import numpy as np
     from scipy.special import ndtri
 
-    from sim_camera.sensor import normal_quantile_table
+    from wmrlab.sim_camera.sensor import normal_quantile_table
 
     z = ndtri((np.arange(65536, dtype=np.float64) + 0.5) / 65536.0)
     z /= math.sqrt(float(np.mean(z * z)))
@@ -123,7 +128,7 @@ def test_first_compile_is_announced_once(capsys):
     import numba
     from numba.core import event
 
-    from experiments import precompile
+    from wmrlab.experiments.sim import precompile
 
     # A run in this test process may have installed the listener with the real line already.
     for listener in precompile._installed:
@@ -160,8 +165,8 @@ def test_renderer_background_is_rendered_on_first_use_and_shared():
 
     import numpy as np
 
-    from sim_camera import Renderer, RobotSpec, Scene, constant_twist
-    from vision.camera import default_camera
+    from wmrlab.sim_camera import Renderer, RobotSpec, Scene, constant_twist
+    from wmrlab.vision.camera import default_camera
 
     renderer = Renderer(default_camera(160, 120), Scene(robots=(RobotSpec(),)))
     assert "_background" not in renderer.__dict__

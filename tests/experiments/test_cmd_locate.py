@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
-from experiments.cli import main
-from sim_camera import Renderer, SensorSpec, calibration_views, default_scene, static_poses
-from vision.camera import default_camera
-from vision.camera_file import camera_from_toml, camera_to_toml
-from vision.params import DetectorParams, params_from_toml
+from wmrlab.experiments.cli.main import main
+from wmrlab.sim_camera import Renderer, SensorSpec, calibration_views, default_scene, static_poses
+from wmrlab.vision.camera import default_camera
+from wmrlab.vision.camera_file import camera_from_toml, camera_to_toml
+from wmrlab.vision.params import DetectorParams, params_from_toml
 
 SENSOR = SensorSpec(read_noise=3.0, shot_noise_gain=0.0, exposure=0.0)
 POSE = np.array([0.4, -0.3, 1.2])

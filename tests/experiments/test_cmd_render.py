@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from experiments.cli import main
-from vision.camera import default_camera
-from vision.camera_file import camera_from_toml, camera_to_toml
-from vision.markers import MarkerSpec
+from wmrlab.experiments.cli.main import main
+from wmrlab.vision.camera import default_camera
+from wmrlab.vision.camera_file import camera_from_toml, camera_to_toml
+from wmrlab.vision.markers import MarkerSpec
 
 
 def test_render_writes_frame_truth_and_camera(tmp_path, capsys):

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from experiments import builtin  # noqa: F401  (registers the built-in scenarios)
-from experiments.cmd_run import probably_camera
-from experiments.scenario import SCENARIOS, get_scenario, load_scenario_file
+from wmrlab.experiments.cli.run import probably_camera
+from wmrlab.experiments.config import builtin  # noqa: F401  (registers the built-in scenarios)
+from wmrlab.experiments.config.load import SCENARIOS, get_scenario, load_scenario_file
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))

@@ -9,10 +9,10 @@ import av
 import numpy as np
 import pytest
 
-from experiments.cli import main
-from experiments.compare import METRIC_COLUMNS
-from experiments.loop import COLUMNS
-from experiments.outdir import MARKER, OutputFolder
+from wmrlab.experiments.cli.main import main
+from wmrlab.experiments.outputs.folder import MARKER, OutputFolder
+from wmrlab.experiments.sim.loop import COLUMNS
+from wmrlab.experiments.studies.compare import METRIC_COLUMNS
 
 # Whole CLI runs (shared module fixtures): left out of the fast subset.
 pytestmark = pytest.mark.slow
@@ -213,8 +213,8 @@ def test_camera_compare_streams_and_outputs(camera_compare):
 
 @pytest.mark.slow
 def test_composite_draws_the_robot_over_the_empty_field(camera_compare):
-    from experiments.outputs.composite import composite_image
-    from experiments.scenario import load_scenario_file
+    from wmrlab.experiments.config.load import load_scenario_file
+    from wmrlab.experiments.outputs.composite import composite_image
 
     _, scenario_path, out = camera_compare
     s = load_scenario_file(scenario_path)

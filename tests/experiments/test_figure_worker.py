@@ -1,6 +1,6 @@
-"""experiments.figure_worker: figure.png drawn in a helper process is the figure drawn here, byte
-for byte; without a helper (never started, or dead) the figure is drawn here; an error of the
-drawing reaches the caller; abort stops the helper."""
+"""wmrlab.experiments.processes.figure: figure.png drawn in a helper process is the figure drawn
+here, byte for byte; without a helper (never started, or dead) the figure is drawn here; an error of
+the drawing reaches the caller; abort stops the helper."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import os
 import numpy as np
 import pytest
 
-from experiments import figure_worker
-from experiments.columns import COLUMNS
-from experiments.outputs.figures import Curves, plot_panels
+from wmrlab.experiments.outputs.figures import Curves, plot_panels
+from wmrlab.experiments.processes import figure as figure_worker
+from wmrlab.experiments.sim.columns import COLUMNS
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="the helper process is POSIX-only")
 

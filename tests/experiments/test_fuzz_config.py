@@ -1,6 +1,6 @@
 """Property-based fuzzing of the three input files (scenario, camera, detector params): any
 document, valid TOML or not, gives either a valid result or the documented user error (one
-of ``experiments.cli.USER_ERRORS``, printed as one line with exit code 2), never another
+of ``wmrlab.experiments.cli.main.USER_ERRORS``, printed as one line with exit code 2), never another
 exception. Accepted scenarios with ideal sensing are also run for 0.05 s and must give a
 finite time series, a known outcome and strict JSON metrics.
 
@@ -22,13 +22,14 @@ import tomli_w
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from experiments.cli import USER_ERRORS, user_error_message
-from experiments.cmd_locate import read_camera, read_params
-from experiments.loop import OUTCOMES, simulate
-from experiments.outputs.tables import metrics, strict_json
-from experiments.scenario import SCENARIOS, Scenario, get_scenario, load_scenario_file
-from vision.camera import Camera, default_camera
-from vision.params import DetectorParams
+from wmrlab.experiments.cli.locate import read_camera, read_params
+from wmrlab.experiments.cli.main import USER_ERRORS, user_error_message
+from wmrlab.experiments.config.load import SCENARIOS, get_scenario, load_scenario_file
+from wmrlab.experiments.config.scenario import Scenario
+from wmrlab.experiments.outputs.tables import metrics, strict_json
+from wmrlab.experiments.sim.loop import OUTCOMES, simulate
+from wmrlab.vision.camera import Camera, default_camera
+from wmrlab.vision.params import DetectorParams
 
 EXAMPLES = int(os.environ.get("WMRLAB_FUZZ_EXAMPLES", "120"))
 FUZZ = settings(

@@ -8,11 +8,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from experiments.loop import Experiment, make_sensing, run_generator, simulate
-from experiments.radio import Command, Watchdog
-from experiments.scenario import get_scenario, scenario_from_dict
-from experiments.schedule import Schedule, first_due_step
-from experiments.sensing import FrameTiming, IdealSensing, SensingStage
+from wmrlab.experiments.config.load import get_scenario, scenario_from_dict
+from wmrlab.experiments.sim.loop import Experiment, make_sensing, run_generator, simulate
+from wmrlab.experiments.sim.radio import Command, Watchdog
+from wmrlab.experiments.sim.schedule import Schedule, first_due_step
+from wmrlab.experiments.sim.sensing import FrameTiming, IdealSensing, SensingStage
 
 
 class _EventIdeal(IdealSensing):

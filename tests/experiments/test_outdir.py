@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from experiments.outdir import (
+from wmrlab.experiments.outputs.folder import (
     MARKER,
     STAGING_MARKER,
     OutputError,

@@ -8,8 +8,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from experiments.loop import COLUMNS
-from experiments.outputs.tables import TimeseriesWriter, format_rows, write_timeseries
+from wmrlab.experiments.outputs.tables import TimeseriesWriter, format_rows, write_timeseries
+from wmrlab.experiments.sim.loop import COLUMNS
 
 # Whole CLI runs (shared module fixtures): left out of the fast subset.
 pytestmark = pytest.mark.slow
@@ -95,7 +95,7 @@ def _decode(codec: str, samples):
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    from experiments.cli import main
+    from wmrlab.experiments.cli.main import main
 
     tmp = tmp_path_factory.mktemp("rrd")
     scenario = tmp / "s.toml"

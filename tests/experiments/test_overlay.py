@@ -1,4 +1,4 @@
-"""The overlay video's drawing (experiments.outputs.video) on rendered frames.
+"""The overlay video's drawing (wmrlab.experiments.outputs.video) on rendered frames.
 
 Ground truth: the rendered frame itself. An overlay pixel must be a blend of the frame's pixel
 and the overlay colour, ``out = (1 - a) frame + a colour`` with one ``a`` for the three channels,
@@ -14,12 +14,12 @@ import cv2
 import numpy as np
 import pytest
 
-from control import make_trajectory
-from experiments.loop import COLUMNS
-from experiments.outputs import video
-from experiments.outputs.video import REFERENCE, OverlayDrawer
-from sim_camera import Renderer, RobotSpec, Scene, constant_twist
-from vision.camera import default_camera
+from wmrlab.control import make_trajectory
+from wmrlab.experiments.outputs import video
+from wmrlab.experiments.outputs.video import REFERENCE, OverlayDrawer
+from wmrlab.experiments.sim.loop import COLUMNS
+from wmrlab.sim_camera import Renderer, RobotSpec, Scene, constant_twist
+from wmrlab.vision.camera import default_camera
 
 HEIGHT = 0.12  # marker height of the default scenario, m
 
@@ -130,8 +130,8 @@ def test_truth_and_estimate_both_visible_where_they_coincide(setup):
 
 def test_text_panel_hides_nothing_of_the_field(setup):
     camera, _, ref_xy = setup
-    from sim_camera import FieldSpec
-    from sim_camera.scene import default_floor_markers
+    from wmrlab.sim_camera import FieldSpec
+    from wmrlab.sim_camera.scene import default_floor_markers
 
     drawer = OverlayDrawer(camera, ref_xy, HEIGHT, "asmdc, disturbed", adaptive_gains=True)
     assert drawer.extra_rows == 0  # the default camera leaves room around the field

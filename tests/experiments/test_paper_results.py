@@ -7,7 +7,7 @@ Metric windows are those of the paper's events: 0-15 s, 15-25 s (mass and inerti
 import numpy as np
 import pytest
 
-from experiments.outputs.tables import metrics
+from wmrlab.experiments.outputs.tables import metrics
 
 PAPER = ["paper-straight", "paper-round-rectangle"]
 

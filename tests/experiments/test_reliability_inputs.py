@@ -12,11 +12,11 @@ import zlib
 
 import pytest
 
-from experiments.cli import main
-from experiments.errors import ScenarioError
-from experiments.scenario import get_scenario, load_scenario_file, scenario_from_dict
-from vision.camera import default_camera
-from vision.camera_file import camera_to_toml
+from wmrlab.experiments.cli.main import main
+from wmrlab.experiments.config.load import get_scenario, load_scenario_file, scenario_from_dict
+from wmrlab.experiments.errors import ScenarioError
+from wmrlab.vision.camera import default_camera
+from wmrlab.vision.camera_file import camera_to_toml
 
 CAMERA_BASE = 'base = "field-round-rectangle"\n'
 PAPER_BASE = 'base = "paper-straight"\n'

@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from experiments.cli import main
-from experiments.cmd_calibrate import CALIBRATE_HEADER, check_out
-from experiments.errors import ScenarioError
-from experiments.outdir import MARKER
-from vision.camera import default_camera
-from vision.camera_file import camera_to_toml
+from wmrlab.experiments.cli.calibrate import CALIBRATE_HEADER, check_out
+from wmrlab.experiments.cli.main import main
+from wmrlab.experiments.errors import ScenarioError
+from wmrlab.experiments.outputs.folder import MARKER
+from wmrlab.vision.camera import default_camera
+from wmrlab.vision.camera_file import camera_to_toml
 
 FILES = {"thesis.tex": "years of work", "data/log.csv": "1,2,3", ".hidden": "h"}
 

@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from experiments.cli import main
-from experiments.loop import COLUMNS, simulate
-from experiments.outputs.tables import strict_json
-from experiments.scenario import get_scenario, scenario_from_dict
+from wmrlab.experiments.cli.main import main
+from wmrlab.experiments.config.load import get_scenario, scenario_from_dict
+from wmrlab.experiments.outputs.tables import strict_json
+from wmrlab.experiments.sim.loop import COLUMNS, simulate
 
 
 def _strict_load(path):

@@ -20,7 +20,7 @@ pytestmark = pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
 def _start(args, cwd):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.Popen(
-        [sys.executable, "-m", "experiments.cli", *args],
+        [sys.executable, "-m", "wmrlab.experiments.cli.main", *args],
         cwd=cwd,
         env=env,
         stdout=subprocess.PIPE,
@@ -160,7 +160,8 @@ def test_ctrl_c_as_the_command_ends_never_kills_it_by_signal(tmp_path):
 def test_a_closed_stdout_ends_quietly(tmp_path):
     """``wmrlab scenarios | head -1``: no message, exit 141 (128 + SIGPIPE) as Unix tools."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cmd = f"{sys.executable} -m experiments.cli scenarios | head -1; echo rc=${{PIPESTATUS[0]}}"
+    wmrlab = f"{sys.executable} -m wmrlab.experiments.cli.main"
+    cmd = f"{wmrlab} scenarios | head -1; echo rc=${{PIPESTATUS[0]}}"
     done = subprocess.run(
         ["bash", "-c", cmd], cwd=tmp_path, env=env, capture_output=True, text=True
     )
@@ -186,7 +187,16 @@ def test_no_helper_process_outlives_the_command(tmp_path):
     """The render, video and figure processes of a camera run are gone when ``wmrlab`` has
     exited (they used to end a moment later, when their pipes closed)."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "experiments.cli", "run", "--duration", "1", "--out", "o"],
+        [
+            sys.executable,
+            "-m",
+            "wmrlab.experiments.cli.main",
+            "run",
+            "--duration",
+            "1",
+            "--out",
+            "o",
+        ],
         cwd=tmp_path,
         env={**os.environ, "PYTHONPATH": str(ROOT)},
         stdout=subprocess.DEVNULL,

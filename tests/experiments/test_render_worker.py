@@ -9,15 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments import (
-    builtin,  # noqa: F401  (registers the built-in scenarios)
-    render_worker,
-    vision_setup,
-)
-from experiments.loop import run_generator, simulate
-from experiments.render_worker import RenderProcess, TrueTrajectory
-from experiments.scenario import get_scenario
-from sim_camera import SceneError
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.processes import base
+from wmrlab.experiments.processes import render as render_worker
+from wmrlab.experiments.processes.render import RenderProcess, TrueTrajectory
+from wmrlab.experiments.sim.loop import run_generator, simulate
+from wmrlab.experiments.sim.sensing import setup as vision_setup
+from wmrlab.sim_camera import SceneError
 
 pytestmark = pytest.mark.skipif(
     not render_worker.available(), reason="no render processes on this platform"
@@ -163,7 +161,7 @@ def test_ctrl_c_stops_the_run_its_render_process_and_writes_nothing(tmp_path):
         [
             sys.executable,
             "-m",
-            "experiments.cli",
+            "wmrlab.experiments.cli.main",
             "run",
             "--duration",
             "600",
@@ -247,7 +245,7 @@ def test_a_render_process_starts_no_render_process_of_its_own(monkeypatch):
 
 @pytest.mark.slow
 def test_the_vision_warm_up_starts_no_render_process(monkeypatch):
-    from experiments.precompile import warm_vision
+    from wmrlab.experiments.sim.precompile import warm_vision
 
     def refuse():
         raise AssertionError("warm_vision started a render process")
@@ -265,6 +263,6 @@ class _NeedsTwo(Exception):
 
 def test_an_error_that_does_not_survive_pickling_is_sent_as_its_text():
     plain = ValueError("bad frame")
-    assert render_worker.picklable(plain) is plain
-    sent = render_worker.picklable(_NeedsTwo(2, "No such file"))
+    assert base.picklable(plain) is plain
+    sent = base.picklable(_NeedsTwo(2, "No such file"))
     assert type(sent) is RuntimeError and str(sent) == "_NeedsTwo: 2: No such file"

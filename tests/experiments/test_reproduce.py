@@ -8,9 +8,10 @@ import re
 
 import pytest
 
-from experiments.cli import main
-from experiments.outdir import MARKER
-from experiments.reproduce import (
+from wmrlab.experiments.cli.main import main
+from wmrlab.experiments.outputs.folder import MARKER
+from wmrlab.experiments.studies.report import evaluate_claims, report_links
+from wmrlab.experiments.studies.reproduce import (
     FIELD_CONTROLLERS,
     FIGURES,
     InlineExecutor,
@@ -19,7 +20,6 @@ from experiments.reproduce import (
     run_plan,
     save_results,
 )
-from experiments.reproduce_report import evaluate_claims, report_links
 
 # Whole CLI runs (shared module fixtures): left out of the fast subset.
 pytestmark = pytest.mark.slow

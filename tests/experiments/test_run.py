@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from experiments.cli import main
+from wmrlab.experiments.cli.main import main
 
 # Whole CLI runs (shared module fixtures): left out of the fast subset.
 pytestmark = pytest.mark.slow
@@ -214,7 +214,7 @@ def test_bad_camera_file_contents_exit_2(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_run_accepts_a_params_file_and_rejects_a_bad_one(tmp_path, capsys):
-    from vision.params import DetectorParams, params_to_toml
+    from wmrlab.vision.params import DetectorParams, params_to_toml
 
     good = tmp_path / "params.toml"
     good.write_text(params_to_toml(DetectorParams()))

@@ -1,4 +1,4 @@
-"""experiments.run_tables: the feedforward preview of the reference table, against its
+"""wmrlab.experiments.sim.tables: the feedforward preview of the reference table, against its
 analytic form, and its effect on a torque-limited run."""
 
 from __future__ import annotations
@@ -8,11 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from control import ControlConfigError
-from control.kinematic import KanayamaGains
-from experiments.loop import COLUMNS, simulate
-from experiments.run_tables import preview_feedforward, set_up
-from experiments.scenario import ScenarioError, get_scenario
+from wmrlab.control import ControlConfigError
+from wmrlab.control.kinematic import KanayamaGains
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.config.scenario import ScenarioError
+from wmrlab.experiments.sim.loop import COLUMNS, simulate
+from wmrlab.experiments.sim.tables import preview_feedforward, set_up
 
 
 def _step_table(dt=0.001, n=2001, t_step=1.0, w=0.75, v=0.3):
@@ -100,7 +101,7 @@ def test_the_preview_keeps_the_corners_within_the_torque_limit():
 def test_the_camera_host_interpolates_the_averaged_feedforward_between_rows():
     """A camera run's command is computed for an instant between two periods: the posture is
     the reference's own there, the feedforward the linear interpolation of the averaged rows."""
-    from experiments.loop import _HostLaw
+    from wmrlab.experiments.sim.loop import _HostLaw
 
     s = get_scenario("field-round-rectangle-ideal").with_options(duration=12.0)
     tables = set_up(s, [0], record=False, needs_history=False)

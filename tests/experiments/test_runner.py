@@ -7,9 +7,9 @@ import tomllib
 import numpy as np
 import pytest
 
-from experiments.cli import main
-from experiments.loop import COLUMNS, simulate
-from experiments.scenario import get_scenario
+from wmrlab.experiments.cli.main import main
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.sim.loop import COLUMNS, simulate
 
 REQUIRED_COLUMNS = [
     "t",

@@ -13,22 +13,22 @@ import numpy as np
 import pytest
 import tomli_w
 
-from control import ASMDC, CONTROLLERS, SMDC
-from experiments.errors import ScenarioError
-from experiments.loop import simulate
-from experiments.scenario import (
+from wmrlab.control import ASMDC, CONTROLLERS, SMDC
+from wmrlab.experiments.config.load import (
     SCENARIOS,
-    Controllers,
-    Scenario,
     get_scenario,
     load_scenario_file,
     scenario_from_dict,
 )
-from experiments.vision_config import CameraConfig, VisionParams
-from sim_camera.sensor import SensorSpec
-from vision.camera import camera_to_toml, default_camera
-from vision.markers import MarkerSpec
-from vision.tracker import TrackerConfig
+from wmrlab.experiments.config.scenario import Controllers, Scenario
+from wmrlab.experiments.config.vision import CameraConfig, VisionParams
+from wmrlab.experiments.errors import ScenarioError
+from wmrlab.experiments.sim.loop import simulate
+from wmrlab.sim_camera.sensor import SensorSpec
+from wmrlab.vision.camera import default_camera
+from wmrlab.vision.camera_file import camera_to_toml
+from wmrlab.vision.markers import MarkerSpec
+from wmrlab.vision.tracker import TrackerConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 #: Length of the contract runs, s: long enough for several camera frames (33 ms apart) and
@@ -164,7 +164,7 @@ def test_camera_files_are_read_once_when_loaded(tmp_path):
 
 
 def test_vision_params_file_is_read_when_loaded(tmp_path):
-    from vision.params import DetectorParams, params_to_toml
+    from wmrlab.vision.params import DetectorParams, params_to_toml
 
     params = DetectorParams().replace(edge_samples=8)
     (tmp_path / "p.toml").write_text(params_to_toml(params))
@@ -179,10 +179,10 @@ def test_vision_params_file_is_read_when_loaded(tmp_path):
 @pytest.mark.slow
 def test_loading_a_scenario_does_not_import_the_renderer():
     code = (
-        "import sys, experiments.scenario as m; m.load_scenario_file; "
+        "import sys, wmrlab.experiments.config.load as m; m.load_scenario_file; "
         "m.get_scenario('field-circle'); "
-        "print([k for k in ('sim_camera.render', 'sim_camera.kernels', "
-        "'experiments.vision_setup') if k in sys.modules])"
+        "print([k for k in ('wmrlab.sim_camera.render', 'wmrlab.sim_camera.kernels', "
+        "'wmrlab.experiments.sim.sensing.setup') if k in sys.modules])"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
@@ -201,8 +201,8 @@ def test_scenario_defaults_are_a_valid_scenario():
 def test_run_memory_is_what_the_run_allocates(name, record):
     """The estimate the duration limit is checked against is the bytes of the per-period
     arrays a run's set-up makes (ground truth: their ``nbytes``), within one history row."""
-    from experiments import run_tables
-    from experiments.scenario import run_memory
+    from wmrlab.experiments.config.scenario import run_memory
+    from wmrlab.experiments.sim import tables as run_tables
 
     s = get_scenario(name).with_options(duration=10.0)
     tables = run_tables.set_up(s, [0], record, s.sensing == "camera")

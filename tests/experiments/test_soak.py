@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from experiments.scenario import get_scenario
+from wmrlab.experiments.config.load import get_scenario
 
 _SPEC = importlib.util.spec_from_file_location(
     "soak", Path(__file__).resolve().parents[2] / "benchmarks" / "soak.py"

@@ -1,4 +1,5 @@
-"""experiments.spill: a run's per-period tables in a scratch file, forgotten behind the run.
+"""wmrlab.experiments.sim.spill: a run's per-period tables in a scratch file, forgotten behind the
+run.
 
 What is checked: the values a spilled array holds survive forgetting (they come back from the
 file), forgetting does give the memory back (the process's resident set, read from /proc),
@@ -15,11 +16,12 @@ import sys
 import numpy as np
 import pytest
 
-from control.trajectories import TRAJECTORIES, _Unwrapper, make_trajectory
-from experiments import run_tables, spill
-from experiments.loop import simulate
-from experiments.run_tables import set_up
-from experiments.scenario import get_scenario
+from wmrlab.control.trajectories import TRAJECTORIES, _Unwrapper, make_trajectory
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.sim import spill
+from wmrlab.experiments.sim import tables as run_tables
+from wmrlab.experiments.sim.loop import simulate
+from wmrlab.experiments.sim.tables import set_up
 
 linux = pytest.mark.skipif(not spill.available(), reason="spilling needs Linux")
 
@@ -176,10 +178,10 @@ def test_a_long_runs_recording_is_sent_in_blocks_with_the_same_values(tmp_path, 
     holds every sample of the time series and of the frames, with the values of the run."""
     from rerun.chunk import RrdReader
 
-    from experiments.loop import COLUMNS
-    from experiments.outputs import recording
-    from experiments.run_folder import write_run
-    from experiments.scenario import load_scenario_file
+    from wmrlab.experiments.config.load import load_scenario_file
+    from wmrlab.experiments.outputs import recording
+    from wmrlab.experiments.sim.loop import COLUMNS
+    from wmrlab.experiments.studies.run_folder import write_run
 
     monkeypatch.setattr(recording, "SERIES_SECONDS_PER_SEND", 1.0)
     monkeypatch.setattr(spill, "CHUNK_ROWS", 1000)
@@ -207,7 +209,7 @@ def test_a_long_runs_recording_is_sent_in_blocks_with_the_same_values(tmp_path, 
 
 
 def test_the_frame_log_gives_back_the_records_it_was_given():
-    from experiments.sensing.pipeline import FrameLog, FrameRecord
+    from wmrlab.experiments.sim.sensing.pipeline import FrameLog, FrameRecord
 
     rng = np.random.default_rng(5)
     log, given = FrameLog(), []
@@ -254,7 +256,7 @@ def test_the_frame_log_gives_back_the_records_it_was_given():
 def _series(n: int, seed: int = 0) -> np.ndarray:
     """n periods of a run-like series: smooth curves with noise and spikes, the heading
     error turning past +-pi (so that it unwraps), a start facing away."""
-    from experiments.columns import COLUMNS
+    from wmrlab.experiments.sim.columns import COLUMNS
 
     rng = np.random.default_rng(seed)
     t = np.arange(n) * 1e-3
@@ -270,7 +272,7 @@ def _series(n: int, seed: int = 0) -> np.ndarray:
 
 
 def test_a_curve_reduced_block_by_block_is_min_max_decimate():
-    from experiments.outputs.figures import _MinMaxBlocks, _Stride, min_max_decimate
+    from wmrlab.experiments.outputs.figures import _MinMaxBlocks, _Stride, min_max_decimate
 
     rng = np.random.default_rng(11)
     for n in (0, 1, 3999, 4000, 4001, 10_007, 123_457):
@@ -291,7 +293,7 @@ def test_a_curve_reduced_block_by_block_is_min_max_decimate():
 def test_the_figure_drawn_from_blocks_is_the_figure_drawn_at_once(
     tmp_path, monkeypatch, zoom_after
 ):
-    from experiments.outputs.figures import Curves, plot_panels
+    from wmrlab.experiments.outputs.figures import Curves, plot_panels
 
     curves = [
         Curves("asmdc", _series(20_000), "asmdc", {}),
@@ -308,8 +310,8 @@ def test_the_figure_drawn_from_blocks_is_the_figure_drawn_at_once(
 @pytest.mark.slow
 def test_the_figure_process_draws_a_spilled_series_by_reference(tmp_path):
     """The figure process maps the run's file and draws the bytes drawn here."""
-    from experiments import figure_worker
-    from experiments.outputs.figures import Curves, plot_panels
+    from wmrlab.experiments.outputs.figures import Curves, plot_panels
+    from wmrlab.experiments.processes import figure as figure_worker
 
     s = spill.Spill(tmp_path)
     rec = s.zeros((30_000, _series(1).shape[1]))

@@ -19,16 +19,19 @@ import cloudpickle
 import pyarrow.parquet as pq
 import pytest
 
-from experiments.cli import main
-from experiments.errors import ScenarioError
-from experiments.outputs.tables import write_config
-from experiments.sweep.spec import load_sweep, run_id
-from experiments.sweep.task import flatten_metrics, run_task
+from wmrlab.experiments.cli.main import main
+from wmrlab.experiments.errors import ScenarioError
+from wmrlab.experiments.outputs.tables import write_config
+from wmrlab.experiments.studies.sweep.spec import load_sweep, run_id
+from wmrlab.experiments.studies.sweep.task import flatten_metrics, run_task
 
 ROOT = Path(__file__).resolve().parents[2]
 
 # The metrics that are wall-clock times of the machine, not results of the simulation.
-TIMING = ("vision.latency.vision_compute_median_ms", "vision.latency.vision_compute_p95_ms")
+TIMING = (
+    "vision.latency.vision_compute_median_ms",
+    "vision.latency.vision_compute_p95_ms",
+)
 
 ISSUE_EXAMPLE = """\
 base = "field-round-rectangle"
@@ -236,7 +239,7 @@ def test_an_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
 @pytest.mark.slow
 def test_wmrlab_run_does_not_import_dask():
     code = (
-        "import sys, experiments.cli as c; c.build_parser(); "
+        "import sys, wmrlab.experiments.cli.main as c; c.build_parser(); "
         "bad = [m for m in ('dask', 'distributed', 'pyarrow') if m in sys.modules]; "
         "print(bad); sys.exit(1 if bad else 0)"
     )
@@ -258,7 +261,7 @@ def test_batched_seeds_equal_single_runs_and_a_raising_run_is_recorded(tmp_path,
     assert [b["metrics"] for b in batch] == [s["metrics"] for s in singles]
     assert batch[0]["metrics"] != batch[1]["metrics"]  # the seeds' disturbances differ
 
-    import experiments.loop as loop
+    import wmrlab.experiments.sim.loop as loop
 
     original = loop.simulate
 
@@ -402,7 +405,7 @@ def test_failures_are_recorded_and_the_sweep_goes_on(cluster, tmp_path, capsys):
     from distributed import Client
 
     def patch():
-        import experiments.loop as loop
+        import wmrlab.experiments.sim.loop as loop
 
         original = getattr(loop, "_unpatched_simulate", loop.simulate)
         loop._unpatched_simulate = original
@@ -415,7 +418,7 @@ def test_failures_are_recorded_and_the_sweep_goes_on(cluster, tmp_path, capsys):
         loop.simulate = fails
 
     def unpatch():
-        import experiments.loop as loop
+        import wmrlab.experiments.sim.loop as loop
 
         loop.simulate = loop._unpatched_simulate
 
@@ -491,7 +494,7 @@ seeds = 30
     cmd = [
         sys.executable,
         "-m",
-        "experiments.cli",
+        "wmrlab.experiments.cli.main",
         "sweep",
         str(path),
         "--out",
@@ -585,7 +588,7 @@ def test_a_lost_workers_runs_are_run_again_elsewhere(cluster, tmp_path):
                 [
                     sys.executable,
                     "-m",
-                    "experiments.cli",
+                    "wmrlab.experiments.cli.main",
                     "sweep",
                     str(path),
                     "--out",
@@ -675,7 +678,7 @@ def test_local_workers_run_without_the_malloc_trim_threshold_and_the_profiler(mo
     import dask
     import distributed  # noqa: F401  (loads Dask's distributed defaults)
 
-    from experiments.sweep.engine import connect
+    from wmrlab.experiments.studies.sweep.engine import connect
 
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
     assert dask.config.get("distributed.nanny.pre-spawn-environ")["MALLOC_TRIM_THRESHOLD_"]

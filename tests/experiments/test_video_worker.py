@@ -1,5 +1,5 @@
-"""experiments.video_worker: overlay.mp4 drawn and encoded in a video process is the file (and
-the packets for the recording) written in the run's process, byte for byte; without a process
+"""wmrlab.experiments.processes.video: overlay.mp4 drawn and encoded in a video process is the file
+(and the packets for the recording) written in the run's process, byte for byte; without a process
 it is written here; an error or a death of the process reaches the run, never a hang; abort
 stops the process."""
 
@@ -11,12 +11,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from control import make_trajectory
-from experiments import video_worker
-from experiments.columns import COLUMNS
-from experiments.outputs.video import OverlayVideo
-from sim_camera import Renderer, RobotSpec, Scene, constant_twist
-from vision.camera import default_camera
+from wmrlab.control import make_trajectory
+from wmrlab.experiments.outputs.video import OverlayVideo
+from wmrlab.experiments.processes import video as video_worker
+from wmrlab.experiments.sim.columns import COLUMNS
+from wmrlab.sim_camera import Renderer, RobotSpec, Scene, constant_twist
+from wmrlab.vision.camera import default_camera
 
 pytestmark = [
     pytest.mark.skipif(os.name != "posix", reason="the video process is POSIX-only"),

@@ -6,10 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from sim_camera.calibration_views import calibration_views, random_board_poses
-from sim_camera.errors import SceneError
-from vision.camera import default_camera
-from vision.targets import BoardSpec
+from wmrlab.sim_camera.calibration_views import calibration_views, random_board_poses
+from wmrlab.sim_camera.errors import SceneError
+from wmrlab.vision.camera import default_camera
+from wmrlab.vision.targets import BoardSpec
 
 
 @pytest.fixture(scope="module")

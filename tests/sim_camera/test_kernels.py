@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim_camera import kernels
-from sim_camera.sampling import spread_order, subsample_weights
-from sim_camera.scene import RobotSpec
-from vision.markers import MarkerSpec
+from wmrlab.sim_camera import kernels
+from wmrlab.sim_camera.sampling import spread_order, subsample_weights
+from wmrlab.sim_camera.scene import RobotSpec
+from wmrlab.vision.markers import MarkerSpec
 
 
 def test_corner_lerp_is_bilinear_interpolation():

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim_camera.blur import exposure_times, interleaved_schedule, time_samples_needed
-from sim_camera.motion import constant_twist
-from sim_camera.render import Renderer
-from sim_camera.scene import FieldSpec, RobotAppearance, RobotSpec, Scene
-from sim_camera.sensor import SensorSpec
-from vision.camera import default_camera
+from wmrlab.sim_camera.blur import exposure_times, interleaved_schedule, time_samples_needed
+from wmrlab.sim_camera.motion import constant_twist
+from wmrlab.sim_camera.render import Renderer
+from wmrlab.sim_camera.scene import FieldSpec, RobotAppearance, RobotSpec, Scene
+from wmrlab.sim_camera.sensor import SensorSpec
+from wmrlab.vision.camera import default_camera
 
 CAM = default_camera()
 FRONT = 0.22  # long plate: its front edge is far from the marker paper

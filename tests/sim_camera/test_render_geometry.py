@@ -7,9 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
-from sim_camera.motion import constant_twist, static_poses
-from sim_camera.render import Renderer
-from sim_camera.scene import (
+from wmrlab.sim_camera.motion import constant_twist, static_poses
+from wmrlab.sim_camera.render import Renderer
+from wmrlab.sim_camera.scene import (
     FieldSpec,
     RobotAppearance,
     RobotSpec,
@@ -17,9 +17,9 @@ from sim_camera.scene import (
     default_scene,
     luminance,
 )
-from sim_camera.sensor import SensorSpec
-from vision.camera import default_camera
-from vision.markers import MarkerSpec, aruco_dictionary
+from wmrlab.sim_camera.sensor import SensorSpec
+from wmrlab.vision.camera import default_camera
+from wmrlab.vision.markers import MarkerSpec, aruco_dictionary
 
 CAM = default_camera()
 CLEAN = SensorSpec(exposure=0.0, read_noise=0.0, shot_noise_gain=0.0)

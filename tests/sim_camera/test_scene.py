@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from sim_camera.errors import SceneError
-from sim_camera.motion import constant_twist, static_poses
-from sim_camera.render import Renderer, RenderQuality
-from sim_camera.scene import (
+from wmrlab.sim_camera.errors import SceneError
+from wmrlab.sim_camera.motion import constant_twist, static_poses
+from wmrlab.sim_camera.render import Renderer, RenderQuality
+from wmrlab.sim_camera.scene import (
     FieldSpec,
     FloorMarker,
     RobotAppearance,
@@ -20,9 +20,9 @@ from sim_camera.scene import (
     default_floor_markers,
     default_scene,
 )
-from vision.camera import Camera, default_camera
-from vision.errors import VisionError
-from vision.markers import MarkerSpec
+from wmrlab.vision.camera import Camera, default_camera
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.markers import MarkerSpec
 
 
 def test_default_floor_markers_are_known_data():
@@ -85,7 +85,7 @@ def test_camera_looking_at_the_horizon_is_rejected():
     x = np.array([1.0, 0.0, 0.0])
     R = np.stack([x, np.cross(z, x), z])  # rows: camera axes in the field frame
     centre = 0.5 / z[2] * z  # on the axis through the origin, 0.5 m up
-    from vision.rotations import rotation_to_rvec
+    from wmrlab.vision.rotations import rotation_to_rvec
 
     low = Camera(720, 480, 29.97, cam.K, cam.dist, rotation_to_rvec(R), -R @ centre)
     tiny = Scene(

@@ -7,12 +7,12 @@ import cv2
 import numpy as np
 import pytest
 
-from sim_camera.errors import SceneError
-from sim_camera.motion import constant_twist, static_poses
-from sim_camera.render import Renderer
-from sim_camera.scene import FieldSpec, RobotAppearance, Scene, default_scene
-from sim_camera.sensor import SensorSpec, lighting_gain, normal_quantile_table, uniform_u16
-from vision.camera import default_camera
+from wmrlab.sim_camera.errors import SceneError
+from wmrlab.sim_camera.motion import constant_twist, static_poses
+from wmrlab.sim_camera.render import Renderer
+from wmrlab.sim_camera.scene import FieldSpec, RobotAppearance, Scene, default_scene
+from wmrlab.sim_camera.sensor import SensorSpec, lighting_gain, normal_quantile_table, uniform_u16
+from wmrlab.vision.camera import default_camera
 
 CAM = default_camera()
 FLAT = Scene(field=FieldSpec(texture_contrast=0.0))

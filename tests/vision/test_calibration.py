@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from sim_camera import (
+from wmrlab.sim_camera import (
     Renderer,
     SensorSpec,
     calibration_views,
@@ -17,18 +17,18 @@ from sim_camera import (
     default_scene,
     static_poses,
 )
-from vision.calibration import (
+from wmrlab.vision.calibration import (
     calibrate_camera,
     calibrate_extrinsics,
     calibrate_intrinsics,
     detect_board,
     refine_saddle_points,
 )
-from vision.camera import default_camera
-from vision.errors import VisionError
-from vision.locate import MarkerLocator
-from vision.markers import MarkerSpec
-from vision.targets import (
+from wmrlab.vision.camera import default_camera
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.locate import MarkerLocator
+from wmrlab.vision.markers import MarkerSpec
+from wmrlab.vision.targets import (
     BoardSpec,
     FloorMarker,
     default_floor_layout,
@@ -57,11 +57,11 @@ def floor_image(seed=1):
 @pytest.mark.slow
 def test_one_board_and_one_floor_marker_definition():
     # The simulator renders the very objects calibration detects: no conversion in between.
-    import sim_camera
-    import vision.calibration
+    import wmrlab.sim_camera
+    import wmrlab.vision.calibration
 
-    assert sim_camera.CharucoSpec is BoardSpec and sim_camera.FloorMarker is FloorMarker
-    assert vision.calibration.FloorMarkerPosition is FloorMarker
+    assert wmrlab.sim_camera.FloorMarker is FloorMarker
+    assert wmrlab.vision.calibration.FloorMarker is FloorMarker
     assert views().board == BoardSpec()
     assert default_floor_markers() == default_floor_layout()
     # The layout's documented positions: 0.18 m inside the corners of the 3 m x 2.5 m field.

@@ -10,11 +10,11 @@ import cv2
 import numpy as np
 import pytest
 
-from vision.camera import CAMERA_KEYS, Camera, default_camera
-from vision.camera_file import camera_from_toml, camera_to_toml
-from vision.errors import VisionError
-from vision.lens import distort_normalized, radial_profile, undistort_normalized
-from vision.rotations import axis_rotation, rodrigues, rotation_to_rvec
+from wmrlab.vision.camera import CAMERA_KEYS, Camera, default_camera
+from wmrlab.vision.camera_file import camera_from_toml, camera_to_toml
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.lens import distort_normalized, radial_profile, undistort_normalized
+from wmrlab.vision.rotations import axis_rotation, rodrigues, rotation_to_rvec
 
 
 def random_camera(rng: np.random.Generator) -> Camera:
@@ -260,7 +260,7 @@ def test_bad_toml_values():
 
 
 def test_lens_model_against_opencv_and_its_inverse():
-    # The one distortion polynomial (vision.lens) against cv2.projectPoints with identity
+    # The one distortion polynomial (wmrlab.vision.lens) against cv2.projectPoints with identity
     # intrinsics and pose, and the Newton inverse back to the start.
     rng = np.random.default_rng(11)
     dist = np.array([-0.12, 0.03, 8e-4, -6e-4, -0.004])
@@ -279,16 +279,12 @@ def test_lens_model_against_opencv_and_its_inverse():
     )
 
 
-def test_old_import_paths_are_the_new_objects():
-    import vision.camera as old
-    import vision.camera_file
-    import vision.rotations
+def test_the_camera_module_does_not_serve_the_file_format():
+    # One home per name: the file format is camera_file's (which imports camera, not back).
+    import wmrlab.vision.camera as camera
 
-    assert old.camera_to_toml is vision.camera_file.camera_to_toml
-    assert old.camera_from_toml is vision.camera_file.camera_from_toml
-    assert old.rodrigues is vision.rotations.rodrigues
-    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
-        old.nothing  # noqa: B018
+    with pytest.raises(AttributeError):
+        camera.camera_to_toml  # noqa: B018
 
 
 def test_axis_rotation_matches_rodrigues():

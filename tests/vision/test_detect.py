@@ -11,10 +11,10 @@ import cv2
 import numpy as np
 import pytest
 
-from vision.detect import MarkerDetector, as_gray, detection_stages
-from vision.edges import corners_from_edge_points, fit_lines, intersect_lines
-from vision.errors import VisionError
-from vision.params import DetectorParams
+from wmrlab.vision.detect import MarkerDetector, as_gray, detection_stages
+from wmrlab.vision.edges import corners_from_edge_points, fit_lines, intersect_lines
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.params import DetectorParams
 
 SS = 8  # supersampling factor
 

@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from vision.errors import VisionError
-from vision.markers import MarkerSpec, aruco_dictionary, dictionary_names, marker_cells
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.markers import MarkerSpec, aruco_dictionary, dictionary_names, marker_cells
 
 
 def test_object_corners_opencv_order():

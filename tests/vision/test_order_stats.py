@@ -1,4 +1,4 @@
-"""vision.order_stats: the compiled quartiles and medians of the edge fits, against their
+"""wmrlab.vision.order_stats: the compiled quartiles and medians of the edge fits, against their
 definitions and numpy."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from vision.order_stats import median, percentile
+from wmrlab.vision.order_stats import median, percentile
 
 
 def test_percentile_follows_the_rank_rule():

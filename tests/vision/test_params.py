@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from vision.errors import VisionError
-from vision.params import DetectorParams, params_from_toml, params_to_toml
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.params import DetectorParams, params_from_toml, params_to_toml
 
 
 def test_defaults_round_trip_through_toml():

@@ -15,14 +15,20 @@ import cv2
 import numpy as np
 import pytest
 
-from sim_camera.motion import constant_twist, static_poses
-from sim_camera.render import Renderer
-from sim_camera.scene import FieldSpec, RobotSpec, Scene, default_floor_markers, default_scene
-from sim_camera.sensor import SensorSpec
-from vision.camera import Camera, default_camera
-from vision.locate import MarkerLocator
-from vision.markers import MarkerSpec
-from vision.params import DetectorParams
+from wmrlab.sim_camera.motion import constant_twist, static_poses
+from wmrlab.sim_camera.render import Renderer
+from wmrlab.sim_camera.scene import (
+    FieldSpec,
+    RobotSpec,
+    Scene,
+    default_floor_markers,
+    default_scene,
+)
+from wmrlab.sim_camera.sensor import SensorSpec
+from wmrlab.vision.camera import Camera, default_camera
+from wmrlab.vision.locate import MarkerLocator
+from wmrlab.vision.markers import MarkerSpec
+from wmrlab.vision.params import DetectorParams
 
 NOISE = SensorSpec(read_noise=3.0, shot_noise_gain=0.0, exposure=0.0)
 
@@ -99,7 +105,7 @@ def test_pose_sweep_sub_pixel(length, tilt):
 
 @pytest.mark.slow
 def test_each_stage_on_a_rendered_frame():
-    from vision.detect import MarkerDetector, detection_stages
+    from wmrlab.vision.detect import MarkerDetector, detection_stages
 
     renderer = default_renderer(exposure=1.0 / 60.0)
     rng = np.random.default_rng(9)
@@ -241,7 +247,7 @@ def test_roi_search_equals_full_frame_and_falls_back():
 
 
 def test_locator_checks_its_inputs():
-    from vision.errors import VisionError
+    from wmrlab.vision.errors import VisionError
 
     cam = default_camera()
     with pytest.raises(VisionError):

@@ -1,6 +1,6 @@
 """Marker pose under hard imaging conditions, on frames rendered by sim_camera.
 
-Conditions (see :mod:`sim_camera.conditions`): fast motion (1 m/s, up to 2 rad/s, 1/30 s
+Conditions (see :mod:`wmrlab.sim_camera.conditions`): fast motion (1 m/s, up to 2 rad/s, 1/30 s
 exposure), dim, lighting gradient, JPEG q35, a cable across the quiet zone, an object clipping a
 corner, the image corners; every tested marker family (ArUco 4x4 and AprilTag 16h5, 25h9,
 36h11). Tolerances are the issue's goals: fast >= 95 % found within 3 mm / 1.5 deg; occluded
@@ -16,20 +16,20 @@ import math
 import numpy as np
 import pytest
 
-from experiments.cli import main
-from experiments.loop import run_generator
-from experiments.scenario import get_scenario
-from sim_camera import Renderer, RobotSpec, Scene, SceneError, SensorSpec, constant_twist
-from sim_camera.conditions import CONDITIONS, condition_sample
-from sim_camera.occluders import Occluder
-from vision.camera import default_camera
-from vision.detect import MarkerDetector
-from vision.edges import refine_corners_by_edges
-from vision.errors import VisionError
-from vision.locate import MarkerLocator
-from vision.markers import MARKER_FAMILIES, MarkerSpec
-from vision.params import DetectorParams
-from vision.robust import (
+from wmrlab.experiments.cli.main import main
+from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.sim.loop import run_generator
+from wmrlab.sim_camera import Renderer, RobotSpec, Scene, SceneError, SensorSpec, constant_twist
+from wmrlab.sim_camera.conditions import CONDITIONS, condition_sample
+from wmrlab.sim_camera.occluders import Occluder
+from wmrlab.vision.camera import default_camera
+from wmrlab.vision.detect import MarkerDetector
+from wmrlab.vision.edges import refine_corners_by_edges
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.locate import MarkerLocator
+from wmrlab.vision.markers import MARKER_FAMILIES, MarkerSpec
+from wmrlab.vision.params import DetectorParams
+from wmrlab.vision.robust import (
     decode_quad,
     dedupe_quads,
     estimate_smear,
@@ -37,7 +37,7 @@ from vision.robust import (
     refine_robust,
     side_ramps,
 )
-from vision.tracker import VisionTracker
+from wmrlab.vision.tracker import VisionTracker
 
 CAM = default_camera()
 # condition -> (frames, least found fraction, max position error m, max heading error rad)
@@ -372,7 +372,7 @@ def test_render_rejects_a_bad_occluder(tmp_path, capsys, text):
 @pytest.mark.parametrize("family", MARKER_FAMILIES)
 @pytest.mark.slow
 def test_scenario_marker_family_reaches_renderer_and_tracker(family):
-    from experiments import vision_setup
+    from wmrlab.experiments.sim.sensing import setup as vision_setup
 
     scenario = get_scenario("field-round-rectangle").with_options(
         marker={"dictionary": family, "id": 2}

@@ -8,15 +8,15 @@ import math
 import numpy as np
 import pytest
 
-from sim_camera.motion import constant_twist
-from sim_camera.render import Renderer
-from sim_camera.scene import default_scene
-from sim_camera.sensor import SensorSpec
-from vision.camera import default_camera
-from vision.ekf import FilterState, TrackerConfig, predict, update_pose
-from vision.errors import VisionError
-from vision.markers import MarkerSpec
-from vision.tracker import PoseTracker, VisionTracker
+from wmrlab.sim_camera.motion import constant_twist
+from wmrlab.sim_camera.render import Renderer
+from wmrlab.sim_camera.scene import default_scene
+from wmrlab.sim_camera.sensor import SensorSpec
+from wmrlab.vision.camera import default_camera
+from wmrlab.vision.ekf import FilterState, TrackerConfig, predict, update_pose
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.markers import MarkerSpec
+from wmrlab.vision.tracker import PoseTracker, VisionTracker
 
 V, W, TH0 = 0.5, 0.8, 0.3
 FPS = 30.0

@@ -1,0 +1,1 @@
+"""The ``wmrlab`` command line: the parser, shared options, one module per command."""

@@ -1,0 +1,255 @@
+"""``wmrlab locate``: the robot's pose in still images.
+
+    wmrlab locate IMAGE... --camera CAMERA.toml [--marker-dict NAME] [--marker-id N]
+                  [--marker-size M] [--marker-height H] [--marker-offset FWD LEFT]
+                  [--params FILE] [--json]
+
+With ``--json`` prints one JSON object per line per image::
+
+    {"image": PATH, "found": true, "x": ..., "y": ..., "theta": ..., "corners_px": [[u, v], ...]}
+
+(metres, radians, field frame; corners in pixels, ArUco order), or ``{"image": PATH, "found":
+false}``; an image that cannot be used (missing, not an image, corrupt, larger than
+:data:`MAX_IMAGE_PIXELS`) gets ``{"image": PATH, "found": false, "error": MESSAGE}`` and the
+batch goes on; the exit code is then 2 at the end. Without ``--json`` prints one readable line
+per image on stdout, and for a bad one ``wmrlab locate: error: PATH: MESSAGE`` on stderr. The
+camera file and params file are checked before the first line is printed. An image's size is
+read from its header (PNG, JPEG, BMP, PNM) before it is decoded; the decoder's own messages
+(libpng) are kept off the terminal.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import struct
+import sys
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from wmrlab.experiments.cli.args import finite_float
+
+# The input-file readers live with the camera tables (a scenario reads the same files); the
+# commands use them from here too.
+from wmrlab.experiments.config.vision import (  # noqa: F401
+    MAX_RVEC,
+    MAX_TVEC,
+    MIN_CAMERA_CLEARANCE,
+    check_marker_below,
+    read_camera,
+    read_params,
+)
+from wmrlab.experiments.errors import ScenarioError
+from wmrlab.experiments.files import strict_json
+from wmrlab.vision.errors import VisionError
+from wmrlab.vision.locate import MarkerLocator
+from wmrlab.vision.markers import MARKER_FAMILIES, MarkerSpec
+
+
+def register(sub) -> None:
+    p = sub.add_parser("locate", help="measure the robot's pose in images")
+    p.add_argument("images", nargs="+", type=Path, metavar="IMAGE", help="image files")
+    p.add_argument("--camera", type=Path, required=True, help="camera description (TOML)")
+    add_marker_arguments(p)
+    p.add_argument("--params", type=Path, help="detector settings file (from tune-vision)")
+    p.add_argument("--json", action="store_true", help="one JSON object per line")
+    p.set_defaults(func=run)
+
+
+def add_marker_arguments(p) -> None:
+    """The marker options shared by locate, render and tune-vision (defaults: MarkerSpec's)."""
+    m = MarkerSpec()
+    p.add_argument(
+        "--marker-dict",
+        default=m.dictionary,
+        help=f"marker dictionary: {', '.join(MARKER_FAMILIES)} (tested), or any "
+        "OpenCV DICT_... name",
+    )
+    p.add_argument("--marker-id", type=int, default=m.id, help="marker id")
+    p.add_argument(
+        "--marker-size", type=finite_float, default=m.size, help="black square side, metres"
+    )
+    p.add_argument(
+        "--marker-height",
+        type=finite_float,
+        default=m.height,
+        help="marker plane above the floor, metres",
+    )
+    p.add_argument(
+        "--marker-offset",
+        type=finite_float,
+        nargs=2,
+        default=(0.0, 0.0),
+        metavar=("FWD", "LEFT"),
+        help="marker centre from the axle midpoint, robot frame, metres",
+    )
+
+
+def marker_from_args(args) -> MarkerSpec:
+    return MarkerSpec(
+        dictionary=args.marker_dict,
+        id=args.marker_id,
+        size=args.marker_size,
+        height=args.marker_height,
+        offset=tuple(args.marker_offset),
+    )
+
+
+#: Largest image decoded, pixels (width x height), and largest side.
+MAX_IMAGE_PIXELS = 50_000_000
+MAX_IMAGE_SIDE = 20_000
+
+
+def image_size_from_header(head: bytes) -> tuple[int, int] | None:
+    """(width, height) from the first bytes of a PNG, JPEG, BMP or PNM file, else None."""
+    if head[:8] == b"\x89PNG\r\n\x1a\n" and len(head) >= 24:
+        return struct.unpack(">II", head[16:24])
+    if head[:2] == b"BM" and len(head) >= 26:
+        w, h = struct.unpack("<ii", head[18:26])
+        return abs(w), abs(h)
+    if head[:2] == b"\xff\xd8":
+        i = 2
+        while i + 9 <= len(head):
+            if head[i] != 0xFF:
+                return None
+            marker = head[i + 1]
+            if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+                i += 2
+                continue
+            (length,) = struct.unpack(">H", head[i + 2 : i + 4])
+            if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+                h, w = struct.unpack(">HH", head[i + 5 : i + 9])
+                return w, h
+            i += 2 + length
+        return None
+    if head[:1] == b"P" and head[1:2] in b"123456":
+        tokens, text = [], head[2:].decode("latin-1")
+        for line in text.splitlines():
+            tokens += line.split("#", 1)[0].split()
+            if len(tokens) >= 2:
+                break
+        if len(tokens) >= 2 and tokens[0].isdigit() and tokens[1].isdigit():
+            return int(tokens[0]), int(tokens[1])
+    return None
+
+
+@contextlib.contextmanager
+def quiet_stderr():
+    """Send what C libraries print on file descriptor 2 (libpng's ``libpng error: ...``)
+    to a buffer instead of the terminal; yields a list that receives the captured text."""
+    captured: list[str] = []
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):
+        yield captured
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield captured
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            captured.append(tmp.read(4096).decode("utf-8", "replace"))
+
+
+def read_image(path: Path):
+    """An image file as an array (grey or BGR); OSError naming the file when it is missing,
+    too large (from its header, before decoding) or cannot be decoded."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except IsADirectoryError:
+        raise OSError(f"image {path} is a folder, expected an image file") from None
+    except FileNotFoundError:
+        raise OSError(f"image {path} does not exist") from None
+    if not data:
+        raise OSError(f"image {path} is an empty file")
+    size = image_size_from_header(data[:65536])
+    if size is not None:
+        w, h = size
+        if (
+            w <= 0
+            or h <= 0
+            or w > MAX_IMAGE_SIDE
+            or h > MAX_IMAGE_SIDE
+            or (w * h > MAX_IMAGE_PIXELS)
+        ):
+            raise OSError(
+                f"image {path} is {w}x{h} pixels, expected 1 to {MAX_IMAGE_SIDE} per side and "
+                f"at most {MAX_IMAGE_PIXELS} pixels"
+            )
+    with quiet_stderr() as chatter:
+        try:
+            image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        except cv2.error:
+            image = None
+    if image is None:
+        said = " ".join(chatter[0].split()) if chatter and chatter[0].strip() else ""
+        detail = f" ({said[:200]})" if said else ""
+        raise OSError(
+            f"cannot read image {path}: not an image format OpenCV reads, or corrupt{detail}"
+        )
+    if image.shape[0] * image.shape[1] > MAX_IMAGE_PIXELS:
+        raise OSError(
+            f"image {path} is {image.shape[1]}x{image.shape[0]} pixels, expected at "
+            f"most {MAX_IMAGE_PIXELS} pixels"
+        )
+    return image
+
+
+def run(args) -> int:
+    camera = read_camera(args.camera)
+    marker = marker_from_args(args)
+    check_marker_below(camera, marker)
+    params = read_params(args.params)
+    locator = MarkerLocator(camera, [marker], params)
+    failed = 0
+    for path in args.images:
+        try:
+            image = read_image(path)
+            result = locator.locate(image)
+        except (OSError, VisionError, ScenarioError, cv2.error) as exc:
+            failed += 1
+            if args.json:
+                print(
+                    json.dumps({"image": str(path), "found": False, "error": str(exc)}), flush=True
+                )
+            else:
+                print(f"wmrlab locate: error: {path}: {exc}", file=sys.stderr, flush=True)
+            continue
+        meas = result.measurements.get(marker.id)
+        if args.json:
+            record = {"image": str(path), "found": meas is not None}
+            if meas is not None:
+                record.update(
+                    x=meas.x,
+                    y=meas.y,
+                    theta=meas.theta,
+                    corners_px=[[float(u), float(v)] for u, v in meas.corners_px],
+                )
+            print(json.dumps(strict_json(record), allow_nan=False), flush=True)
+        elif meas is None:
+            print(f"{path}: not found", flush=True)
+        else:
+            print(
+                f"{path}: x = {meas.x:.4f} m, y = {meas.y:.4f} m, theta = "
+                f"{meas.theta:.4f} rad ({math.degrees(meas.theta):.2f} deg), residual "
+                f"{meas.residual_px:.2f} px, side {meas.side_px:.1f} px",
+                flush=True,
+            )
+    if failed:
+        print(
+            f"wmrlab locate: error: {failed} of {len(args.images)} images could not be used",
+            file=sys.stderr,
+        )
+        return 2
+    return 0

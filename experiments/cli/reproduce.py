@@ -1,0 +1,84 @@
+"""``wmrlab reproduce``: regenerate the paper's figure set and check its claims by number.
+
+    wmrlab reproduce [--seeds N] [--quick] [--out DIR] [--force] [--workers W]
+
+Writes DIR/REPORT.md (each claim with its metric, threshold, value over the seeds and verdict;
+then the questions the paper leaves open, measured), the figure folders (Fig. 4-7: SMDC and
+ASMDC on the paper's simulations; Fig. 8: the field round rectangle with the camera in the
+loop, with stroboscopic composites and the tiled video) and the open questions' figures
+(:mod:`wmrlab.experiments.studies.reproduce`). The independent jobs run in parallel on a
+``dask.distributed`` local cluster of single-threaded worker processes. ``--quick``: one seed,
+12 s field runs and coarse sweeps (what CI runs). The folder is written whole or not at all.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from wmrlab.experiments.cli.args import positive_int
+from wmrlab.experiments.outputs.folder import OutputFolder, unique_default
+
+
+def register(sub) -> None:
+    p = sub.add_parser("reproduce", help="regenerate the paper's figures and check its claims")
+    p.add_argument(
+        "--seeds",
+        type=positive_int,
+        help="number of seeds the claims are measured over (default 3; 1 with --quick)",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="one seed, 12 s field runs, coarse sweeps (a smoke run, minutes)",
+    )
+    p.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace --out if it is a previous `wmrlab reproduce` output (nothing else)",
+    )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        help=f"worker processes (default: the number of cores, {os.cpu_count()})",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from wmrlab.experiments.studies.report import reproduce
+    from wmrlab.experiments.studies.reproduce import dask_executor, make_plan
+
+    plan = make_plan(args.seeds, args.quick)
+    out = args.out
+    if out is None:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        out = unique_default(Path("runs"), f"{stamp}-reproduce{'-quick' if args.quick else ''}")
+    folder = OutputFolder(out, "reproduce", force=args.force)
+    folder.check()
+    workers = args.workers or os.cpu_count() or 1
+    t0 = time.perf_counter()
+
+    def log(line: str) -> None:
+        if not args.quiet:
+            print(f"[{time.perf_counter() - t0:6.1f} s] {line}", file=sys.stderr, flush=True)
+
+    with folder.staging() as staging:
+        client, cluster = dask_executor(workers)
+        try:
+            checks = reproduce(staging, plan, client, log, workers=workers)
+        finally:
+            client.close()
+            cluster.close()
+    for c in checks:
+        print(f"{c.verdict}  claim {c.claim}: {c.text}")
+    print(
+        f"{sum(c.passed for c in checks)} of {len(checks)} checks pass; "
+        f"{time.perf_counter() - t0:.0f} s"
+    )
+    print(f"-> {out / 'REPORT.md'}")
+    return 0

@@ -1,0 +1,1 @@
+"""Scenarios as typed, frozen tables: types, loading, the registry, the built-ins."""

@@ -1,0 +1,1 @@
+"""Helper processes beside a run: rendering, the overlay video, the figure."""

@@ -1,0 +1,1 @@
+"""The simulation: the multi-rate loop, the compiled step, schedule, radio, sensing."""

@@ -1,0 +1,1 @@
+"""Studies built on runs: run folders, compare, reproduce, sweep, tuning."""

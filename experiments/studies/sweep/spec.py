@@ -1,0 +1,344 @@
+"""The sweep file and the runs it expands to.
+
+A sweep file (TOML)::
+
+    base = "field-round-rectangle"   # built-in scenario, or a scenario file (relative to here)
+    condition = "nominal"            # or conditions = ["nominal", "disturbed"]
+    duration = 20.0                  # s (optional: the base scenario's)
+    seeds = 5                        # seeds 0..4, or a list: [0, 1, 2]
+    [set]                            # optional: fixed changes to the base, by dotted path
+    "sensor.read_noise" = 3.0
+    [grid]                           # every combination of these values
+    controller = ["kinematic-pi", "smdc", "asmdc"]
+    "processing.mean" = [0.01, 0.03, 0.06, 0.1]
+    [random]                         # optional: `count` random draws, each run with every
+    count = 8                        # grid point
+    seed = 0
+    "marker.size" = { uniform = [0.08, 0.2] }
+    "radio.latency" = { log_uniform = [0.002, 0.05] }
+    "controller" = { choice = ["smdc", "asmdc"] }
+
+Keys are addressed by their dotted path in a run's ``config.toml`` (``controller``,
+``processing.mean``, ``radio.latency``, ``sensor.exposure``, ``marker.size``,
+``controllers.asmdc.rho``, ...). Every run's scenario is built and validated here, before
+anything runs: an unknown key or a bad value is a :class:`~wmrlab.experiments.errors.ScenarioError`.
+
+Each run is identified by :func:`run_id`: the first 16 hex digits of the SHA-256 of the
+canonical JSON of its fully resolved configuration (``Scenario.to_dict()``) and its seed.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from wmrlab.experiments.config.load import resolve_scenario, scenario_from_dict
+from wmrlab.experiments.config.scenario import Scenario
+from wmrlab.experiments.errors import ScenarioError, check_number
+
+SWEEP_KEYS = ("base", "condition", "conditions", "duration", "seeds", "set", "grid", "random")
+RANDOM_KINDS = ("uniform", "log_uniform", "choice")
+#: At most this many runs in one sweep (a typo such as ``seeds = 1e9`` is refused up front).
+MAX_RUNS = 1_000_000
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep.
+
+    run_id : str
+        :func:`run_id` of ``config`` (whose ``seed`` is this run's).
+    config : dict
+        Fully resolved scenario configuration (``Scenario.to_dict()``), ``seed`` included.
+    seed : int
+    condition : str
+    values : dict
+        The swept values of this run, by dotted path (grid and random keys).
+    group : str
+        Hash of the configuration without the seed: runs of one group differ only in their
+        seed, so ideal-sensing groups are simulated as one vectorised batch.
+    batchable : bool
+        Ideal sensing (no camera, no radio randomness): seeds can share one simulation.
+    """
+
+    run_id: str
+    config: dict
+    seed: int
+    condition: str
+    values: dict
+    group: str
+    batchable: bool
+
+
+@dataclass
+class Sweep:
+    """A loaded, validated sweep: its runs and the names of its swept keys."""
+
+    path: Path
+    base: str
+    conditions: list[str]
+    seeds: list[int]
+    swept: list[str]  # dotted paths of the grid and random keys, in file order
+    runs: list[RunSpec] = field(default_factory=list)
+    digest: str = ""  # hash of the file's content (a resumed sweep compares it)
+
+
+def canonical_json(obj) -> str:
+    """JSON with sorted keys and no spaces: the same configuration always gives the same text."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=True)
+
+
+def _digest(obj) -> str:
+    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()[:16]
+
+
+def run_id(config: dict, seed: int) -> str:
+    """First 16 hex digits of SHA-256 of the canonical JSON of ``{"config", "seed"}``."""
+    return _digest({"config": config, "seed": int(seed)})
+
+
+# -- dotted paths -------------------------------------------------------------------------------
+
+
+def _flatten_keys(table: dict, where: str, prefix: str = "") -> dict:
+    """TOML ``a.b = ...`` (unquoted) arrives as ``{"a": {"b": ...}}``: flatten it to ``"a.b"``.
+
+    A value that is a table and is not one of the random draw forms is a nested key."""
+    out = {}
+    for key, value in table.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, dict) and not (set(value) & set(RANDOM_KINDS)):
+            out.update(_flatten_keys(value, where, f"{path}."))
+        else:
+            out[path] = value
+    return out
+
+
+def get_path(config: dict, path: str):
+    """The value at a dotted path; KeyError if absent."""
+    node = config
+    for part in path.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise KeyError(path)
+        node = node[part]
+    return node
+
+
+def set_path(config: dict, path: str, value) -> None:
+    """Set the value at a dotted path, making missing tables (validation judges them)."""
+    parts = path.split(".")
+    if any(p == "" for p in parts):
+        raise ScenarioError(
+            f"key {path!r} is invalid, expected a dotted path such as 'processing.mean'"
+        )
+    node = config
+    for i, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            where = ".".join(parts[: i + 1])
+            raise ScenarioError(f"unknown key {path!r}: {where!r} is a value, not a table")
+        node = child
+    node[parts[-1]] = copy.deepcopy(value)
+
+
+def apply_overrides(base: dict, overrides: dict) -> Scenario:
+    """The scenario of ``base`` (a ``to_dict()``) with ``overrides`` (dotted path -> value),
+    validated. Raises ScenarioError for an unknown key or a bad value, including a key that
+    the scenario does not use (it would not appear in the resolved configuration)."""
+    data = copy.deepcopy(base)
+    for path, value in overrides.items():
+        set_path(data, path, value)
+    scenario = scenario_from_dict(data)
+    resolved = scenario.to_dict()
+    for path in overrides:
+        try:
+            get_path(resolved, path)
+        except KeyError:
+            raise ScenarioError(
+                f"key {path!r} has no effect on scenario {scenario.name!r} (sensing = "
+                f"{scenario.sensing!r}): it is not in the run's resolved configuration"
+            ) from None
+    return scenario
+
+
+# -- the sweep file -------------------------------------------------------------------------------
+
+
+def _seeds(value) -> list[int]:
+    if isinstance(value, list):
+        if not value:
+            raise ScenarioError("seeds = [] is invalid, expected a count >= 1 or a list of seeds")
+        seeds = [int(check_number(v, f"seeds[{i}]", 0, integer=True)) for i, v in enumerate(value)]
+        if len(set(seeds)) != len(seeds):
+            raise ScenarioError(f"seeds = {value!r} has repeated seeds")
+        return seeds
+    n = int(check_number(value, "seeds", 1, integer=True, high=MAX_RUNS))
+    return list(range(n))
+
+
+def _grid(table) -> dict:
+    if not isinstance(table, dict):
+        raise ScenarioError(f"grid = {table!r} is invalid, expected a table of key = [values]")
+    grid = _flatten_keys(table, "grid")
+    for path, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise ScenarioError(
+                f"grid.{path} = {values!r} is invalid, expected a non-empty list of values"
+            )
+    return grid
+
+
+def _random_values(table, grid: dict) -> tuple[list[str], list[dict]]:
+    """The random draws: their keys and ``count`` dicts of values (explicit generator)."""
+    if not isinstance(table, dict):
+        raise ScenarioError(f"random = {table!r} is invalid, expected a table")
+    table = dict(table)
+    count = int(
+        check_number(table.pop("count", None), "random.count", 1, integer=True, high=MAX_RUNS)
+    )
+    seed = int(check_number(table.pop("seed", 0), "random.seed", 0, integer=True))
+    specs = _flatten_keys(table, "random")
+    rng = np.random.default_rng(seed)
+    draws: list[dict] = [{} for _ in range(count)]
+    for path, spec in specs.items():
+        where = f"random.{path}"
+        if path in grid:
+            raise ScenarioError(f"{where}: {path!r} is both in [grid] and [random]")
+        if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in RANDOM_KINDS:
+            raise ScenarioError(
+                f"{where} = {spec!r} is invalid, expected one of {{ uniform = [low, high] }}, "
+                "{ log_uniform = [low, high] }, { choice = [values] }"
+            )
+        kind, arg = next(iter(spec.items()))
+        if kind == "choice":
+            if not isinstance(arg, list) or not arg:
+                raise ScenarioError(f"{where}.choice = {arg!r} is invalid, expected a list")
+            picks = rng.integers(0, len(arg), size=count)
+            values = [arg[int(i)] for i in picks]
+        else:
+            if not (isinstance(arg, list) and len(arg) == 2):
+                raise ScenarioError(f"{where}.{kind} = {arg!r} is invalid, expected [low, high]")
+            lo = check_number(
+                arg[0],
+                f"{where}.{kind}[0]",
+                0 if kind == "log_uniform" else None,
+                strict_low=kind == "log_uniform",
+            )
+            hi = check_number(arg[1], f"{where}.{kind}[1]", lo)
+            u = rng.random(count)
+            if kind == "uniform":
+                values = [float(lo + (hi - lo) * x) for x in u]
+            else:
+                values = [
+                    float(math.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * x)) for x in u
+                ]
+        for d, v in zip(draws, values, strict=True):
+            d[path] = v
+    return list(specs), draws
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read a sweep file, build and validate every run's scenario (nothing runs)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"sweep file {str(path)!r} does not exist")
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{path}: not a UTF-8 text file") from None
+    try:
+        sweep = _expand(path, data)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+    sweep.digest = _digest(data)
+    return sweep
+
+
+def _expand(path: Path, data: dict) -> Sweep:
+    for key in data:
+        if key not in SWEEP_KEYS:
+            raise ScenarioError(f"unknown key {key!r}, expected one of {list(SWEEP_KEYS)}")
+    base_name = data.get("base")
+    if not isinstance(base_name, str) or not base_name:
+        raise ScenarioError(f"base = {base_name!r} is invalid, expected a scenario name or file")
+    base_file = path.resolve().parent / base_name
+    base = resolve_scenario(str(base_file) if base_name.endswith(".toml") else base_name)
+
+    if "condition" in data and "conditions" in data:
+        raise ScenarioError("give either condition or conditions, not both")
+    conditions = data.get("conditions", [data.get("condition", base.condition)])
+    if (
+        not isinstance(conditions, list)
+        or not conditions
+        or not all(isinstance(c, str) for c in conditions)
+    ):
+        raise ScenarioError(f"conditions = {conditions!r} is invalid, expected a list of names")
+    if len(set(conditions)) != len(conditions):
+        raise ScenarioError(f"conditions = {conditions!r} has repeated names")
+    seeds = _seeds(data.get("seeds", 1))
+
+    fixed = (
+        _flatten_keys(data.get("set", {}), "set") if isinstance(data.get("set", {}), dict) else None
+    )
+    if fixed is None:
+        raise ScenarioError(f"set = {data['set']!r} is invalid, expected a table")
+    grid = _grid(data.get("grid", {}))
+    random_keys, draws = _random_values(data["random"], grid) if "random" in data else ([], [{}])
+    for key in ("seed", "condition"):
+        if key in grid or key in random_keys or key in fixed:
+            raise ScenarioError(
+                f"{key!r} cannot be swept or set here: use the sweep's "
+                f"{'seeds' if key == 'seed' else 'condition / conditions'} key"
+            )
+
+    base_dict = base.to_dict()
+    if "duration" in data:
+        base_dict["duration"] = check_number(data["duration"], "duration", 0, strict_low=True)
+    points = [dict(zip(grid, combo, strict=True)) for combo in itertools.product(*grid.values())]
+    n_runs = len(points) * len(draws) * len(conditions) * len(seeds)
+    if n_runs > MAX_RUNS:
+        raise ScenarioError(f"the sweep has {n_runs} runs, expected at most {MAX_RUNS}")
+
+    sweep = Sweep(path, base_name, conditions, seeds, [*grid, *random_keys])
+    for point in points:
+        for draw in draws:
+            values = {**point, **draw}
+            for condition in conditions:
+                overrides = {**fixed, "condition": condition, **values}
+                try:
+                    scenario = apply_overrides(base_dict, overrides)
+                except ScenarioError as exc:
+                    if not values:
+                        raise
+                    shown = ", ".join(f"{k} = {v!r}" for k, v in values.items())
+                    raise ScenarioError(f"{exc} (in the runs with {shown})") from None
+                config = scenario.to_dict()
+                config.pop("seed")
+                group = _digest(config)
+                for seed in seeds:
+                    config_s = {**config, "seed": seed}
+                    sweep.runs.append(
+                        RunSpec(
+                            run_id(config_s, seed),
+                            config_s,
+                            seed,
+                            condition,
+                            values,
+                            group,
+                            scenario.sensing == "ideal",
+                        )
+                    )
+    return sweep
