@@ -27,7 +27,7 @@ def register(sub) -> None:
     p.add_argument(
         "--seeds",
         type=positive_int,
-        help="number of seeds the claims are measured over (default 3; 1 with --quick)",
+        help="number of seeds the claims are measured over (default 5; 1 with --quick)",
     )
     p.add_argument(
         "--quick",
@@ -50,7 +50,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from wmrlab.experiments.studies.report import reproduce
+    from wmrlab.experiments.studies.report import STATUS_ORDER, reproduce
     from wmrlab.experiments.studies.reproduce import dask_executor, make_plan
 
     plan = make_plan(args.seeds, args.quick)
@@ -75,10 +75,12 @@ def run(args) -> int:
             client.close()
             cluster.close()
     for c in checks:
-        print(f"{c.verdict}  claim {c.claim}: {c.text}")
+        print(f"{c.verdict:<12} {c.id} ({c.status}): {c.text}")
+    counts = {s: sum(c.status == s for c in checks) for s in STATUS_ORDER}
     print(
-        f"{sum(c.passed for c in checks)} of {len(checks)} checks pass; "
-        f"{time.perf_counter() - t0:.0f} s"
+        f"{len(checks)} checks: "
+        + ", ".join(f"{n} {s}" for s, n in counts.items())
+        + f"; {time.perf_counter() - t0:.0f} s"
     )
     print(f"-> {out / 'REPORT.md'}")
     return 0

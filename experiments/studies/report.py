@@ -1,69 +1,69 @@
-"""``REPORT.md`` of ``wmrlab reproduce``: the paper's claims checked by number, and the questions
+"""``REPORT.md`` of ``wmrlab reproduce``: the paper's claims checked by number, the negative
+controls beside them, every choice the paper leaves open declared and varied, and the questions
 it leaves open, measured.
 
-Every verdict is computed here from the runs' numbers (:func:`evaluate_claims`); a check passes
-when its threshold holds in every seed. The value column gives the median and the range
-(min-max) over the seeds.
+Every verdict is computed from the runs' numbers (:mod:`wmrlab.experiments.studies.claims`);
+the value columns give the median and the range (min-max) over the seeds.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from wmrlab.experiments.studies.reproduce import (
-    ADAPTATION_FOLDER,
-    FIELD,
-    FIELD_CONTROLLERS,
-    FIELD_FOLDER,
-    FIELD_TRANSIENT,
-    FIGURES,
-    GAIN_INSTANTS,
+from wmrlab.experiments.studies.choices import (
+    ALTERNATIVES,
     RECTANGLE,
     STRAIGHT,
+    VARIANTS,
+    alternative,
+    law_name,
+)
+from wmrlab.experiments.studies.claims import (
+    CONTROL_NAMES,
+    FAIL,
+    INCONCLUSIVE,
+    MOVING_GAINS,
+    PASS,
+    RELATIVE_MARGIN,
+    SETTLED_EXPONENT,
+    SHORT,
+    W_CHANGE,
+    W_DIST,
+    Check,
+    Outcome,
+    evaluate_claims,
+    flips,
+    sensitivity,
+)
+from wmrlab.experiments.studies.reproduce import (
+    ADAPTATION_FOLDER,
+    CONTROLS,
+    FIELD,
+    FIELD_FOLDER,
+    FIELD_VARIANTS,
+    FIGURES,
+    PAPER_SCENARIOS,
     Plan,
     build,
+    field_label,
     run_plan,
     save_results,
     spec,
 )
+from wmrlab.experiments.studies.run_stats import (
+    FIELD_TRANSIENT,
+    GAIN_INSTANTS,
+    SETTLING_FRACTION,
+)
 
-SHORT = {STRAIGHT: "straight line", RECTANGLE: "round rectangle"}
-# Paper windows: 0-15 s, 15-25 s (parameters changed), 25-40 s (disturbance on).
-W_CHANGE, W_DIST = 1, 2
-
-
-@dataclass
-class Check:
-    """One computed check of a claim.
-
-    ``values`` per seed (in ``unit``); ``passes(v)`` the threshold, written out in
-    ``threshold``; the check passes when every seed's value meets it.
-    """
-
-    claim: int
-    text: str
-    metric: str
-    threshold: str
-    unit: str
-    values: np.ndarray
-    passes: object
-
-    @property
-    def passed(self) -> bool:
-        v = np.asarray(self.values, float)
-        return (
-            bool(len(v)) and bool(np.all(np.isfinite(v))) and all(bool(self.passes(x)) for x in v)
-        )
-
-    @property
-    def verdict(self) -> str:
-        return "PASS" if self.passed else "FAIL"
+STATUS_ORDER = ("reproduced", "not reproduced", "inconclusive", "not evidence")
 
 
 def spread(values, digits: int = 2) -> str:
@@ -73,204 +73,66 @@ def spread(values, digits: int = 2) -> str:
         return "n/a"
 
     def fmt(x: float) -> str:
+        if not math.isfinite(x):
+            return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
         text = f"{x:.{digits}f}"
         return text[1:] if text.startswith("-") and float(text) == 0 else text  # no "-0.00"
 
     if len(v) == 1:
         return fmt(v[0])
-    return f"{fmt(np.median(v))} [{fmt(v.min())}, {fmt(v.max())}]"
+    if np.all(v == v[0]):
+        return f"{fmt(v[0])} (every seed)"
+    if np.any(np.isnan(v)):
+        return f"{fmt(float(np.nanmedian(v)))} [{', '.join(fmt(x) for x in v)}]"
+    return f"{fmt(float(np.median(v)))} [{fmt(float(v.min()))}, {fmt(float(v.max()))}]"
 
 
-def _per_seed(rows: list[dict]) -> list[dict]:
-    return sorted(rows, key=lambda r: r["seed"])
+def _digits(values) -> int:
+    """Enough decimals for small values (growth exponents, sub-millimetre errors)."""
+    v = np.abs(np.asarray(values, float))
+    v = v[np.isfinite(v) & (v > 0)]
+    return 3 if len(v) and np.median(v) < 0.1 else 2
+
+
+def outcome_text(outcome: Outcome, unit: str) -> str:
+    """The values of every part of an outcome (parts reading the same values shown once)."""
+    out, shown = [], []
+    for p in outcome.parts:
+        groups = {k: np.asarray(v, float) for k, v in p.groups.items()}
+        if any(
+            groups.keys() == g.keys() and all(np.array_equal(groups[k], g[k]) for k in g)
+            for g in shown
+        ):
+            continue
+        shown.append(groups)
+        cells = [f"{k + ': ' if k else ''}{spread(v, _digits(v))}" for k, v in groups.items()]
+        text = "; ".join(cells)
+        u = unit if unit and unit != "ratio" else ""
+        name = p.name.split(" (")[0] if len(outcome.parts) > 1 and p.name else ""
+        out.append(f"{name + ': ' if name else ''}{text}{' ' + u if u else ''}")
+    return "; ".join(out)
+
+
+def control_cell(check: Check, control: str) -> str:
+    o = check.controls.get(control)
+    if o is None:
+        return "n/a"
+    failing = [p for p in o.parts if p.verdict != PASS] or o.parts
+    part = Outcome([failing[0]])
+    return f"{o.verdict}: {outcome_text(part, check.unit)}"
+
+
+# -- the open questions' tables and figures ----------------------------------------------------
 
 
 def _vals(results, key, fn) -> np.ndarray:
-    return np.array([fn(r["stats"]) for r in _per_seed(results[key])], float)
-
-
-def field_rows(results, ctrl: str) -> list[dict]:
-    """Per-seed field results of ``ctrl``: seed 0 from the Fig. 8 run, then the other seeds."""
-    rows = [results[("field", ctrl)]]
-    rows += results.get(("field-seeds", ctrl), [])
-    return _per_seed(rows)
-
-
-def evaluate_claims(results: dict, plan: Plan) -> list[Check]:
-    """The checks of the paper's four claims from the runs' numbers."""
-    checks: list[Check] = []
-    mm = 1000.0
-
-    def rms(w):
-        return lambda s: s["windows_position_rms"][w] * mm
-
-    # 1. Nominal: both track; ASMDC's heading error at the rectangle's corners is smaller.
-    for name in (STRAIGHT, RECTANGLE):
-        for ctrl in ("smdc", "asmdc"):
-            checks.append(
-                Check(
-                    1,
-                    f"nominal: {ctrl.upper()} tracks the {SHORT[name]}",
-                    f"position error RMS 25-40 s, {ctrl}, nominal",
-                    "< 5 mm",
-                    "mm",
-                    _vals(results, ("paper", name, ctrl, "nominal"), rms(W_DIST)),
-                    lambda v: v < 5.0,
-                )
-            )
-    h_a = _vals(
-        results, ("paper", RECTANGLE, "asmdc", "nominal"), lambda s: s["heading_max_after10_deg"]
-    )
-    h_s = _vals(
-        results, ("paper", RECTANGLE, "smdc", "nominal"), lambda s: s["heading_max_after10_deg"]
-    )
-    checks.append(
-        Check(
-            1,
-            "nominal: ASMDC has the smaller heading error at the round rectangle's corners",
-            "peak absolute heading error after 10 s, ASMDC / SMDC (round rectangle, nominal)",
-            "< 1",
-            "ratio",
-            h_a / h_s,
-            lambda v: v < 1.0,
-        )
-    )
-
-    # 2. The parameter change at 15 s: slight effect on SMDC, almost none on ASMDC.
-    def change_effect(name, ctrl):
-        d = _vals(results, ("paper", name, ctrl, "disturbed"), rms(W_CHANGE))
-        n = _vals(results, ("paper", name, ctrl, "nominal"), rms(W_CHANGE))
-        return d - n
-
-    for name in (STRAIGHT, RECTANGLE):
-        checks.append(
-            Check(
-                2,
-                f"parameter change: slight effect on SMDC ({SHORT[name]})",
-                "position error RMS 15-25 s, changed minus nominal, SMDC",
-                "< 10 mm",
-                "mm",
-                change_effect(name, "smdc"),
-                lambda v: v < 10.0,
-            )
-        )
-        checks.append(
-            Check(
-                2,
-                f"parameter change: almost no effect on ASMDC ({SHORT[name]})",
-                "position error RMS 15-25 s, changed minus nominal, ASMDC",
-                "< 1 mm",
-                "mm",
-                change_effect(name, "asmdc"),
-                lambda v: v < 1.0,
-            )
-        )
-    e_a, e_s = change_effect(RECTANGLE, "asmdc"), change_effect(RECTANGLE, "smdc")
-    checks.append(
-        Check(
-            2,
-            "parameter change: ASMDC much less affected than SMDC (round rectangle)",
-            "increase of position error RMS 15-25 s, ASMDC / SMDC",
-            "< 0.5",
-            "ratio",
-            np.divide(e_a, e_s, out=np.full_like(e_a, np.nan), where=e_s > 0),
-            lambda v: v < 0.5,
-        )
-    )
-
-    # 3. Disturbance from 25 s: SMDC degrades sharply, ASMDC keeps tracking, gains settle.
-    for name in (STRAIGHT, RECTANGLE):
-        s_d = _vals(results, ("paper", name, "smdc", "disturbed"), rms(W_DIST))
-        a_d = _vals(results, ("paper", name, "asmdc", "disturbed"), rms(W_DIST))
-        checks.append(
-            Check(
-                3,
-                f"disturbance: SMDC degrades sharply against ASMDC ({SHORT[name]})",
-                "position error RMS 25-40 s, SMDC / ASMDC (disturbed)",
-                ">= 5",
-                "ratio",
-                np.divide(s_d, a_d, out=np.full_like(s_d, np.inf), where=a_d > 0),
-                lambda v: v >= 5.0,
-            )
-        )
-        checks.append(
-            Check(
-                3,
-                f"disturbance: ASMDC keeps tracking ({SHORT[name]})",
-                "position error RMS 25-40 s, ASMDC (disturbed)",
-                "< 5 mm",
-                "mm",
-                a_d,
-                lambda v: v < 5.0,
-            )
-        )
-        checks.append(
-            Check(
-                3,
-                f"disturbance: the adaptive gains settle to finite values ({SHORT[name]})",
-                "growth of max(c1, c2) over the last 5 s, % of its final value (disturbed)",
-                "< 5 %",
-                "%",
-                _vals(
-                    results,
-                    ("paper", name, "asmdc", "disturbed"),
-                    lambda s: 100.0 * s["c_growth_last5"],
-                ),
-                lambda v: v < 5.0,
-            )
-        )
-
-    # 4. Field (camera in the loop): kinematic-only worst at the corners, SMDC better, ASMDC
-    # best.
-    if plan.field:
-        corner = {
-            c: np.array([r["stats"]["corner_position_rms"] * mm for r in field_rows(results, c)])
-            for c in FIELD_CONTROLLERS
-        }
-        window = f"{FIELD_TRANSIENT:g}-{plan.claim_duration:g} s"
-        checks.append(
-            Check(
-                4,
-                "field: SMDC tracks the corners better than the kinematic controller alone",
-                f"position error RMS on the corner arcs, {window}, SMDC / kinematic-pi",
-                "< 1",
-                "ratio",
-                corner["smdc"] / corner["kinematic-pi"],
-                lambda v: v < 1.0,
-            )
-        )
-        checks.append(
-            Check(
-                4,
-                "field: ASMDC tracks the corners best",
-                f"position error RMS on the corner arcs, {window}, ASMDC / SMDC",
-                "< 1",
-                "ratio",
-                corner["asmdc"] / corner["smdc"],
-                lambda v: v < 1.0,
-            )
-        )
-        checks.append(
-            Check(
-                4,
-                "field: ASMDC tracks the corners best",
-                f"position error RMS on the corner arcs, {window}, ASMDC / kinematic-pi",
-                "< 1",
-                "ratio",
-                corner["asmdc"] / corner["kinematic-pi"],
-                lambda v: v < 1.0,
-            )
-        )
-    return checks
-
-
-# -- open questions -------------------------------------------------------------------------
+    return np.array([fn(r["stats"]) for r in sorted(results[key], key=lambda r: r["seed"])])
 
 
 def k_sweep(results: dict, plan: Plan) -> dict:
     """SMDC's 25-40 s position error RMS against K (per scenario), beside ASMDC's, mm."""
     out = {}
-    for name in (STRAIGHT, RECTANGLE):
+    for name in PAPER_SCENARIOS:
         bound = max(build(spec(name, "smdc", "disturbed")).selected_condition().disturbance.bound)
         rows = []
         for k in plan.k_values:
@@ -288,7 +150,7 @@ def k_sweep(results: dict, plan: Plan) -> dict:
             )
         asmdc = _vals(
             results,
-            ("paper", name, "asmdc", "disturbed"),
+            ("paper", "default", name, "asmdc", "disturbed"),
             lambda s: s["windows_position_rms"][W_DIST] * 1000.0,
         )
         match = next((r["K"] for r in rows if np.median(r["rms"]) <= np.median(asmdc)), None)
@@ -367,22 +229,15 @@ def plot_c0_rho(path: Path, rows: list[dict], plan: Plan) -> None:
     for i, c0 in enumerate(plan.c0_values):
         mine = [r for r in rows if r["c0"] == c0]
         rho = [r["rho"] for r in mine]
-        axes[0].plot(
-            rho,
-            [np.median(r["rms"]) for r in mine],
-            marker="o",
-            ms=4,
-            color=f"C{i}",
-            label=f"c(0) = {c0:g}",
-        )
-        axes[1].plot(
-            rho,
-            [np.median(r["torque"]) for r in mine],
-            marker="o",
-            ms=4,
-            color=f"C{i}",
-            label=f"c(0) = {c0:g}",
-        )
+        for ax, key in ((axes[0], "rms"), (axes[1], "torque")):
+            ax.plot(
+                rho,
+                [np.median(r[key]) for r in mine],
+                marker="o",
+                ms=4,
+                color=f"C{i}",
+                label=f"c(0) = {c0:g}",
+            )
     for ax, ylabel in (
         (axes[0], "position error RMS 25-40 s (mm)"),
         (axes[1], "peak torque (N m)"),
@@ -402,7 +257,7 @@ def plot_c0_rho(path: Path, rows: list[dict], plan: Plan) -> None:
     fig.savefig(path, dpi=100)
 
 
-# -- the report -------------------------------------------------------------------------------
+# -- the report's sections ----------------------------------------------------------------------
 
 
 def _gain_text(gains: dict) -> str:
@@ -416,81 +271,301 @@ def _gain_text(gains: dict) -> str:
     return ", ".join(parts)
 
 
-def write_report(
-    out: Path, plan: Plan, results: dict, wall_time: float, workers: int | None = None
-) -> list[Check]:
-    """Write ``out/REPORT.md`` (and the open questions' figures); returns the checks."""
-    checks = evaluate_claims(results, plan)
-    sweep = k_sweep(results, plan)
-    grid = c0_rho(results, plan)
-    plot_k_sweep(out / "k-sweep.png", sweep)
-    plot_c0_rho(out / "c0-rho.png", grid, plan)
-    seeds = ", ".join(str(s) for s in plan.seeds)
+def _alt_label(key: str) -> str:
+    a = alternative(key)
+    return f"{a.choice}: {a.label}" if a.choice else a.label
+
+
+def summary_section(checks: list[Check], table: dict | None) -> list[str]:
+    """The plain-words summary: per claim, which checks reproduce, which do not, which are
+    inconclusive or not evidence, and which depend on a choice."""
+    flipped = flips(table) if table else {}
+    claims = sorted({c.claim for c in checks})
+    L = [
+        "## Summary",
+        "",
+        "Each check's status: **reproduced** (PASS with the margin, and every negative control "
+        "that applies fails it), **not reproduced** (FAIL with the margin), **inconclusive** "
+        "(neither), **not evidence** (PASS, but a negative control passes too). *Depends on a "
+        "choice*: the checks whose verdict changes under a documented alternative "
+        "(sensitivity table below).",
+        "",
+        "| claim | reproduced | not reproduced | inconclusive | not evidence | depends on a "
+        "choice |",
+        "|---|---|---|---|---|---|",
+    ]
+    for n in claims:
+        mine = [c for c in checks if c.claim == n]
+        cells = [", ".join(c.id for c in mine if c.status == s) or "-" for s in STATUS_ORDER]
+        dep = ", ".join(c.id for c in mine if c.id in flipped) or "-"
+        L.append(f"| {n}. {CLAIM_TITLES[n]} | " + " | ".join(cells) + f" | {dep} |")
+    L += [""]
+    for status, lead in (
+        ("reproduced", "**What reproduces** (with the margin, and the controls fail):"),
+        ("not reproduced", "**What does not reproduce:**"),
+        ("inconclusive", "**Inconclusive** (the values straddle the threshold and its margin):"),
+        ("not evidence", "**Met, but not evidence** (a negative control meets it too):"),
+    ):
+        mine = [c for c in checks if c.status == status]
+        if not mine:
+            continue
+        L += [lead, ""]
+        for c in mine:
+            L.append(f"- {c.id}, {c.text}: {outcome_text(c.outcome, c.unit)}.")
+        L.append("")
+    if table is not None:
+        L += ["**What depends on a choice:**", ""]
+        if not flipped:
+            L.append("- No verdict changes under the alternatives of the sensitivity table.")
+        for cid, changes in sorted(flipped.items()):
+            c = next(x for x in checks if x.id == cid)
+            alts = "; ".join(f"{v} with {_alt_label(a)}" for a, v in changes)
+            L.append(f"- {cid} ({c.text}), {c.verdict} by default: {alts}.")
+        L.append("")
+    return L
+
+
+CLAIM_TITLES = {
+    1: "nominal: both track; ASMDC's smaller corner heading error",
+    2: "parameter change at 15 s: slight effect on SMDC, almost none on ASMDC",
+    3: "disturbance from 25 s: SMDC degrades, ASMDC tracks, the gains settle",
+    4: "field: kinematic-only worst at the corners, SMDC better, ASMDC best",
+    5: "Fig. 7e-f: ASMDC's velocities follow the desired ones more quickly",
+}
+
+
+def method_section(plan: Plan) -> list[str]:
+    return [
+        "## How the verdicts are given",
+        "",
+        f"- **Margin.** A threshold T is met with a margin of {RELATIVE_MARGIN:.0%} of T: a "
+        f"check is PASS when the whole spread of its values over the seeds lies beyond T on "
+        f"the claim's side by at least {RELATIVE_MARGIN:g} |T| (the worst seed clears it), "
+        "FAIL when the whole spread lies beyond T on the other side by that much, and "
+        "INCONCLUSIVE otherwise (so a ratio of 0.99-1.00 against < 1 is a tie). A value that "
+        "is not a number makes a check INCONCLUSIVE; a run the safety bounds stopped counts "
+        "as lost (an infinite error). A check of two bounds passes when both pass and fails "
+        "when either fails.",
+        "- **Negative controls.** Each check credits a controller with a property. Every check "
+        "is run again with each control in the credited controller's place (the other runs "
+        "unchanged): "
+        + "; ".join(f"*{CONTROL_NAMES[c]}*, {VARIANTS[c][1]}" for c in CONTROLS)
+        + ". The ASMDC without adaptation is SMDC's law with K = c(0) (bit for bit the same "
+        "runs as SMDC), so it is no control for a claim about SMDC (n/a). A check that an "
+        "applicable control passes is *not discriminating*: its PASS is not counted as "
+        "evidence.",
+        f"- **Seeds.** {len(plan.seeds)} seed(s): {', '.join(str(s) for s in plan.seeds)}. "
+        "The random streams (disturbance draw, camera noise and drops, vision and radio "
+        "latency, radio losses) are derived from the seed alone, so every controller of a "
+        "comparison meets the same draws.",
+        "",
+    ]
+
+
+def trajectory_params(scenario) -> dict:
+    """The scenario's reference parameters, its trajectory's defaults filled in."""
+    import inspect
+
+    from wmrlab.control.trajectories import TRAJECTORIES
+
+    sig = inspect.signature(TRAJECTORIES[scenario.trajectory])
+    params = {k: p.default for k, p in sig.parameters.items() if p.default is not p.empty}
+    return {**params, **scenario.trajectory_params}
+
+
+def field_law(variant: str, field_scenario) -> str:
+    """The adaptation law of a field ASMDC variant, as labelled."""
+    if variant == "asmdc-paper-law":
+        return "paper's law"
+    return law_name(field_scenario.make_controller("asmdc").gains())
+
+
+def choices_section(plan: Plan) -> list[str]:
+    """Every choice the paper leaves open, with the value this report uses."""
+    line = build(spec(STRAIGHT, "asmdc", "disturbed"))
     rect = build(spec(RECTANGLE, "asmdc", "disturbed"))
-    smdc_gains = rect.make_controller("smdc").gains()
-    asmdc_gains = rect.make_controller("asmdc").gains()
     dist = rect.selected_condition().disturbance
-    L = []
-    L += [
-        "# Reproducing Chen, Li, Yeh and Chang (2009): figures and claims",
+    change = rect.selected_condition().parameter_changes[0]
+    smdc = rect.make_controller("smdc").gains()
+    asmdc = rect.make_controller("asmdc").gains()
+    kg = rect.kinematic
+    rob = rect.robot
+
+    def pose(p):
+        return f"({p[0]:g}, {p[1]:g}, {math.degrees(p[2]):.4g} deg)"
+
+    def alts(choice: str) -> str:
+        keys = [a for a in ALTERNATIVES if a.choice == choice]
+        return "; sensitivity rows: " + ", ".join(a.label for a in keys) if keys else ""
+
+    L = [
+        "## The choices this report makes",
         "",
-        f"Generated by `wmrlab reproduce{' --quick' if plan.quick else ''}"
-        f"{'' if plan.quick or len(plan.seeds) == 3 else f' --seeds {len(plan.seeds)}'}` "
-        f"over {len(plan.seeds)} seed(s) ({seeds}); {wall_time:.0f} s of wall time"
-        + (f" on {workers} worker process(es)" if workers else "")
-        + ". Every number and "
-        "verdict below is computed from the runs in this folder.",
+        "The paper leaves these open; each value is this report's, and the sensitivity table "
+        "gives each claim's verdict under the documented alternatives.",
         "",
-        "## What was run",
-        "",
-        "- Simulations (ideal sensing, 1 kHz robot controller): the paper's straight line and "
-        "round rectangle, 40 s, conditions *nominal* and *disturbed* (true mass 4 -> 6 kg and "
-        "inertia 2.5 -> 5 kg m^2 at 15 s; from 25 s a random disturbance, each component drawn "
-        f"{dist.distribution} in [-bound, bound] and held {dist.hold * 1000:g} ms, bound 6 on "
-        "the straight line and 8 on the round rectangle, in nu' units m/s^2, rad/s^2).",
-        f"- Gains (the paper does not give them): SMDC {_gain_text(smdc_gains)}; ASMDC "
-        f"{_gain_text(asmdc_gains)}.",
+        f"- **Command rate nu_c'** (the paper's simulations): `{rect.command_rate}`, the time "
+        "derivative of the Kanayama law along the error dynamics with the measured velocity; "
+        "the reference's velocity steps (impulses of nu_r') are left out"
+        + alts("command rate")
+        + ".",
+        f"- **Start postures**: straight line {pose(line.start)}, round rectangle "
+        f"{pose(rect.start)} (the printed starts lost their signs){alts('start posture')}.",
+        f"- **Parameter change** at {change.t:g} s: true m = {change.m:g} kg, "
+        f"I = {change.I:g} kg m^2 (nominal {rob.m:g}, {rob.I:g}).",
+        f"- **Disturbance**: from {dist.t_start:g} s, each component drawn {dist.distribution} "
+        f"in [-bound, bound] and held {dist.hold * 1000:g} ms, from its own seeded stream; "
+        f"bound {line.selected_condition().disturbance.bound[0]:g} on the straight line, "
+        f"{dist.bound[0]:g} on the round rectangle (m/s^2, rad/s^2){alts('disturbance')}.",
+        f"- **K** (SMDC): {_gain_text({'K': smdc['K']})}, below the disturbance bound: the "
+        f"paper's point that a fixed gain chosen without knowing the bound fails{alts('K')}.",
+        f"- **c(0), rho** (ASMDC): {_gain_text({'c0': asmdc['c0'], 'rho': asmdc['rho']})}"
+        f"{alts('c(0)')}{alts('rho').replace('; sensitivity rows:', ',')}; the c(0)/rho grid "
+        "below.",
+        f"- **beta, eps**: beta = {smdc['beta']:g} 1/s, eps = {smdc['eps']:g} (both laws); "
+        f"kinematic gains k1 = {kg.k1:g}, k2 = {kg.k2:g}, k3 = {kg.k3:g}.",
+        f"- **Adaptation law** (paper simulations): the {law_name(asmdc)}, c' = rho s sat(s, "
+        f"eps), which only grows{alts('adaptation law')}.",
+        f"- **R**: {rob.R:g} m, half the wheel distance (the paper names 2R the wheel "
+        f"distance but tabulates R = 0.15 m){alts('R')}; r = {rob.r:g} m.",
+        f"- **Friction and limits** (paper simulations): none (no friction, no torque or "
+        f"speed limit){alts('friction')}{alts('limits').replace('; sensitivity rows:', ',')}.",
+        f"- **Preview**: {kg.preview:g} s in the paper's simulations (the plain law)"
+        f"{alts('preview')}.",
+        f"- **Timing**: the robot controller at {1 / rect.timing.control_dt:g} Hz, ideal "
+        "sensing, integrals and adaptive gains by explicit Euler after the torque.",
     ]
     if plan.field:
         fs = build(spec(FIELD, "asmdc"))
+        fg = fs.make_controller("asmdc").gains()
         L += [
-            f"- Field experiment: `{FIELD}` with the overhead camera and the vision pipeline in "
-            f"the loop ({fs.camera.true.width}x{fs.camera.true.height} at "
-            f"{fs.camera.true.fps} fps, vision latency, radio latency and losses), "
-            f"nominal, {plan.field_duration:g} s for the figures (seed {plan.seeds[0]}); the "
-            f"field claim is measured on {FIELD_TRANSIENT:g}-{plan.claim_duration:g} s of "
-            "every seed's run (a longer run's start is the same run: the random streams do "
-            "not depend on the duration).",
+            f"- **Field path and speeds**: `{fs.trajectory}` with "
+            f"{_gain_text(trajectory_params(fs))} (m, m/s), start {pose(fs.start)}; "
+            f"{fs.camera.true.width}x{fs.camera.true.height} camera at {fs.camera.true.fps} "
+            "fps, vision latency, radio latency and losses.",
+            f"- **Field adaptation law**: the {law_name(fg)} ({_gain_text(fg)}); Fig. 8 and "
+            "claim 4 are given for it and for the paper's law, labelled.",
+            f"- **Field drive**: torque limit {fs.robot.tau_max:g} N m, back-EMF, wheel "
+            f"friction; preview {fs.kinematic.preview:g} s; command rate `{fs.command_rate}`. "
+            "The field's alternatives other than the law are not run (each costs a camera "
+            "run per seed and controller).",
         ]
-    L += [
-        "- Seeds: the random streams (disturbance draw, camera noise and drops, vision and "
-        "radio latency, radio losses) are derived from the seed alone, so all controllers "
-        "of a comparison see the same draws.",
-        "",
+    return L + [""]
+
+
+def claims_section(checks: list[Check]) -> list[str]:
+    L = [
         "## The paper's claims",
         "",
-        "A check passes when its threshold holds in every seed. Values: median [min, max] over "
-        "the seeds.",
+        "Values: median [min, max] over the seeds. The control columns give what each "
+        "negative control got in the credited controller's place (n/a: the control does not "
+        "apply to that controller).",
         "",
-        "| # | claim | metric | threshold | value | verdict |",
-        "|---|---|---|---|---|---|",
+        "| id | claim | metric | threshold | value | verdict | "
+        + " | ".join(CONTROL_NAMES[c] for c in CONTROLS)
+        + " | discriminates |",
+        "|---|---|---|---|---|---|" + "---|" * len(CONTROLS) + "---|",
     ]
     for c in checks:
         L.append(
-            f"| {c.claim} | {c.text} | {c.metric} | {c.threshold} | "
-            f"{spread(c.values)} {c.unit} | **{c.verdict}** |"
+            f"| {c.id} | {c.text} | {c.metric} | {c.threshold} | "
+            f"{outcome_text(c.outcome, c.unit)} | **{c.verdict}** | "
+            + " | ".join(control_cell(c, k) for k in CONTROLS)
+            + f" | {'yes' if c.discriminating else '**no**'} |"
         )
-    n_pass = sum(c.passed for c in checks)
-    L += ["", f"{n_pass} of {len(checks)} checks pass.", ""]
+    n = {s: sum(c.status == s for c in checks) for s in STATUS_ORDER}
     L += [
+        "",
+        f"{len(checks)} checks: {n['reproduced']} reproduced, {n['not reproduced']} not "
+        f"reproduced, {n['inconclusive']} inconclusive, {n['not evidence']} met but not "
+        "evidence.",
+        "",
         "Metrics: position error is the distance from the reference point, sqrt(e1^2 + e2^2); "
         "heading error |e3|. Windows: 0-15 s (start transient), 15-25 s (after the parameter "
         "change), 25-40 s (with the disturbance). The corner arcs of the field path are the "
-        "samples where the reference turns (omega_r != 0).",
-        "",
-        "## Figures",
+        "samples where the reference turns (omega_r != 0). Growth exponent: the least-squares "
+        "slope of ln c against ln(t - 25 s) over the second half of the disturbed interval, "
+        f"the larger of the two channels; below {SETTLED_EXPONENT:g} (3.5 % of growth per "
+        f"doubling of time) a gain has settled; the gains must also move by more than "
+        f"{MOVING_GAINS:g} % over 25-40 s. The 2 % settling time: after each step of the "
+        f"reference's velocity, the time until |e_v| and |e_omega| stay within "
+        f"{SETTLING_FRACTION:.0%} of the step sizes (to the next step).",
         "",
     ]
+    return L
+
+
+def sensitivity_section(table: dict, checks: list[Check]) -> list[str]:
+    ids = list(table["default"])
+    abbrev = {PASS: "PASS", FAIL: "FAIL", INCONCLUSIVE: "inc."}
+    L = [
+        "## Sensitivity to the open choices",
+        "",
+        "Each row re-runs the paper's simulations (SMDC and ASMDC, both conditions, every seed, "
+        "the long runs) with one choice changed and gives every check's verdict; a verdict "
+        "that differs from the default row's is in bold. The field checks (4) are not re-run: "
+        "their law's alternative is in the claims table itself (4b-4c against 4d-4e).",
+        "",
+        "| choice | alternative | " + " | ".join(ids) + " |",
+        "|---|---|" + "---|" * len(ids),
+    ]
+    for key, row in table.items():
+        a = alternative(key)
+        cells = []
+        for cid in ids:
+            v = abbrev[row[cid]]
+            cells.append(v if row[cid] == table["default"][cid] else f"**{v}**")
+        L.append(f"| {a.choice or 'default'} | {a.label} | " + " | ".join(cells) + " |")
+    L.append("")
+    L.append("Checks: " + "; ".join(f"{c.id} {c.text}" for c in checks if c.id in ids) + ".")
+    return L + [""]
+
+
+def growth_section(results: dict, plan: Plan) -> list[str]:
+    """The paper's law's growth of the gains, with its measured exponent."""
+
+    def exps(key) -> str:
+        if key not in results:
+            return "n/a"
+        rows = results[key] if isinstance(results[key], list) else [results[key]]
+        v = [[x for x in r["stats"]["c_exponent"]] for r in rows]
+        return "; ".join(f"c{i + 1}: {spread([row[i] for row in v], 3)}" for i in range(2))
+
+    L = [
+        "### How fast the gains grow",
+        "",
+        "The fitted exponent alpha of c ~ (t - t0)^alpha over the second half of the run "
+        "after t0 (t0 = 25 s, the disturbance's onset, in the paper's disturbed simulations; "
+        "0 s in the field's nominal runs). A gain that settles has alpha near zero or "
+        "below; one that grows without bound keeps a positive alpha however long the run.",
+        "",
+        "| law | run | alpha (median [range] over the seeds) |",
+        "|---|---|---|",
+    ]
+    for name in PAPER_SCENARIOS:
+        for alt, law in (("default", "paper's law"), ("bounded-law", "bounded law")):
+            if alt != "default" and alt not in plan.alternatives:
+                continue
+            L.append(
+                f"| {law} | {SHORT[name]}, disturbed, 40 s | "
+                f"{exps(('paper', alt, name, 'asmdc', 'disturbed'))} |"
+            )
+            L.append(
+                f"| {law} | {SHORT[name]}, disturbed, {plan.long_duration:g} s | "
+                f"{exps(('long', alt, name, 'asmdc'))} |"
+            )
+    if plan.field:
+        fs = build(spec(FIELD, "asmdc"))
+        for v in ("asmdc-paper-law", "asmdc"):
+            L.append(
+                f"| {field_law(v, fs)} | field, nominal, "
+                f"{plan.field_duration:g} s (seed {plan.seeds[0]}) | {exps(('field', v))} |"
+            )
+    return L + [""]
+
+
+def figures_section(plan: Plan, results: dict) -> list[str]:
+    L = ["## Figures", ""]
     if plan.figures:
         for folder, _, _, caption in FIGURES:
             L += [
@@ -502,8 +577,14 @@ def write_report(
                 "",
             ]
     if plan.field:
+        labels = {name: label for label, _, _, name in results["fig8_runs"]}
+        fs = build(spec(FIELD, "asmdc"))
         L += [
             f"### Fig. 8: field round rectangle, camera in the loop ({plan.field_duration:g} s)",
+            "",
+            "ASMDC twice: "
+            + " and ".join(f"`{labels[v]}`" for v in FIELD_VARIANTS[2:])
+            + ", each labelled with its adaptation law in every panel, table and tile.",
             "",
             f"![Fig. 8 panels]({FIELD_FOLDER}/comparison.png)",
             "",
@@ -517,13 +598,16 @@ def write_report(
         names = {
             "kinematic-pi": "(b) kinematic controller only (kinematic-pi)",
             "smdc": "(c) SMDC",
-            "asmdc": "(d) ASMDC",
+            "asmdc": f"(d) ASMDC, {field_law('asmdc', fs)}",
+            "asmdc-paper-law": "(d') ASMDC, paper's law",
         }
-        for c in FIELD_CONTROLLERS:
-            L += [f"{names[c]}:", "", f"![{names[c]}]({FIELD_FOLDER}/composite-{c}.png)", ""]
+        for v in FIELD_VARIANTS:
+            L += [f"{names[v]}:", "", f"![{names[v]}]({FIELD_FOLDER}/composite-{v}.png)", ""]
+    return L
 
-    # Open questions.
-    L += [
+
+def open_questions_section(results: dict, plan: Plan, sweep: dict, grid: list) -> list[str]:
+    L = [
         "## What the paper leaves open, measured",
         "",
         "### SMDC against ASMDC as K varies",
@@ -572,29 +656,26 @@ def write_report(
             f"{spread(r['c_final'], 1)} |"
         )
     L.append("")
+    L += growth_section(results, plan)
     if plan.field:
-        L += _adaptation_section(results, plan)
-    L += _notes(checks, plan)
-    (out / "REPORT.md").write_text("\n".join(L) + "\n")
-    return checks
+        L += adaptation_section(results, plan)
+    return L
 
 
-def _adaptation_section(results: dict, plan: Plan) -> list[str]:
+def adaptation_section(results: dict, plan: Plan) -> list[str]:
+    fs = build(spec(FIELD, "asmdc"))
+    rows = [(field_label(v, fs), results[("field", v)]) for v in ("asmdc-paper-law", "asmdc")]
     L = [
-        f"### The paper's adaptation law beside the default one ({plan.field_duration:g} s "
-        "field runs)",
+        f"### The paper's adaptation law beside the field's ({plan.field_duration:g} s field runs)",
         "",
         "ASMDC in the field round rectangle with the camera in the loop, nominal, seed "
-        f"{plan.seeds[0]}. Variants:",
+        f"{plan.seeds[0]}: `asmdc (paper's law)` is c' = rho s sat(s, eps); "
+        f"`{rows[1][0]}` is the field's default, "
+        f"{_gain_text(fs.make_controller('asmdc').gains())}.",
+        "",
+        f"![adaptation laws]({ADAPTATION_FOLDER}/comparison.png)",
         "",
     ]
-    for label, _, desc in results["adaptation_variants"]:
-        L.append(f"- `{label}`: {desc}.")
-    L += ["", f"![adaptation laws]({ADAPTATION_FOLDER}/comparison.png)", ""]
-    rows = []
-    for label, _, _folder in results["adaptation_runs"]:
-        # A variant equal to Fig. 8's ASMDC is that run.
-        rows.append((label, results.get(("adaptation", label), results[("field", "asmdc")])))
     instants = [
         f"{t:g}" for t in GAIN_INSTANTS if any(f"{t:g}" in r["stats"]["c_at"] for _, r in rows)
     ]
@@ -625,19 +706,16 @@ def _adaptation_section(results: dict, plan: Plan) -> list[str]:
     return L
 
 
-def _notes(checks: list[Check], plan: Plan) -> list[str]:
-    failed = [c for c in checks if not c.passed]
+def notes_section(checks: list[Check], plan: Plan) -> list[str]:
     L = ["## Reading the verdicts", ""]
-    if not failed:
-        L.append("Every check passes on this platform.")
-    else:
-        L.append("The checks that fail on this platform (measured, not adjusted):")
-        L.append("")
-        for c in failed:
-            L.append(
-                f"- claim {c.claim}, {c.text}: {c.metric} = {spread(c.values)} {c.unit}, "
-                f"threshold {c.threshold}."
-            )
+    odd = [c for c in checks if c.status != "reproduced"]
+    if not odd:
+        L.append("Every check is reproduced on this platform.")
+    for c in odd:
+        L.append(
+            f"- {c.id} ({c.status}), {c.text}: {outcome_text(c.outcome, c.unit)}, threshold "
+            f"{c.threshold}." + (f" {c.defn.note}" if c.defn.note else "")
+        )
     if plan.quick:
         L += [
             "",
@@ -645,6 +723,42 @@ def _notes(checks: list[Check], plan: Plan) -> list[str]:
             "Its numbers are not the reproduction's; run `wmrlab reproduce` for those.",
         ]
     return L + [""]
+
+
+def write_report(
+    out: Path, plan: Plan, results: dict, wall_time: float, workers: int | None = None
+) -> list[Check]:
+    """Write ``out/REPORT.md`` (and the open questions' figures); returns the checks."""
+    checks = evaluate_claims(results, plan)
+    table = sensitivity(results, plan)
+    sweep = k_sweep(results, plan)
+    grid = c0_rho(results, plan)
+    plot_k_sweep(out / "k-sweep.png", sweep)
+    plot_c0_rho(out / "c0-rho.png", grid, plan)
+    command = "wmrlab reproduce" + (" --quick" if plan.quick else "")
+    default_seeds = 1 if plan.quick else 5
+    if len(plan.seeds) != default_seeds:
+        command += f" --seeds {len(plan.seeds)}"
+    L = [
+        "# Reproducing Chen, Li, Yeh and Chang (2009): figures and claims",
+        "",
+        f"Generated by `{command}` over {len(plan.seeds)} seed(s); {wall_time:.0f} s of wall "
+        "time"
+        + (f" on {workers} worker process(es)" if workers else "")
+        + f" (load average {os.getloadavg()[0]:.1f} at the end). Every number and verdict "
+        "below is computed from the runs of this command.",
+        "",
+    ]
+    L += summary_section(checks, table)
+    L += method_section(plan)
+    L += choices_section(plan)
+    L += claims_section(checks)
+    L += sensitivity_section(table, checks)
+    L += figures_section(plan, results)
+    L += open_questions_section(results, plan, sweep, grid)
+    L += notes_section(checks, plan)
+    (out / "REPORT.md").write_text("\n".join(L) + "\n")
+    return checks
 
 
 def report_links(path: Path) -> list[str]:

@@ -1,37 +1,62 @@
-"""The paper's figure set and its claims, measured: what ``wmrlab reproduce`` runs and writes.
+"""The paper's figure set and its claims, measured: what ``wmrlab reproduce`` runs.
 
 Jobs are plain functions of picklable arguments (scenario specs: dicts for
 :func:`wmrlab.experiments.config.load.scenario_from_dict`, seeds, folder paths) so that they run
 on any executor with ``submit(fn, *args) -> future`` (``future.result()``): a
 ``dask.distributed`` client on the local cores for the command, or :class:`InlineExecutor`.
 
+What is run (the report, :mod:`wmrlab.experiments.studies.report`, says why):
+
+- the paper's two simulations (ideal sensing), both conditions, SMDC and ASMDC, over every seed;
+  the ASMDC's disturbed runs also for :data:`LONG_DURATION` s (the gains' growth exponent);
+- the same runs of the negative controls (:data:`CONTROLS`): an ASMDC whose gains cannot move
+  and an SMDC without switching term;
+- the same runs of SMDC and ASMDC under each documented alternative of the choices the paper
+  leaves open (:data:`ALTERNATIVES`);
+- the field round rectangle with the camera in the loop: kinematic-pi, SMDC, ASMDC with the
+  field's bounded adaptation law and with the paper's law, and the two controls;
+- the K sweep and the c(0)/rho grid.
+
 Output folder (every path relative to it):
 
 - ``fig4-straight-nominal/``, ``fig5-straight-disturbed/``, ``fig6-rectangle-nominal/``,
   ``fig7-rectangle-disturbed/``: SMDC and ASMDC compared (``wmrlab compare`` folders);
-- ``fig8-field/``: the field round rectangle with the camera in the loop, kinematic-pi, SMDC
-  and ASMDC, with ``comparison.mp4`` and the stroboscopic ``composite-<controller>.png``;
-- ``adaptation/``: the paper's adaptation law beside the scenario's default ASMDC gains in the
-  long field run;
+- ``fig8-field/``: the field round rectangle with the camera in the loop, kinematic-pi, SMDC,
+  ASMDC (bounded law) and ASMDC (paper's law), with ``comparison.mp4`` and the stroboscopic
+  ``composite-<variant>.png``;
+- ``adaptation/``: the paper's adaptation law beside the field's bounded one in the long field
+  run;
 - ``k-sweep.png``, ``c0-rho.png``: the open questions;
-- ``REPORT.md``: each claim with its metric, threshold, value over the seeds and verdict;
-  ``results.json``: the numbers behind it.
+- ``REPORT.md``: each claim with its metric, threshold, value over the seeds, verdict and what
+  the negative controls got; ``results.json``: the numbers behind it.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
+from wmrlab.experiments.studies.choices import (
+    ALTERNATIVES,
+    RECTANGLE,
+    STRAIGHT,
+    VARIANTS,
+    Alternative,
+    alternative,
+    law_name,
+    variant_gains,
+)
+from wmrlab.experiments.studies.run_stats import run_stats
 
-from wmrlab.experiments.sim.loop import COLUMNS
-
-STRAIGHT, RECTANGLE, FIELD = "paper-straight", "paper-round-rectangle", "field-round-rectangle"
+FIELD = "field-round-rectangle"
+PAPER_SCENARIOS = (STRAIGHT, RECTANGLE)
 PAPER_CONTROLLERS = ("smdc", "asmdc")
+#: The field variants run with their own folders (seed 0, with video) for Fig. 8.
+FIELD_VARIANTS = ("kinematic-pi", "smdc", "asmdc", "asmdc-paper-law")
 FIELD_CONTROLLERS = ("kinematic-pi", "smdc", "asmdc")
+#: The negative controls: variants that lack what a claim credits (see :data:`VARIANTS`).
+CONTROLS = ("asmdc-no-adaptation", "smdc-k0")
 #: (folder, scenario, condition, caption) of the simulation figures.
 FIGURES = (
     ("fig4-straight-nominal", STRAIGHT, "nominal", "Fig. 4: straight line, nominal"),
@@ -51,10 +76,10 @@ FIGURES = (
 )
 FIELD_FOLDER = "fig8-field"
 ADAPTATION_FOLDER = "adaptation"
-#: End of the field runs' start transient, s: the corner errors are measured after it.
-FIELD_TRANSIENT = 5.0
-#: Instants (s) at which the adaptive gains of the long field runs are reported.
-GAIN_INSTANTS = (30.0, 60.0, 90.0, 120.0, 150.0)
+#: Length of the second run of the ASMDC's disturbed simulations, s: the gains' growth
+#: exponent is measured on runs of two lengths (the paper's 40 s and this).
+LONG_DURATION = 160.0
+QUICK_LONG_DURATION = 80.0
 
 
 @dataclass(frozen=True)
@@ -65,9 +90,11 @@ class Plan:
     field_duration : length of the Fig. 8 field runs (and of the adaptation runs), s.
     claim_duration : the field claim is measured on [FIELD_TRANSIENT, claim_duration] s of each
         seed's field run (the Fig. 8 runs give seed 0's; the other seeds run this long).
+    long_duration : length of the ASMDC's second disturbed run (the growth exponent), s.
     k_values : SMDC gains K (both channels) of the K sweep, nu' units.
     c0_values, rho_values : the ASMDC's c(0) and rho (both channels) of the c(0)/rho grid.
-    overrides : gains replacing the scenarios' own, per controller (for tests: a deliberately
+    alternatives : keys of :data:`ALTERNATIVES` run besides the default.
+    overrides : gains replacing the scenarios' own, per variant key (for tests: a deliberately
         weakened controller).
     """
 
@@ -78,19 +105,33 @@ class Plan:
     k_values: tuple[float, ...]
     c0_values: tuple[float, ...]
     rho_values: tuple[float, ...]
+    long_duration: float = LONG_DURATION
+    alternatives: tuple[str, ...] = tuple(a.key for a in ALTERNATIVES[1:])
     overrides: dict = dataclasses.field(default_factory=dict)
     field: bool = True
     figures: bool = True
 
 
+#: Seeds of the full run (the claims' spread is taken over them).
+FULL_SEEDS = 5
+
+
 def make_plan(n_seeds: int | None = None, quick: bool = False) -> Plan:
-    """The default plan (3 seeds, 150 s field runs) or the quick one (1 seed, 12 s)."""
+    """The default plan (5 seeds, 150 s field runs) or the quick one (1 seed, 12 s field
+    runs, 80 s long runs, coarse sweeps)."""
     if quick:
         n = 1 if n_seeds is None else n_seeds
         return Plan(
-            tuple(range(n)), True, 12.0, 12.0, (0.0, 2.0, 8.0, 16.0), (0.0, 8.0), (5.0, 500.0)
+            tuple(range(n)),
+            True,
+            12.0,
+            12.0,
+            (0.0, 2.0, 8.0, 16.0),
+            (0.0, 8.0),
+            (5.0, 500.0),
+            long_duration=QUICK_LONG_DURATION,
         )
-    n = 3 if n_seeds is None else n_seeds
+    n = FULL_SEEDS if n_seeds is None else n_seeds
     return Plan(
         tuple(range(n)),
         False,
@@ -102,7 +143,7 @@ def make_plan(n_seeds: int | None = None, quick: bool = False) -> Plan:
     )
 
 
-# -- scenario specs and jobs -------------------------------------------------------------------
+# -- scenario specs ----------------------------------------------------------------------------
 
 
 def spec(
@@ -112,14 +153,19 @@ def spec(
     seed: int = 0,
     duration: float | None = None,
     gains: dict | None = None,
+    changes: dict | None = None,
 ) -> dict:
     """A picklable scenario description for
-    :func:`wmrlab.experiments.config.load.scenario_from_dict`."""
+    :func:`wmrlab.experiments.config.load.scenario_from_dict`: ``changes`` (scenario keys, as
+    an :class:`Alternative` gives them) and then ``gains`` for ``controller`` on top."""
     out = {"base": base, "controller": controller, "condition": condition, "seed": seed}
+    out.update(changes or {})
     if duration is not None:
         out["duration"] = float(duration)
     if gains:
-        out["controllers"] = {controller: dict(gains)}
+        tables = {k: dict(v) for k, v in out.get("controllers", {}).items()}
+        tables[controller] = {**tables.get(controller, {}), **gains}
+        out["controllers"] = tables
     return out
 
 
@@ -129,46 +175,16 @@ def build(spec_: dict):
     return scenario_from_dict(dict(spec_))
 
 
-def run_stats(records: np.ndarray, scenario, metrics: dict, claim_end: float) -> dict:
-    """The numbers the claims need from one run, (T, len(COLUMNS)) records; SI units."""
-    col = {n: records[:, i] for i, n in enumerate(COLUMNS)}
-    t = col["t"]
-    pos = np.hypot(col["e1"], col["e2"])
-    e3 = np.abs(col["e3"])
-    tau = np.maximum(np.abs(col["tau_r"]), np.abs(col["tau_l"]))
-    omega_r = scenario.make_trajectory().evaluate(t).omega
-    out = {
-        "windows_position_rms": [w["position_rms"] for w in metrics["windows"]],
-        "window_edges": [w["t0"] for w in metrics["windows"]] + [metrics["windows"][-1]["t1"]],
-        "heading_max_after10_deg": math.degrees(float(e3[t >= 10.0].max(initial=0.0))),
-        "c_final": [float(col["c1"][-1]), float(col["c2"][-1])],
-        "peak_torque": float(tau.max()),
-        "peak_torque_after_transient": float(tau[t >= FIELD_TRANSIENT].max(initial=0.0)),
-        "c_at": {},
-    }
-    t_end = float(t[-1])
-    c_end = np.array(out["c_final"])
-    back = np.searchsorted(t, t_end - 5.0)
-    c_before = np.array([col["c1"][back], col["c2"][back]])
-    growth = (c_end - c_before) / np.maximum(np.abs(c_end), 1e-9)
-    out["c_growth_last5"] = float(growth.max()) if c_end.max() > 0 else 0.0
-    dt = scenario.timing.control_dt
-    for ti in GAIN_INSTANTS:
-        if ti <= t_end + dt + 1e-9:  # the last row is at duration - dt
-            k = min(np.searchsorted(t, ti - 1e-9), len(t) - 1)
-            out["c_at"][f"{ti:g}"] = [float(col["c1"][k]), float(col["c2"][k])]
-    after = (t >= FIELD_TRANSIENT) & (t <= claim_end + 1e-9)
-    corner = after & (np.abs(omega_r) > 1e-6)
-    out["corner_position_rms"] = (
-        float(np.sqrt(np.mean(pos[corner] ** 2))) if corner.any() else math.nan
-    )
-    out["corner_heading_max_deg"] = (
-        math.degrees(float(e3[corner].max())) if corner.any() else math.nan
-    )
-    out["position_rms_after_transient"] = (
-        float(np.sqrt(np.mean(pos[after] ** 2))) if after.any() else math.nan
-    )
-    return out
+def variant_spec(plan: Plan, base: str, variant: str, condition="nominal", **kw) -> dict:
+    """The spec of ``variant`` on ``base`` with the plan's overrides (and ``kw`` of
+    :func:`spec`: seed, duration, changes)."""
+    controller = VARIANTS[variant][0]
+    scenario = build(spec(base, controller, changes=kw.get("changes")))
+    gains = {**(variant_gains(variant, scenario) or {}), **plan.overrides.get(variant, {})}
+    return spec(base, controller, condition, gains=gains or None, **kw)
+
+
+# -- jobs ------------------------------------------------------------------------------------
 
 
 def job_run_folder(spec_: dict, folder: str, video: bool, claim_end: float) -> dict:
@@ -190,8 +206,8 @@ def job_run_folder(spec_: dict, folder: str, video: bool, claim_end: float) -> d
     }
 
 
-def job_batch(spec_: dict, seeds: list[int], claim_end: float) -> list[dict]:
-    """Simulate ``spec_`` once per seed (without output files): metrics and stats per seed."""
+def job_batch(spec_: dict, seeds: list[int], claim_end: float | None = None) -> list[dict]:
+    """Simulate ``spec_`` once per seed (without output files): :func:`run_stats` per seed."""
     from wmrlab.experiments.outputs.tables import metrics
     from wmrlab.experiments.sim.loop import simulate
     from wmrlab.experiments.studies.run_folder import start_render_process
@@ -205,24 +221,42 @@ def job_batch(spec_: dict, seeds: list[int], claim_end: float) -> list[dict]:
         groups = [list(seeds)]
     for group in groups:
         r = simulate(s, group, record=True)
+        # The runs of a batch share their time column: the reference is evaluated once.
+        ref = s.make_trajectory().evaluate(r.records[0][:, 0])
         for i, seed in enumerate(group):
             m = metrics(r, i)
-            out.append(
-                {"seed": seed, "metrics": m, "stats": run_stats(r.records[i], s, m, claim_end)}
-            )
+            outcome = r.outcomes[i] if r.outcomes else m["outcome"]
+            stats = run_stats(r.records[i], s, m, claim_end, outcome, ref)
+            out.append({"seed": seed, "stats": stats})
     return out
 
 
+def job_batches(specs: list[tuple[tuple, dict]], seeds: list[int]) -> list[tuple[tuple, list]]:
+    """:func:`job_batch` of several ideal-sensing specs in one job: (key, rows) per spec."""
+    return [(key, job_batch(sp, seeds)) for key, sp in specs]
+
+
 def job_comparison(
-    folder: str, runs: list[tuple[str, dict, str]], title: str, composites: bool, *run_results
+    folder: str, runs: list[tuple], title: str, composites: bool, tiles: bool, *run_results
 ) -> list[str]:
-    """Write the comparison files of run folders already written (``runs``: label, spec,
-    run folder) into ``folder``. ``run_results`` only orders the job after the runs."""
+    """Write the comparison files of run folders already written into ``folder``.
+
+    ``runs``: (label, spec, run folder, file name) per entry; ``label`` names the curves and
+    the tiles, ``file name`` the stroboscopic composite ``composite-<file name>.png``;
+    ``composites``, ``tiles``: write those (camera runs). ``run_results`` only orders the job
+    after the runs.
+    """
+    from wmrlab.experiments.outputs.composite import write_composite
     from wmrlab.experiments.outputs.folder import mark_output
     from wmrlab.experiments.studies.compare import load_entry, write_comparison
 
-    entries = [load_entry(label, build(sp), Path(sub)) for label, sp, sub in runs]
-    written = write_comparison(Path(folder), entries, title=title, composites=composites)
+    entries = [load_entry(label, build(sp), Path(sub)) for label, sp, sub, _ in runs]
+    written = write_comparison(Path(folder), entries, title=title, tiles=tiles, composites=False)
+    if composites and entries[0].scenario.sensing == "camera":
+        for e, (_, _, _, name) in zip(entries, runs, strict=True):
+            path = Path(folder) / f"composite-{name}.png"
+            write_composite(path, e.scenario, e.load_records(), e.label)
+            written.append(path)
     mark_output(Path(folder), "compare")
     return [str(p) for p in written]
 
@@ -242,189 +276,190 @@ class InlineExecutor:
         return self._Done(fn(*args, **kwargs))
 
 
-# -- the paper's law and the default one ---------------------------------------------------------
-
-
-def adaptation_variants(scenario) -> list[tuple[str, dict, str]]:
-    """(label, asmdc gains, description) of the adaptation comparison.
-
-    The paper's law (no dead zone, no leakage, no projection) beside the scenario's default
-    ASMDC gains. When the default is the paper's law itself, a bounded variant (dead zone and
-    projection onto [0, 30]) stands in for it, so that the comparison still shows a bounded law.
-    """
-    from wmrlab.control import ControlConfigError, make_controller
-    from wmrlab.control.dynamic import ASMDC
-
-    default = scenario.make_controller("asmdc").gains()
-    names = {f.name for f in dataclasses.fields(ASMDC)}
-    paper = dict(default)
-    if "adaptation" in names:
-        paper["adaptation"] = "paper"
-        for key in ("dead_zone", "sigma", "c_max"):
-            paper.pop(key, None)
-        try:
-            make_controller("asmdc", **paper)
-        except ControlConfigError:
-            paper.update(dead_zone=False, sigma=0.0, c_max=math.inf)
-    else:
-        paper.update(dead_zone=False, sigma=0.0, c_max=math.inf)
-    paper_ctrl = make_controller("asmdc", **paper)
-    if paper_ctrl == make_controller("asmdc", **default):
-        bounded = {**default, "dead_zone": True, "c_max": 30.0}
-        if "adaptation" in names:
-            bounded.pop("adaptation", None)
-        return [
-            (
-                "asmdc-paper-law",
-                paper,
-                "the paper's law c' = rho s sat(s, eps), which is "
-                "also the scenario's default today",
-            ),
-            (
-                "asmdc-bounded",
-                bounded,
-                "dead zone |s| <= eps and projection onto [0, 30] "
-                "(this report's bounded variant: the scenario's default is the paper's law)",
-            ),
-        ]
-    return [
-        ("asmdc-paper-law", paper, "the paper's law c' = rho s sat(s, eps)"),
-        (
-            "asmdc-default",
-            default,
-            "the scenario's default ASMDC gains: "
-            + ", ".join(f"{k} = {v}" for k, v in sorted(default.items())),
-        ),
-    ]
-
-
 # -- running the plan ----------------------------------------------------------------------------
 
 
-def gains_for(plan: Plan, controller: str, extra: dict | None = None) -> dict | None:
-    gains = {**plan.overrides.get(controller, {}), **(extra or {})}
-    return gains or None
+def field_label(variant: str, field_scenario) -> str:
+    """How the report and Fig. 8 name a field variant: the ASMDCs with their law."""
+    if variant == "asmdc":
+        return f"asmdc ({law_name(field_scenario.make_controller('asmdc').gains())})"
+    if variant == "asmdc-paper-law":
+        return "asmdc (paper's law)"
+    return variant
+
+
+def _submit_field(out: Path, plan: Plan, executor, futures: dict) -> list[tuple]:
+    """The field runs: Fig. 8's folders (seed 0), the other seeds' and the controls'."""
+    seeds = list(plan.seeds)
+    field_scenario = build(spec(FIELD, "asmdc"))
+    fig8 = []
+    for v in FIELD_VARIANTS:
+        sp = variant_spec(plan, FIELD, v, seed=seeds[0], duration=plan.field_duration)
+        folder = out / FIELD_FOLDER / v
+        futures[("field", v)] = executor.submit(
+            job_run_folder, sp, str(folder), True, plan.claim_duration
+        )
+        fig8.append((field_label(v, field_scenario), sp, str(folder), v))
+    # One job per camera run, so that the two workers share them evenly.
+    for v in FIELD_VARIANTS + CONTROLS:
+        for seed in seeds[1:] if v in FIELD_VARIANTS else seeds:
+            sp = variant_spec(plan, FIELD, v, duration=plan.claim_duration)
+            futures[("field-seed", v, seed)] = executor.submit(
+                job_batch, sp, [seed], plan.claim_duration
+            )
+    return fig8
+
+
+def paper_specs(plan: Plan, alt: Alternative) -> list[tuple[tuple, dict]]:
+    """(results key, spec) of the paper simulations under ``alt``: SMDC and ASMDC (and, for
+    the default, the controls) on both paths and conditions, and the long disturbed runs of
+    the ASMDC and the controls (the gains' growth exponent). Runs the alternative does not
+    change are left out (they are the default's, see :func:`changed_runs`)."""
+    out = []
+    changed = changed_runs(alt)
+    variants = PAPER_CONTROLLERS + (CONTROLS if alt.key == "default" else ())
+    for name in PAPER_SCENARIOS:
+        changes = alt.changes(build(spec(name, "asmdc")))
+        for v in variants:
+            if v not in changed.get(name, ()):
+                continue
+            for cond in ("nominal", "disturbed"):
+                sp = variant_spec(plan, name, v, cond, changes=changes)
+                out.append((("paper", alt.key, name, v, cond), sp))
+            if v != "smdc":  # the variants that can stand in the ASMDC's place
+                sp = variant_spec(
+                    plan, name, v, "disturbed", changes=changes, duration=plan.long_duration
+                )
+                out.append((("long", alt.key, name, v), sp))
+    return out
+
+
+def changed_runs(alt: Alternative) -> dict[str, list[str]]:
+    """Paper scenario -> the variants whose runs ``alt`` changes (all, for the default)."""
+    out = {}
+    for name in PAPER_SCENARIOS:
+        if alt.key == "default":
+            out[name] = list(PAPER_CONTROLLERS + CONTROLS)
+        elif alt.changes(build(spec(name, "asmdc"))) is not None:
+            out[name] = list(alt.controllers)
+    return out
+
+
+def _submit_paper(plan: Plan, executor) -> list:
+    """The paper simulations (default, controls, alternatives) and the sweeps, one job per
+    alternative and two for the sweeps; futures whose results are (key, rows) lists."""
+    seeds = list(plan.seeds)
+    grouped = []
+    for alt in [ALTERNATIVES[0]] + [alternative(k) for k in plan.alternatives]:
+        specs = paper_specs(plan, alt)
+        if specs:
+            grouped.append(executor.submit(job_batches, specs, seeds))
+    sweeps = []
+    smdc = plan.overrides.get("smdc", {})
+    for name in PAPER_SCENARIOS:
+        for k in plan.k_values:
+            sp = spec(name, "smdc", "disturbed", gains={**smdc, "K": [k, k]})
+            sweeps.append((("k", name, k), sp))
+    asmdc = plan.overrides.get("asmdc", {})
+    for c0 in plan.c0_values:
+        for rho in plan.rho_values:
+            gains = {**asmdc, "c0": [c0, c0], "rho": [rho, rho]}
+            sweeps.append((("c0rho", c0, rho), spec(RECTANGLE, "asmdc", "disturbed", gains=gains)))
+    half = len(sweeps) // 2
+    for part in (sweeps[:half], sweeps[half:]):
+        if part:
+            grouped.append(executor.submit(job_batches, part, seeds))
+    return grouped
+
+
+def _submit_figures(out: Path, plan: Plan, executor, futures: dict) -> list:
+    comparisons = []
+    seed0 = plan.seeds[0]
+    for folder, name, cond, caption in FIGURES:
+        runs = []
+        for ctrl in PAPER_CONTROLLERS:
+            sp = variant_spec(plan, name, ctrl, cond, seed=seed0)
+            futures[("figure", folder, ctrl)] = executor.submit(
+                job_run_folder, sp, str(out / folder / ctrl), True, None
+            )
+            runs.append((ctrl, sp, str(out / folder / ctrl), ctrl))
+        deps = [futures[("figure", folder, c)] for c in PAPER_CONTROLLERS]
+        comparisons.append(
+            executor.submit(
+                job_comparison,
+                str(out / folder),
+                runs,
+                f"{caption} (seed {seed0})",
+                False,
+                False,
+                *deps,
+            )
+        )
+    return comparisons
 
 
 def run_plan(out: Path, plan: Plan, executor, log=print) -> dict:
     """Submit every job of ``plan`` (writing into the existing folder ``out``), wait for them
     and return what the report needs."""
     futures: dict = {}
-    seeds = list(plan.seeds)
-    seed0 = seeds[0]
-
-    # The long field runs first: they are the critical path.
-    field_runs = []
-    adaptation_runs = []
-    if plan.field:
-        fdir = out / FIELD_FOLDER
-        for ctrl in FIELD_CONTROLLERS:
-            sp = spec(
-                FIELD, ctrl, seed=seed0, duration=plan.field_duration, gains=gains_for(plan, ctrl)
-            )
-            futures[("field", ctrl)] = executor.submit(
-                job_run_folder, sp, str(fdir / ctrl), True, plan.claim_duration
-            )
-            field_runs.append((ctrl, sp, str(fdir / ctrl)))
-        base = build(spec(FIELD, "asmdc", gains=gains_for(plan, "asmdc")))
-        variants = adaptation_variants(base)
-        adir = out / ADAPTATION_FOLDER
-        fig8_asmdc = next(r for r in field_runs if r[0] == "asmdc")
-        for label, gains, _ in variants:
-            sp = spec(FIELD, "asmdc", seed=seed0, duration=plan.field_duration, gains=gains)
-            if build(sp).make_controller() == build(fig8_asmdc[1]).make_controller():
-                adaptation_runs.append((label, fig8_asmdc[1], fig8_asmdc[2]))
-                continue  # the same run as Fig. 8's ASMDC: reuse it
-            futures[("adaptation", label)] = executor.submit(
-                job_run_folder, sp, str(adir / label), False, plan.claim_duration
-            )
-            adaptation_runs.append((label, sp, str(adir / label)))
-        for ctrl in FIELD_CONTROLLERS:
-            if len(seeds) > 1:
-                sp = spec(FIELD, ctrl, duration=plan.claim_duration, gains=gains_for(plan, ctrl))
-                futures[("field-seeds", ctrl)] = executor.submit(
-                    job_batch, sp, seeds[1:], plan.claim_duration
-                )
-
-    # The simulation figures (seed 0) and the claims' batches over every seed.
-    for folder, name, cond, _ in FIGURES if plan.figures else ():
-        for ctrl in PAPER_CONTROLLERS:
-            sp = spec(name, ctrl, cond, seed=seed0, gains=gains_for(plan, ctrl))
-            futures[("figure", folder, ctrl)] = executor.submit(
-                job_run_folder, sp, str(out / folder / ctrl), True, 40.0
-            )
-    for name in (STRAIGHT, RECTANGLE):
-        for ctrl in PAPER_CONTROLLERS:
-            for cond in ("nominal", "disturbed"):
-                sp = spec(name, ctrl, cond, gains=gains_for(plan, ctrl))
-                futures[("paper", name, ctrl, cond)] = executor.submit(job_batch, sp, seeds, 40.0)
-        for k in plan.k_values:
-            sp = spec(name, "smdc", "disturbed", gains=gains_for(plan, "smdc", {"K": [k, k]}))
-            futures[("k", name, k)] = executor.submit(job_batch, sp, seeds, 40.0)
-    for c0 in plan.c0_values:
-        for rho in plan.rho_values:
-            sp = spec(
-                RECTANGLE,
-                "asmdc",
-                "disturbed",
-                gains=gains_for(plan, "asmdc", {"c0": [c0, c0], "rho": [rho, rho]}),
-            )
-            futures[("c0rho", c0, rho)] = executor.submit(job_batch, sp, seeds, 40.0)
-
-    # Comparison files, each once its runs are written.
     comparisons = []
-    for folder, name, cond, caption in FIGURES if plan.figures else ():
-        runs = [
-            (
-                ctrl,
-                spec(name, ctrl, cond, seed=seed0, gains=gains_for(plan, ctrl)),
-                str(out / folder / ctrl),
-            )
-            for ctrl in PAPER_CONTROLLERS
-        ]
-        deps = [futures[("figure", folder, c)] for c in PAPER_CONTROLLERS]
-        comparisons.append(
-            executor.submit(
-                job_comparison, str(out / folder), runs, f"{caption} (seed {seed0})", False, *deps
-            )
-        )
+    fig8 = []
+    # The long field runs first: they are the critical path.
     if plan.field:
-        deps = [futures[("field", c)] for c in FIELD_CONTROLLERS]
+        fig8 = _submit_field(out, plan, executor, futures)
+    grouped = _submit_paper(plan, executor)
+    if plan.figures:
+        comparisons += _submit_figures(out, plan, executor, futures)
+    if plan.field:
+        seed0 = plan.seeds[0]
+        deps = [futures[("field", v)] for v in FIELD_VARIANTS]
         comparisons.append(
             executor.submit(
                 job_comparison,
                 str(out / FIELD_FOLDER),
-                field_runs,
+                fig8,
                 f"Fig. 8: field round rectangle, camera in the loop, {plan.field_duration:g} s "
-                f"(seed {seed0})",
+                f"(seed {seed0}); ASMDC with the field's bounded law and with the paper's law",
+                True,
                 True,
                 *deps,
             )
         )
-        deps = [futures[k] for k in futures if k[0] == "adaptation"] + [futures[("field", "asmdc")]]
+        adaptation = [r for r in fig8 if r[3] in ("asmdc-paper-law", "asmdc")]
         (out / ADAPTATION_FOLDER).mkdir(exist_ok=True)
         comparisons.append(
             executor.submit(
                 job_comparison,
                 str(out / ADAPTATION_FOLDER),
-                adaptation_runs,
+                adaptation,
                 f"ASMDC adaptation laws, field round rectangle, {plan.field_duration:g} s "
                 f"(seed {seed0})",
                 False,
-                *deps,
+                False,
+                *[futures[("field", r[3])] for r in adaptation],
             )
         )
 
-    results = {}
+    results: dict = {}
+    for fut in grouped:
+        for key, rows in fut.result():
+            results[tuple(key)] = rows
+        log(f"done: {len(results)} simulation batches")
     for key, fut in futures.items():
-        results[key] = fut.result()
+        if key[0] == "field-seed":
+            rows = results.setdefault(("field-seeds", key[1]), [])
+            rows += fut.result()
+        else:
+            results[key] = fut.result()
         log(f"done: {' '.join(str(k) for k in key)}")
     for fut in comparisons:
         fut.result()
-    results["adaptation_variants"] = variants if plan.field else []
+    results["alternative_runs"] = {
+        a.key: changed_runs(a) for a in ALTERNATIVES if a.key in ("default", *plan.alternatives)
+    }
     # Folders relative to ``out`` (which is a staging folder until the command commits it).
-    results["adaptation_runs"] = [
-        (label, sp, str(Path(f).relative_to(out))) for label, sp, f in adaptation_runs
+    results["fig8_runs"] = [
+        (label, sp, str(Path(f).relative_to(out)), name) for label, sp, f, name in fig8
     ]
     return results
 
@@ -468,7 +503,6 @@ def load_results(path: Path) -> dict:
     out = {}
     for key, value in json.loads(path.read_text()):
         out[tuple(key) if len(key) > 1 else key[0]] = value
-    if "adaptation_variants" in out:
-        out["adaptation_variants"] = [tuple(v) for v in out["adaptation_variants"]]
-        out["adaptation_runs"] = [tuple(v) for v in out["adaptation_runs"]]
+    if "fig8_runs" in out:
+        out["fig8_runs"] = [tuple(v) for v in out["fig8_runs"]]
     return out
