@@ -1,10 +1,15 @@
-"""Wall time of ``wmrlab reproduce`` (the goals: ``--quick`` under 2 minutes, the full default
-under 15 minutes on a 2-core machine), for each number of worker processes.
+"""Wall and CPU time of ``wmrlab reproduce`` (the goals: ``--quick`` under 2 minutes, the full
+default under 15 minutes on a 2-core machine), for each number of worker processes.
 
-    python benchmarks/reproduce.py [--full] [--repeat R] [--workers 1,2]
+    python benchmarks/reproduce.py [--full] [--repeat R] [--workers 1,2] [--cold]
 
 Each measurement is a fresh ``wmrlab reproduce`` process (cluster start-up included) writing
-into a temporary folder; prints min / median over the repeats and the user CPU time.
+into a temporary folder. Prints every run's wall time, the CPU time of the command and all its
+processes (user + system, the dask workers and helper processes included) and the 1-minute load
+average before and after it (the machine is shared: a load above the core count slows every
+figure), then min / median over the repeats. ``--cold`` first removes the compiled-kernel
+cache (numba's ``*.nbi``/``*.nbc`` files under the installed packages), so the first run
+compiles everything, as on a fresh checkout.
 """
 
 from __future__ import annotations
@@ -24,46 +29,75 @@ import subprocess
 import tempfile
 import time
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def clear_kernel_cache() -> int:
+    """Remove numba's cache files of our packages (written by numba itself); their count."""
+    n = 0
+    for folder in ("control", "vision", "sim_camera", "experiments"):
+        for path in (ROOT / folder).rglob("__pycache__/*.nb[ic]"):
+            path.unlink()
+            n += 1
+    return n
+
+
+def one_run(mode: list[str], workers: int) -> tuple[float, float, float, float]:
+    """(wall s, CPU s, load before, load after) of one ``wmrlab reproduce`` process."""
+    load0 = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "wmrlab.experiments.cli.main",
+                "reproduce",
+                *mode,
+                "--quiet",
+                "--workers",
+                str(workers),
+                "--out",
+                f"{tmp}/out",
+            ],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, load0, os.getloadavg()[0]
+
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--full", action="store_true", help="the full default instead of --quick")
     p.add_argument("--repeat", type=int, default=2)
     p.add_argument("--workers", default="1,2", help="comma-separated worker counts")
+    p.add_argument("--cold", action="store_true", help="clear the kernel cache first")
     args = p.parse_args()
     mode = [] if args.full else ["--quick"]
     print(
         f"wmrlab reproduce {' '.join(mode)}; {os.cpu_count()} cores; load average "
         f"{os.getloadavg()[0]:.1f} at the start"
     )
+    if args.cold:
+        print(f"cold: removed {clear_kernel_cache()} cached kernel files")
     for w in [int(x) for x in args.workers.split(",")]:
         walls, cpus = [], []
-        for _ in range(args.repeat):
-            with tempfile.TemporaryDirectory() as tmp:
-                before = resource.getrusage(resource.RUSAGE_CHILDREN)
-                t0 = time.perf_counter()
-                subprocess.run(
-                    [
-                        sys.executable,
-                        "-m",
-                        "wmrlab.experiments.cli.main",
-                        "reproduce",
-                        *mode,
-                        "--quiet",
-                        "--workers",
-                        str(w),
-                        "--out",
-                        f"{tmp}/out",
-                    ],
-                    check=True,
-                    stdout=subprocess.DEVNULL,
-                )
-                walls.append(time.perf_counter() - t0)
-                after = resource.getrusage(resource.RUSAGE_CHILDREN)
-                cpus.append(after.ru_utime - before.ru_utime)
+        for i in range(args.repeat):
+            wall, cpu, load0, load1 = one_run(mode, w)
+            walls.append(wall)
+            cpus.append(cpu)
+            print(
+                f"workers {w}, run {i + 1}: wall {wall:.1f} s, CPU {cpu:.1f} s, load average "
+                f"{load0:.1f} -> {load1:.1f}",
+                flush=True,
+            )
         print(
             f"workers {w}: wall min {min(walls):.1f} s, median {statistics.median(walls):.1f} "
-            f"s; user CPU median {statistics.median(cpus):.1f} s"
+            f"s; CPU (user + system, all processes) median {statistics.median(cpus):.1f} s"
         )
 
 

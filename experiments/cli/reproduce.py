@@ -1,6 +1,6 @@
 """``wmrlab reproduce``: regenerate the paper's figure set and check its claims by number.
 
-    wmrlab reproduce [--seeds N] [--quick] [--out DIR] [--force] [--workers W]
+    wmrlab reproduce [--seeds N] [--quick] [--out DIR] [--publish DIR] [--force] [--workers W]
 
 Writes DIR/REPORT.md (each claim with its metric, threshold, value over the seeds and verdict;
 then the questions the paper leaves open, measured), the figure folders (Fig. 4-7: SMDC and
@@ -9,6 +9,9 @@ loop, with stroboscopic composites and the tiled video) and the open questions' 
 (:mod:`wmrlab.experiments.studies.reproduce`). The independent jobs run in parallel on a
 ``dask.distributed`` local cluster of single-threaded worker processes. ``--quick``: one seed,
 12 s field runs and coarse sweeps (what CI runs). The folder is written whole or not at all.
+``--publish DIR`` then copies the part of it that is committed as ``docs/reproduction/`` (the
+report, ``results.json``, the figures and tables) into DIR, also whole or not at all:
+``wmrlab reproduce --publish docs/reproduction --force`` regenerates the committed result.
 """
 
 from __future__ import annotations
@@ -19,7 +22,10 @@ import time
 from pathlib import Path
 
 from wmrlab.experiments.cli.args import positive_int
-from wmrlab.experiments.outputs.folder import OutputFolder, unique_default
+from wmrlab.experiments.outputs.folder import OutputError, OutputFolder, unique_default
+
+#: The command name a published folder's marker records (``--force`` replaces only those).
+PUBLISH = "reproduce --publish"
 
 
 def register(sub) -> None:
@@ -41,6 +47,14 @@ def register(sub) -> None:
         help="replace --out if it is a previous `wmrlab reproduce` output (nothing else)",
     )
     p.add_argument(
+        "--publish",
+        type=Path,
+        metavar="DIR",
+        help="also copy the report, results.json, the figures and the comparison tables (not "
+        "the run folders and videos) into DIR, laid out as docs/reproduction/ (with --force, "
+        "DIR may be a previous --publish folder)",
+    )
+    p.add_argument(
         "--workers",
         type=positive_int,
         help=f"worker processes (default: the number of cores, {os.cpu_count()})",
@@ -51,7 +65,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from wmrlab.experiments.studies.report import STATUS_ORDER, reproduce
-    from wmrlab.experiments.studies.reproduce import dask_executor, make_plan
+    from wmrlab.experiments.studies.reproduce import dask_executor, make_plan, publish
 
     plan = make_plan(args.seeds, args.quick)
     out = args.out
@@ -60,6 +74,12 @@ def run(args) -> int:
         out = unique_default(Path("runs"), f"{stamp}-reproduce{'-quick' if args.quick else ''}")
     folder = OutputFolder(out, "reproduce", force=args.force)
     folder.check()
+    published = None
+    if args.publish is not None:
+        if args.publish.resolve() == Path(out).resolve():
+            raise OutputError(f"--publish {str(args.publish)!r} is --out; expected another folder")
+        published = OutputFolder(args.publish, PUBLISH, force=args.force, flag="--publish")
+        published.check()
     workers = args.workers or os.cpu_count() or 1
     t0 = time.perf_counter()
 
@@ -74,6 +94,9 @@ def run(args) -> int:
         finally:
             client.close()
             cluster.close()
+    if published is not None:
+        with published.staging() as staging:
+            publish(out, staging)
     for c in checks:
         print(f"{c.verdict:<12} {c.id} ({c.status}): {c.text}")
     counts = {s: sum(c.status == s for c in checks) for s in STATUS_ORDER}
@@ -83,4 +106,6 @@ def run(args) -> int:
         + f"; {time.perf_counter() - t0:.0f} s"
     )
     print(f"-> {out / 'REPORT.md'}")
+    if published is not None:
+        print(f"-> {args.publish / 'REPORT.md'} (published)")
     return 0

@@ -147,13 +147,13 @@ def _alternatives() -> tuple[Alternative, ...]:
         Alternative(
             "start-rectangle",
             "start posture",
-            "round rectangle from (-2, -1, pi) (the other reading of the printed start)",
+            "round rectangle from (-2, -1, 180 deg) (the other reading of the printed start)",
             _only(RECTANGLE, {"start": [-2.0, -1.0, pi]}),
         ),
         Alternative(
             "start-straight",
             "start posture",
-            "straight line from (3, 1, pi) (the start as printed, signs taken as lost)",
+            "straight line from (3, 1, 180 deg) (the start as printed, signs taken as lost)",
             _only(STRAIGHT, {"start": [3.0, 1.0, pi]}),
         ),
         Alternative(

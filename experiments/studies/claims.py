@@ -37,7 +37,7 @@ from wmrlab.experiments.studies.reproduce import FIELD, build, field_label, spec
 from wmrlab.experiments.studies.run_stats import FIELD_TRANSIENT
 
 PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
-#: The smallest margin of a bound, as a fraction of its threshold.
+#: The margin of a bound, as a fraction of its threshold.
 RELATIVE_MARGIN = 0.1
 #: Negative control -> the roles it stands in for. The ASMDC without adaptation is SMDC's law
 #: with K = c(0), so it is no control for a claim about SMDC.
@@ -103,11 +103,12 @@ def combine(verdicts: list[str]) -> str:
 @dataclass
 class Part:
     """One bound of a check and the values it reads: ``groups`` maps a label ("" for a single
-    group) to per-seed values."""
+    group) to per-seed values; ``unit`` (None: the check's)."""
 
     name: str
     bound: Bound
     groups: dict
+    unit: str | None = None
 
     @property
     def verdict(self) -> str:
@@ -183,7 +184,9 @@ def _rms(w: int):
 
 
 def _exponent(s: dict) -> float:
-    e = [x for x in s["c_exponent"] if x is not None and math.isfinite(x)]
+    """The larger channel's growth exponent (a lost run's is infinite; NaN if neither has
+    one)."""
+    e = [x for x in s["c_exponent"] if x is not None and not math.isnan(x)]
     return max(e) if e else math.nan
 
 
@@ -232,7 +235,9 @@ class Check:
 
     @property
     def threshold(self) -> str:
-        return " and ".join(p.bound.text(self.unit) for p in self.outcome.parts)
+        return " and ".join(
+            p.bound.text(self.unit if p.unit is None else p.unit) for p in self.outcome.parts
+        )
 
     @property
     def verdict(self) -> str:
@@ -357,9 +362,7 @@ def _settle(cid: str, name: str, long_duration: float) -> CheckDef:
             f"{long_duration:g} s": r.long(name, "asmdc", _exponent),
         }
         return [
-            Part(
-                "gains move (change of c over 25-40 s, %)", Bound(">", MOVING_GAINS), {"": moving}
-            ),
+            Part("gains move", Bound(">", MOVING_GAINS), {"": moving}, "%"),
             Part("growth exponent of c", Bound("<", SETTLED_EXPONENT), exps),
         ]
 

@@ -95,21 +95,26 @@ def _digits(values) -> int:
 
 
 def outcome_text(outcome: Outcome, unit: str) -> str:
-    """The values of every part of an outcome (parts reading the same values shown once)."""
-    out, shown = [], []
-    for p in outcome.parts:
-        groups = {k: np.asarray(v, float) for k, v in p.groups.items()}
-        if any(
-            groups.keys() == g.keys() and all(np.array_equal(groups[k], g[k]) for k in g)
-            for g in shown
-        ):
-            continue
-        shown.append(groups)
-        cells = [f"{k + ': ' if k else ''}{spread(v, _digits(v))}" for k, v in groups.items()]
-        text = "; ".join(cells)
-        u = unit if unit and unit != "ratio" else ""
-        name = p.name.split(" (")[0] if len(outcome.parts) > 1 and p.name else ""
-        out.append(f"{name + ': ' if name else ''}{text}{' ' + u if u else ''}")
+    """The values of every part of an outcome, each named (parts that all read the same values
+    are shown once, unnamed)."""
+
+    def same(p, q) -> bool:
+        return p.groups.keys() == q.groups.keys() and all(
+            np.array_equal(np.asarray(p.groups[k], float), np.asarray(q.groups[k], float))
+            for k in p.groups
+        )
+
+    parts = outcome.parts
+    shared = all(same(p, parts[0]) for p in parts)
+    out = []
+    for p in parts[:1] if shared else parts:
+        cells = []
+        for k, v in p.groups.items():
+            cells.append(f"{k + ': ' if k else ''}{spread(v, _digits(v))}")
+        u = unit if p.unit is None else p.unit
+        u = "" if u in ("", "ratio") else f" {u}"
+        name = "" if shared or not p.name else f"{p.name}: "
+        out.append(f"{name}{'; '.join(cells)}{u}")
     return "; ".join(out)
 
 
@@ -118,8 +123,11 @@ def control_cell(check: Check, control: str) -> str:
     if o is None:
         return "n/a"
     failing = [p for p in o.parts if p.verdict != PASS] or o.parts
-    part = Outcome([failing[0]])
-    return f"{o.verdict}: {outcome_text(part, check.unit)}"
+    part = failing[0]
+    text = outcome_text(Outcome([part]), check.unit)
+    if part.name and outcome_text(o, check.unit) != text:  # parts that read other values
+        text = f"{part.name}: {text}"
+    return f"{o.verdict}: {text}"
 
 
 # -- the open questions' tables and figures ----------------------------------------------------
@@ -289,6 +297,13 @@ def summary_section(checks: list[Check], table: dict | None) -> list[str]:
         "(neither), **not evidence** (PASS, but a negative control passes too). *Depends on a "
         "choice*: the checks whose verdict changes under a documented alternative "
         "(sensitivity table below).",
+        "",
+        f"Of the {len(checks)} checks, "
+        + ", ".join(
+            f"{sum(c.status == s for c in checks)} {'are ' if i == 0 else ''}{s}"
+            for i, s in enumerate(STATUS_ORDER)
+        )
+        + f"; {len(flipped)} change their verdict under an alternative.",
         "",
         "| claim | reproduced | not reproduced | inconclusive | not evidence | depends on a "
         "choice |",

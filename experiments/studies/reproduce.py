@@ -54,7 +54,6 @@ PAPER_SCENARIOS = (STRAIGHT, RECTANGLE)
 PAPER_CONTROLLERS = ("smdc", "asmdc")
 #: The field variants run with their own folders (seed 0, with video) for Fig. 8.
 FIELD_VARIANTS = ("kinematic-pi", "smdc", "asmdc", "asmdc-paper-law")
-FIELD_CONTROLLERS = ("kinematic-pi", "smdc", "asmdc")
 #: The negative controls: variants that lack what a claim credits (see :data:`VARIANTS`).
 CONTROLS = ("asmdc-no-adaptation", "smdc-k0")
 #: (folder, scenario, condition, caption) of the simulation figures.
@@ -485,6 +484,27 @@ def dask_executor(workers: int):
             scheduler_port=0,
         )
     return Client(cluster), cluster
+
+
+def published_files(out: Path) -> list[Path]:
+    """What of a reproduction folder ``out`` is published (``docs/reproduction/``): the
+    report, ``results.json``, the figures and the comparison tables; not the run folders and
+    the videos (their size). Paths relative to ``out``."""
+    patterns = ("REPORT.md", "results.json", "*.png", "*/comparison.png", "*/comparison.csv")
+    patterns += ("*/comparison.md", f"{FIELD_FOLDER}/composite-*.png")
+    found = {p.relative_to(out) for pattern in patterns for p in out.glob(pattern)}
+    return sorted(found)
+
+
+def publish(out: Path, target: Path) -> list[Path]:
+    """Copy :func:`published_files` of ``out`` into the existing folder ``target``."""
+    import shutil
+
+    files = published_files(out)
+    for rel in files:
+        (target / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(out / rel, target / rel)
+    return files
 
 
 def save_results(path: Path, results: dict) -> None:
