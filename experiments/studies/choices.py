@@ -123,16 +123,23 @@ def _field_drive(with_limits: bool):
 
 
 def _alternatives() -> tuple[Alternative, ...]:
+    from wmrlab.control.params import FIELD_DRIVE, RobotParams
+    from wmrlab.experiments.config.builtin import FIELD_PREVIEW
+    from wmrlab.experiments.config.scenario import Scenario
+
     pi = math.pi
+    r = RobotParams().R
+    half_r = r / 2
+    tau = Scenario.command_rate_time_constant  # the scenarios' default
     return (
         Alternative("default", "", "the choices this report makes (above)", lambda base: {}),
         Alternative(
             "rate-filtered",
             "command rate",
-            "filtered difference of nu_c (time constant 10 ms)",
+            f"filtered difference of nu_c (time constant {tau * 1000:g} ms)",
             lambda base: {
                 "command_rate": "filtered-difference",
-                "command_rate_time_constant": 0.01,
+                "command_rate_time_constant": tau,
             },
         ),
         Alternative(
@@ -171,13 +178,13 @@ def _alternatives() -> tuple[Alternative, ...]:
         Alternative(
             "sign",
             "disturbance",
-            "disturbance drawn as +-bound (the worst case of the bound), held 50 ms",
+            "disturbance drawn as +-bound (the worst case of the bound)",
             lambda base: _condition_table(base, distribution="sign"),
         ),
         Alternative(
             "k-bound",
             "K",
-            "SMDC's K at the disturbance bound (6 line, 8 rectangle)",
+            "SMDC's K at each path's disturbance bound",
             _k_at_bound,
             ("smdc",),
         ),
@@ -198,8 +205,8 @@ def _alternatives() -> tuple[Alternative, ...]:
         Alternative(
             "half-track",
             "R",
-            "R = 0.075 m (the tabulated 0.15 m read as the wheel distance 2R)",
-            _robot(R=0.075),
+            f"R = {half_r:g} m (the tabulated {r:g} m read as the wheel distance 2R)",
+            _robot(R=half_r),
         ),
         Alternative(
             "friction",
@@ -210,10 +217,15 @@ def _alternatives() -> tuple[Alternative, ...]:
         Alternative(
             "field-drive",
             "limits",
-            "the field drive: friction, 2.5 N m torque limit, back-EMF",
+            f"the field drive (friction, {FIELD_DRIVE['tau_max']:g} N m torque limit, back-EMF)",
             _field_drive(with_limits=True),
         ),
-        Alternative("preview", "preview", "the field's 0.3 s feedforward preview", _preview(0.3)),
+        Alternative(
+            "preview",
+            "preview",
+            f"the field's {FIELD_PREVIEW:g} s feedforward preview",
+            _preview(FIELD_PREVIEW),
+        ),
     )
 
 

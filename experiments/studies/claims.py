@@ -450,8 +450,9 @@ def check_defs(long_duration: float, claim_duration: float | None = None) -> lis
             STRAIGHT,
             "The paper's Fig. 5 shows a slight effect on SMDC. Here the mass and inertia change "
             "has nothing to act on: once converged on the frictionless straight line the "
-            "wheels need no torque, so the change makes no difference at all (see the "
-            "friction row of the sensitivity table for a plant where it does).",
+            "wheels need no torque, so the change makes no difference at all (the friction "
+            "row of the sensitivity table gives the verdict on a plant with wheel friction, "
+            "whose rolling resistance follows the true mass).",
         ),
         _almost_none("2b", STRAIGHT, STRAIGHT_NOTE),
         _slight("2c", RECTANGLE),
@@ -547,13 +548,18 @@ def evaluate_claims(results: dict, plan) -> list[Check]:
 
 
 def sensitivity(results: dict, plan) -> dict:
-    """alternative key -> {check id: verdict} of the paper simulations' checks (the default
-    first), without the controls."""
+    """alternative key -> {check id: :class:`Check`} of the paper simulations' checks (the
+    default first), without the controls."""
     defs = [d for d in check_defs(plan.long_duration) if not d.field]
-    out = {}
-    for alt in ("default", *plan.alternatives):
-        out[alt] = {d.id: evaluate_check(d, results, alt, controls=False).verdict for d in defs}
-    return out
+    return {
+        alt: {d.id: evaluate_check(d, results, alt, controls=False) for d in defs}
+        for alt in ("default", *plan.alternatives)
+    }
+
+
+def verdict_of(entry) -> str:
+    """The verdict of a sensitivity table's entry (a :class:`Check` or a verdict)."""
+    return getattr(entry, "verdict", entry)
 
 
 def flips(table: dict) -> dict:
@@ -561,7 +567,7 @@ def flips(table: dict) -> dict:
     default = table["default"]
     out: dict = {}
     for alt, row in table.items():
-        for cid, v in row.items():
-            if v != default[cid]:
-                out.setdefault(cid, []).append((alt, v))
+        for cid, entry in row.items():
+            if verdict_of(entry) != verdict_of(default[cid]):
+                out.setdefault(cid, []).append((alt, verdict_of(entry)))
     return out

@@ -41,6 +41,7 @@ from wmrlab.experiments.studies.claims import (
     evaluate_claims,
     flips,
     sensitivity,
+    verdict_of,
 )
 from wmrlab.experiments.studies.reproduce import (
     ADAPTATION_FOLDER,
@@ -66,9 +67,11 @@ from wmrlab.experiments.studies.run_stats import (
 STATUS_ORDER = ("reproduced", "not reproduced", "inconclusive", "not evidence")
 
 
-def spread(values, digits: int = 2) -> str:
-    """``median [min, max]`` of per-seed values (one seed: the value)."""
+def spread(values, digits: int = 2, unit: str = "") -> str:
+    """``median [min, max] unit`` of per-seed values (one seed: the value; the same value in
+    every seed: ``value unit (every seed)``)."""
     v = np.asarray(values, float)
+    u = f" {unit}" if unit else ""
     if not len(v):
         return "n/a"
 
@@ -79,12 +82,14 @@ def spread(values, digits: int = 2) -> str:
         return text[1:] if text.startswith("-") and float(text) == 0 else text  # no "-0.00"
 
     if len(v) == 1:
-        return fmt(v[0])
+        return f"{fmt(v[0])}{u}"
     if np.all(v == v[0]):
-        return f"{fmt(v[0])} (every seed)"
+        return f"{fmt(v[0])}{u} (every seed)"
+    if np.all(np.isnan(v)):
+        return f"nan{u}"
     if np.any(np.isnan(v)):
-        return f"{fmt(float(np.nanmedian(v)))} [{', '.join(fmt(x) for x in v)}]"
-    return f"{fmt(float(np.median(v)))} [{fmt(float(v.min()))}, {fmt(float(v.max()))}]"
+        return f"{fmt(float(np.nanmedian(v)))} [{', '.join(fmt(x) for x in v)}]{u}"
+    return f"{fmt(float(np.median(v)))} [{fmt(float(v.min()))}, {fmt(float(v.max()))}]{u}"
 
 
 def _digits(values) -> int:
@@ -108,13 +113,11 @@ def outcome_text(outcome: Outcome, unit: str) -> str:
     shared = all(same(p, parts[0]) for p in parts)
     out = []
     for p in parts[:1] if shared else parts:
-        cells = []
-        for k, v in p.groups.items():
-            cells.append(f"{k + ': ' if k else ''}{spread(v, _digits(v))}")
         u = unit if p.unit is None else p.unit
-        u = "" if u in ("", "ratio") else f" {u}"
+        u = "" if u == "ratio" else u
+        cells = [f"{k + ': ' if k else ''}{spread(v, _digits(v), u)}" for k, v in p.groups.items()]
         name = "" if shared or not p.name else f"{p.name}: "
-        out.append(f"{name}{'; '.join(cells)}{u}")
+        out.append(f"{name}{'; '.join(cells)}")
     return "; ".join(out)
 
 
@@ -280,8 +283,7 @@ def _gain_text(gains: dict) -> str:
 
 
 def _alt_label(key: str) -> str:
-    a = alternative(key)
-    return f"{a.choice}: {a.label}" if a.choice else a.label
+    return alternative(key).label
 
 
 def summary_section(checks: list[Check], table: dict | None) -> list[str]:
@@ -334,8 +336,14 @@ def summary_section(checks: list[Check], table: dict | None) -> list[str]:
             L.append("- No verdict changes under the alternatives of the sensitivity table.")
         for cid, changes in sorted(flipped.items()):
             c = next(x for x in checks if x.id == cid)
-            alts = "; ".join(f"{v} with {_alt_label(a)}" for a, v in changes)
-            L.append(f"- {cid} ({c.text}), {c.verdict} by default: {alts}.")
+            alts = "; ".join(
+                f"{v} with {_alt_label(a)}: {outcome_text(table[a][cid].outcome, c.unit)}"
+                for a, v in changes
+            )
+            L.append(
+                f"- {cid} ({c.text}): {c.verdict} by default, "
+                f"{outcome_text(c.outcome, c.unit)}; {alts}."
+            )
         L.append("")
     return L
 
@@ -528,8 +536,9 @@ def sensitivity_section(table: dict, checks: list[Check]) -> list[str]:
         a = alternative(key)
         cells = []
         for cid in ids:
-            v = abbrev[row[cid]]
-            cells.append(v if row[cid] == table["default"][cid] else f"**{v}**")
+            v = verdict_of(row[cid])
+            same = v == verdict_of(table["default"][cid])
+            cells.append(abbrev[v] if same else f"**{abbrev[v]}**")
         L.append(f"| {a.choice or 'default'} | {a.label} | " + " | ".join(cells) + " |")
     L.append("")
     L.append("Checks: " + "; ".join(f"{c.id} {c.text}" for c in checks if c.id in ids) + ".")
@@ -576,6 +585,33 @@ def growth_section(results: dict, plan: Plan) -> list[str]:
                 f"| {field_law(v, fs)} | field, nominal, "
                 f"{plan.field_duration:g} s (seed {plan.seeds[0]}) | {exps(('field', v))} |"
             )
+    # The paper's law's growth in words: the larger channel's exponent in the long runs.
+    rates, growing = [], True
+    for name in PAPER_SCENARIOS:
+        runs = [
+            results.get(("paper", "default", name, "asmdc", "disturbed"), []),
+            results.get(("long", "default", name, "asmdc"), []),
+        ]
+        if runs[1]:
+            a = [max(r["stats"]["c_exponent"]) for r in runs[1]]
+            rates.append(f"alpha = {spread(a, 2)} on the {SHORT[name]}")
+            growing &= all(
+                max(r["stats"]["c_exponent"]) > SETTLED_EXPONENT for g in runs for r in g
+            )
+    if rates:
+        L += [
+            "",
+            "Under the paper's law (the paper's simulations' default) the larger gain grows as "
+            f"(t - 25 s)^alpha with {' and '.join(rates)} over {plan.long_duration:g} s runs "
+            "of the disturbed condition"
+            + (
+                ": it does not settle (the exponent is above "
+                f"{SETTLED_EXPONENT:g} in every run of both lengths, and the law never "
+                "decreases c)."
+                if growing
+                else "."
+            ),
+        ]
     return L + [""]
 
 
@@ -741,9 +777,17 @@ def notes_section(checks: list[Check], plan: Plan) -> list[str]:
 
 
 def write_report(
-    out: Path, plan: Plan, results: dict, wall_time: float, workers: int | None = None
+    out: Path,
+    plan: Plan,
+    results: dict,
+    wall_time: float,
+    workers: int | None = None,
+    load_start: float | None = None,
 ) -> list[Check]:
-    """Write ``out/REPORT.md`` (and the open questions' figures); returns the checks."""
+    """Write ``out/REPORT.md`` (and the open questions' figures); returns the checks.
+
+    ``load_start``: the 1-minute load average when the runs started (the machine's state is
+    part of what the wall time says)."""
     checks = evaluate_claims(results, plan)
     table = sensitivity(results, plan)
     sweep = k_sweep(results, plan)
@@ -760,8 +804,10 @@ def write_report(
         f"Generated by `{command}` over {len(plan.seeds)} seed(s); {wall_time:.0f} s of wall "
         "time"
         + (f" on {workers} worker process(es)" if workers else "")
-        + f" (load average {os.getloadavg()[0]:.1f} at the end). Every number and verdict "
-        "below is computed from the runs of this command.",
+        + " (1-minute load average "
+        + (f"{load_start:.1f} at the start, " if load_start is not None else "")
+        + f"{os.getloadavg()[0]:.1f} at the end, on {os.cpu_count()} cores). Every number and "
+        "verdict below is computed from the runs of this command.",
         "",
     ]
     L += summary_section(checks, table)
@@ -786,6 +832,8 @@ def report_links(path: Path) -> list[str]:
 def reproduce(out: Path, plan: Plan, executor, log=print, workers: int | None = None) -> list:
     """Run the plan into ``out`` and write the report; returns the evaluated checks."""
     t0 = time.perf_counter()
+    load = os.getloadavg()[0]
     results = run_plan(out, plan, executor, log)
     save_results(out / "results.json", results)
-    return write_report(out, plan, results, wall_time=time.perf_counter() - t0, workers=workers)
+    wall = time.perf_counter() - t0
+    return write_report(out, plan, results, wall, workers=workers, load_start=load)

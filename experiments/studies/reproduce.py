@@ -439,20 +439,27 @@ def run_plan(out: Path, plan: Plan, executor, log=print) -> dict:
             )
         )
 
-    results: dict = {}
-    for fut in grouped:
-        for key, rows in fut.result():
-            results[tuple(key)] = rows
-        log(f"done: {len(results)} simulation batches")
-    for key, fut in futures.items():
-        if key[0] == "field-seed":
-            rows = results.setdefault(("field-seeds", key[1]), [])
-            rows += fut.result()
+    pending = [(("batches", i), f) for i, f in enumerate(grouped)] + list(futures.items())
+    pending += [(("comparison", i), f) for i, f in enumerate(comparisons)]
+    done: dict = {}
+    for key, fut in as_done(pending):
+        done[key] = fut.result()
+        if key[0] == "batches":
+            log(f"done: {len(done[key])} simulations ({key[1] + 1} of {len(grouped)} groups)")
+        elif key[0] == "comparison":
+            log(f"done: {Path(done[key][0]).parent.name} comparison")
         else:
-            results[key] = fut.result()
-        log(f"done: {' '.join(str(k) for k in key)}")
-    for fut in comparisons:
-        fut.result()
+            log(f"done: {' '.join(str(k) for k in key)}")
+    # The results in the order the jobs were submitted (results.json's bytes do not depend
+    # on which job finished first).
+    results: dict = {}
+    for key, _ in pending:
+        if key[0] == "batches":
+            results.update((tuple(k), rows) for k, rows in done[key])
+        elif key[0] == "field-seed":
+            results.setdefault(("field-seeds", key[1]), []).extend(done[key])
+        elif key[0] != "comparison":
+            results[key] = done[key]
     results["alternative_runs"] = {
         a.key: changed_runs(a) for a in ALTERNATIVES if a.key in ("default", *plan.alternatives)
     }
@@ -461,6 +468,22 @@ def run_plan(out: Path, plan: Plan, executor, log=print) -> dict:
         (label, sp, str(Path(f).relative_to(out)), name) for label, sp, f, name in fig8
     ]
     return results
+
+
+def as_done(pending: list[tuple], poll: float = 0.2):
+    """Yield the (key, future) pairs of ``pending`` as their futures finish (in order for
+    futures without ``done()``, such as :class:`InlineExecutor`'s)."""
+    import time
+
+    pending = list(pending)
+    while pending:
+        ready = [p for p in pending if getattr(p[1], "done", lambda: True)()]
+        if not ready:
+            time.sleep(poll)
+            continue
+        for p in ready:
+            pending.remove(p)
+            yield p
 
 
 def dask_executor(workers: int):
