@@ -395,7 +395,7 @@ def main() -> None:
                 # the machine's speed without other processes' interference.
                 preds = tracker.predictions(frame.t)
                 roi_min.append(
-                    best_of(tracker.locator.locate, frame.image, frame.t, preds, cpu=roi_cpu)
+                    best_of(tracker.estimator.locate, frame.image, frame.t, preds, cpu=roi_cpu)
                 )
             t0 = time.perf_counter()
             result = tracker.process(frame.image, frame.t)

@@ -15,27 +15,35 @@ from typing import TYPE_CHECKING
 
 #: Where each public name is defined.
 _HOME = {
+    "is_kernel": "wmrlab.control.compiled",
+    "source_key": "wmrlab.control.compiled",
+    "specialise": "wmrlab.control.compiled",
     "DISTRIBUTIONS": "wmrlab.control.disturbance",
     "ParameterChange": "wmrlab.control.disturbance",
     "ParameterSchedule": "wmrlab.control.disturbance",
     "RandomDisturbance": "wmrlab.control.disturbance",
     "ASMDC": "wmrlab.control.dynamic",
-    "CONTROLLERS": "wmrlab.control.dynamic",
+    "BUILTIN_CONTROLLERS": "wmrlab.control.dynamic",
     "SMDC": "wmrlab.control.dynamic",
     "ComputedTorque": "wmrlab.control.dynamic",
     "DynamicController": "wmrlab.control.dynamic",
-    "DynamicState": "wmrlab.control.dynamic",
     "Ideal": "wmrlab.control.dynamic",
     "KinematicPI": "wmrlab.control.dynamic",
-    "dynamic_step": "wmrlab.control.dynamic",
-    "make_controller": "wmrlab.control.dynamic",
+    "build_controller": "wmrlab.control.dynamic",
+    "compiled_step_of": "wmrlab.control.dynamic",
+    "nominal_vector": "wmrlab.control.dynamic",
     "ControlConfigError": "wmrlab.control.errors",
+    "BUILTIN_LAWS": "wmrlab.control.kinematic",
     "COMMAND_RATE_MODES": "wmrlab.control.kinematic",
-    "KanayamaGains": "wmrlab.control.kinematic",
+    "Kanayama": "wmrlab.control.kinematic",
+    "KinematicLaw": "wmrlab.control.kinematic",
+    "build_law": "wmrlab.control.kinematic",
+    "compiled_command_of": "wmrlab.control.kinematic",
     "error_dynamics": "wmrlab.control.kinematic",
     "filtered_difference": "wmrlab.control.kinematic",
     "kanayama": "wmrlab.control.kinematic",
     "kanayama_command": "wmrlab.control.kinematic",
+    "kanayama_law": "wmrlab.control.kinematic",
     "kanayama_rate": "wmrlab.control.kinematic",
     "lyapunov_v1": "wmrlab.control.kinematic",
     "posture_error": "wmrlab.control.kinematic",
@@ -48,22 +56,32 @@ _HOME = {
     "wheel_speeds": "wmrlab.control.model",
     "NOMINAL": "wmrlab.control.params",
     "RobotParams": "wmrlab.control.params",
+    "apply_torque": "wmrlab.control.robot",
+    "controller_flags": "wmrlab.control.robot",
     "robot_step": "wmrlab.control.robot",
-    "TRAJECTORIES": "wmrlab.control.trajectories",
+    "robot_step_for": "wmrlab.control.robot",
+    "step_robot": "wmrlab.control.robot",
+    "BUILTIN_TRAJECTORIES": "wmrlab.control.trajectories",
     "Circle": "wmrlab.control.trajectories",
     "FigureEight": "wmrlab.control.trajectories",
     "PiecewiseArcs": "wmrlab.control.trajectories",
     "Reference": "wmrlab.control.trajectories",
     "Trajectory": "wmrlab.control.trajectories",
+    "build_trajectory": "wmrlab.control.trajectories",
     "make_trajectory": "wmrlab.control.trajectories",
 }
 #: The modules, reachable as attributes of the package (``wmrlab.control.dynamic``) as before.
 _SUBMODULES = frozenset(
-    ("disturbance", "dynamic", "encoders", "errors", "kinematic", "model", "params")
-    + ("robot", "trajectories")
+    ("compiled", "disturbance", "dynamic", "encoders", "errors", "kinematic", "model")
+    + ("params", "robot", "trajectories")
 )
 
 if TYPE_CHECKING:  # what static tools see: the same names, imported eagerly
+    from wmrlab.control.compiled import (
+        is_kernel,
+        source_key,
+        specialise,
+    )
     from wmrlab.control.disturbance import (
         DISTRIBUTIONS,
         ParameterChange,
@@ -72,24 +90,31 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported eagerly
     )
     from wmrlab.control.dynamic import (
         ASMDC,
-        CONTROLLERS,
+        BUILTIN_CONTROLLERS,
         SMDC,
         ComputedTorque,
         DynamicController,
-        DynamicState,
         Ideal,
         KinematicPI,
-        dynamic_step,
-        make_controller,
+        build_controller,
+        compiled_step_of,
+        nominal_vector,
     )
-    from wmrlab.control.errors import ControlConfigError
+    from wmrlab.control.errors import (
+        ControlConfigError,
+    )
     from wmrlab.control.kinematic import (
+        BUILTIN_LAWS,
         COMMAND_RATE_MODES,
-        KanayamaGains,
+        Kanayama,
+        KinematicLaw,
+        build_law,
+        compiled_command_of,
         error_dynamics,
         filtered_difference,
         kanayama,
         kanayama_command,
+        kanayama_law,
         kanayama_rate,
         lyapunov_v1,
         posture_error,
@@ -103,15 +128,25 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported eagerly
         plant_step,
         wheel_speeds,
     )
-    from wmrlab.control.params import NOMINAL, RobotParams
-    from wmrlab.control.robot import robot_step
+    from wmrlab.control.params import (
+        NOMINAL,
+        RobotParams,
+    )
+    from wmrlab.control.robot import (
+        apply_torque,
+        controller_flags,
+        robot_step,
+        robot_step_for,
+        step_robot,
+    )
     from wmrlab.control.trajectories import (
-        TRAJECTORIES,
+        BUILTIN_TRAJECTORIES,
         Circle,
         FigureEight,
         PiecewiseArcs,
         Reference,
         Trajectory,
+        build_trajectory,
         make_trajectory,
     )
 
@@ -134,17 +169,19 @@ def __dir__() -> list[str]:
 
 __all__ = [
     "ASMDC",
+    "BUILTIN_CONTROLLERS",
+    "BUILTIN_LAWS",
+    "BUILTIN_TRAJECTORIES",
     "COMMAND_RATE_MODES",
-    "CONTROLLERS",
     "Circle",
     "ComputedTorque",
     "ControlConfigError",
     "DISTRIBUTIONS",
     "DynamicController",
-    "DynamicState",
     "FigureEight",
     "Ideal",
-    "KanayamaGains",
+    "Kanayama",
+    "KinematicLaw",
     "KinematicPI",
     "NOMINAL",
     "ParameterChange",
@@ -154,24 +191,35 @@ __all__ = [
     "Reference",
     "RobotParams",
     "SMDC",
-    "TRAJECTORIES",
     "Trajectory",
+    "apply_torque",
     "body_velocity",
-    "dynamic_step",
+    "build_controller",
+    "build_law",
+    "build_trajectory",
+    "compiled_command_of",
+    "compiled_step_of",
+    "controller_flags",
     "dynamics",
     "error_dynamics",
     "filtered_difference",
     "input_matrix",
     "input_matrix_inverse",
+    "is_kernel",
     "kanayama",
     "kanayama_command",
+    "kanayama_law",
     "kanayama_rate",
     "lyapunov_v1",
-    "make_controller",
     "make_trajectory",
+    "nominal_vector",
     "plant_step",
     "posture_error",
     "robot_step",
+    "robot_step_for",
+    "source_key",
+    "specialise",
+    "step_robot",
     "wheel_speeds",
     "wrap_angle",
 ]

@@ -1,11 +1,32 @@
-"""Dynamic (velocity-tracking) controllers: ideal, kinematic-pi, computed-torque, SMDC, ASMDC.
+"""Dynamic (velocity-tracking) controllers: the protocol, and ideal, kinematic-pi,
+computed-torque, SMDC, ASMDC written to it.
 
-Each controller is a frozen dataclass of gains, built once, registered by name in
-:data:`CONTROLLERS`. Its per-step call :meth:`DynamicController.step` takes batched arrays
-(leading axis N) and returns the wheel torques with the new controller state; the state
-(:class:`DynamicState`) is explicit: the integral of the velocity error and the adaptive gains.
+A dynamic controller runs on the robot every controller period. It is a frozen dataclass of its
+gains (:class:`DynamicController`), built once; each period it maps
 
-Laws (docs/model.md, "Dynamic laws"), with e_c = nu_c - nu and S = e_c + beta * integral(e_c):
+    (command nu_c, its rate nu_c', measured velocity nu, state, nominal model, dt)
+        -> (wheel torques tau, new state)
+
+for N runs at once: ``nu_c``, ``nu_c'`` and ``nu`` are (N, 2) arrays of (v, omega) in m/s and
+rad/s (rates in m/s^2, rad/s^2), ``nu`` from the wheel encoders; ``tau`` (N, 2) is (right, left)
+wheel torque in N m, held over the period (before the actuator's limits); the state is an
+(N, S) array of the controller's own choosing (integrals, adaptive gains), explicit: passed in,
+returned, never kept inside the object. The nominal model is the controller's belief about the
+robot (:class:`~wmrlab.control.params.RobotParams`); the plant may differ.
+
+A controller gives the step in one or both of two forms:
+
+- :meth:`DynamicController.step`, plain Python on numpy arrays (runs everywhere, one Python
+  call per period);
+- ``compiled_step``, a numba ``@njit`` function
+  ``compiled_step(params, nu_c, dnu_c, nu, state, nominal, dt) -> (tau, new_state)`` with
+  ``params`` (N, P) the packed gains of each run (:meth:`DynamicController.params`),
+  ``nominal`` (4,) the model's (m, I, R, r) and every array float64 and C-contiguous: the loop
+  compiles it into its stretch of periods (as fast as a built-in). The Python form then
+  defaults to calling it.
+
+Built-in laws (docs/model.md, "Dynamic laws"), with e_c = nu_c - nu and
+S = e_c + beta * integral(e_c):
 
 - ``computed-torque``: tau = E^-1 (nu_c' + beta e_c)
 - ``smdc``:  tau = E^-1 (nu_c' + beta e_c + K sat(S, eps))
@@ -15,35 +36,30 @@ Laws (docs/model.md, "Dynamic laws"), with e_c = nu_c - nu and S = e_c + beta * 
   value (- sigma (c_i - c0_i)), projection of c_i onto [0, c_max_i], c_max_i derived from
   the torque limit, no change of c while a wheel is at its torque limit, and a torque demand
   beyond the limit scaled as a whole (both wheels by one factor) instead of clipped wheel by
-  wheel (the last two applied in :mod:`wmrlab.control.robot`; see :class:`ASMDC`). The first three
-  can also be set on their own.
+  wheel (the last two applied in :mod:`wmrlab.control.robot`, asked for through
+  :meth:`DynamicController.held_on_saturation` and :meth:`DynamicController.scales_to_limits`,
+  which any controller may use). The first three can also be set on their own.
 - ``kinematic-pi``: a PI loop per wheel on wheel speed, tau = kp e_w + ki integral(e_w).
 - ``ideal``: the robot's velocity equals the command exactly (the plant's velocity is
-  overwritten); the reported torque is the nominal E^-1 nu_c', for information.
+  overwritten: ``follows_command``); the reported torque is the nominal E^-1 nu_c', for
+  information.
 
-E^-1 is always the NOMINAL one (the controller's model); the plant may differ. Integrals and
-adaptive gains advance by explicit Euler at the controller rate, after the torque is computed.
+E^-1 is always the NOMINAL one (the controller's model). Integrals and adaptive gains advance by
+explicit Euler at the controller rate, after the torque is computed.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass, fields
+from typing import ClassVar
 
 import numpy as np
 from numba import njit
 
 from wmrlab.control.errors import ControlConfigError
 from wmrlab.control.params import RobotParams
-
-# Kind codes shared with the compiled kernel.
-IDEAL, KINEMATIC_PI, COMPUTED_TORQUE, SMDC_KIND, ASMDC_KIND = 0, 1, 2, 3, 4
-
-# Layout of the packed gain vector passed to the kernel.
-_G_BETA, _G_EPS, _G_K1, _G_K2, _G_RHO1, _G_RHO2 = 0, 1, 2, 3, 4, 5
-_G_SIGMA, _G_CMAX, _G_DEADZONE, _G_KP, _G_KI = 6, 7, 8, 9, 10
-_G_CMAX2, _G_C01, _G_C02, _G_FREEZE, _G_SCALE = 11, 12, 13, 14, 15
-_G_SIZE = 16
 
 #: Adaptation laws of the ASMDC (``[controllers.asmdc] adaptation``).
 ADAPTATION_LAWS = ("paper", "bounded")
@@ -52,21 +68,14 @@ ADAPTATION_LAWS = ("paper", "bounded")
 #: 10-20 s over which a disturbance must be learnt, fast against a 10-minute run).
 BOUNDED_SIGMA = 0.02
 
+#: Time-series columns a controller's state may fill (``DynamicController.record``): the
+#: adaptive gains and the sliding variables of the paper's panels.
+RECORDED = ("c1", "c2", "s1", "s2")
 
-@dataclass
-class DynamicState:
-    """Controller state of N runs: ``integral`` (N, 2) and adaptive gains ``c`` (N, 2).
 
-    For SMDC-type laws ``integral`` is the integral of e_c = nu_c - nu (m, rad); for
-    ``kinematic-pi`` it is the integral of the wheel-speed error (rad). ``c`` is zero for
-    controllers without adaptive gains.
-    """
-
-    integral: np.ndarray
-    c: np.ndarray
-
-    def copy(self) -> DynamicState:
-        return DynamicState(self.integral.copy(), self.c.copy())
+def nominal_vector(nominal: RobotParams) -> np.ndarray:
+    """The nominal model as the compiled steps take it: (m, I, R, r), shape (4,)."""
+    return np.array([nominal.m, nominal.I, nominal.R, nominal.r], dtype=float)
 
 
 @njit(cache=True)
@@ -79,72 +88,144 @@ def _sat(s, eps):
 
 
 @njit(cache=True)
-def dynamic_step(kind, g, nu_c, dnu_c, nu, integral, c, dt, m, I, R, r):
-    """One controller step for N runs (compiled kernel behind :meth:`DynamicController.step`).
-
-    Returns
-    -------
-    tau : ndarray of shape (N, 2)
-        Wheel torques (right, left), N m, before actuator limits.
-    integral, c : ndarray of shape (N, 2)
-        New controller state.
-    S : ndarray of shape (N, 2)
-        Sliding variable at this step (zero for ideal and kinematic-pi).
-    """
+def ideal_step(params, nu_c, dnu_c, nu, state, nominal, dt):
+    """The reported torque E^-1 nu_c' (the plant follows the command itself); no state."""
     n = nu.shape[0]
     tau = np.zeros((n, 2))
-    integ_new = integral.copy()
-    c_new = c.copy()
-    S = np.zeros((n, 2))
-    beta, eps = g[_G_BETA], g[_G_EPS]
-    # Nominal E^-1 = (r/2) [[m, I/R], [m, -I/R]].
+    m, I, R, r = nominal[0], nominal[1], nominal[2], nominal[3]
     a11 = 0.5 * r * m
     a12 = 0.5 * r * I / R
     for i in range(n):
-        e0 = nu_c[i, 0] - nu[i, 0]
-        e1 = nu_c[i, 1] - nu[i, 1]
-        if kind == KINEMATIC_PI:
-            # Wheel-speed errors (right, left), rad/s.
-            ewr = (e0 + R * e1) / r
-            ewl = (e0 - R * e1) / r
-            tau[i, 0] = g[_G_KP] * ewr + g[_G_KI] * integral[i, 0]
-            tau[i, 1] = g[_G_KP] * ewl + g[_G_KI] * integral[i, 1]
-            integ_new[i, 0] = integral[i, 0] + ewr * dt
-            integ_new[i, 1] = integral[i, 1] + ewl * dt
-            continue
         u0 = dnu_c[i, 0]
         u1 = dnu_c[i, 1]
-        if kind != IDEAL:
-            u0 += beta * e0
-            u1 += beta * e1
-            s0 = e0 + beta * integral[i, 0]
-            s1 = e1 + beta * integral[i, 1]
-            S[i, 0] = s0
-            S[i, 1] = s1
-            if kind == SMDC_KIND:
-                u0 += g[_G_K1] * _sat(s0, eps)
-                u1 += g[_G_K2] * _sat(s1, eps)
-            elif kind == ASMDC_KIND:
-                sat0 = _sat(s0, eps)
-                sat1 = _sat(s1, eps)
-                u0 += c[i, 0] * sat0
-                u1 += c[i, 1] * sat1
-                # The dead zone (width g[_G_DEADZONE], 0 for none) stops only the
-                # rho-term: the leakage acts everywhere, so the gains relax to c0 when the
-                # sliding variables stay inside the boundary layer.
-                dc0 = -g[_G_SIGMA] * (c[i, 0] - g[_G_C01])
-                dc1 = -g[_G_SIGMA] * (c[i, 1] - g[_G_C02])
-                if not abs(s0) <= g[_G_DEADZONE]:
-                    dc0 += g[_G_RHO1] * s0 * sat0
-                if not abs(s1) <= g[_G_DEADZONE]:
-                    dc1 += g[_G_RHO2] * s1 * sat1
-                c_new[i, 0] = min(max(c[i, 0] + dc0 * dt, 0.0), g[_G_CMAX])
-                c_new[i, 1] = min(max(c[i, 1] + dc1 * dt, 0.0), g[_G_CMAX2])
-            integ_new[i, 0] = integral[i, 0] + e0 * dt
-            integ_new[i, 1] = integral[i, 1] + e1 * dt
         tau[i, 0] = a11 * u0 + a12 * u1
         tau[i, 1] = a11 * u0 - a12 * u1
-    return tau, integ_new, c_new, S
+    return tau, state.copy()
+
+
+@njit(cache=True)
+def kinematic_pi_step(params, nu_c, dnu_c, nu, state, nominal, dt):
+    """PI on each wheel's speed: params (N, 2) = (kp, ki); state (N, 2) the integrals of the
+    wheel-speed errors (right, left), rad."""
+    n = nu.shape[0]
+    tau = np.zeros((n, 2))
+    new = state.copy()
+    R, r = nominal[2], nominal[3]
+    for i in range(n):
+        e0 = nu_c[i, 0] - nu[i, 0]
+        e1 = nu_c[i, 1] - nu[i, 1]
+        ewr = (e0 + R * e1) / r
+        ewl = (e0 - R * e1) / r
+        tau[i, 0] = params[i, 0] * ewr + params[i, 1] * state[i, 0]
+        tau[i, 1] = params[i, 0] * ewl + params[i, 1] * state[i, 1]
+        new[i, 0] = state[i, 0] + ewr * dt
+        new[i, 1] = state[i, 1] + ewl * dt
+    return tau, new
+
+
+@njit(cache=True)
+def computed_torque_step(params, nu_c, dnu_c, nu, state, nominal, dt):
+    """tau = E^-1 (nu_c' + beta e_c): params (N, 1) = (beta,); state (N, 4) = the integral of
+    e_c (2) and the sliding variable S of the period (2)."""
+    n = nu.shape[0]
+    tau = np.zeros((n, 2))
+    new = state.copy()
+    m, I, R, r = nominal[0], nominal[1], nominal[2], nominal[3]
+    a11 = 0.5 * r * m
+    a12 = 0.5 * r * I / R
+    for i in range(n):
+        beta = params[i, 0]
+        e0 = nu_c[i, 0] - nu[i, 0]
+        e1 = nu_c[i, 1] - nu[i, 1]
+        u0 = dnu_c[i, 0]
+        u1 = dnu_c[i, 1]
+        u0 += beta * e0
+        u1 += beta * e1
+        new[i, 2] = e0 + beta * state[i, 0]
+        new[i, 3] = e1 + beta * state[i, 1]
+        new[i, 0] = state[i, 0] + e0 * dt
+        new[i, 1] = state[i, 1] + e1 * dt
+        tau[i, 0] = a11 * u0 + a12 * u1
+        tau[i, 1] = a11 * u0 - a12 * u1
+    return tau, new
+
+
+@njit(cache=True)
+def smdc_step(params, nu_c, dnu_c, nu, state, nominal, dt):
+    """SMDC: params (N, 4) = (beta, eps, k_v, k_omega); state (N, 4) = the integral of e_c (2)
+    and the sliding variable S of the period (2)."""
+    n = nu.shape[0]
+    tau = np.zeros((n, 2))
+    new = state.copy()
+    m, I, R, r = nominal[0], nominal[1], nominal[2], nominal[3]
+    a11 = 0.5 * r * m
+    a12 = 0.5 * r * I / R
+    for i in range(n):
+        beta, eps = params[i, 0], params[i, 1]
+        e0 = nu_c[i, 0] - nu[i, 0]
+        e1 = nu_c[i, 1] - nu[i, 1]
+        u0 = dnu_c[i, 0]
+        u1 = dnu_c[i, 1]
+        u0 += beta * e0
+        u1 += beta * e1
+        s0 = e0 + beta * state[i, 0]
+        s1 = e1 + beta * state[i, 1]
+        new[i, 2] = s0
+        new[i, 3] = s1
+        u0 += params[i, 2] * _sat(s0, eps)
+        u1 += params[i, 3] * _sat(s1, eps)
+        new[i, 0] = state[i, 0] + e0 * dt
+        new[i, 1] = state[i, 1] + e1 * dt
+        tau[i, 0] = a11 * u0 + a12 * u1
+        tau[i, 1] = a11 * u0 - a12 * u1
+    return tau, new
+
+
+@njit(cache=True)
+def asmdc_step(params, nu_c, dnu_c, nu, state, nominal, dt):
+    """ASMDC: params (N, 10) = (beta, eps, rho_v, rho_omega, c0_v, c0_omega, sigma, c_max_v,
+    c_max_omega, dead zone width); state (N, 6) = the integral of e_c (2), the adaptive gains
+    c (2) and the sliding variable S of the period (2)."""
+    n = nu.shape[0]
+    tau = np.zeros((n, 2))
+    new = state.copy()
+    m, I, R, r = nominal[0], nominal[1], nominal[2], nominal[3]
+    a11 = 0.5 * r * m
+    a12 = 0.5 * r * I / R
+    for i in range(n):
+        beta, eps = params[i, 0], params[i, 1]
+        sigma, dead_zone = params[i, 6], params[i, 9]
+        e0 = nu_c[i, 0] - nu[i, 0]
+        e1 = nu_c[i, 1] - nu[i, 1]
+        u0 = dnu_c[i, 0]
+        u1 = dnu_c[i, 1]
+        u0 += beta * e0
+        u1 += beta * e1
+        s0 = e0 + beta * state[i, 0]
+        s1 = e1 + beta * state[i, 1]
+        new[i, 4] = s0
+        new[i, 5] = s1
+        c0, c1 = state[i, 2], state[i, 3]
+        sat0 = _sat(s0, eps)
+        sat1 = _sat(s1, eps)
+        u0 += c0 * sat0
+        u1 += c1 * sat1
+        # The dead zone (width 0 for none) stops only the rho-term: the leakage acts
+        # everywhere, so the gains relax to c0 when the sliding variables stay inside the
+        # boundary layer.
+        dc0 = -sigma * (c0 - params[i, 4])
+        dc1 = -sigma * (c1 - params[i, 5])
+        if not abs(s0) <= dead_zone:
+            dc0 += params[i, 2] * s0 * sat0
+        if not abs(s1) <= dead_zone:
+            dc1 += params[i, 3] * s1 * sat1
+        new[i, 2] = min(max(c0 + dc0 * dt, 0.0), params[i, 7])
+        new[i, 3] = min(max(c1 + dc1 * dt, 0.0), params[i, 8])
+        new[i, 0] = state[i, 0] + e0 * dt
+        new[i, 1] = state[i, 1] + e1 * dt
+        tau[i, 0] = a11 * u0 + a12 * u1
+        tau[i, 1] = a11 * u0 - a12 * u1
+    return tau, new
 
 
 #: Largest gain accepted: far beyond any stable design; larger values only overflow.
@@ -174,45 +255,87 @@ def _pair(owner: str, name: str, value, allow_zero: bool = False) -> tuple[float
     return (float(value[0]), float(value[1]))
 
 
+def compiled_step_of(controller):
+    """The controller's ``compiled_step`` as its class holds it (None if it has none): a numba
+    function stored on a class is read past the descriptor that would bind it as a method."""
+    cls = controller if isinstance(controller, type) else type(controller)
+    return inspect.getattr_static(cls, "compiled_step", None)
+
+
 @dataclass(frozen=True)
 class DynamicController:
-    """Base class: subclasses set ``name`` and ``kind`` and pack their gains."""
+    """Base class of dynamic controllers: the gains are the dataclass's fields.
 
-    name = ""
-    kind = -1
+    A subclass sets ``name`` (how scenarios name it; register it, see docs/extending.md),
+    ``state_size`` S, and gives :meth:`step` or ``compiled_step`` (or both, computing the same
+    numbers), with :meth:`params` packing its gains for the compiled form.
 
-    def packed(self, nominal: RobotParams | None = None) -> np.ndarray:
-        """The gains packed for the compiled kernel, shape (_G_SIZE,). ``nominal`` (the
-        controller's robot model) resolves gains derived from it (ASMDC's c_max)."""
-        g = np.zeros(_G_SIZE)
-        g[_G_CMAX] = g[_G_CMAX2] = np.inf
-        return g
+    Class attributes
+    ----------------
+    name : str
+        The registered name.
+    state_size : int
+        S, the columns of the state array.
+    record : dict of str to int
+        Which state columns fill the time series' ``c1``, ``c2`` (adaptive gains) and ``s1``,
+        ``s2`` (sliding variables), read after each step; columns not named are 0.
+    follows_command : bool
+        The plant's velocity is set to the command (ideal velocity tracking): no torque acts.
+    compiled_step : numba function or None
+        ``compiled_step(params, nu_c, dnu_c, nu, state, nominal, dt) -> (tau, new_state)``, see
+        the module docstring.
+    """
 
-    def initial_state(self, n: int) -> DynamicState:
-        """Zero integral and the initial adaptive gains, for N runs."""
-        return DynamicState(np.zeros((n, 2)), np.zeros((n, 2)))
+    name: ClassVar[str] = ""
+    state_size: ClassVar[int] = 0
+    record: ClassVar[dict] = {}
+    follows_command: ClassVar[bool] = False
+    compiled_step: ClassVar = None
 
-    def step(self, nu_c, dnu_c, nu, state: DynamicState, dt: float, nominal: RobotParams):
-        """Torques for N runs: returns (tau (N, 2), new DynamicState, S (N, 2)).
+    def params(self, nominal: RobotParams) -> np.ndarray:
+        """The gains packed for ``compiled_step``, shape (P,): one run's row of its ``params``.
+        ``nominal`` resolves gains derived from the model (ASMDC's c_max)."""
+        return np.zeros(0)
+
+    def initial_state(self, n: int) -> np.ndarray:
+        """The state of N runs before the first period, shape (N, S)."""
+        return np.zeros((n, self.state_size))
+
+    def held_on_saturation(self) -> tuple[int, ...]:
+        """State columns kept at their previous values in a period in which a wheel's torque
+        was limited (conditional integration: the error then comes from the limit, and
+        learning from it winds the state up)."""
+        return ()
+
+    def scales_to_limits(self) -> bool:
+        """Whether a torque demand beyond the drive's limits (at the measured wheel speeds) is
+        scaled as a whole, both wheels by one factor, before the drive clips it
+        (:func:`wmrlab.control.robot.scale_to_limits`)."""
+        return False
+
+    def step(self, nu_c, dnu_c, nu, state, nominal: RobotParams, dt: float):
+        """Torques for N runs: returns (tau (N, 2), new state (N, S)).
 
         ``nu_c``, ``dnu_c``, ``nu``: (N, 2) command, its rate and the measured velocity;
-        ``dt`` the controller period, s; ``nominal`` the controller's robot model.
+        ``state`` (N, S); ``nominal`` the controller's robot model; ``dt`` the period, s.
+        This default calls ``compiled_step``.
         """
-        tau, integral, c, S = dynamic_step(
-            self.kind,
-            self.packed(nominal),
-            np.asarray(nu_c, float),
-            np.asarray(dnu_c, float),
-            np.asarray(nu, float),
-            state.integral,
-            state.c,
-            dt,
-            nominal.m,
-            nominal.I,
-            nominal.R,
-            nominal.r,
+        kernel = compiled_step_of(self)
+        if kernel is None:
+            raise NotImplementedError(
+                f"controller {self.name!r} defines neither step nor compiled_step"
+            )
+        nu = np.ascontiguousarray(nu, float)
+        params = np.ascontiguousarray(np.tile(self.params(nominal), (nu.shape[0], 1)), float)
+        return kernel(
+            params,
+            np.ascontiguousarray(nu_c, float),
+            np.ascontiguousarray(dnu_c, float),
+            nu,
+            np.ascontiguousarray(state, float),
+            nominal_vector(nominal),
+            float(dt),
         )
-        return tau, DynamicState(integral, c), S
 
     def gains(self) -> dict:
         """The gains as a plain dict (for config files)."""
@@ -228,7 +351,8 @@ class Ideal(DynamicController):
     """The robot follows the kinematic command exactly (no dynamics)."""
 
     name = "ideal"
-    kind = IDEAL
+    follows_command = True
+    compiled_step = ideal_step
 
 
 @dataclass(frozen=True)
@@ -240,7 +364,8 @@ class KinematicPI(DynamicController):
     """
 
     name = "kinematic-pi"
-    kind = KINEMATIC_PI
+    state_size = 2
+    compiled_step = kinematic_pi_step
     kp: float = 0.3
     ki: float = 3.0
 
@@ -248,10 +373,8 @@ class KinematicPI(DynamicController):
         _positive(self.name, "kp", self.kp)
         _positive(self.name, "ki", self.ki, allow_zero=True)
 
-    def packed(self, nominal: RobotParams | None = None) -> np.ndarray:
-        g = super().packed(nominal)
-        g[_G_KP], g[_G_KI] = self.kp, self.ki
-        return g
+    def params(self, nominal: RobotParams) -> np.ndarray:
+        return np.array([self.kp, self.ki], dtype=float)
 
 
 @dataclass(frozen=True)
@@ -259,17 +382,16 @@ class ComputedTorque(DynamicController):
     """tau = E^-1 (nu_c' + beta e_c): SMDC with K = 0 (Fierro-Lewis style)."""
 
     name = "computed-torque"
-    kind = COMPUTED_TORQUE
+    state_size = 4
+    record = {"s1": 2, "s2": 3}
+    compiled_step = computed_torque_step
     beta: float = 5.0
 
     def __post_init__(self) -> None:
         _positive(self.name, "beta", self.beta)
 
-    def packed(self, nominal: RobotParams | None = None) -> np.ndarray:
-        g = super().packed(nominal)
-        g[_G_BETA] = self.beta
-        g[_G_EPS] = 1.0
-        return g
+    def params(self, nominal: RobotParams) -> np.ndarray:
+        return np.array([self.beta], dtype=float)
 
 
 @dataclass(frozen=True)
@@ -277,7 +399,9 @@ class SMDC(DynamicController):
     """Sliding-mode dynamic controller with fixed switching gains K = (k_v, k_omega)."""
 
     name = "smdc"
-    kind = SMDC_KIND
+    state_size = 4
+    record = {"s1": 2, "s2": 3}
+    compiled_step = smdc_step
     beta: float = 5.0
     eps: float = 0.05
     K: tuple[float, float] = (2.0, 2.0)
@@ -287,11 +411,8 @@ class SMDC(DynamicController):
         _positive(self.name, "eps", self.eps)
         object.__setattr__(self, "K", _pair(self.name, "K", self.K, allow_zero=True))
 
-    def packed(self, nominal: RobotParams | None = None) -> np.ndarray:
-        g = super().packed(nominal)
-        g[_G_BETA], g[_G_EPS] = self.beta, self.eps
-        g[_G_K1], g[_G_K2] = self.K
-        return g
+    def params(self, nominal: RobotParams) -> np.ndarray:
+        return np.array([self.beta, self.eps, *self.K], dtype=float)
 
 
 @dataclass(frozen=True)
@@ -318,7 +439,9 @@ class ASMDC(DynamicController):
     """
 
     name = "asmdc"
-    kind = ASMDC_KIND
+    state_size = 6
+    record = {"c1": 2, "c2": 3, "s1": 4, "s2": 5}
+    compiled_step = asmdc_step
     beta: float = 5.0
     eps: float = 0.05
     rho: tuple[float, float] = (50.0, 50.0)
@@ -385,23 +508,31 @@ class ASMDC(DynamicController):
             c_max = (math.inf, math.inf)
         return {"dead_zone": dead_zone, "sigma": sigma, "c_max": c_max}
 
-    def packed(self, nominal: RobotParams | None = None) -> np.ndarray:
-        g = super().packed(nominal)
+    def params(self, nominal: RobotParams) -> np.ndarray:
         law = self.law(nominal)
-        g[_G_BETA], g[_G_EPS] = self.beta, self.eps
-        g[_G_RHO1], g[_G_RHO2] = self.rho
-        g[_G_C01], g[_G_C02] = self.c0
-        g[_G_SIGMA] = law["sigma"]
-        g[_G_CMAX], g[_G_CMAX2] = law["c_max"]
-        g[_G_DEADZONE] = self.eps if law["dead_zone"] else 0.0
-        # Adaptation hold while a wheel's torque is limited (applied in wmrlab.control.robot).
-        g[_G_FREEZE] = 1.0 if self.adaptation == "bounded" else 0.0
-        # Direction-preserving torque scaling at the limit (applied in wmrlab.control.robot).
-        g[_G_SCALE] = 1.0 if self.adaptation == "bounded" else 0.0
-        return g
+        return np.array(
+            [
+                self.beta,
+                self.eps,
+                *self.rho,
+                *self.c0,
+                law["sigma"],
+                *law["c_max"],
+                self.eps if law["dead_zone"] else 0.0,
+            ],
+            dtype=float,
+        )
 
-    def initial_state(self, n: int) -> DynamicState:
-        return DynamicState(np.zeros((n, 2)), np.tile(np.asarray(self.c0, float), (n, 1)))
+    def initial_state(self, n: int) -> np.ndarray:
+        state = np.zeros((n, self.state_size))
+        state[:, 2:4] = self.c0
+        return state
+
+    def held_on_saturation(self) -> tuple[int, ...]:
+        return (2, 3) if self.adaptation == "bounded" else ()
+
+    def scales_to_limits(self) -> bool:
+        return self.adaptation == "bounded"
 
     def gains(self) -> dict:
         out = super().gains()
@@ -415,26 +546,26 @@ class ASMDC(DynamicController):
         return out
 
 
-#: Registered dynamic controllers: name -> class (construct with keyword gains).
-CONTROLLERS: dict[str, type[DynamicController]] = {
-    cls.name: cls for cls in (Ideal, KinematicPI, ComputedTorque, SMDC, ASMDC)
-}
+#: The dynamic controllers this package defines (registered by name by the experiments).
+BUILTIN_CONTROLLERS: tuple[type[DynamicController], ...] = (
+    Ideal,
+    KinematicPI,
+    ComputedTorque,
+    SMDC,
+    ASMDC,
+)
 
 
-def make_controller(name: str, **gains) -> DynamicController:
-    """Build a registered controller from its name and gains, checking both."""
-    if name not in CONTROLLERS:
-        raise ControlConfigError(
-            f"unknown controller {name!r}, expected one of {sorted(CONTROLLERS)}"
-        )
-    cls = CONTROLLERS[name]
+def build_controller(cls: type[DynamicController], **gains) -> DynamicController:
+    """A controller of class ``cls`` from keyword gains, checking the gain names and values
+    (ControlConfigError naming the controller and the gain)."""
     allowed = {f.name for f in fields(cls)}
     for key in gains:
         if key not in allowed:
             raise ControlConfigError(
-                f"controller {name!r} has no gain {key!r}, expected one of {sorted(allowed)}"
+                f"controller {cls.name!r} has no gain {key!r}, expected one of {sorted(allowed)}"
             )
     try:
         return cls(**gains)
     except TypeError as exc:  # e.g. a list where a number is expected
-        raise ControlConfigError(f"controller {name!r}: {exc}") from None
+        raise ControlConfigError(f"controller {cls.name!r}: {exc}") from None

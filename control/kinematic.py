@@ -1,13 +1,26 @@
-"""Posture error and the Kanayama-type kinematic controller (docs/model.md, "Kinematic law").
+"""Posture error, the kinematic-law protocol and the Kanayama-type law (docs/model.md,
+"Kinematic law").
+
+A kinematic law runs on the host, once per observation: from the estimated posture q (N, 3)
+(x, y, theta in the field frame, m and rad), the estimated velocity nu (N, 2) (m/s, rad/s) and
+the reference row ``ref`` (7,) at the instant the command applies (x_r, y_r, theta_r, v_r,
+omega_r, dv_r, domega_r) it gives the velocity command nu_c (N, 2) and, if it can, its
+analytic rate nu_c' (N, 2). A law is a frozen dataclass of its gains (:class:`KinematicLaw`)
+with :meth:`KinematicLaw.command` in plain Python and/or ``compiled_command``, a numba function
+``compiled_command(params, q, nu, ref, rate) -> (nu_c, dnu_c)`` (``params`` (N, P) the packed
+gains per run, :meth:`KinematicLaw.params`; ``rate`` whether to compute nu_c'), which an
+ideal-sensing run compiles into its loop.
 
 All functions take a leading batch axis: postures (N, 3), velocities (N, 2), reference scalars
-per run (N,). They are compiled with numba so the per-step call costs about a microsecond.
+per run (N,).
 """
 
 from __future__ import annotations
 
+import inspect
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import ClassVar
 
 import numpy as np
 from numba import njit
@@ -17,13 +30,73 @@ from wmrlab.control.errors import ControlConfigError
 #: Largest gain accepted (1/s, 1/m^2, 1/m): far beyond any stable design; larger values only
 #: make the command overflow.
 MAX_GAIN = 1e6
-#: Longest feedforward preview window, s (KanayamaGains.preview).
+#: Longest feedforward preview window, s (Kanayama.preview).
 MAX_PREVIEW = 10.0
 
 
 @dataclass(frozen=True)
-class KanayamaGains:
-    """Gains of v_c = v_r cos e3 + k1 e1, omega_c = omega_r + k2 v_r e2 + k3 v_r sin e3.
+class KinematicLaw:
+    """Base class of kinematic laws: the gains are the dataclass's fields.
+
+    Class attributes
+    ----------------
+    name : str
+        The registered name.
+    analytic_rate : bool
+        The law gives its command's rate itself (``command_rate = "analytic"``); otherwise the
+        robot differentiates the command (``"filtered-difference"``) or takes zero.
+    compiled_command : numba function or None
+        ``compiled_command(params, q, nu, ref, rate) -> (nu_c, dnu_c)``, see the module
+        docstring.
+    """
+
+    name: ClassVar[str] = ""
+    analytic_rate: ClassVar[bool] = False
+    compiled_command: ClassVar = None
+
+    def params(self) -> np.ndarray:
+        """The gains packed for ``compiled_command``, shape (P,): one run's row of ``params``."""
+        return np.zeros(0)
+
+    def preview_window(self) -> float:
+        """Width (s) of the centred window over which the reference's feedforward velocities
+        are averaged before they reach the law (0: the reference as it is)."""
+        return 0.0
+
+    def command(self, q, nu, ref, rate: bool):
+        """(nu_c (N, 2), dnu_c (N, 2)) from postures q (N, 3), velocities nu (N, 2) and the
+        reference row ``ref`` (7,); dnu_c is zero unless ``rate``. This default calls
+        ``compiled_command``."""
+        kernel = compiled_command_of(self)
+        if kernel is None:
+            raise NotImplementedError(
+                f"kinematic law {self.name!r} defines neither command nor compiled_command"
+            )
+        q = np.ascontiguousarray(q, float)
+        params = np.ascontiguousarray(np.tile(self.params(), (q.shape[0], 1)), float)
+        return kernel(
+            params,
+            q,
+            np.ascontiguousarray(nu, float),
+            np.ascontiguousarray(ref, float),
+            bool(rate),
+        )
+
+    def gains(self) -> dict:
+        """The gains as a plain dict (for config files)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def compiled_command_of(law):
+    """The law's ``compiled_command`` as its class holds it (None if it has none)."""
+    cls = law if isinstance(law, type) else type(law)
+    return inspect.getattr_static(cls, "compiled_command", None)
+
+
+@dataclass(frozen=True)
+class Kanayama(KinematicLaw):
+    """Kanayama's tracking law: v_c = v_r cos e3 + k1 e1, omega_c = omega_r + k2 v_r e2 +
+    k3 v_r sin e3 (the paper's eq. 7).
 
     k1 in 1/s, k2 in 1/m^2, k3 in 1/m. Linearised on a straight line at speed v_r, the lateral
     loop has natural frequency v_r sqrt(k2) and damping k3 / (2 sqrt(k2)).
@@ -36,6 +109,8 @@ class KanayamaGains:
     with a torque limit can follow it, and starts turning half the window before the corner.
     """
 
+    name = "kanayama"
+    analytic_rate = True
     k1: float = 2.0
     k2: float = 4.0
     k3: float = 3.0
@@ -65,6 +140,12 @@ class KanayamaGains:
                     f"kinematic gain {name} = {value!r} is invalid, must be a finite number > 0 "
                     f"and <= {MAX_GAIN:g}"
                 )
+
+    def params(self) -> np.ndarray:
+        return np.array([self.k1, self.k2, self.k3], dtype=float)
+
+    def preview_window(self) -> float:
+        return float(self.preview)
 
 
 @njit(cache=True)
@@ -240,3 +321,42 @@ def kanayama_command(q, nu, ref, k1, k2, k3, analytic_rate):
                 e1, e2, e3, nu[i, 0], nu[i, 1], v_r, w_r, ref[5], ref[6], k1, k2, k3
             )
     return e, nu_c, dnu_c
+
+
+@njit(cache=True)
+def kanayama_law(params, q, nu, ref, rate):
+    """:func:`kanayama_command` as a compiled law: params (N, 3) = (k1, k2, k3) per run; returns
+    (nu_c (N, 2), dnu_c (N, 2))."""
+    n = q.shape[0]
+    nu_c = np.empty((n, 2))
+    dnu_c = np.zeros((n, 2))
+    v_r, w_r = ref[3], ref[4]
+    for i in range(n):
+        k1, k2, k3 = params[i, 0], params[i, 1], params[i, 2]
+        e1, e2, e3 = _error1(q[i, 0], q[i, 1], q[i, 2], ref[0], ref[1], ref[2])
+        nu_c[i, 0], nu_c[i, 1] = _command1(e1, e2, e3, v_r, w_r, k1, k2, k3)
+        if rate:
+            dnu_c[i, 0], dnu_c[i, 1] = _command_rate1(
+                e1, e2, e3, nu[i, 0], nu[i, 1], v_r, w_r, ref[5], ref[6], k1, k2, k3
+            )
+    return nu_c, dnu_c
+
+
+Kanayama.compiled_command = kanayama_law
+
+#: The kinematic laws this package defines (registered by name by the experiments).
+BUILTIN_LAWS: tuple[type[KinematicLaw], ...] = (Kanayama,)
+
+
+def build_law(cls: type[KinematicLaw], **gains) -> KinematicLaw:
+    """A law of class ``cls`` from keyword gains, checking the gain names (ControlConfigError)."""
+    allowed = {f.name for f in fields(cls)}
+    for key in gains:
+        if key not in allowed:
+            raise ControlConfigError(
+                f"kinematic law {cls.name!r} has no gain {key!r}, expected one of {sorted(allowed)}"
+            )
+    try:
+        return cls(**gains)
+    except TypeError as exc:
+        raise ControlConfigError(f"kinematic law {cls.name!r}: {exc}") from None

@@ -17,9 +17,15 @@ Drive model (parameters in :class:`wmrlab.control.params.RobotParams`, packed by
 
 Torque and friction are held over the period (zero-order hold), like the controller's output.
 
-With the ASMDC's bounded law the controller also knows the drive's limits: before the plant's
-clip, a demand outside the range of the wheel speeds it measures is scaled as a whole
-(:func:`scale_to_limits`), so the plant's clip then has (almost) nothing left to cut.
+A controller that asks for it (``DynamicController.scales_to_limits``, the ASMDC's bounded law)
+also knows the drive's limits: before the plant's clip, a demand outside the range of the wheel
+speeds it measures is scaled as a whole (:func:`scale_to_limits`), so the plant's clip then has
+(almost) nothing left to cut. A controller may also name state columns held while a wheel is
+at its limit (``DynamicController.held_on_saturation``).
+
+:func:`robot_step` calls the controller's compiled step by the global name ``controller_step``;
+:func:`robot_step_for` gives the copy of it bound to one controller's
+(:func:`wmrlab.control.compiled.specialise`).
 """
 
 from __future__ import annotations
@@ -27,7 +33,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from wmrlab.control.dynamic import _G_FREEZE, _G_SCALE, IDEAL, dynamic_step
+from wmrlab.control.compiled import source_key, specialise
+from wmrlab.control.dynamic import compiled_step_of
 from wmrlab.control.model import plant_step
 from wmrlab.control.params import GRAVITY
 
@@ -111,68 +118,113 @@ def scale_to_limits(tau, nu_meas, tau_max, w0, R, r, sat):
 
 @njit(cache=True)
 def robot_step(
-    kind,
-    g,
+    params,
     nu_c,
     dnu_c,
     nu_meas,
     x,
-    integral,
-    c,
+    state,
     d,
     dt,
-    nom_m,
-    nom_I,
-    R,
-    r,
+    nominal,
     true_m,
     true_I,
     drive,
     n_sub,
+    hold,
+    scale,
+    follows,
 ):
-    """Advance N robots by one controller period ``dt`` (s).
+    """Advance N robots by one controller period ``dt`` (s), the controller being the compiled
+    step bound to the name ``controller_step`` (see :func:`robot_step_for`).
 
     Parameters
     ----------
-    kind, g : int, ndarray
-        Controller kind code and packed gains (see :mod:`wmrlab.control.dynamic`).
+    params : ndarray of shape (N, P)
+        The controller's packed gains, one row per run.
     nu_c, dnu_c : ndarray of shape (N, 2)
         Command (v_c, omega_c) held by the robot and its rate.
     nu_meas : ndarray of shape (N, 2)
         Measured velocity (from the encoders), m/s and rad/s.
     x : ndarray of shape (N, 5)
         True plant state at the start of the period.
-    integral, c : ndarray of shape (N, 2)
+    state : ndarray of shape (N, S)
         Controller state.
     d : ndarray of shape (N, 2)
         External disturbance over the period, nu' units.
-    nom_m, nom_I : float
-        The controller's model; ``true_m``, ``true_I`` the plant's.
+    nominal : ndarray of shape (4,)
+        The controller's model (m, I, R, r); ``true_m``, ``true_I`` the plant's mass and
+        inertia (R and r are the model's too: the geometry is known).
     drive : ndarray of shape (7,)
         Actuator limits and friction, :meth:`wmrlab.control.params.RobotParams.drive`.
     n_sub : int
         Plant sub-steps per period.
+    hold : ndarray of shape (S,)
+        1.0 for the state columns kept while a wheel's torque is limited, else 0.0.
+    scale, follows : bool
+        Scale a demand beyond the limits as a whole; the plant follows the command exactly.
 
     Returns
     -------
     x_new : (N, 5)
     tau : (N, 2)
         Motor torques applied (after the actuator limit), N m.
-    integral, c : (N, 2)
-    S : (N, 2)
+    state : (N, S)
     sat : (N, 2)
         1.0 where the wheel's torque was limited in this period, else 0.0.
     tau_f : (N, 2)
-        Friction torque on each wheel over the period, N m (zero for ``ideal``).
+        Friction torque on each wheel over the period, N m (zero when ``follows``).
     """
-    c_old = c
-    tau, integral, c, S = dynamic_step(
-        kind, g, nu_c, dnu_c, nu_meas, integral, c, dt, nom_m, nom_I, R, r
+    tau, new_state = controller_step(params, nu_c, dnu_c, nu_meas, state, nominal, dt)  # noqa: F821
+    return apply_torque(
+        tau,
+        state,
+        new_state,
+        nu_c,
+        nu_meas,
+        x,
+        d,
+        dt,
+        nominal,
+        true_m,
+        true_I,
+        drive,
+        n_sub,
+        hold,
+        scale,
+        follows,
     )
+
+
+@njit(cache=True)
+def apply_torque(
+    tau,
+    state,
+    new_state,
+    nu_c,
+    nu_meas,
+    x,
+    d,
+    dt,
+    nominal,
+    true_m,
+    true_I,
+    drive,
+    n_sub,
+    hold,
+    scale,
+    follows,
+):
+    """The drive and the plant over one period, from the controller's torque demand ``tau``
+    (N, 2) and its state before (``state``) and after (``new_state``) the period: the
+    limits (scaled as a whole first if ``scale``), the held state columns, friction and the
+    plant. Returns what :func:`robot_step` returns; ``tau`` and ``new_state`` are changed in
+    place."""
     n = x.shape[0]
+    R, r = nominal[2], nominal[3]
     tau_max, w0 = drive[_D_TAU_MAX], drive[_D_W0]
     sat = np.zeros((n, 2))
-    if g[_G_SCALE] > 0.0:
+    if scale:
         scale_to_limits(tau, nu_meas, tau_max, w0, R, r, sat)
     for i in range(n):
         for j in range(2):
@@ -187,16 +239,13 @@ def robot_step(
             elif tau[i, j] < lo:
                 tau[i, j] = lo
                 sat[i, j] = 1.0
-    if g[_G_FREEZE] > 0.0:
-        # Adaptation hold: while a wheel is at its limit the tracking error grows because the
-        # torque is clipped, not because the switching gain is too small; learning from it
-        # would only wind the gains up.
-        for i in range(n):
-            if sat[i, 0] > 0.0 or sat[i, 1] > 0.0:
-                c[i, 0] = c_old[i, 0]
-                c[i, 1] = c_old[i, 1]
+    for i in range(n):
+        if sat[i, 0] > 0.0 or sat[i, 1] > 0.0:
+            for j in range(hold.shape[0]):
+                if hold[j] > 0.0:
+                    new_state[i, j] = state[i, j]
     tau_f = np.zeros((n, 2))
-    if kind == IDEAL:
+    if follows:
         # The velocity equals the command over the whole period: no torque acts on the plant.
         x_in = x.copy()
         for i in range(n):
@@ -214,4 +263,75 @@ def robot_step(
         x_new = plant_step(x, total, d, true_m, true_I, R, r, drive[_D_W_MAX], dt, n_sub)
     else:
         x_new = plant_step(x, tau, d, true_m, true_I, R, r, drive[_D_W_MAX], dt, n_sub)
-    return x_new, tau, integral, c, S, sat, tau_f
+    return x_new, tau, new_state, sat, tau_f
+
+
+_SPECIALISED: dict = {}
+
+
+def robot_step_for(controller):
+    """:func:`robot_step` compiled with the controller's ``compiled_step`` (one copy per step
+    function, cached by numba between processes)."""
+    kernel = compiled_step_of(controller)
+    if kernel is None:
+        raise TypeError(f"controller {controller.name!r} has no compiled_step")
+    found = _SPECIALISED.get(kernel)
+    if found is None:
+        found = _SPECIALISED[kernel] = specialise(
+            robot_step, source_key(kernel), controller_step=kernel
+        )
+    return found
+
+
+def controller_flags(controller, nominal) -> tuple:
+    """(params row (P,), hold (S,), scale, follows) of a controller, as :func:`robot_step` takes
+    them (the params row to be tiled over the runs)."""
+    hold = np.zeros(controller.state_size)
+    for j in controller.held_on_saturation():
+        hold[j] = 1.0
+    return (
+        np.ascontiguousarray(controller.params(nominal), float),
+        hold,
+        bool(controller.scales_to_limits()),
+        bool(controller.follows_command),
+    )
+
+
+def step_robot(
+    controller,
+    nominal,
+    nu_c,
+    dnu_c,
+    nu_meas,
+    x,
+    state,
+    d,
+    dt: float,
+    true_m: float | None = None,
+    true_I: float | None = None,
+    n_sub: int = 1,
+):
+    """One period of N robots from Python: :func:`robot_step` bound to ``controller`` (which
+    must have a ``compiled_step``), with its gains and options; the plant's mass and inertia
+    default to the nominal model's (``nominal``, a RobotParams, whose drive is used too).
+    Returns (x_new, tau, state, sat, tau_f) as :func:`robot_step`."""
+    params, hold, scale, follows = controller_flags(controller, nominal)
+    n = np.asarray(x).shape[0]
+    return robot_step_for(controller)(
+        np.ascontiguousarray(np.tile(params, (n, 1)), float),
+        np.ascontiguousarray(nu_c, float),
+        np.ascontiguousarray(dnu_c, float),
+        np.ascontiguousarray(nu_meas, float),
+        np.ascontiguousarray(x, float),
+        np.ascontiguousarray(state, float),
+        np.ascontiguousarray(d, float),
+        float(dt),
+        np.array([nominal.m, nominal.I, nominal.R, nominal.r], dtype=float),
+        float(nominal.m if true_m is None else true_m),
+        float(nominal.I if true_I is None else true_I),
+        np.ascontiguousarray(nominal.drive(), float),
+        int(n_sub),
+        hold,
+        scale,
+        follows,
+    )

@@ -6,8 +6,9 @@ paper's, the field round rectangle) are sequences of constant-(v, omega) segment
 closed form at segment boundaries, so evaluation at any t has no drift. Smooth ones (circle,
 figure-eight) are closed-form curves.
 
-Trajectories are registered by name in :data:`TRAJECTORIES`; :func:`make_trajectory` builds one
-from its name and keyword parameters.
+A trajectory of one's own is a :class:`Trajectory` subclass (implement :meth:`Trajectory.evaluate`;
+registered by name for scenarios, see docs/extending.md). :data:`BUILTIN_TRAJECTORIES` are this
+package's, by name; :func:`build_trajectory` builds one from a factory and keyword parameters.
 """
 
 from __future__ import annotations
@@ -413,8 +414,8 @@ def figure_eight(a: float = 1.1, b: float = 1.6, period: float = 30.0) -> Trajec
     return FigureEight(a=a, b=b, period=period)
 
 
-#: Registered references: name -> factory taking keyword parameters.
-TRAJECTORIES: dict[str, Callable[..., Trajectory]] = {
+#: The references this package defines: name -> factory taking keyword parameters.
+BUILTIN_TRAJECTORIES: dict[str, Callable[..., Trajectory]] = {
     "paper-straight": paper_straight,
     "paper-round-rectangle": paper_round_rectangle,
     "field-round-rectangle": field_round_rectangle,
@@ -423,17 +424,30 @@ TRAJECTORIES: dict[str, Callable[..., Trajectory]] = {
 }
 
 
-def make_trajectory(name: str, **params) -> Trajectory:
-    """Build a registered trajectory, checking the name and parameter names."""
-    if name not in TRAJECTORIES:
-        raise ControlConfigError(
-            f"unknown trajectory {name!r}, expected one of {sorted(TRAJECTORIES)}"
-        )
-    factory = TRAJECTORIES[name]
-    allowed = set(inspect.signature(factory).parameters)
-    for key in params:
-        if key not in allowed:
-            raise ControlConfigError(
-                f"trajectory {name!r} has no parameter {key!r}, expected one of {sorted(allowed)}"
-            )
+def build_trajectory(factory: Callable[..., Trajectory], name: str, **params) -> Trajectory:
+    """``factory(**params)``, checking the parameter names against the factory's signature
+    (ControlConfigError naming the trajectory and the parameter)."""
+    try:
+        allowed = set(inspect.signature(factory).parameters)
+    except (TypeError, ValueError):
+        allowed = None
+    if allowed is not None and not any(
+        p.kind is inspect.Parameter.VAR_KEYWORD
+        for p in inspect.signature(factory).parameters.values()
+    ):
+        for key in params:
+            if key not in allowed:
+                raise ControlConfigError(
+                    f"trajectory {name!r} has no parameter {key!r}, expected one of "
+                    f"{sorted(allowed)}"
+                )
     return factory(**params)
+
+
+def make_trajectory(name: str, **params) -> Trajectory:
+    """One of this package's trajectories (:data:`BUILTIN_TRAJECTORIES`) by name."""
+    if name not in BUILTIN_TRAJECTORIES:
+        raise ControlConfigError(
+            f"unknown trajectory {name!r}, expected one of {sorted(BUILTIN_TRAJECTORIES)}"
+        )
+    return build_trajectory(BUILTIN_TRAJECTORIES[name], name, **params)

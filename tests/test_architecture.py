@@ -174,7 +174,7 @@ def test_the_rules_see_imports():
     # The walker must find the imports it judges: these modules import our packages.
     found = {
         module.split(".")[1]
-        for name in ("studies/run_folder.py", "cli/render.py")
+        for name in ("sim/tables.py", "cli/render.py")
         for _, module in _imports(ROOT / "experiments" / name)
         if module.startswith("wmrlab.")
     }

@@ -299,9 +299,10 @@ def predict(state: FilterState, t: float, cfg: TrackerConfig) -> FilterState:
 def initialise(
     t: float,
     pose: np.ndarray,
-    sigma: np.ndarray,
+    sigma: np.ndarray | None,
     cfg: TrackerConfig,
     velocity: np.ndarray | None = None,
+    covariance: np.ndarray | None = None,
 ) -> FilterState:
     """A state from a first camera pose.
 
@@ -311,15 +312,23 @@ def initialise(
         Time of the pose, seconds.
     pose : ndarray of shape (3,)
         ``(x, y, theta)``: m, m, rad.
-    sigma : ndarray of shape (3,)
+    sigma : ndarray of shape (3,) or None
         Standard deviations of the pose (m, m, rad).
     cfg : TrackerConfig
     velocity : ndarray of shape (2,), optional
         Known ``(v, omega)`` (e.g. from the previous estimate), else zero with the prior
         uncertainty.
+    covariance : ndarray of shape (3, 3), optional
+        The pose's full covariance, in place of ``sigma``.
     """
     vel = np.zeros(2) if velocity is None else np.asarray(velocity, dtype=np.float64)
     mean = np.concatenate([np.asarray(pose, dtype=np.float64), vel])
+    if covariance is not None:
+        cov = np.zeros((5, 5))
+        cov[:3, :3] = covariance
+        cov[3, 3] = cfg.initial_speed_sigma**2
+        cov[4, 4] = cfg.initial_turn_rate_sigma**2
+        return FilterState(float(t), mean, cov, float(t), 0)
     cov = np.diag(
         np.concatenate(
             [
@@ -363,18 +372,30 @@ def update_pose(
     accepted : bool
         False if the pose failed the gate (the state is then only predicted).
     """
-    pose = np.asarray(pose, dtype=np.float64)
     sigma = np.asarray(sigma, dtype=np.float64)
+    return _update_pose(state, t, pose, sigma, None, cfg)
+
+
+def update_pose_covariance(
+    state: FilterState, t: float, pose: np.ndarray, covariance: np.ndarray, cfg: TrackerConfig
+) -> tuple[FilterState, bool]:
+    """:func:`update_pose` with the pose's full (3, 3) covariance (m^2, m rad, rad^2) in place
+    of its standard deviations."""
+    return _update_pose(state, t, pose, None, np.asarray(covariance, dtype=np.float64), cfg)
+
+
+def _update_pose(state, t, pose, sigma, covariance, cfg) -> tuple[FilterState, bool]:
+    pose = np.asarray(pose, dtype=np.float64)
     prior = predict(state, t, cfg)
     lost = prior.last_pose_t is None or t - prior.last_pose_t > cfg.coast_time
     if not prior.initialised or lost or prior.n_gated >= cfg.reinit_after:
         vel = None if not prior.initialised or lost else prior.mean[3:]
-        return initialise(t, pose, sigma, cfg, vel), True
+        return initialise(t, pose, sigma, cfg, vel, covariance), True
     H = np.zeros((3, 5))
     H[0, 0] = H[1, 1] = H[2, 2] = 1.0
     innov = pose - prior.mean[:3]
     innov[2] = float(wrap_angle(innov[2]))
-    R = np.diag(sigma**2)
+    R = np.diag(sigma**2) if covariance is None else covariance
     S = H @ prior.cov @ H.T + R
     d2 = float(innov @ np.linalg.solve(S, innov))
     if d2 > cfg.gate**2:

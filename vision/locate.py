@@ -219,6 +219,11 @@ class MarkerLocator:
                 searches[marker_id] = "full"
         return FrameResult(t, found, tuple(rejected), searches, rois)
 
+    def estimate(self, image, t=None, predictions=None) -> FrameResult:
+        """:meth:`locate`, under the name of the estimator protocol
+        (:mod:`wmrlab.vision.estimator`)."""
+        return self.locate(image, t, predictions)
+
     def _measure(self, detections, t, found, rejected) -> None:
         for det in detections:
             marker = self.by_id.get(det.marker_id)

@@ -82,6 +82,10 @@ class MarkerMeasurement:
         """``(x, y, theta)``, ndarray of shape (3,): metres, metres, radians."""
         return np.array([self.x, self.y, self.theta])
 
+    #: No covariance of its own: the tracker scales its standard deviations by ``residual_px``
+    #: (the estimator protocol, :mod:`wmrlab.vision.estimator`).
+    covariance = None
+
 
 def wrap_angle(angle):
     """Angle(s) wrapped to ``(-pi, pi]``, radians."""

@@ -40,8 +40,10 @@ from wmrlab.vision.ekf import (
     predict,
     update_odometry,
     update_pose,
+    update_pose_covariance,
 )
 from wmrlab.vision.errors import VisionError
+from wmrlab.vision.estimator import checked_covariance, checked_pose
 from wmrlab.vision.locate import FrameResult, MarkerLocator
 from wmrlab.vision.markers import MarkerSpec
 from wmrlab.vision.params import DetectorParams
@@ -75,7 +77,8 @@ class LoggedMeasurement:
     t : float
         Time it belongs to, seconds.
     kind : str
-        ``"pose"`` (``values`` = x, y, theta, sigma_x, sigma_y, sigma_theta) or
+        ``"pose"`` (``values`` = x, y, theta, sigma_x, sigma_y, sigma_theta), ``"pose-cov"``
+        (``values`` = x, y, theta and the 9 entries of its covariance, row by row) or
         ``"odometry"`` (``values`` = v, omega).
     values : tuple of float
     """
@@ -113,7 +116,13 @@ class PoseTracker:
         """The state after the latest measurement."""
         return self.states[-1] if self.states else self.base
 
-    def add_pose(self, t: float, pose: np.ndarray, sigma: np.ndarray | None = None) -> bool:
+    def add_pose(
+        self,
+        t: float,
+        pose: np.ndarray,
+        sigma: np.ndarray | None = None,
+        covariance: np.ndarray | None = None,
+    ) -> bool:
         """Add a camera pose measured at time ``t`` (exposure mid-time).
 
         Parameters
@@ -124,6 +133,8 @@ class PoseTracker:
             ``(x, y, theta)``: m, m, rad.
         sigma : ndarray of shape (3,), optional
             Standard deviations; the configured defaults if omitted.
+        covariance : ndarray of shape (3, 3), optional
+            The pose's full covariance (m^2, m rad, rad^2), in place of ``sigma``.
 
         Returns
         -------
@@ -131,6 +142,13 @@ class PoseTracker:
             True if the pose was fused, False if it was gated out or older than the history.
         """
         cfg = self.config
+        if covariance is not None:
+            cov = checked_covariance(covariance, "?")
+            values = tuple(float(v) for v in np.concatenate([np.ravel(pose), cov.ravel()]))
+            if len(values) != 12 or not all(math.isfinite(v) for v in values[:3]):
+                raise VisionError(f"pose must be 3 finite numbers, got {values[:3]}")
+            index = self._insert(LoggedMeasurement(_time(t), "pose-cov", values))
+            return index is not None and self.accepted[index]
         if sigma is None:
             sigma = (cfg.position_sigma, cfg.position_sigma, cfg.heading_sigma)
         values = tuple(float(v) for v in np.concatenate([np.ravel(pose), np.ravel(sigma)]))
@@ -186,6 +204,9 @@ class PoseTracker:
             return update_pose(
                 state, m.t, np.array(m.values[:3]), np.array(m.values[3:]), self.config
             )
+        if m.kind == "pose-cov":
+            cov = np.array(m.values[3:]).reshape(3, 3)
+            return update_pose_covariance(state, m.t, np.array(m.values[:3]), cov, self.config)
         return update_odometry(state, m.t, m.values[0], m.values[1], self.config), True
 
     def _trim(self) -> int:
@@ -196,6 +217,19 @@ class PoseTracker:
             self.base = self.states[k - 1]
             del self.log[:k], self.states[:k], self.accepted[:k]
         return k
+
+
+@dataclass(frozen=True)
+class TrackSnapshot:
+    """One robot's filter state at a moment (:meth:`VisionTracker.snapshot`)."""
+
+    state: FilterState
+    config: TrackerConfig
+
+    def at(self, t: float) -> PoseEstimate:
+        """The estimate at ``t`` (s), predicted forward (never back before the state)."""
+        state = predict(self.state, max(float(t), self.state.t), self.config)
+        return estimate_from_state(state, self.config)
 
 
 def _time(t: float) -> float:
@@ -222,9 +256,13 @@ class VisionTracker:
     markers : iterable of MarkerSpec
         One marker per robot (distinct ids).
     params : DetectorParams, optional
-        Detector settings.
+        Detector settings (of the default estimator).
     config : TrackerConfig, optional
         Filter settings.
+    estimator : PoseEstimator, optional
+        What measures the poses in each image (:mod:`wmrlab.vision.estimator`); default the
+        project's :class:`~wmrlab.vision.locate.MarkerLocator` on ``camera``, ``markers`` and
+        ``params``.
 
     Examples
     --------
@@ -242,12 +280,21 @@ class VisionTracker:
         markers: Iterable[MarkerSpec],
         params: DetectorParams | None = None,
         config: TrackerConfig | None = None,
+        estimator=None,
     ):
-        self.locator = MarkerLocator(camera, markers, params)
+        markers = tuple(markers)
+        self.estimator = (
+            estimator if estimator is not None else MarkerLocator(camera, markers, params)
+        )
+        if not callable(getattr(self.estimator, "estimate", None)):
+            raise VisionError(
+                f"estimator {self.estimator!r:.60} has no estimate(image, t, predictions) method"
+            )
         self.config = config if config is not None else TrackerConfig()
-        self.trackers: dict[int, PoseTracker] = {
-            m.id: PoseTracker(self.config) for m in self.locator.markers
-        }
+        ids = [m.id for m in markers]
+        if not ids or len(set(ids)) != len(ids):
+            raise VisionError(f"marker ids must be distinct and at least one, got {ids}")
+        self.trackers: dict[int, PoseTracker] = {i: PoseTracker(self.config) for i in ids}
 
     def predictions(self, t: float) -> dict[int, np.ndarray]:
         """Predicted poses at ``t`` of the robots currently tracked or coasting."""
@@ -268,9 +315,23 @@ class VisionTracker:
             any the filter then rejects as outliers.
         """
         t = _time(t)
-        result = self.locator.locate(image, t, self.predictions(t))
-        for marker_id, meas in result.measurements.items():
-            self.trackers[marker_id].add_pose(t, meas.pose, self.measurement_sigma(meas))
+        result = self.estimator.estimate(image, t, self.predictions(t))
+        measurements = getattr(result, "measurements", None)
+        if not isinstance(measurements, dict):
+            raise VisionError(
+                f"estimator returned {type(result).__name__}, expected an object with a "
+                "'measurements' dict (marker id -> measurement)"
+            )
+        for marker_id, meas in measurements.items():
+            tracker = self.trackers.get(marker_id)
+            if tracker is None:
+                continue
+            pose = checked_pose(meas)
+            covariance = getattr(meas, "covariance", None)
+            if covariance is not None:
+                tracker.add_pose(t, pose, covariance=covariance)
+            else:
+                tracker.add_pose(t, pose, self.measurement_sigma(meas))
         return result
 
     def add_odometry(self, marker_id: int, t: float, v: float, omega: float) -> bool:
@@ -281,10 +342,17 @@ class VisionTracker:
         """Pose of robot ``marker_id`` at time ``t`` (s), see :meth:`PoseTracker.pose_at`."""
         return self._tracker(marker_id).pose_at(t)
 
+    def snapshot(self, marker_id: int) -> TrackSnapshot:
+        """The filter of robot ``marker_id`` as it is now (immutable): predicts it to any
+        later time without the tracker."""
+        tracker = self._tracker(marker_id)
+        return TrackSnapshot(tracker.state, tracker.config)
+
     def measurement_sigma(self, meas) -> np.ndarray:
-        """Standard deviations given to a camera pose: the configured ones, inflated when the
-        reprojection residual exceeds 0.3 px."""
-        k = max(1.0, meas.residual_px / 0.3)
+        """Standard deviations given to a camera pose without a covariance: the configured
+        ones, inflated when the reprojection residual exceeds 0.3 px (none given: 0)."""
+        residual = getattr(meas, "residual_px", None)
+        k = max(1.0, (0.0 if residual is None else float(residual)) / 0.3)
         cfg = self.config
         return np.array([cfg.position_sigma, cfg.position_sigma, cfg.heading_sigma]) * k
 

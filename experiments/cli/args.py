@@ -54,3 +54,10 @@ def finite_nonneg(text: str) -> float:
     if value < 0:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number >= 0")
     return value
+
+
+def merged_plugins(scenario, loaded) -> tuple | None:
+    """The scenario's plugins and those of ``--plugin`` (each once), or None when there are no
+    new ones (the scenario's are kept)."""
+    new = [p for p in loaded if p not in scenario.plugins]
+    return (*scenario.plugins, *new) if new else None

@@ -14,7 +14,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from wmrlab.experiments.cli.args import nonneg_int, positive_seconds
+from wmrlab.experiments.cli.args import merged_plugins, nonneg_int, positive_seconds
 from wmrlab.experiments.config.load import resolve_scenario
 from wmrlab.experiments.outputs.folder import OutputFolder, unique_default
 from wmrlab.experiments.studies.compare import (
@@ -54,9 +54,13 @@ def run(args) -> int:
     from wmrlab.experiments.sim.precompile import announce_compiling
 
     announce_compiling()  # one line if this run has to compile (an empty numba cache)
+    base = resolve_scenario(args.scenario)
     controllers = parse_controllers(args.controllers)
-    scenario = resolve_scenario(args.scenario).with_options(
-        condition=args.condition, seed=args.seed, duration=args.duration
+    scenario = base.with_options(
+        plugins=merged_plugins(base, args.plugins),
+        condition=args.condition,
+        seed=args.seed,
+        duration=args.duration,
     )
     runs = controller_scenarios(scenario, controllers)
     out = args.out

@@ -129,7 +129,7 @@ def __getattr__(name: str):
 COMMANDS = {
     "scenarios": (
         "wmrlab.experiments.cli.scenarios",
-        "list scenarios, conditions, controllers, trajectories",
+        "list scenarios, conditions, controllers, kinematic laws, trajectories, estimators",
     ),
     "run": ("wmrlab.experiments.cli.run", "run a scenario and write its outputs"),
     "compare": (
@@ -242,12 +242,36 @@ def build_parser(only: str | None = ALL) -> argparse.ArgumentParser:
     for name, (module, help_line) in COMMANDS.items():
         if only in (ALL, name):
             importlib.import_module(module).register(sub)
+            add_plugin_option(sub.choices[name])
         else:
             sub.add_parser(name, help=help_line, add_help=False)
     # One formatter for every sub-command, set here so no command module has to remember it.
     for p in sub.choices.values():
         p.formatter_class = HelpFormatter
     return parser
+
+
+def add_plugin_option(p: argparse.ArgumentParser) -> None:
+    """``--plugin FILE_OR_MODULE``, repeatable, on every command: user code to load before the
+    command runs (it registers controllers, kinematic laws, trajectories, estimators)."""
+    p.add_argument(
+        "--plugin",
+        action="append",
+        default=[],
+        metavar="FILE_OR_MODULE",
+        help="load a plugin first: a .py file or a module name (repeatable); see docs/extending.md",
+    )
+
+
+def load_command_plugins(args) -> None:
+    """Load the ``--plugin`` references of a parsed command line into ``args.plugins`` (their
+    records, PluginRef); PluginError (a user error) if one cannot be loaded."""
+    refs = getattr(args, "plugin", None) or []
+    args.plugins = ()
+    if refs:
+        from wmrlab.experiments.plugins import load_plugins
+
+        args.plugins = load_plugins(refs)
 
 
 def user_error_message(exc: BaseException) -> str:
@@ -334,6 +358,7 @@ def _run(argv: list[str] | None) -> int:
             parser.print_help()
             return 0
         command = f"wmrlab {args.command}"
+        load_command_plugins(args)
         return int(args.func(args) or 0)
     except BrokenPipeError:
         # The reader of stdout left (``wmrlab scenarios | head``): no message, and the exit

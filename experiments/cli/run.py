@@ -20,7 +20,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from wmrlab.experiments.cli.args import nonneg_int, positive_seconds
+from wmrlab.experiments.cli.args import merged_plugins, nonneg_int, positive_seconds
 
 # The simulation's modules (numba, OpenCV, matplotlib) are imported by run() only: `wmrlab run
 # --help` and the other commands do not pay for them.
@@ -42,6 +42,11 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--condition", help="plant condition, e.g. nominal or disturbed; default: the scenario's"
+    )
+    p.add_argument(
+        "--kinematic",
+        help="kinematic law, with its default gains (see `wmrlab scenarios`); default: the "
+        "scenario's",
     )
     p.add_argument(
         "--seed", type=nonneg_int, help="random seed (integer >= 0); default: the scenario's"
@@ -126,7 +131,10 @@ def run(args) -> int:
     from wmrlab.experiments.studies.run_folder import EXIT_CODES, start_render_process, write_run
 
     announce_compiling()  # one line if this run has to compile (an empty numba cache)
-    scenario = resolve_scenario(args.scenario).with_options(
+    base = resolve_scenario(args.scenario)
+    scenario = base.with_options(
+        plugins=merged_plugins(base, args.plugins),
+        kinematic=args.kinematic,
         controller=args.controller,
         condition=args.condition,
         seed=args.seed,

@@ -1,38 +1,20 @@
-"""``wmrlab scenarios``: list scenarios, conditions, controllers and trajectories, in plain words.
+"""``wmrlab scenarios``: list what is registered, in plain words: scenarios, conditions,
+dynamic controllers, kinematic laws, reference trajectories and pose estimators, built-in or
+from plugins (``--plugin``, and the installed ``wmrlab.plugins`` entry points).
 
-Controllers and trajectories are described by the short texts below (what a user chooses
-between); one registered without a text here falls back to the first line of its docstring,
-with reStructuredText markup removed. docs/cli.md shows the output.
+Each part is described by the text it was registered with, else the first line of its
+docstring. docs/cli.md shows the output.
 """
 
 from __future__ import annotations
 
 import inspect
-import re
 import shutil
 import textwrap
 
-from wmrlab.control import CONTROLLERS, TRAJECTORIES
 from wmrlab.experiments.config.load import SCENARIOS, get_scenario
-
-CONTROLLER_TEXT = {
-    "ideal": "no dynamics: the robot's velocities are exactly the kinematic command "
-    "(a reference for the others)",
-    "kinematic-pi": "the kinematic command through a PI speed loop on each wheel",
-    "computed-torque": "inverts the nominal model, no robust term (SMDC with zero switching gain)",
-    "smdc": "sliding-mode dynamic controller with fixed switching gains (the paper's SMDC)",
-    "asmdc": "sliding-mode dynamic controller whose switching gains adapt (the paper's ASMDC)",
-}
-
-TRAJECTORY_TEXT = {
-    "paper-straight": "the paper's straight line at 0.5 m/s, heading 45 degrees",
-    "paper-round-rectangle": "the paper's round rectangle: quarter-circle arcs and straights, "
-    "period 10 s",
-    "field-round-rectangle": "a rectangle with rounded corners inside the 3 m x 2.5 m field, "
-    "constant speed",
-    "circle": "a circle centred in the field, constant speed",
-    "figure-eight": "a figure-eight centred in the field",
-}
+from wmrlab.experiments.plugins import load_entry_points
+from wmrlab.experiments.registry import CONTROLLERS, ESTIMATORS, KINEMATIC_LAWS, TRAJECTORIES
 
 CONDITION_TEXT = {
     "nominal": "nominal mass and inertia, no disturbance",
@@ -42,15 +24,13 @@ CONDITION_TEXT = {
 
 
 def register(sub) -> None:
-    p = sub.add_parser("scenarios", help="list scenarios, conditions, controllers, trajectories")
+    p = sub.add_parser(
+        "scenarios",
+        help="list scenarios, conditions, controllers, kinematic laws, trajectories, estimators",
+        description="List what a scenario can name: built-in and plugin parts, each with a "
+        "one-line description.",
+    )
     p.set_defaults(func=run)
-
-
-def plain(doc: str | None) -> str:
-    """First line of a docstring without reStructuredText roles and literals."""
-    line = (doc or "").strip().splitlines()[0] if (doc or "").strip() else ""
-    line = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", line)  # :class:`X` -> X
-    return line.replace("``", "").replace("`", "")
 
 
 def _params(factory) -> str:
@@ -61,7 +41,12 @@ def _params(factory) -> str:
     return f" (parameters: {', '.join(ps)})" if ps else ""
 
 
+def _origin(entry) -> str:
+    return "" if entry.origin == "built-in" else f" [plugin {entry.origin}]"
+
+
 def run(args) -> int:
+    load_entry_points()
     width = max(60, min(shutil.get_terminal_size((100, 24)).columns, 120))
     indent = " " * 4
 
@@ -80,12 +65,17 @@ def run(args) -> int:
     print("\nConditions (--condition NAME), as the built-in scenarios define them:")
     for name, text in CONDITION_TEXT.items():
         item(name, text)
-    print("\nDynamic controllers (--controller NAME):")
-    for name in sorted(CONTROLLERS):
-        item(name, CONTROLLER_TEXT.get(name) or plain(CONTROLLERS[name].__doc__))
-    print("\nReference trajectories (trajectory = NAME in a scenario file):")
-    for name in sorted(TRAJECTORIES):
-        text = TRAJECTORY_TEXT.get(name) or plain(TRAJECTORIES[name].__doc__)
-        item(name, text + _params(TRAJECTORIES[name]))
-    print("\nDetails: docs/cli.md and docs/model.md.")
+    print("\nDynamic controllers (--controller NAME, gains under [controllers.NAME]):")
+    for e in CONTROLLERS.entries():
+        item(e.name, e.description + _origin(e))
+    print("\nKinematic laws (kinematic = NAME, or [kinematic] law = NAME with its gains):")
+    for e in KINEMATIC_LAWS.entries():
+        item(e.name, e.description + _origin(e))
+    print("\nReference trajectories (trajectory = NAME, parameters under trajectory_params):")
+    for e in TRAJECTORIES.entries():
+        item(e.name, e.description + _params(e.obj) + _origin(e))
+    print("\nPose estimators (estimator = NAME with camera sensing):")
+    for e in ESTIMATORS.entries():
+        item(e.name, e.description + _origin(e))
+    print("\nDetails: docs/cli.md, docs/model.md and docs/extending.md.")
     return 0

@@ -17,11 +17,11 @@ import math
 
 from wmrlab.control import ASMDC, ParameterChange, RandomDisturbance, RobotParams
 from wmrlab.control.encoders import EncoderSpec
-from wmrlab.control.kinematic import KanayamaGains
+from wmrlab.control.kinematic import Kanayama
 from wmrlab.control.params import FIELD_DRIVE
 from wmrlab.experiments.config.links import LatencyModel, RadioLink
-from wmrlab.experiments.config.registry import register
 from wmrlab.experiments.config.scenario import Condition, Controllers, Scenario
+from wmrlab.experiments.registry import register_scenario
 
 
 def paper_conditions(bound: float) -> dict[str, Condition]:
@@ -39,7 +39,7 @@ def paper_conditions(bound: float) -> dict[str, Condition]:
     }
 
 
-@register("paper-straight")
+@register_scenario("paper-straight")
 def paper_straight() -> Scenario:
     return Scenario(
         name="paper-straight",
@@ -53,7 +53,7 @@ def paper_straight() -> Scenario:
     )
 
 
-@register("paper-round-rectangle")
+@register_scenario("paper-round-rectangle")
 def paper_round_rectangle() -> Scenario:
     return Scenario(
         name="paper-round-rectangle",
@@ -67,7 +67,7 @@ def paper_round_rectangle() -> Scenario:
     )
 
 
-@register("paper-straight-friction")
+@register_scenario("paper-straight-friction")
 def paper_straight_friction() -> Scenario:
     """The paper's straight line with wheel friction (no torque limit): the rolling resistance
     follows the true mass, so the disturbed condition's mass change at 15 s now loads the
@@ -104,9 +104,9 @@ FIELD_DISTURBANCE = 2.0
 FIELD_PREVIEW = 0.3
 
 
-def field_kinematic() -> KanayamaGains:
+def field_kinematic() -> Kanayama:
     """The kinematic law of the field scenarios: the default gains, with the preview."""
-    return KanayamaGains(preview=FIELD_PREVIEW)
+    return Kanayama(preview=FIELD_PREVIEW)
 
 
 def field_robot() -> RobotParams:
@@ -120,7 +120,7 @@ def field_controllers() -> Controllers:
     return Controllers(asmdc=ASMDC(adaptation="bounded"))
 
 
-@register("field-round-rectangle-ideal")
+@register_scenario("field-round-rectangle-ideal")
 def field_round_rectangle_ideal() -> Scenario:
     return Scenario(
         name="field-round-rectangle-ideal",
@@ -168,7 +168,7 @@ def _vision_experiment(
     )
 
 
-@register("field-round-rectangle")
+@register_scenario("field-round-rectangle")
 def field_round_rectangle() -> Scenario:
     return _vision_experiment(
         "field-round-rectangle",
@@ -179,7 +179,7 @@ def field_round_rectangle() -> Scenario:
     )
 
 
-@register("field-circle")
+@register_scenario("field-circle")
 def field_circle() -> Scenario:
     return _vision_experiment(
         "field-circle",
@@ -189,7 +189,7 @@ def field_circle() -> Scenario:
     )
 
 
-@register("field-figure-eight")
+@register_scenario("field-figure-eight")
 def field_figure_eight() -> Scenario:
     return _vision_experiment(
         "field-figure-eight",

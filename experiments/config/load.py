@@ -7,11 +7,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from wmrlab.experiments import plugins
 from wmrlab.experiments.config import builtin  # noqa: F401  (registers the built-ins)
-from wmrlab.experiments.config.registry import SCENARIOS
 from wmrlab.experiments.config.scenario import Scenario, parse_scenario, validate
 from wmrlab.experiments.errors import ScenarioError
 from wmrlab.experiments.files import load_toml_file
+from wmrlab.experiments.registry import SCENARIOS
 
 __all__ = [
     "SCENARIOS",
@@ -60,6 +61,8 @@ def load_scenario_file(path: str | Path) -> Scenario:
                 camera[key] = str(base_dir / camera[key])
     if isinstance(data.get("vision_params"), str) and data["vision_params"]:
         data["vision_params"] = str(base_dir / data["vision_params"])
+    if isinstance(data.get("plugins"), list):
+        data["plugins"] = [_relative_to(item, base_dir) for item in data["plugins"]]
     try:
         return scenario_from_dict(data)
     except ScenarioError as exc:
@@ -73,3 +76,12 @@ def resolve_scenario(name_or_file: str) -> Scenario:
             raise ScenarioError(f"scenario file {name_or_file!r} does not exist")
         return load_scenario_file(name_or_file)
     return get_scenario(name_or_file)
+
+
+def _relative_to(item, base_dir: Path):
+    """A plugins entry with its file reference made absolute against the scenario file's folder."""
+    if isinstance(item, str):
+        return plugins.resolve(item, base_dir)
+    if isinstance(item, dict) and isinstance(item.get("ref"), str):
+        return {**item, "ref": plugins.resolve(item["ref"], base_dir)}
+    return item

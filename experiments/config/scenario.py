@@ -16,32 +16,36 @@ Units: SI throughout; angles in radians (``start = [x, y, theta]``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import FrozenInstanceError, dataclass, field, fields, replace
 
 from wmrlab.control import (
-    ASMDC,
     COMMAND_RATE_MODES,
-    CONTROLLERS,
-    SMDC,
-    ComputedTorque,
     ControlConfigError,
-    Ideal,
-    KanayamaGains,
-    KinematicPI,
+    Kanayama,
+    KinematicLaw,
     ParameterChange,
     RandomDisturbance,
     RobotParams,
-    make_controller,
-    make_trajectory,
+    build_controller,
+    build_law,
+    build_trajectory,
 )
 from wmrlab.control.dynamic import DynamicController
 from wmrlab.control.encoders import EncoderSpec
 from wmrlab.control.trajectories import Trajectory
+from wmrlab.experiments.config import parts  # noqa: F401  (registers the built-in parts)
 from wmrlab.experiments.config import vision as vision_config
 from wmrlab.experiments.config.links import LatencyModel, RadioLink
-from wmrlab.experiments.config.vision import CameraConfig, VisionParams, spec_dict
+from wmrlab.experiments.config.vision import (
+    CameraConfig,
+    EstimatorConfig,
+    VisionParams,
+    spec_dict,
+)
 from wmrlab.experiments.errors import ScenarioError, check_finite_tree, check_number
 from wmrlab.experiments.files import MAX_TOML_DEPTH
+from wmrlab.experiments.plugins import PluginRef
+from wmrlab.experiments.registry import CONTROLLERS, KINEMATIC_LAWS, TRAJECTORIES
 from wmrlab.experiments.sim.columns import COLUMNS
 from wmrlab.sim_camera.sensor import SensorSpec
 from wmrlab.vision.markers import MarkerSpec
@@ -121,36 +125,59 @@ class Safety:
         check_number(self.max_torque, "safety.max_torque", 0.0, strict_low=True, high=1e6)
 
 
-def _attr(name: str) -> str:
-    """The :class:`Controllers` field of a registered controller name."""
-    return name.replace("-", "_")
-
-
-@dataclass(frozen=True)
 class Controllers:
-    """The ``[controllers]`` table: every registered dynamic controller with its gains.
+    """The ``[controllers]`` table: each registered dynamic controller with its gains, those the
+    scenario sets and the class defaults for the others. Index by the registered name:
+    ``controllers["kinematic-pi"]``. Frozen: :meth:`with_gains` gives a changed copy.
 
-    Each field is the controller itself (a frozen dataclass of its gains, see
-    :mod:`wmrlab.control.dynamic`); index by the registered name: ``controllers["kinematic-pi"]``.
+    Parameters
+    ----------
+    set_gains : mapping of str to DynamicController, optional
+        Controllers built with the scenario's gains, by name (also as keywords, ``-`` written
+        ``_``: ``Controllers(asmdc=ASMDC(adaptation="bounded"))``).
     """
 
-    ideal: Ideal = field(default_factory=Ideal)
-    kinematic_pi: KinematicPI = field(default_factory=KinematicPI)
-    computed_torque: ComputedTorque = field(default_factory=ComputedTorque)
-    smdc: SMDC = field(default_factory=SMDC)
-    asmdc: ASMDC = field(default_factory=ASMDC)
+    __slots__ = ("_set",)
 
-    def __post_init__(self) -> None:
-        # A controller registered in wmrlab.control.CONTROLLERS needs its field here too.
-        for name, cls in CONTROLLERS.items():
-            value = getattr(self, _attr(name), None)
+    def __init__(self, set_gains=None, **by_keyword):
+        table = dict(set_gains or {})
+        for key, value in by_keyword.items():
+            table[key.replace("_", "-")] = value
+        for name, value in table.items():
+            cls = CONTROLLERS.get(name)
             if type(value) is not cls:
-                raise TypeError(f"Controllers.{_attr(name)} = {value!r}, expected a {cls.__name__}")
+                raise TypeError(f"Controllers[{name!r}] = {value!r}, expected a {cls.__name__}")
+        object.__setattr__(self, "_set", tuple(sorted(table.items())))
+
+    def __setattr__(self, name, value):
+        raise FrozenInstanceError("Controllers is frozen; use with_gains")
+
+    def __reduce__(self):
+        return (Controllers, (dict(self._set),))
 
     def __getitem__(self, name: str) -> DynamicController:
-        if name not in CONTROLLERS:
-            raise KeyError(name)
-        return getattr(self, _attr(name))
+        for key, value in self._set:
+            if key == name:
+                return value
+        return CONTROLLERS.get(name)()
+
+    def _effective(self) -> tuple:
+        names = sorted(set(CONTROLLERS) | {name for name, _ in self._set})
+        return tuple((name, self[name]) for name in names)
+
+    def __eq__(self, other) -> bool:
+        # Equal when every controller has the same gains, set or by default.
+        return isinstance(other, Controllers) and self._effective() == other._effective()
+
+    def __hash__(self) -> int:
+        return hash(self._effective())
+
+    def __repr__(self) -> str:
+        return f"Controllers({dict(self._set)!r})"
+
+    def set_names(self) -> list[str]:
+        """The controllers whose gains the scenario sets."""
+        return [name for name, _ in self._set]
 
     def with_gains(self, name: str, **gains) -> Controllers:
         """A copy with some gains of controller ``name`` changed (the others kept);
@@ -159,26 +186,59 @@ class Controllers:
 
     def to_dict(self) -> dict:
         """Every registered controller with all its gains, by name (for TOML)."""
-        return {name: self[name].gains() for name in sorted(CONTROLLERS)}
+        return {name: self[name].gains() for name in CONTROLLERS}
 
 
 def controllers_from_table(table: dict, base: Controllers | None = None) -> Controllers:
     """The ``[controllers]`` table: gains given for a controller merge into ``base``'s (a file
     setting rho keeps the base's adaptation); controllers not named keep ``base``'s."""
     base = Controllers() if base is None else base
-    changed = {}
+    changed = dict(base._set)
     for name, gains in _table(table, "controllers").items():
         if name not in CONTROLLERS:
-            raise ScenarioError(
-                f"unknown controller controllers.{name!r}, expected one of {sorted(CONTROLLERS)}"
-            )
+            CONTROLLERS.get(name)  # ScenarioError naming the registered ones
         gains = _table(gains, f"controllers.{name}")
         merged = {**_dataclass_dict(base[name]), **gains}
         try:
-            changed[_attr(name)] = make_controller(name, **merged)
+            changed[name] = build_controller(CONTROLLERS.get(name), **merged)
         except ControlConfigError as exc:
             raise ScenarioError(str(exc)) from None
-    return replace(base, **changed)
+    return Controllers(changed)
+
+
+def kinematic_from_table(value, base: KinematicLaw | None = None) -> KinematicLaw:
+    """The ``kinematic`` key: a law's name (its default gains), or a table of the selected law's
+    gains with an optional ``law = NAME`` (default: the base's law, else ``"kanayama"``); gains
+    not given keep the base's when the law is the base's."""
+    if isinstance(value, str):
+        return build_law(KINEMATIC_LAWS.get(value))
+    table = dict(_table(value, "kinematic"))
+    name = table.pop("law", base.name if base is not None else Kanayama.name)
+    if not isinstance(name, str):
+        raise ScenarioError(f"kinematic.law = {name!r} is invalid, expected a law's name")
+    cls = KINEMATIC_LAWS.get(name)
+    if base is not None and type(base) is cls:
+        table = {**_dataclass_dict(base), **table}
+    _check_keys(table, {f.name for f in fields(cls)} | {"law"}, "kinematic")
+    table = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+    try:
+        return build_law(cls, **table)
+    except ControlConfigError as exc:
+        raise ScenarioError(f"kinematic: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f"kinematic: invalid value ({exc})") from None
+
+
+def kinematic_dict(law: KinematicLaw) -> dict:
+    """The ``[kinematic]`` table of a law: its gains, and ``law`` unless it is Kanayama's (so
+    the files of runs from before other laws existed stay the same)."""
+    out = {} if law.name == Kanayama.name else {"law": law.name}
+    out.update(_dataclass_dict(law))
+    if out.get("preview") == 0:
+        # Off (the paper's law): not written, so the files and the sweep run ids of
+        # configurations from before the option existed stay the same.
+        del out["preview"]
+    return out
 
 
 @dataclass(frozen=True)
@@ -197,7 +257,7 @@ class Scenario:
     command_rate_time_constant: float = 0.01
     windows: tuple[float, ...] | None = None
     robot: RobotParams = field(default_factory=RobotParams)
-    kinematic: KanayamaGains = field(default_factory=KanayamaGains)
+    kinematic: KinematicLaw = field(default_factory=Kanayama)
     controllers: Controllers = field(default_factory=Controllers)
     conditions: dict = field(default_factory=lambda: {"nominal": Condition()})
     timing: Timing = field(default_factory=Timing)
@@ -210,11 +270,16 @@ class Scenario:
     marker: MarkerSpec = field(default_factory=MarkerSpec)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     vision_params: VisionParams = field(default_factory=VisionParams)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     safety: Safety = field(default_factory=Safety)
+    #: The plugins the scenario's names need (loaded when it was parsed), with their hashes.
+    plugins: tuple[PluginRef, ...] = ()
 
     def __post_init__(self) -> None:
         # Tables are parsed at the boundary (scenario_from_dict, with_options); a raw dict
         # here is a programming error, caught before it reaches a run.
+        if not all(isinstance(p, PluginRef) for p in self.plugins):
+            raise TypeError(f"Scenario.plugins = {self.plugins!r:.60} holds more than PluginRef")
         for f in fields(self):
             expected = _TABLE_TYPES.get(f.name)
             if expected is not None and not isinstance(getattr(self, f.name), expected):
@@ -225,7 +290,14 @@ class Scenario:
 
     # -- derived objects -------------------------------------------------------------------
     def make_trajectory(self) -> Trajectory:
-        return make_trajectory(self.trajectory, **self.trajectory_params)
+        factory = TRAJECTORIES.get(self.trajectory)
+        trajectory = build_trajectory(factory, self.trajectory, **self.trajectory_params)
+        if not isinstance(trajectory, Trajectory):
+            raise ScenarioError(
+                f"trajectory {self.trajectory!r} built {type(trajectory).__name__}, expected a "
+                "wmrlab.control.Trajectory"
+            )
+        return trajectory
 
     def make_controller(self, name: str | None = None) -> DynamicController:
         name = self.controller if name is None else name
@@ -251,6 +323,8 @@ class Scenario:
         replaces the whole table. Files of the tables not changed are not read again.
         """
         changes = {k: v for k, v in changes.items() if v is not None}
+        if "plugins" in changes and not all(isinstance(p, PluginRef) for p in changes["plugins"]):
+            changes["plugins"] = _plugins_from(changes["plugins"])
         sensing = changes.get("sensing", self.sensing)
         for key, value in changes.items():
             expected = _TABLE_TYPES.get(key)
@@ -260,7 +334,10 @@ class Scenario:
 
     # -- serialisation -----------------------------------------------------------------------
     def to_dict(self) -> dict:
-        out: dict = {
+        out: dict = {}
+        if self.plugins:
+            out["plugins"] = [p.to_dict() for p in self.plugins]
+        out |= {
             "name": self.name,
             "description": self.description,
             "trajectory": self.trajectory,
@@ -277,11 +354,7 @@ class Scenario:
             out["windows"] = list(self.windows)
         out["trajectory_params"] = dict(self.trajectory_params)
         out["robot"] = {k: v for k, v in _dataclass_dict(self.robot).items() if v is not None}
-        out["kinematic"] = _dataclass_dict(self.kinematic)
-        if out["kinematic"]["preview"] == 0:
-            # Off (the paper's law): not written, so the files and the sweep run ids of
-            # configurations from before the option existed stay the same.
-            del out["kinematic"]["preview"]
+        out["kinematic"] = kinematic_dict(self.kinematic)
         out["timing"] = _dataclass_dict(self.timing)
         out["encoders"] = _dataclass_dict(self.encoders)
         out["radio"] = _dataclass_dict(self.radio)
@@ -294,6 +367,10 @@ class Scenario:
             out["sensor"] = spec_dict(self.sensor)
             out["marker"] = spec_dict(self.marker)
             out["tracker"] = spec_dict(self.tracker)
+            if self.estimator != EstimatorConfig():
+                # Written only when not the default, so that the files of runs from before
+                # estimators could be chosen stay the same.
+                out["estimator"] = self.estimator.to_dict()
         # Every registered controller with its gains, so switching --controller on a rerun
         # of this file stays reproducible too.
         out["controllers"] = self.controllers.to_dict()
@@ -355,7 +432,7 @@ def _build(cls, table: dict, where: str):
 #: Type of every typed table of a scenario, by key.
 _TABLE_TYPES: dict[str, type] = {
     "robot": RobotParams,
-    "kinematic": KanayamaGains,
+    "kinematic": KinematicLaw,
     "timing": Timing,
     "encoders": EncoderSpec,
     "radio": RadioLink,
@@ -366,11 +443,11 @@ _TABLE_TYPES: dict[str, type] = {
     "sensor": SensorSpec,
     "marker": MarkerSpec,
     "tracker": TrackerConfig,
+    "estimator": EstimatorConfig,
     "vision_params": VisionParams,
 }
 _CONFIG_CLASSES = {
     "robot": RobotParams,
-    "kinematic": KanayamaGains,
     "timing": Timing,
     "encoders": EncoderSpec,
     "radio": RadioLink,
@@ -382,6 +459,7 @@ _VISION_PARSERS = {
     "sensor": vision_config.sensor_from_table,
     "marker": vision_config.marker_from_table,
     "tracker": vision_config.tracker_from_table,
+    "estimator": vision_config.estimator_from_table,
 }
 
 
@@ -393,6 +471,8 @@ def _parse_table(key: str, value, sensing: str, name: str):
         return _build(_CONFIG_CLASSES[key], _table(value, key), key)
     if key == "controllers":
         return controllers_from_table(_table(value, key))
+    if key == "kinematic":
+        return kinematic_from_table(value)
     if key in _VISION_PARSERS:
         return _VISION_PARSERS[key](_table(value, key))
     if key == "vision_params":
@@ -403,6 +483,18 @@ def _parse_table(key: str, value, sensing: str, name: str):
             raise ScenarioError(_params_without_camera(value, name, sensing))
         return vision_config.vision_params_from_path(value)
     raise KeyError(key)
+
+
+def _plugins_from(value) -> tuple[PluginRef, ...]:
+    from wmrlab.experiments.plugins import load_plugins
+
+    if isinstance(value, str) or not isinstance(value, list | tuple):
+        raise ScenarioError(
+            f"plugins = {value!r:.80} is invalid, expected a list of .py files or module names"
+        )
+    if len(value) > MAX_LIST:
+        raise ScenarioError(f"plugins has {len(value)} entries, expected at most {MAX_LIST}")
+    return load_plugins(value)
 
 
 def _params_without_camera(path: str, name: str, sensing: str) -> str:
@@ -425,6 +517,10 @@ def parse_scenario(data: dict, base: Scenario | None = None) -> Scenario:
     data = dict(data)
     _check_keys(data, _TOP_KEYS, "")
     kw: dict = {}
+    if "plugins" in data:
+        # First: the names the other keys use may be the plugins' (file references are
+        # absolute by now, see load_scenario_file; else relative to the working folder).
+        kw["plugins"] = _plugins_from(data["plugins"])
     for key in (
         "name",
         "description",
@@ -468,7 +564,9 @@ def parse_scenario(data: dict, base: Scenario | None = None) -> Scenario:
             table = {**_dataclass_dict(base.robot), **table}
         kw["robot"] = _build(RobotParams, table, "robot")
     if "kinematic" in data:
-        kw["kinematic"] = _build(KanayamaGains, _table(data["kinematic"], "kinematic"), "kinematic")
+        kw["kinematic"] = kinematic_from_table(
+            data["kinematic"], base.kinematic if base is not None else None
+        )
     sensing = kw.get("sensing", base.sensing if base is not None else "ideal")
     name = kw.get("name", base.name if base is not None else "")
     for key in (
@@ -481,6 +579,7 @@ def parse_scenario(data: dict, base: Scenario | None = None) -> Scenario:
         "sensor",
         "marker",
         "tracker",
+        "estimator",
         "vision_params",
     ):
         # The camera tables replace the base's as a whole; their files are read here, once.
@@ -549,8 +648,11 @@ def validate(s: Scenario) -> Scenario:
     camera, the reference over the run) and reads no file, so ``with_options`` is cheap.
     """
     if s.controller not in CONTROLLERS:
+        CONTROLLERS.get(s.controller)  # ScenarioError naming the registered ones
+    if s.command_rate == "analytic" and not type(s.kinematic).analytic_rate:
         raise ScenarioError(
-            f"unknown controller {s.controller!r}, expected one of {sorted(CONTROLLERS)}"
+            f"command_rate = 'analytic', but kinematic law {s.kinematic.name!r} gives no "
+            "analytic rate; expected 'filtered-difference' or 'zero'"
         )
     if s.condition not in s.conditions:
         raise ScenarioError(

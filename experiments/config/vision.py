@@ -322,3 +322,32 @@ def vision_params_from_path(path) -> VisionParams:
         return VisionParams(path, read_params(Path(path), "vision_params file"))
     except VisionError as exc:
         raise ScenarioError(f"vision_params {path!r}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """The ``[estimator]`` table: ``name``, a registered pose estimator (default the project's
+    detector, :data:`wmrlab.experiments.config.parts.DEFAULT_ESTIMATOR`), and the options its
+    factory takes (the table's other keys, as a sorted tuple of (key, value) pairs)."""
+
+    name: str = "marker-locator"
+    options: tuple = ()
+
+    def options_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in self.options}
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, **self.options_dict()}
+
+
+def estimator_from_table(table: dict) -> EstimatorConfig:
+    """The ``[estimator]`` table; the name must be registered (ScenarioError listing those)."""
+    from wmrlab.experiments.registry import ESTIMATORS
+
+    table = dict(table)
+    name = table.pop("name", EstimatorConfig.name)
+    if not isinstance(name, str):
+        raise ScenarioError(f"estimator.name = {name!r} is invalid, expected an estimator's name")
+    ESTIMATORS.get(name)
+    options = tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in table.items()))
+    return EstimatorConfig(name, options)

@@ -40,11 +40,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wmrlab.control import kanayama_command
+from wmrlab.control import posture_error
 from wmrlab.experiments.config.links import IDEAL_RADIO
 from wmrlab.experiments.config.scenario import Scenario
 from wmrlab.experiments.errors import ScenarioError
 from wmrlab.experiments.sim import precompile, step
+from wmrlab.experiments.sim.faults import PartFault, fault_of
 from wmrlab.experiments.sim.radio import Command, HostLog, Radio, Watchdog
 from wmrlab.experiments.sim.schedule import CHECK_PERIOD, Schedule  # noqa: F401  (CHECK_PERIOD: re-exported)
 from wmrlab.experiments.sim.sensing import IdealSensing, SensingStage
@@ -59,8 +60,10 @@ from wmrlab.experiments.sim.tables import (  # noqa: F401  (re-exported: the loo
     set_up,
 )
 
-#: Outcomes of a run, in increasing severity.
-OUTCOMES = ("ok", "failsafe", "left_field", "diverged")
+#: Outcomes of a run, in increasing severity: "error" is a part (controller, kinematic law,
+#: estimator) that raised, or returned arrays of the wrong shape or values that are not
+#: finite, during the run.
+OUTCOMES = ("ok", "failsafe", "left_field", "diverged", "error")
 #: The field the ``left_field`` bound refers to: 3 m x 2.5 m centred on the origin.
 FIELD_HALF = (1.5, 1.25)
 
@@ -70,7 +73,8 @@ class SimResult:
     """Output of :func:`simulate` for N runs.
 
     ``records`` has shape (N, T, len(COLUMNS)) (None when not recorded); ``final_c`` (N, 2)
-    the adaptive gains at the end; ``wall_time`` s spent in the loop.
+    the adaptive gains at the end (the controller's state columns recorded as c1, c2; zero
+    for a controller without); ``wall_time`` s spent in the loop.
     """
 
     scenario: Scenario
@@ -169,7 +173,8 @@ class _HostLaw:
         log: HostLog,
         stopped: Command,
     ):
-        self.kg = scenario.kinematic
+        self.law = scenario.kinematic
+        self.preview = self.law.preview_window()
         self.analytic = scenario.command_rate == "analytic"
         compensate = scenario.latency_compensation and sensing_name != "ideal"
         self.t_lead = scenario.radio.latency if compensate else 0.0
@@ -187,7 +192,7 @@ class _HostLaw:
         if t == k * self.dt:
             return self.ref[k]
         row = self.trajectory.row_at(t)
-        if self.kg.preview > 0:
+        if self.preview > 0:
             last = len(self.ref) - 1
             s = min(max(t / self.dt, 0.0), float(last))
             i = min(int(s), max(last - 1, 0))
@@ -196,8 +201,9 @@ class _HostLaw:
             row[3:] = (1.0 - w) * self.ref[i, 3:] + w * self.ref[j, 3:]
         return row
 
-    def resolve(self, cmd: Command) -> None:
-        """The content of a command: stop if the robot is lost, else the kinematic law."""
+    def resolve(self, cmd: Command, logged: bool = True) -> None:
+        """The content of a command: stop if the robot is lost, else the kinematic law
+        (``logged``: the command is in the host log already, and its stop flag is set there)."""
         obs = cmd.source.result()
         cmd.source = None
         if obs.lost:
@@ -206,16 +212,38 @@ class _HostLaw:
             # With compensation the pose is predicted to when the command will apply and
             # compared with the reference of that instant.
             t_apply = cmd.t_sent + self.t_lead
-            _, cmd.nu_c, cmd.dnu_c = kanayama_command(
-                obs.pose_at(t_apply),
-                obs.nu,
-                self.reference_at(cmd.k, t_apply),
-                self.kg.k1,
-                self.kg.k2,
-                self.kg.k3,
-                self.analytic,
-            )
-        self.log.stop[cmd.log_index] = cmd.stop
+            q = np.ascontiguousarray(obs.pose_at(t_apply), float)
+            nu = np.ascontiguousarray(obs.nu, float)
+            try:
+                nu_c, dnu_c = self.law.command(
+                    q, nu, self.reference_at(cmd.k, t_apply), self.analytic
+                )
+            except Exception as exc:  # noqa: BLE001  (the run ends, recording what raised)
+                raise PartFault("kinematic law", self.law.name, "command", cmd.t_sent, exc) from exc
+            nu_c = np.array(nu_c, dtype=float, order="C")
+            dnu_c = np.array(dnu_c, dtype=float, order="C")
+            n = q.shape[0]
+            if nu_c.shape != (n, 2) or dnu_c.shape != (n, 2):
+                raise PartFault(
+                    "kinematic law",
+                    self.law.name,
+                    "command",
+                    cmd.t_sent,
+                    f"returned arrays of shapes {nu_c.shape}, {dnu_c.shape}, expected ({n}, 2)",
+                )
+            finite = n == 1 and np.isfinite(q).all() and np.isfinite(nu).all()
+            if finite and not (np.isfinite(nu_c).all() and np.isfinite(dnu_c).all()):
+                raise PartFault(
+                    "kinematic law",
+                    self.law.name,
+                    "command",
+                    cmd.t_sent,
+                    "returned values that are not finite (from finite inputs)",
+                    nonfinite=True,
+                )
+            cmd.nu_c, cmd.dnu_c = nu_c, dnu_c
+        if logged:
+            self.log.stop[cmd.log_index] = cmd.stop
 
 
 class _Driver:
@@ -232,6 +260,9 @@ class _Driver:
         )
         self.end = _Ending()
         self.watchdog: Watchdog | None = None
+        self.parts = step.PythonParts(
+            scenario.make_controller(), scenario.kinematic, scenario.robot, self.dt
+        )
 
     def _crossed(self, k: int) -> bool:
         """Check the bounds of a single run k periods in; record the ending if crossed."""
@@ -243,6 +274,38 @@ class _Driver:
             self.end.t = k * self.dt
             self.end.stopped = True
         return self.end.stopped
+
+    def host_estimate(self, t: float):
+        """(posture the host knows at t (N, 3) or None, the instant it describes or None):
+        with ideal sensing the true posture at t."""
+        return self.tables.state.x[:, :3].copy(), t
+
+    def _fault(self, code: int, k: int) -> PartFault:
+        """The PartFault of a stretch's fault code in period k (what a Python part raised, if
+        it did)."""
+        t = k * self.dt
+        if self.parts.error is not None:
+            kind, exc = self.parts.error
+            self.parts.error = None
+            call = "step" if kind == "controller" else "command"
+            name = (
+                self.scenario.controller if kind == "controller" else self.scenario.kinematic.name
+            )
+            fault = PartFault(kind, name, call, t, exc)
+        else:
+            fault = fault_of(code, self.scenario, t)
+        fault.k = k
+        return fault
+
+    def _fail(self, fault: PartFault, k: int) -> None:
+        """End the run: a part failed in period k (or, where it returned values that are not
+        finite for a run already beyond its bounds, the run diverged)."""
+        if fault.nonfinite and self._crossed(k):
+            self.end.n_done = k
+            return
+        self.end.n_done = k
+        self.end.outcome, self.end.reason, self.end.t = "error", fault.reason(), fault.t
+        self.end.stopped = True
 
     def _report(self, k: int, progress) -> None:
         if self.spill is not None and k >= self._forget_at:
@@ -259,12 +322,11 @@ class _IdealDriver(_Driver):
     def __init__(self, scenario, tables, sensing: IdealSensing, log, spill=None):
         super().__init__(scenario, tables, sensing, log, spill)
         n = tables.state.x.shape[0]
-        kg = scenario.kinematic
+        law = scenario.kinematic
+        self.ideal_run = step.stretch_for(scenario.make_controller(), law).ideal_run
         self.host = step.Host(
             int(sensing.host_every),
-            float(kg.k1),
-            float(kg.k2),
-            float(kg.k3),
+            np.ascontiguousarray(np.tile(law.params(), (n, 1)), float),
             scenario.command_rate == "analytic",
         )
         half, max_err, max_tau = _bounds(scenario, sensing.name)
@@ -286,21 +348,55 @@ class _IdealDriver(_Driver):
                 k_end = min(max(self.sched.next_report, k + 1), k_stop)
             if self.spill is not None:  # and to forget the rows behind
                 k_end = min(k_end, max(self._forget_at, k + 1))
-            k, crossed = step.ideal_run(
-                k, k_end, self.host, t.robot, t.inputs, t.state, t.outputs, *self.held, self.bounds
-            )
+            try:
+                with self.parts.active():
+                    k, code = self.ideal_run(
+                        k,
+                        k_end,
+                        self.host,
+                        t.robot,
+                        t.inputs,
+                        t.state,
+                        t.outputs,
+                        *self.held,
+                        self.bounds,
+                    )
+            except Exception as exc:  # noqa: BLE001  (a part raised in compiled code)
+                self._fail(
+                    PartFault("controller", self.scenario.controller, "step", k * self.dt, exc), k
+                )
+                break
             self.end.n_done = k
-            if crossed and self._crossed(k):
+            if code == step.CROSSED and self._crossed(k):
+                break
+            if code > 0:
+                self._fail(self._fault(code, k), k)
                 break
             self._report(k, progress)
 
-    def finish(self) -> None:
+    def _log_commands(self) -> None:
         # The host sent one command every `host_every` periods, each delivered at once.
         every = self.sensing.host_every
         self.log.t_sent = [j * self.dt for j in range(0, self.end.n_done, every)]
         self.log.t_arrival = list(self.log.t_sent)
         self.log.stop = [False] * len(self.log.t_sent)
+
+    def finish(self) -> None:
+        self._log_commands()
         self.sensing.finish(None)
+
+    def as_event_driver(self, observers) -> _EventDriver:
+        """The same run, from where it is, in the general loop (which takes commands from the
+        caller): the host log so far and the command the robot holds carry over."""
+        self._log_commands()
+        radio = Radio(IDEAL_RADIO, None)
+        d = _EventDriver(
+            self.scenario, self.tables, self.sensing, self.log, radio, observers, self.spill
+        )
+        d.end, d.sched, d._forget_at = self.end, self.sched, self._forget_at
+        if self.log.t_sent:
+            d.held = Command(self.log.t_sent[-1], self.held[0].copy(), self.held[1].copy())
+        return d
 
 
 class _EventDriver(_Driver):
@@ -318,8 +414,12 @@ class _EventDriver(_Driver):
         self.host = _HostLaw(scenario, tables, sensing.name, log, stopped)
         self.radio, self.observers = radio, observers
         self.watchdog = Watchdog(scenario.safety.watchdog, stopped)
+        self.advance = step.stretch_for(scenario.make_controller(), scenario.kinematic).advance
         self.held: Command | None = None
         self.unresolved: list[Command] = []  # sent, content not computed yet
+        self.user_driven = False  # the caller sends the commands (Experiment.step(command=))
+        self.torques = None  # (advance, parts) applying the caller's wheel torques
+        self.latest = None  # the latest observation that reached the host
         if sensing.name == "camera" and precompile.compiled_here():
             try:  # this process's share of the compiling, while the render process does its
                 precompile.warm_host()
@@ -328,39 +428,95 @@ class _EventDriver(_Driver):
 
     def _send(self, polled, k: int, t: float) -> None:
         """The host: each observation that has reached it produces one command, sent at
-        once (held at once when the link is ideal)."""
+        once (held at once when the link is ideal); while the caller drives, it is only kept
+        as the host's latest knowledge."""
+        if polled:
+            self.latest = polled[-1]
+        if self.user_driven:
+            return
         for obs in polled:
             cmd = Command(t, None, None, source=obs, k=k, log_index=len(self.log.stop))
-            now = self.radio.send(cmd, self.log)
-            if now is not None:
-                self.held = now
-                self.host.resolve(cmd)
-            else:
-                self.unresolved.append(cmd)
+            if self.radio.ideal:
+                # Held at once: its content first, so a command that cannot be made (a part
+                # failing) is never sent.
+                self.host.resolve(cmd, logged=False)
+                self.held = self.radio.send(cmd, self.log)
+                continue
+            self.radio.send(cmd, self.log)
+            self.unresolved.append(cmd)
         if polled and self.unresolved:
             self.unresolved = [c for c in self.unresolved if c.source is not None]
 
     def run_to(self, k_stop: int, progress=None) -> None:
-        st, history, t = self.tables.state, self.tables.history, self.tables
         k = self.end.n_done
         while k < k_stop and not self.end.stopped:
-            tk = k * self.dt
-            if history is not None:
-                history[k] = st.x  # the camera renders from the truth up to now
-            self._send(self.sensing.poll(k, tk, st.x, history), k, tk)
-            self.held = self.radio.deliver(tk, self.held)
-            # Robot: the held command until something is due again (or its watchdog's stop).
-            cmd = self.watchdog.command(tk, self.held)
-            due = min(self.sensing.next_due(), self.radio.next_arrival(), self.watchdog.next_due())
-            k_end = min(self.sched.stretch_end(k, due), k_stop)
-            if cmd.source is not None:
-                self.host.resolve(cmd)
-            _hand_over(self.sensing, self.observers, t.outputs.rec, k, self.dt)
-            step.advance(k, k_end, t.robot, t.inputs, st, t.outputs, cmd.nu_c, cmd.dnu_c)
-            k = self.end.n_done = k_end
+            try:
+                k = self._stretch(k, k_stop)
+            except PartFault as fault:
+                self._fail(fault, fault.k if fault.k is not None else k)
+                break
+            self.end.n_done = k
             if self.sched.check_due(k) and self._crossed(k):
                 break  # a single run ends here, as a recorded failure
             self._report(k, progress)
+
+    def host_estimate(self, t: float):
+        """(posture the host knows at t, predicted to t from its latest observation (N, 3),
+        the instant that observation describes); (None, None) before any, (None, t_meas)
+        while the robot is lost."""
+        if self.latest is None:
+            return None, None
+        obs = self.latest.result()
+        if obs.lost:
+            return None, obs.t_meas
+        return np.ascontiguousarray(obs.pose_at(t), float), obs.t_meas
+
+    def drive(self, command=None, torques=None) -> None:
+        """Who drives the next stretch: the scenario's host (both None), a velocity command
+        (N, 2) from the caller, sent now over the radio (the host's law is not used while the
+        caller drives), or wheel torques (N, 2) applied in place of the dynamic controller."""
+        self.user_driven = command is not None or torques is not None
+        self.torques = None
+        if command is not None:
+            k = self.end.n_done
+            cmd = Command(k * self.dt, command, np.zeros_like(command), k=k)
+            now = self.radio.send(cmd, self.log)
+            if now is not None:
+                self.held = now
+        if torques is not None:
+            fixed = step.FixedTorque(torques)
+            self.torques = (
+                step.stretch_for(fixed, self.scenario.kinematic).advance,
+                step.PythonParts(fixed, self.scenario.kinematic, self.scenario.robot, self.dt),
+            )
+
+    def _stretch(self, k: int, k_stop: int) -> int:
+        """Period k's events (sensing, host, radio, watchdog), then the robot until something
+        is due again; returns the period reached. PartFault where a part failed."""
+        st, history, t = self.tables.state, self.tables.history, self.tables
+        tk = k * self.dt
+        if history is not None:
+            history[k] = st.x  # the camera renders from the truth up to now
+        self._send(self.sensing.poll(k, tk, st.x, history), k, tk)
+        self.held = self.radio.deliver(tk, self.held)
+        # Robot: the held command until something is due again (or its watchdog's stop).
+        cmd = self.watchdog.command(tk, self.held)
+        due = min(self.sensing.next_due(), self.radio.next_arrival(), self.watchdog.next_due())
+        k_end = min(self.sched.stretch_end(k, due), k_stop)
+        if cmd.source is not None:
+            self.host.resolve(cmd)
+        _hand_over(self.sensing, self.observers, t.outputs.rec, k, self.dt)
+        advance, parts = self.torques if self.torques is not None else (self.advance, self.parts)
+        try:
+            with parts.active():
+                k_done, code = advance(
+                    k, k_end, t.robot, t.inputs, st, t.outputs, cmd.nu_c, cmd.dnu_c
+                )
+        except Exception as exc:  # noqa: BLE001  (the controller raised)
+            raise PartFault("controller", self.scenario.controller, "step", tk, exc) from exc
+        if code:
+            raise self._fault(code, k_done)
+        return k_end
 
     def finish(self) -> None:
         if self.tables.history is not None:
@@ -368,7 +524,9 @@ class _EventDriver(_Driver):
         self.sensing.finish(self.tables.history)
         for cmd in self.unresolved:  # those never delivered (lost, or sent at the end)
             if cmd.source is not None:
-                self.host.resolve(cmd)
+                # Never applied: only whether it was a stop is recorded.
+                self.log.stop[cmd.log_index] = cmd.source.result().lost
+                cmd.source = None
 
 
 def make_sensing(scenario: Scenario, seeds, rng_for) -> SensingStage:
@@ -386,8 +544,9 @@ def make_sensing(scenario: Scenario, seeds, rng_for) -> SensingStage:
 
 
 def _compiled_ideal(scenario: Scenario, sensing) -> bool:
-    """Whether the whole run can go in :func:`wmrlab.experiments.sim.step.ideal_run`: ideal sensing
-    (the radio is then ideal too) and a watchdog that cannot trip between two commands."""
+    """Whether the whole run can go in :func:`wmrlab.experiments.sim.step.ideal_run`: ideal
+    sensing (the radio is then ideal too) and a watchdog that cannot trip between two
+    commands."""
     if type(sensing) is not IdealSensing:
         return False
     wd, every = scenario.safety.watchdog, sensing.host_every
@@ -411,7 +570,20 @@ class StepInfo:
     done : bool
         The run has reached its duration or was stopped by its bounds.
     outcome : str
-        "ok", or the outcome that stopped it ("left_field", "diverged").
+        "ok", or the outcome that stopped it ("left_field", "diverged", "error").
+    estimate : ndarray of shape (N, 3) or None
+        What the host knows: the posture (x, y, theta) of the latest observation that reached
+        it, predicted to t as the host's own law would (latency compensation off: as measured);
+        None before the first one, or while the robot is lost.
+    measured_at : float or None
+        The instant that observation describes (a camera frame's exposure mid-time), s.
+    reference : ndarray of shape (7,)
+        The reference at t: x_r, y_r, theta_r, v_r, omega_r, dv_r, domega_r.
+    error : ndarray of shape (N, 3) or None
+        Posture error of ``estimate`` against the reference, in the robot frame (e1 along the
+        heading, e2 to its left, m; e3 heading error, rad).
+    true_error : ndarray of shape (N, 3)
+        The same for the true posture (what the time series records).
     """
 
     k: int
@@ -419,6 +591,11 @@ class StepInfo:
     x: np.ndarray
     done: bool
     outcome: str = "ok"
+    estimate: np.ndarray | None = None
+    measured_at: float | None = None
+    reference: np.ndarray | None = None
+    error: np.ndarray | None = None
+    true_error: np.ndarray | None = None
 
 
 class Experiment:
@@ -478,22 +655,53 @@ class Experiment:
     def _info(self) -> StepInfo:
         d = self._driver
         k = d.end.n_done
+        t = k * d.dt
+        x = d.tables.state.x.copy()
+        ref = d.tables.inputs.ref[min(k, len(d.tables.inputs.ref) - 1)].copy()
+        n = x.shape[0]
+        q_r = np.repeat(ref[None, :3], n, axis=0)
+        estimate, measured_at = d.host_estimate(t)
+        error = None if estimate is None else posture_error(estimate, q_r)
         return StepInfo(
             k,
-            k * d.dt,
-            d.tables.state.x.copy(),
+            t,
+            x,
             d.end.stopped or k >= d.sched.n_steps,
             d.end.outcome,
+            estimate,
+            measured_at,
+            ref,
+            error,
+            posture_error(np.ascontiguousarray(x[:, :3]), q_r),
         )
 
-    def step(self, periods: int = 1, progress=None) -> StepInfo:
+    def step(self, periods: int = 1, progress=None, *, command=None, torques=None) -> StepInfo:
         """Advance ``periods`` controller periods (fewer at the end or when stopped).
 
-        ``progress(k_done, k_total)`` is called every 1 % of the run, as in :func:`simulate`.
+        Parameters
+        ----------
+        periods : int
+            Controller periods to run (``timing.control_dt`` each).
+        progress : callable(k_done, k_total) or None
+            Called every 1 % of the run, as in :func:`simulate`.
+        command : array_like of shape (N, 2) or (2,), optional
+            A velocity command (v_c m/s, omega_c rad/s) sent now, as the host would, over the
+            simulated radio (its latency and losses apply; the robot holds the newest command
+            it received, its rate taken as zero). While commands come from here the scenario's
+            kinematic law is not used; the observations still reach the host (``estimate``).
+        torques : array_like of shape (N, 2) or (2,), optional
+            Wheel torques (right, left), N m, applied over these periods in place of the
+            dynamic controller (the drive's limits and friction still apply).
         """
         d = self._driver
         if d is None:
             raise RuntimeError("Experiment.step before reset")
+        n = d.tables.state.x.shape[0]
+        command, torques = _pair_array(command, n, "command"), _pair_array(torques, n, "torques")
+        if (command is not None or torques is not None) and isinstance(d, _IdealDriver):
+            d = self._driver = d.as_event_driver(self.observers)
+        if isinstance(d, _EventDriver):
+            d.drive(command, torques)
         wall0 = time.perf_counter()
         try:
             d.run_to(min(d.end.n_done + int(periods), d.sched.n_steps), progress)
@@ -523,7 +731,7 @@ class Experiment:
             self.seeds,
             rec if self.record else None,
             tables.acc,
-            tables.state.c,
+            _final_c(self.scenario, tables.state.ctrl),
             self.wall_time,
             d.log,
             d.sensing.report(),
@@ -539,6 +747,29 @@ class Experiment:
         """Release the sensing stage's workers (idempotent; :meth:`result` does it)."""
         if self._driver is not None:
             self._driver.sensing.close()
+
+
+def _pair_array(value, n: int, what: str) -> np.ndarray | None:
+    """``value`` as an (n, 2) float array (a (2,) pair for every run), or None; ValueError
+    naming ``what`` if it has another shape or is not finite."""
+    if value is None:
+        return None
+    a = np.array(value, dtype=float)
+    if a.shape == (2,):
+        a = np.tile(a, (n, 1))
+    if a.shape != (n, 2) or not np.isfinite(a).all():
+        raise ValueError(f"{what} = {value!r:.60} is invalid, expected {n} finite pairs (N, 2)")
+    return np.ascontiguousarray(a)
+
+
+def _final_c(scenario: Scenario, state: np.ndarray) -> np.ndarray:
+    """The controller's state columns recorded as c1, c2 (zero where it has none), (N, 2)."""
+    record = scenario.make_controller().record
+    out = np.zeros((state.shape[0], 2))
+    for j, name in enumerate(("c1", "c2")):
+        if name in record:
+            out[:, j] = state[:, record[name]]
+    return out
 
 
 def _trimmed(rec: np.ndarray, end: _Ending, n_steps: int) -> np.ndarray:

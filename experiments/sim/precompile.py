@@ -144,11 +144,11 @@ def warm_host() -> None:
     (:func:`warm_vision`), which is why the line consensus (1 s) is there, not here."""
     import numpy as np
 
-    from wmrlab.control import kanayama_command
+    from wmrlab.control import Kanayama
     from wmrlab.vision.ekf import _predict_steps
 
     _predict_steps(np.zeros(5), np.eye(5), 0.01, 1, 1.0, 1.0, 1.0)
-    kanayama_command(np.zeros((1, 3)), np.zeros((1, 2)), np.zeros(7), 1.0, 1.0, 1.0, True)
+    Kanayama().command(np.zeros((1, 3)), np.zeros((1, 2)), np.zeros(7), True)
 
 
 @contextmanager

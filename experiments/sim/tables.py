@@ -16,7 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from wmrlab.control import ParameterSchedule
+from wmrlab.control.dynamic import RECORDED
 from wmrlab.control.encoders import wheel_counts
+from wmrlab.control.robot import controller_flags
 from wmrlab.experiments.config.scenario import Scenario
 from wmrlab.experiments.errors import ScenarioError
 from wmrlab.experiments.sim import step
@@ -98,7 +100,7 @@ def preview_feedforward(
 ) -> None:
     """Average the feedforward columns of a reference table (v_r, omega_r; rows every ``dt``)
     over a centred window of ``window`` seconds, in place, and make their rates (dv_r,
-    domega_r) the derivatives of the averages (``KanayamaGains.preview``).
+    domega_r) the derivatives of the averages (``Kanayama.preview``).
 
     The window is the odd number of rows nearest to ``window / dt``; before the first row and
     after the last the reference is taken to hold its first and last velocities. The posture
@@ -170,8 +172,9 @@ def _inputs(
         window[k0:k1] = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(edges) - 2)
         for table in (block, m_true[k0:k1], I_true[k0:k1], d_index[k0:k1], window[k0:k1]):
             forget(table)
-    if scenario.kinematic.preview > 0:
-        preview_feedforward(ref_table, dt, scenario.kinematic.preview)
+    preview = scenario.kinematic.preview_window()
+    if preview > 0:
+        preview_feedforward(ref_table, dt, preview)
     if dist is not None:
         tables = np.stack(
             [dist.sample(run_generator(s, "disturbance"), scenario.duration) for s in seeds]
@@ -183,15 +186,18 @@ def _inputs(
     )
 
 
-def _robot(scenario: Scenario, controller) -> step.Robot:
+def _robot(scenario: Scenario, controller, n: int) -> step.Robot:
     nom, enc = scenario.robot, scenario.encoders
+    params, hold, scale, follows = controller_flags(controller, nom)
+    rec_idx = np.array([controller.record.get(name, -1) for name in RECORDED], dtype=np.int64)
     return step.Robot(
-        int(controller.kind),
-        np.ascontiguousarray(controller.packed(nom), float),
-        float(nom.m),
-        float(nom.I),
-        float(nom.R),
-        float(nom.r),
+        np.ascontiguousarray(np.tile(params, (n, 1)), float),
+        np.array([nom.m, nom.I, nom.R, nom.r], dtype=float),
+        hold,
+        scale,
+        follows,
+        rec_idx,
+        n == 1,
         np.ascontiguousarray(nom.drive(), float),
         int(scenario.timing.plant_substeps),
         float(scenario.timing.control_dt),
@@ -205,7 +211,12 @@ def _robot(scenario: Scenario, controller) -> step.Robot:
 def _state(scenario: Scenario, controller, n: int) -> step.State:
     x = np.zeros((n, 5))
     x[:, :3] = scenario.start
-    init = controller.initial_state(n)
+    init = np.array(controller.initial_state(n), dtype=float, order="C")
+    if init.shape != (n, controller.state_size):
+        raise ScenarioError(
+            f"controller {controller.name!r}: initial_state({n}) has shape {init.shape}, "
+            f"expected ({n}, {controller.state_size})"
+        )
     arc = np.zeros(n)  # travelled arc length, m (for the encoders)
     enc = scenario.encoders
     if enc.ideal:
@@ -216,8 +227,7 @@ def _state(scenario: Scenario, controller, n: int) -> step.State:
         ).astype(float)
     return step.State(
         x,
-        np.array(init.integral, float),
-        np.array(init.c, float),
+        init,
         arc,
         np.ascontiguousarray(ring),
         np.zeros((n, 2)),
@@ -255,7 +265,7 @@ def set_up(
         acc.tau_peak,
     )
     return RunTables(
-        _robot(scenario, controller),
+        _robot(scenario, controller, n),
         inputs,
         _state(scenario, controller, n),
         outputs,

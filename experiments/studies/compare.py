@@ -76,7 +76,7 @@ def read_timeseries(path: Path) -> np.ndarray:
 
 def parse_controllers(text: str) -> list[str]:
     """``"smdc,asmdc"`` -> ``["smdc", "asmdc"]``; names checked, no duplicates, at least one."""
-    from wmrlab.control import CONTROLLERS
+    from wmrlab.experiments.registry import CONTROLLERS
 
     names = [n.strip() for n in text.split(",")]
     if not text.strip() or any(not n for n in names):
@@ -85,9 +85,13 @@ def parse_controllers(text: str) -> list[str]:
         )
     for n in names:
         if n not in CONTROLLERS:
-            raise ScenarioError(
-                f"--controllers: unknown controller {n!r}, expected some of {sorted(CONTROLLERS)}"
-            )
+            try:
+                CONTROLLERS.get(n)  # an installed plugin's, perhaps
+            except ScenarioError:
+                raise ScenarioError(
+                    f"--controllers: unknown controller {n!r}, expected some of "
+                    f"{sorted(CONTROLLERS)}"
+                ) from None
     if len(set(names)) != len(names):
         raise ScenarioError(f"--controllers {text!r} names a controller twice")
     return names

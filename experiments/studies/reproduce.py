@@ -252,8 +252,11 @@ def adaptation_variants(scenario) -> list[tuple[str, dict, str]]:
     ASMDC gains. When the default is the paper's law itself, a bounded variant (dead zone and
     projection onto [0, 30]) stands in for it, so that the comparison still shows a bounded law.
     """
-    from wmrlab.control import ControlConfigError, make_controller
+    from wmrlab.control import ControlConfigError, build_controller
     from wmrlab.control.dynamic import ASMDC
+
+    def make_controller(name, **gains):
+        return build_controller(ASMDC, **gains)
 
     default = scenario.make_controller("asmdc").gains()
     names = {f.name for f in dataclasses.fields(ASMDC)}

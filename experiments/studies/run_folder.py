@@ -12,7 +12,6 @@ Files: ``config.toml`` (fully resolved: running it reproduces the run), ``timese
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import gc
 import signal
 import sys
@@ -23,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-from wmrlab.control import CONTROLLERS
 from wmrlab.experiments.config.scenario import Scenario
 from wmrlab.experiments.errors import Interrupted, signals_received
 from wmrlab.experiments.outputs.background import BackgroundObservers
@@ -103,7 +101,7 @@ def observers_for(
             encode=not shared,
         )
     if video:
-        adaptive = "c0" in {f.name for f in dataclasses.fields(CONTROLLERS[scenario.controller])}
+        adaptive = "c1" in scenario.make_controller().record
         # The video comes before the recording: it is closed first, so its last packets have
         # reached the recording before that is closed.
         # Drawn and encoded in a video process where one can be started (see
@@ -286,7 +284,7 @@ def _finish_outputs(scenario, folder: Path, observers, result, wall0: float) -> 
 
 
 #: Exit code of ``wmrlab run`` for each outcome (the run folder is written in every case).
-EXIT_CODES = {"ok": 0, "failsafe": 3, "left_field": 4, "diverged": 5}
+EXIT_CODES = {"ok": 0, "failsafe": 3, "left_field": 4, "diverged": 5, "error": 6}
 
 
 def summary_line(scenario: Scenario, data: dict) -> str:

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from wmrlab.control import ControlConfigError, RobotParams, robot_step
-from wmrlab.control.dynamic import COMPUTED_TORQUE, KINEMATIC_PI, ComputedTorque, KinematicPI
+from wmrlab.control import ControlConfigError, RobotParams, step_robot
+from wmrlab.control.dynamic import ComputedTorque, KinematicPI
 from wmrlab.control.params import FIELD_DRIVE, GRAVITY
 from wmrlab.experiments.config.load import get_scenario, scenario_from_dict
 from wmrlab.experiments.sim.loop import simulate
@@ -23,30 +23,12 @@ def _coast(params: RobotParams, v0: float, w0: float, seconds: float, dt: float 
     The wheel PI loop is given the measured velocity as its command, so its torque is zero.
     Returns (v, omega) after each period, shape (T, 2)."""
     ctrl = KinematicPI(kp=1e-300, ki=0.0)
-    g = ctrl.packed(params)
     x = np.array([[0.0, 0.0, 0.0, v0, w0]])
     zeros = np.zeros((1, 2))
     out = []
     for _ in range(int(round(seconds / dt))):
-        x, tau, _, _, _, sat, tau_f = robot_step(
-            KINEMATIC_PI,
-            g,
-            x[:, 3:5].copy(),
-            zeros,
-            x[:, 3:5].copy(),
-            x,
-            zeros.copy(),
-            zeros.copy(),
-            zeros,
-            dt,
-            params.m,
-            params.I,
-            params.R,
-            params.r,
-            params.m,
-            params.I,
-            params.drive(),
-            1,
+        x, tau, _, sat, tau_f = step_robot(
+            ctrl, params, x[:, 3:5].copy(), zeros, x[:, 3:5].copy(), x, zeros.copy(), zeros, dt
         )
         out.append(x[0, 3:5].copy())
     return np.array(out)
@@ -96,30 +78,21 @@ def _step_torque(params: RobotParams, wheel_speed: float, demand: float):
     """Applied torque and saturation flag for a torque demand at a given wheel speed."""
     # Computed torque with zero velocity error and the command rate chosen so that
     # E^-1 nu_c' = (demand, demand).
-    g = ComputedTorque().packed(params)
     a_v = 2 * demand / (params.r * params.m)  # nu_c' giving tau = (demand, demand)
     v = wheel_speed * params.r
     x = np.array([[0.0, 0.0, 0.0, v, 0.0]])
     nu = x[:, 3:5].copy()
-    _, tau, _, _, _, sat, _ = robot_step(
-        COMPUTED_TORQUE,
-        g,
+    ctrl = ComputedTorque()
+    _, tau, _, sat, _ = step_robot(
+        ctrl,
+        params,
         nu,
         np.array([[a_v, 0.0]]),
         nu,
         x,
-        np.zeros((1, 2)),
-        np.zeros((1, 2)),
+        ctrl.initial_state(1),
         np.zeros((1, 2)),
         0.001,
-        params.m,
-        params.I,
-        params.R,
-        params.r,
-        params.m,
-        params.I,
-        params.drive(),
-        1,
     )
     return tau[0], sat[0]
 

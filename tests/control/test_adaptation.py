@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from wmrlab.control import ASMDC, ControlConfigError, RobotParams, dynamic_step, robot_step
-from wmrlab.control.dynamic import ASMDC_KIND, BOUNDED_SIGMA
+from wmrlab.control import ASMDC, ControlConfigError, RobotParams, step_robot
+from wmrlab.control.dynamic import BOUNDED_SIGMA
 from wmrlab.control.robot import scale_to_limits
 from wmrlab.experiments.config.load import get_scenario, scenario_from_dict
 from wmrlab.experiments.errors import ScenarioError
@@ -22,27 +22,16 @@ def _adapt(
 ) -> np.ndarray:
     """Gains after ``steps`` periods with the sliding variables held at ``s`` (integral 0,
     velocity error s, no command rate), shape (steps + 1, 2)."""
-    g = ctrl.packed(params)
-    c = np.array([ctrl.c0 if c0 is None else c0], float)
+    state = ctrl.initial_state(1)
+    if c0 is not None:
+        state[0, 2:4] = c0
     nu = np.zeros((1, 2))
     nu_c = np.array([s], float)  # e_c = s with a zero integral
-    out = [c[0].copy()]
+    out = [state[0, 2:4].copy()]
     for _ in range(steps):
-        _, _, c, _ = dynamic_step(
-            ASMDC_KIND,
-            g,
-            nu_c,
-            np.zeros((1, 2)),
-            nu,
-            np.zeros((1, 2)),
-            c,
-            DT,
-            params.m,
-            params.I,
-            params.R,
-            params.r,
-        )
-        out.append(c[0].copy())
+        state[:, :2] = 0.0  # the integral held at zero: S = e_c = s
+        _, state = ctrl.step(nu_c, np.zeros((1, 2)), nu, state, params, DT)
+        out.append(state[0, 2:4].copy())
     return np.array(out)
 
 
@@ -104,26 +93,18 @@ def test_adaptation_holds_while_a_wheel_is_at_its_limit():
     for law, grows in (("bounded", False), ("paper", True)):
         ctrl = ASMDC(adaptation=law)
         c0 = np.array([ctrl.c0], float)
-        _, tau, _, c, _, sat, _ = robot_step(
-            ASMDC_KIND,
-            ctrl.packed(p),
+        _, tau, state, sat, _ = step_robot(
+            ctrl,
+            p,
             nu_c,
             np.zeros((1, 2)),
             np.zeros((1, 2)),
             x,
-            np.zeros((1, 2)),
-            c0,
+            ctrl.initial_state(1),
             np.zeros((1, 2)),
             DT,
-            p.m,
-            p.I,
-            p.R,
-            p.r,
-            p.m,
-            p.I,
-            p.drive(),
-            1,
         )
+        c = state[:, 2:4]
         assert sat[0].max() == 1.0 and np.abs(tau).max() == pytest.approx(0.01)
         assert bool(np.all(c > c0)) is grows
         if not grows:
@@ -183,25 +164,16 @@ def _torque_at_limit(law: str, nu_meas, nu_c, p: RobotParams) -> tuple[np.ndarra
     ctrl = ASMDC(adaptation=law)
     x = np.array([[0.0, 0.0, 0.0, *nu_meas]])
     nu = np.array([nu_meas], float)
-    _, tau, _, _, _, sat, _ = robot_step(
-        ASMDC_KIND,
-        ctrl.packed(p),
+    _, tau, _, sat, _ = step_robot(
+        ctrl,
+        p,
         np.array([nu_c], float),
         np.zeros((1, 2)),
         nu,
         x,
-        np.zeros((1, 2)),
-        np.array([ctrl.c0], float),
+        ctrl.initial_state(1),
         np.zeros((1, 2)),
         DT,
-        p.m,
-        p.I,
-        p.R,
-        p.r,
-        p.m,
-        p.I,
-        p.drive(),
-        1,
     )
     return tau[0], sat[0]
 

@@ -5,16 +5,18 @@ import pytest
 
 from wmrlab.control import (
     ASMDC,
-    CONTROLLERS,
+    BUILTIN_CONTROLLERS,
     SMDC,
     ComputedTorque,
     RobotParams,
+    build_controller,
     input_matrix_inverse,
     lyapunov_v1,
-    make_controller,
 )
 from wmrlab.control.errors import ControlConfigError
 from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.errors import ScenarioError
+from wmrlab.experiments.registry import CONTROLLERS
 from wmrlab.experiments.sim.loop import simulate
 
 
@@ -25,10 +27,10 @@ def _col(result, name):
 def test_computed_torque_by_hand():
     ctrl = ComputedTorque(beta=5.0)
     nu_c, dnu_c, nu = np.array([[1.0, 0.5]]), np.array([[0.2, -0.1]]), np.array([[0.9, 0.6]])
-    tau, state, _ = ctrl.step(nu_c, dnu_c, nu, ctrl.initial_state(1), 0.001, RobotParams())
+    tau, state = ctrl.step(nu_c, dnu_c, nu, ctrl.initial_state(1), RobotParams(), 0.001)
     expected = input_matrix_inverse(RobotParams()) @ (dnu_c[0] + 5.0 * (nu_c[0] - nu[0]))
     np.testing.assert_allclose(tau[0], expected, atol=1e-14)
-    np.testing.assert_allclose(state.integral, 0.001 * (nu_c - nu))
+    np.testing.assert_allclose(state[:, :2], 0.001 * (nu_c - nu))
 
 
 def test_smdc_switching_term_saturates():
@@ -36,8 +38,8 @@ def test_smdc_switching_term_saturates():
     ctrl = SMDC(beta=1.0, eps=0.1, K=(3.0, 4.0))
     # Large positive error: sat = 1, so tau = E^-1 (beta e + K).
     e = np.array([[1.0, -2.0]])
-    tau, _, S = ctrl.step(e, np.zeros((1, 2)), np.zeros((1, 2)), ctrl.initial_state(1), 1e-3, p)
-    np.testing.assert_allclose(S, e)
+    tau, state = ctrl.step(e, np.zeros((1, 2)), np.zeros((1, 2)), ctrl.initial_state(1), p, 1e-3)
+    np.testing.assert_allclose(state[:, 2:4], e)  # the sliding variable S = e_c here
     expected = input_matrix_inverse(p) @ (e[0] + np.array([3.0, -4.0]))
     np.testing.assert_allclose(tau[0], expected)
 
@@ -96,7 +98,7 @@ def test_asmdc_dead_zone_and_projection_options():
     assert np.diff(leak.column("c1")[0]).min() < 0  # leakage lets the gains come down
 
 
-@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+@pytest.mark.parametrize("name", sorted(c.name for c in BUILTIN_CONTROLLERS))
 def test_every_controller_runs_finite_and_deterministic(name):
     s = get_scenario("field-round-rectangle-ideal").with_options(
         controller=name, duration=3.0, condition="disturbed"
@@ -117,12 +119,12 @@ def test_every_controller_runs_finite_and_deterministic(name):
 )
 def test_bad_gains_are_rejected(gains, word):
     with pytest.raises(ControlConfigError, match=word):
-        make_controller("asmdc", **gains)
+        build_controller(ASMDC, **gains)
 
 
 def test_unknown_controller_is_rejected():
-    with pytest.raises(ControlConfigError, match="pid"):
-        make_controller("pid")
+    with pytest.raises(ScenarioError, match="pid"):
+        CONTROLLERS.get("pid")
 
 
 def test_asmdc_rejects_c0_above_cmax():

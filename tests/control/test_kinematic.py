@@ -5,7 +5,7 @@ import math
 import numpy as np
 
 from wmrlab.control import (
-    KanayamaGains,
+    Kanayama,
     error_dynamics,
     kanayama,
     kanayama_rate,
@@ -63,7 +63,7 @@ def test_error_dynamics_against_finite_differences():
 
 
 def test_kanayama_law_by_hand():
-    g = KanayamaGains(k1=2.0, k2=4.0, k3=3.0)
+    g = Kanayama(k1=2.0, k2=4.0, k3=3.0)
     e = np.array([[0.1, -0.2, 0.3]])
     nu = kanayama(e, np.array([0.5]), np.array([0.1]), g.k1, g.k2, g.k3)
     np.testing.assert_allclose(
@@ -74,7 +74,7 @@ def test_kanayama_law_by_hand():
 def test_analytic_command_rate_against_finite_differences():
     # A smooth reference (circle-like constant v_r, omega_r) and a robot moving at constant nu:
     # d/dt nu_c(e(t)) must equal kanayama_rate.
-    g = KanayamaGains()
+    g = Kanayama()
     rng = np.random.default_rng(4)
     h = 1e-6
     for _ in range(10):
@@ -95,7 +95,7 @@ def test_analytic_command_rate_against_finite_differences():
 
 def test_lyapunov_derivative_is_negative_semidefinite():
     # V1' = -k1 e1^2 - (k3 v_r / k2) sin^2 e3 when nu = nu_c, checked by differentiation.
-    g = KanayamaGains()
+    g = Kanayama()
     rng = np.random.default_rng(5)
     e = rng.uniform(-1, 1, (50, 3))
     vr, wr = rng.uniform(0.1, 1, 50), rng.uniform(-1, 1, 50)

@@ -17,7 +17,6 @@ def test_every_public_name_is_the_one_its_module_defines(name):
 
 
 def test_the_modules_are_attributes_of_the_package():
-    import wmrlab.control.encoders
 
     assert control.encoders is sys.modules["wmrlab.control.encoders"]
     with pytest.raises(AttributeError, match="no attribute 'nope'"):

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from wmrlab.control import TRAJECTORIES, make_trajectory
+from wmrlab.control import BUILTIN_TRAJECTORIES, make_trajectory
 from wmrlab.control.errors import ControlConfigError
 
 
-@pytest.mark.parametrize("name", sorted(TRAJECTORIES))
+@pytest.mark.parametrize("name", sorted(BUILTIN_TRAJECTORIES))
 def test_reference_derivatives_match_numerical(name):
     traj = make_trajectory(name)
     rng = np.random.default_rng(1)
@@ -91,7 +91,7 @@ def _row_by_evaluate(traj, t):
     return np.array([r.x[0], r.y[0], r.theta[0], r.v[0], r.omega[0], r.dv[0], r.domega[0]])
 
 
-@pytest.mark.parametrize("name", sorted(TRAJECTORIES))
+@pytest.mark.parametrize("name", sorted(BUILTIN_TRAJECTORIES))
 def test_row_at_is_evaluate_at_one_time_to_the_last_bit(name):
     """The host's one-time lookup (a fast path for piecewise arcs) gives exactly the numbers
     of ``evaluate``: random times over many periods, the segment boundaries and their

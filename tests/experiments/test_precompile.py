@@ -14,7 +14,7 @@ from multiprocessing.reduction import ForkingPickler
 import numpy as np
 import pytest
 
-from wmrlab.control import kanayama_command
+from wmrlab.control import kanayama_law
 from wmrlab.experiments.config import builtin  # noqa: F401
 from wmrlab.experiments.config.load import get_scenario
 from wmrlab.experiments.processes import base, render_server
@@ -103,7 +103,7 @@ def test_the_two_shares_compile_the_signatures_a_camera_run_calls():
     render_server._warm_up()
     precompile.warm_vision(frames=2)
     precompile.warm_host()
-    watched = (ekf._predict_steps, robust._consensus_lines, kanayama_command)
+    watched = (ekf._predict_steps, robust._consensus_lines, kanayama_law)
     before = _signatures(*watched)
     assert all(len(s) >= 1 for s in before.values())
     scenario = get_scenario("field-round-rectangle").with_options(duration=1.0)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from wmrlab.control import ControlConfigError
-from wmrlab.control.kinematic import KanayamaGains
+from wmrlab.control.kinematic import Kanayama
 from wmrlab.experiments.config.load import get_scenario
 from wmrlab.experiments.config.scenario import ScenarioError
 from wmrlab.experiments.sim.loop import COLUMNS, simulate
@@ -61,7 +61,7 @@ def test_no_preview_leaves_the_reference_as_evaluated():
 @pytest.mark.parametrize("bad", [-0.1, math.inf, math.nan, 11.0, True, "0.3"])
 def test_a_bad_preview_is_refused(bad):
     with pytest.raises(ControlConfigError, match="preview"):
-        KanayamaGains(preview=bad)
+        Kanayama(preview=bad)
     with pytest.raises(ScenarioError, match="preview"):
         get_scenario("paper-straight").with_options(kinematic={"preview": bad})
 
@@ -106,7 +106,8 @@ def test_the_camera_host_interpolates_the_averaged_feedforward_between_rows():
     s = get_scenario("field-round-rectangle-ideal").with_options(duration=12.0)
     tables = set_up(s, [0], record=False, needs_history=False)
     host = _HostLaw.__new__(_HostLaw)
-    host.kg, host.dt = s.kinematic, s.timing.control_dt
+    host.law, host.dt = s.kinematic, s.timing.control_dt
+    host.preview = s.kinematic.preview_window()
     host.ref, host.trajectory = tables.inputs.ref, tables.trajectory
     corner = 0.8 / 0.3  # the first corner: half the bottom straight (0.8 m) at 0.3 m/s
     for t in (corner - 0.1003, corner + 0.0004, 5.0007):

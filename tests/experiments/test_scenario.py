@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import tomli_w
 
-from wmrlab.control import ASMDC, CONTROLLERS, SMDC
+from wmrlab.control import ASMDC, SMDC
 from wmrlab.experiments.config.load import (
     SCENARIOS,
     get_scenario,
@@ -23,6 +23,7 @@ from wmrlab.experiments.config.load import (
 from wmrlab.experiments.config.scenario import Controllers, Scenario
 from wmrlab.experiments.config.vision import CameraConfig, VisionParams
 from wmrlab.experiments.errors import ScenarioError
+from wmrlab.experiments.registry import CONTROLLERS
 from wmrlab.experiments.sim.loop import simulate
 from wmrlab.sim_camera.sensor import SensorSpec
 from wmrlab.vision.camera import default_camera
@@ -93,19 +94,19 @@ def test_tables_are_typed_and_frozen():
 def test_a_raw_table_in_the_dataclass_is_refused():
     with pytest.raises(TypeError, match="Scenario.marker"):
         dataclasses.replace(get_scenario("field-circle"), marker={"id": 2})
-    with pytest.raises(TypeError, match="Controllers.asmdc"):
+    with pytest.raises(TypeError, match="Controllers\\['asmdc'\\]"):
         Controllers(asmdc=SMDC())
 
 
 def test_controllers_cover_the_registry_and_merge_gains():
     c = Controllers()
-    assert {name: type(c[name]) for name in CONTROLLERS} == CONTROLLERS
-    with pytest.raises(KeyError):
+    assert {name: type(c[name]) for name in CONTROLLERS} == dict(CONTROLLERS.items())
+    with pytest.raises(ScenarioError, match="unknown controller 'no-such'"):
         c["no-such"]
     bounded = c.with_gains("asmdc", adaptation="bounded")
     tighter = bounded.with_gains("asmdc", rho=[10, 20])
-    assert tighter.asmdc == ASMDC(adaptation="bounded", rho=(10.0, 20.0))
-    assert tighter.smdc == c.smdc
+    assert tighter["asmdc"] == ASMDC(adaptation="bounded", rho=(10.0, 20.0))
+    assert tighter["smdc"] == c["smdc"]
     with pytest.raises(ScenarioError, match="rho"):
         c.with_gains("asmdc", rho=1e300)
     with pytest.raises(ScenarioError, match="no gain 'nope'"):
@@ -114,9 +115,9 @@ def test_controllers_cover_the_registry_and_merge_gains():
 
 def test_file_gains_merge_into_the_base_scenario():
     s = scenario_from_dict({"base": "field-circle", "controllers": {"asmdc": {"rho": [5, 5]}}})
-    assert s.controllers.asmdc.adaptation == "bounded"  # the base's, kept
-    assert s.controllers.asmdc.rho == (5.0, 5.0)
-    assert s.make_controller("asmdc") is s.controllers.asmdc
+    assert s.controllers["asmdc"].adaptation == "bounded"  # the base's, kept
+    assert s.controllers["asmdc"].rho == (5.0, 5.0)
+    assert s.make_controller("asmdc") is s.controllers["asmdc"]
 
 
 def test_with_options_parses_toml_forms_like_a_file():
@@ -127,8 +128,8 @@ def test_with_options_parses_toml_forms_like_a_file():
         camera={"width": 640},
     )
     assert t.marker == MarkerSpec(id=3, offset=(0.01, 0.0))
-    assert t.controllers.smdc.K == (1.0, 1.0)
-    assert t.controllers.asmdc == ASMDC()  # a table given replaces the whole table
+    assert t.controllers["smdc"].K == (1.0, 1.0)
+    assert t.controllers["asmdc"] == ASMDC()  # a table given replaces the whole table
     assert (t.camera.true.width, t.camera.true.height) == (640, 480)
     for bad, needle in (
         ({"marker": {"id": 99}}, "marker"),

@@ -16,7 +16,7 @@ import sys
 import numpy as np
 import pytest
 
-from wmrlab.control.trajectories import TRAJECTORIES, _Unwrapper, make_trajectory
+from wmrlab.control.trajectories import BUILTIN_TRAJECTORIES, _Unwrapper, make_trajectory
 from wmrlab.experiments.config.load import get_scenario
 from wmrlab.experiments.sim import spill
 from wmrlab.experiments.sim import tables as run_tables
@@ -135,7 +135,7 @@ def test_tables_built_in_blocks_are_the_whole_tables(monkeypatch, name):
         assert np.array_equal(getattr(whole, field), getattr(blocks, field)), field
 
 
-@pytest.mark.parametrize("name", sorted(TRAJECTORIES))
+@pytest.mark.parametrize("name", sorted(BUILTIN_TRAJECTORIES))
 def test_a_reference_evaluated_in_blocks_is_the_whole_evaluation(name):
     traj = make_trajectory(name)
     n, dt = 70_001, 0.001

@@ -379,7 +379,7 @@ def test_scenario_marker_family_reaches_renderer_and_tracker(family):
     )
     sensing = vision_setup.build(scenario, run_generator(0, "camera"), run_generator(0, "vision"))
     assert sensing.renderer.scene.robots[0].marker.dictionary == family
-    assert set(sensing.tracker.locator.detectors) == {family}
+    assert set(sensing.tracker.estimator.detectors) == {family}
     rng = np.random.default_rng(0)
     pose = np.array([0.2, 0.1, -0.7])
     frame = sensing.renderer.render(0.0, constant_twist(pose[None]), rng)

@@ -17,7 +17,6 @@ import numpy as np
 
 from wmrlab.experiments.processes import render as render_worker
 from wmrlab.experiments.sim.sensing.stage import Observation
-from wmrlab.vision.tracker import estimate_from_state, predict
 
 
 @dataclass
@@ -205,21 +204,19 @@ class FramePipeline:
             result = self.tracker.process(frame.image, t_f)
             compute = time.perf_counter() - wall0
             measurement = result.measurements.get(self.marker_id)
-            search = result.searches.get(self.marker_id, "")
-        tracker = self.tracker.trackers[self.marker_id]
-        state, cfg = tracker.state, tracker.config  # a snapshot: FilterState is immutable
-        est = estimate_from_state(predict(state, max(t_f, state.t), cfg), cfg)
+            search = getattr(result, "searches", {}).get(self.marker_id, "")
+        snapshot = self.tracker.snapshot(self.marker_id)
+        est = snapshot.at(t_f)
         found = measurement is not None
+        corners = None if not found else getattr(measurement, "corners_px", None)
         record = FrameRecord(
             index=i,
             t=t_f,
             image=None if dropped else frame.image,
             truth=truth,
             found=found,
-            estimate=None
-            if not found
-            else np.array([measurement.x, measurement.y, measurement.theta]),
-            corners_px=None if not found else measurement.corners_px.copy(),
+            estimate=None if not found else np.array(measurement.pose, dtype=float),
+            corners_px=None if corners is None else np.array(corners, dtype=float),
             t_available=math.nan,
             status=est.status,
             compute_time=compute,
@@ -229,9 +226,8 @@ class FramePipeline:
         if not est.valid:
             return record, Observation(t_f, math.nan, None)
 
-        def predict_to(t_query, state=state, cfg=cfg):
-            e = estimate_from_state(predict(state, max(t_query, state.t), cfg), cfg)
-            return e.pose[None, :]
+        def predict_to(t_query, snapshot=snapshot):
+            return snapshot.at(t_query).pose[None, :]
 
         return record, Observation(
             t_f, math.nan, est.pose[None, :], np.array([[est.v, est.omega]]), predict_to
