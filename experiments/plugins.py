@@ -92,9 +92,9 @@ def _import_file(path: Path, ref: str) -> Path:
     sys.modules[name] = module
     try:
         spec.loader.exec_module(module)
-    except PluginError:
+    except PluginError as exc:
         del sys.modules[name]
-        raise
+        raise PluginError(f"plugin {ref!r}: {exc}") from None
     except BaseException as exc:
         del sys.modules[name]
         if isinstance(exc, KeyboardInterrupt | SystemExit):
@@ -106,8 +106,8 @@ def _import_file(path: Path, ref: str) -> Path:
 def _import_module(ref: str) -> Path:
     try:
         module = importlib.import_module(ref)
-    except PluginError:
-        raise
+    except PluginError as exc:
+        raise PluginError(f"plugin {ref!r}: {exc}") from None
     except ModuleNotFoundError as exc:
         if exc.name and ref.startswith(exc.name):
             raise PluginError(
@@ -142,6 +142,11 @@ def load_plugin(ref: str, base_dir: Path | None = None, sha256: str | None = Non
                     path = _import_file(Path(resolved), ref)
                 else:
                     path = _import_module(resolved)
+            except BaseException:
+                # Nothing of a plugin that failed stays registered.
+                for reg in registry.REGISTRIES.values():
+                    reg.forget_origin(resolved)
+                raise
             finally:
                 registry.LOADING.reset(token)
             found = _LOADED[resolved] = PluginRef(resolved, _digest(path))

@@ -125,6 +125,17 @@ class Registry:
         """Forget a registration (for tests of plugins)."""
         self._entries.pop(name, None)
 
+    def forget_origin(self, origin: str) -> None:
+        """Forget every registration made by the plugin ``origin`` (one that failed to load)."""
+        for name in [n for n, e in self._entries.items() if e.origin == origin]:
+            del self._entries[name]
+
+    def snapshot(self) -> dict:
+        return dict(self._entries)
+
+    def restore(self, entries: dict) -> None:
+        self._entries = dict(entries)
+
 
 def _overrides(cls, method: str, base) -> bool:
     return getattr(cls, method, None) is not getattr(base, method, None)

@@ -84,7 +84,7 @@ def run(args) -> int:
         raise ScenarioError(
             "--scheduler '' is invalid, expected an address such as tcp://127.0.0.1:8786"
         )
-    sweep = load_sweep(args.sweep)
+    sweep = load_sweep(args.sweep, args.plugins)
     out = args.out
     if out is None:
         out = default_folder(Path("runs"), f"sweep-{args.sweep.stem}", sweep.digest)

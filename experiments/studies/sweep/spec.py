@@ -3,6 +3,7 @@
 A sweep file (TOML)::
 
     base = "field-round-rectangle"   # built-in scenario, or a scenario file (relative to here)
+    plugins = ["mywork/laws.py"]     # optional: plugins the runs need (relative to here)
     condition = "nominal"            # or conditions = ["nominal", "disturbed"]
     duration = 20.0                  # s (optional: the base scenario's)
     seeds = 5                        # seeds 0..4, or a list: [0, 1, 2]
@@ -44,7 +45,17 @@ from wmrlab.experiments.config.load import resolve_scenario, scenario_from_dict
 from wmrlab.experiments.config.scenario import Scenario
 from wmrlab.experiments.errors import ScenarioError, check_number
 
-SWEEP_KEYS = ("base", "condition", "conditions", "duration", "seeds", "set", "grid", "random")
+SWEEP_KEYS = (
+    "base",
+    "plugins",
+    "condition",
+    "conditions",
+    "duration",
+    "seeds",
+    "set",
+    "grid",
+    "random",
+)
 RANDOM_KINDS = ("uniform", "log_uniform", "choice")
 #: At most this many runs in one sweep (a typo such as ``seeds = 1e9`` is refused up front).
 MAX_RUNS = 1_000_000
@@ -247,8 +258,11 @@ def _random_values(table, grid: dict) -> tuple[list[str], list[dict]]:
     return list(specs), draws
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Read a sweep file, build and validate every run's scenario (nothing runs)."""
+def load_sweep(path: str | Path, plugins=()) -> Sweep:
+    """Read a sweep file, build and validate every run's scenario (nothing runs).
+
+    ``plugins``: records of plugins loaded already (``--plugin``), added to the base scenario's
+    and the file's own (``plugins = [...]``, relative to the sweep file)."""
     path = Path(path)
     if not path.is_file():
         raise ScenarioError(f"sweep file {str(path)!r} does not exist")
@@ -260,14 +274,14 @@ def load_sweep(path: str | Path) -> Sweep:
     except UnicodeDecodeError:
         raise ScenarioError(f"{path}: not a UTF-8 text file") from None
     try:
-        sweep = _expand(path, data)
+        sweep = _expand(path, data, tuple(plugins))
     except ScenarioError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
     sweep.digest = _digest(data)
     return sweep
 
 
-def _expand(path: Path, data: dict) -> Sweep:
+def _expand(path: Path, data: dict, plugins: tuple = ()) -> Sweep:
     for key in data:
         if key not in SWEEP_KEYS:
             raise ScenarioError(f"unknown key {key!r}, expected one of {list(SWEEP_KEYS)}")
@@ -275,7 +289,19 @@ def _expand(path: Path, data: dict) -> Sweep:
     if not isinstance(base_name, str) or not base_name:
         raise ScenarioError(f"base = {base_name!r} is invalid, expected a scenario name or file")
     base_file = path.resolve().parent / base_name
+    if "plugins" in data:
+        from wmrlab.experiments.plugins import load_plugins
+
+        refs = data["plugins"]
+        if not isinstance(refs, list) or not all(isinstance(r, str) for r in refs):
+            raise ScenarioError(f"plugins = {refs!r:.60} is invalid, expected a list of references")
+        plugins = (*load_plugins(refs, path.resolve().parent), *plugins)
     base = resolve_scenario(str(base_file) if base_name.endswith(".toml") else base_name)
+    new = [p for p in plugins if p not in base.plugins]
+    if new:
+        # Recorded in every run's configuration: the workers load them, and the run ids
+        # include their hashes.
+        base = base.with_options(plugins=(*base.plugins, *new))
 
     if "condition" in data and "conditions" in data:
         raise ScenarioError("give either condition or conditions, not both")
