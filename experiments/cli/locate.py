@@ -47,7 +47,6 @@ from wmrlab.experiments.config.vision import (  # noqa: F401
 from wmrlab.experiments.errors import ScenarioError
 from wmrlab.experiments.files import strict_json
 from wmrlab.vision.errors import VisionError
-from wmrlab.vision.locate import MarkerLocator
 from wmrlab.vision.markers import MARKER_FAMILIES, MarkerSpec
 
 
@@ -57,6 +56,11 @@ def register(sub) -> None:
     p.add_argument("--camera", type=Path, required=True, help="camera description (TOML)")
     add_marker_arguments(p)
     p.add_argument("--params", type=Path, help="detector settings file (from tune-vision)")
+    p.add_argument(
+        "--estimator",
+        default="marker-locator",
+        help="pose estimator, a registered name (see `wmrlab scenarios`; --plugin adds yours)",
+    )
     p.add_argument("--json", action="store_true", help="one JSON object per line")
     p.set_defaults(func=run)
 
@@ -206,18 +210,42 @@ def read_image(path: Path):
     return image
 
 
+def _record(path, meas) -> dict:
+    """The JSON line of one image: the pose found (field frame, m and rad), the corners and
+    the uncertainty where the estimator gives them."""
+    record = {"image": str(path), "found": meas is not None}
+    if meas is None:
+        return record
+    x, y, theta = (float(v) for v in meas.pose)
+    record.update(x=x, y=y, theta=theta)
+    corners = getattr(meas, "corners_px", None)
+    if corners is not None:
+        record["corners_px"] = [[float(u), float(v)] for u, v in corners]
+    residual = getattr(meas, "residual_px", None)
+    if residual is not None:
+        record["residual_px"] = float(residual)
+    cov = getattr(meas, "covariance", None)
+    if cov is not None:
+        record["covariance"] = [[float(v) for v in row] for row in cov]
+    return record
+
+
 def run(args) -> int:
     camera = read_camera(args.camera)
     marker = marker_from_args(args)
     check_marker_below(camera, marker)
     params = read_params(args.params)
-    locator = MarkerLocator(camera, [marker], params)
+    from wmrlab.experiments.config.vision import EstimatorConfig
+    from wmrlab.experiments.sim.estimators import build_estimator
+    from wmrlab.experiments.sim.faults import PartFault
+
+    estimator = build_estimator(EstimatorConfig(args.estimator), camera, [marker], params)
     failed = 0
     for path in args.images:
         try:
             image = read_image(path)
-            result = locator.locate(image)
-        except (OSError, VisionError, ScenarioError, cv2.error) as exc:
+            result = estimator.estimate(image, None, {})
+        except (OSError, VisionError, ScenarioError, cv2.error, PartFault) as exc:
             failed += 1
             if args.json:
                 print(
@@ -228,24 +256,22 @@ def run(args) -> int:
             continue
         meas = result.measurements.get(marker.id)
         if args.json:
-            record = {"image": str(path), "found": meas is not None}
-            if meas is not None:
-                record.update(
-                    x=meas.x,
-                    y=meas.y,
-                    theta=meas.theta,
-                    corners_px=[[float(u), float(v)] for u, v in meas.corners_px],
-                )
-            print(json.dumps(strict_json(record), allow_nan=False), flush=True)
+            print(json.dumps(strict_json(_record(path, meas)), allow_nan=False), flush=True)
         elif meas is None:
             print(f"{path}: not found", flush=True)
         else:
-            print(
-                f"{path}: x = {meas.x:.4f} m, y = {meas.y:.4f} m, theta = "
-                f"{meas.theta:.4f} rad ({math.degrees(meas.theta):.2f} deg), residual "
-                f"{meas.residual_px:.2f} px, side {meas.side_px:.1f} px",
-                flush=True,
+            x, y, theta = (float(v) for v in meas.pose)
+            line = (
+                f"{path}: x = {x:.4f} m, y = {y:.4f} m, theta = {theta:.4f} rad "
+                f"({math.degrees(theta):.2f} deg)"
             )
+            residual = getattr(meas, "residual_px", None)
+            if residual is not None:
+                line += f", residual {residual:.2f} px"
+            side = getattr(meas, "side_px", None)
+            if side is not None:
+                line += f", side {side:.1f} px"
+            print(line, flush=True)
     if failed:
         print(
             f"wmrlab locate: error: {failed} of {len(args.images)} images could not be used",

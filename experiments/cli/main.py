@@ -174,6 +174,14 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
             return action.help
         return super()._get_help_string(action)
 
+    def _split_lines(self, text, width):
+        # Names such as marker-locator or field-round-rectangle are not broken at a hyphen.
+        import textwrap
+
+        return textwrap.wrap(
+            self._whitespace_matcher.sub(" ", text).strip(), width, break_on_hyphens=False
+        )
+
     def _expand_help(self, action):
         if isinstance(action.default, float):
             # 1/60 shows as 0.0166667, not 0.016666666666666666.
@@ -257,7 +265,6 @@ def add_plugin_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--plugin",
         action="append",
-        default=[],
         metavar="FILE_OR_MODULE",
         help="load a plugin first: a .py file or a module name (repeatable); see docs/extending.md",
     )

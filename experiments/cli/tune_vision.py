@@ -75,6 +75,12 @@ def register(sub) -> None:
         action="store_true",
         help="replace --out if it is a previous `wmrlab tune-vision` output",
     )
+    p.add_argument(
+        "--estimator",
+        default="marker-locator",
+        help="pose estimator evaluated with each candidate's settings (a registered name; "
+        "--plugin adds yours)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -98,6 +104,15 @@ def run(args) -> int:
     out = args.out or unique_default(Path("runs"), f"tune-vision-{time.strftime('%Y%m%d-%H%M%S')}")
     folder = OutputFolder(out, "tune-vision", force=args.force)
     folder.check()
+    from wmrlab.experiments.config.vision import EstimatorConfig
+    from wmrlab.experiments.sim.estimators import build_estimator
+
+    chosen_estimator = EstimatorConfig(args.estimator)
+    build_estimator(chosen_estimator, camera, [marker], None)  # a bad one fails before rendering
+
+    def estimator(cam, markers, params):
+        return build_estimator(chosen_estimator, cam, markers, params)
+
     rng = np.random.default_rng(args.seed)
     candidates = tv.sample_candidates(args.candidates, rng)
     total = args.frames * (1 + len(candidates))
@@ -114,7 +129,9 @@ def run(args) -> int:
         )
         evaluations = []
         for cand in candidates:
-            evaluations.append(tv.evaluate(cand, frames, camera, marker, progress=bar.update))
+            evaluations.append(
+                tv.evaluate(cand, frames, camera, marker, progress=bar.update, estimator=estimator)
+            )
     front = tv.pareto_front(evaluations)
     chosen = tv.choose(evaluations)
     stages = detection_stages(

@@ -466,7 +466,10 @@ class _EventDriver(_Driver):
         while the robot is lost."""
         if self.latest is None:
             return None, None
-        obs = self.latest.result()
+        try:
+            obs = self.latest.result()
+        except PartFault:
+            return None, None  # the estimator failed on it: the run's outcome says so
         if obs.lost:
             return None, obs.t_meas
         return np.ascontiguousarray(obs.pose_at(t), float), obs.t_meas
@@ -525,7 +528,10 @@ class _EventDriver(_Driver):
         for cmd in self.unresolved:  # those never delivered (lost, or sent at the end)
             if cmd.source is not None:
                 # Never applied: only whether it was a stop is recorded.
-                self.log.stop[cmd.log_index] = cmd.source.result().lost
+                try:
+                    self.log.stop[cmd.log_index] = cmd.source.result().lost
+                except PartFault:
+                    pass  # the estimator failed on its frame (the run ended there)
                 cmd.source = None
 
 

@@ -236,25 +236,34 @@ def evaluate(
     camera: Camera,
     marker: MarkerSpec | None = None,
     progress: Callable[[int], None] | None = None,
+    estimator: Callable | None = None,
 ) -> Evaluation:
-    """Run one candidate over the validation set (see :class:`Evaluation`)."""
+    """Run one candidate over the validation set (see :class:`Evaluation`).
+
+    ``estimator(camera, markers, params)`` builds the pose estimator the candidate's settings
+    are given to (default: the project's :class:`~wmrlab.vision.locate.MarkerLocator`); any
+    estimator of the protocol (:mod:`wmrlab.vision.estimator`) can be evaluated so."""
     marker = marker or MarkerSpec()
-    locator = MarkerLocator(camera, [marker], params)
+    if estimator is None:
+        locator = MarkerLocator(camera, [marker], params)
+    else:
+        locator = estimator(camera, [marker], params)
     found = found_full = in_roi = 0
     pos_sq, head_sq, roi_t, full_t = [], [], [], []
     for fr in frames:
         t0 = time.perf_counter()
-        res = locator.locate(fr.image, predictions={marker.id: fr.prediction})
+        res = locator.estimate(fr.image, None, {marker.id: fr.prediction})
         roi_t.append(time.perf_counter() - t0)
         meas = res.measurements.get(marker.id)
         # "predicted" (sides fitted from the predicted corners) is a local search too.
-        in_roi += res.searches.get(marker.id) in ("roi", "predicted")
+        in_roi += getattr(res, "searches", {}).get(marker.id) in ("roi", "predicted")
         if meas is not None:
             found += 1
-            pos_sq.append((meas.x - fr.pose[0]) ** 2 + (meas.y - fr.pose[1]) ** 2)
-            head_sq.append(math.remainder(meas.theta - fr.pose[2], 2 * math.pi) ** 2)
+            x, y, theta = (float(v) for v in meas.pose)
+            pos_sq.append((x - fr.pose[0]) ** 2 + (y - fr.pose[1]) ** 2)
+            head_sq.append(math.remainder(theta - fr.pose[2], 2 * math.pi) ** 2)
         t0 = time.perf_counter()
-        res = locator.locate(fr.image)
+        res = locator.estimate(fr.image, None, {})
         full_t.append(time.perf_counter() - t0)
         found_full += marker.id in res.measurements
         if progress is not None:

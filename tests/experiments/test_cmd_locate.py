@@ -57,7 +57,8 @@ def test_locate_json(files, capsys):
     assert code == 0
     lines = capsys.readouterr().out.strip().splitlines()
     first, second = (json.loads(line) for line in lines)
-    assert set(first) == {"image", "found", "x", "y", "theta", "corners_px"}
+    assert set(first) == {"image", "found", "x", "y", "theta", "corners_px", "residual_px"}
+    assert 0.0 <= first["residual_px"] < 0.5
     assert first["image"] == str(d / "robot.png") and first["found"] is True
     assert abs(first["x"] - POSE[0]) < 1e-3 and abs(first["y"] - POSE[1]) < 1e-3
     assert abs(first["theta"] - POSE[2]) < 0.01

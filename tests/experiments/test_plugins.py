@@ -408,3 +408,77 @@ def test_scenarios_lists_plugin_parts_with_their_origin(tmp_path, capsys):
     out = " ".join(capsys.readouterr().out.split())  # the lines are wrapped to the terminal
     assert "Kinematic laws" in out and "Pose estimators" in out and "marker-locator" in out
     assert "wheel-pid-numba" in out and f"[plugin {WHEEL_PID}]" in out
+
+
+# -- pose estimators ----------------------------------------------------------------------------
+
+ESTIMATOR = """
+from wmrlab.experiments.registry import register_estimator
+from wmrlab.vision.estimator import EstimatorResult, PoseMeasurement
+from wmrlab.vision.locate import MarkerLocator
+
+class Shifted:
+    '''The project's detector, its poses moved by 5 cm in x, with a covariance.'''
+    def __init__(self, camera, markers, params, options):
+        self.inner = MarkerLocator(camera, markers, params)
+        self.fail_after = options.get("fail_after")
+    def estimate(self, image, t, predictions):
+        if self.fail_after is not None and t is not None and t > self.fail_after:
+            raise ValueError("no more")
+        found = self.inner.estimate(image, t, predictions)
+        out = {
+            i: PoseMeasurement(i, t, m.pose + [0.05, 0.0, 0.0], np.diag([1e-6, 1e-6, 1e-4]))
+            for i, m in found.measurements.items()
+        }
+        return EstimatorResult(t, out, found.searches)
+
+register_estimator("shifted", Shifted)
+
+def broken(camera, markers, params, options):
+    raise RuntimeError("no camera for me")
+
+register_estimator("broken", broken)
+"""
+
+
+@pytest.mark.slow
+def test_locate_takes_a_plugin_estimator(tmp_path, capsys):
+    path = _plugin(tmp_path, ESTIMATOR, "shifted.py")
+    frame = tmp_path / "frame"
+    pose = (0.4, 0.2, 0.3)
+    args = ["render", "field-circle", "--pose", ",".join(map(str, pose)), "--out", str(frame)]
+    assert main(args) == 0
+    capsys.readouterr()
+    image, camera = str(frame / "frame.png"), str(frame / "camera.toml")
+    for estimator, dx in (("marker-locator", 0.0), ("shifted", 0.05)):
+        code = main(
+            ["locate", image, "--camera", camera, "--json", "--estimator", estimator]
+            + ["--plugin", str(path)]
+        )
+        record = json.loads(capsys.readouterr().out)
+        assert code == 0 and record["found"]
+        assert record["x"] == pytest.approx(pose[0] + dx, abs=2e-3)
+    assert record["covariance"][0][0] == pytest.approx(1e-6)
+
+
+@pytest.mark.slow
+def test_a_camera_run_with_a_plugin_estimator_and_its_failure(tmp_path):
+    path = _plugin(tmp_path, ESTIMATOR, "shifted.py")
+    base = {"base": "field-circle", "duration": 1.5, "plugins": [str(path)]}
+    r = simulate(scenario_from_dict({**base, "estimator": {"name": "shifted"}}), [0])
+    assert r.outcome == "ok" and r.sensing["found"] > 20
+    # The host tracks the shifted poses: the true robot ends up about 5 cm off in x.
+    assert r.column("e1")[0][-1] ** 2 + r.column("e2")[0][-1] ** 2 > 0.02**2
+    failing = {"name": "shifted", "fail_after": 0.5}
+    r = simulate(scenario_from_dict({**base, "estimator": failing}), [0])
+    assert r.outcome == "error" and "estimator 'shifted'" in r.outcome_reason
+    assert "raised ValueError: no more" in r.outcome_reason and 0.5 < r.outcome_t < 0.7
+
+
+def test_an_estimator_that_cannot_be_built_is_one_line(tmp_path):
+    path = _plugin(tmp_path, ESTIMATOR, "shifted.py")
+    from wmrlab.experiments.sim.sensing.setup import parts
+
+    s = scenario_from_dict({"base": "field-circle", "plugins": [str(path)]})
+    with pytest.raises(PluginError, match="'broken' could not be built: RuntimeError: no camera"):
+        parts(s.with_options(estimator={"name": "broken"}))

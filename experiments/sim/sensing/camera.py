@@ -9,6 +9,7 @@ each frame (render process, vision thread) is the
 from __future__ import annotations
 
 from wmrlab.experiments.processes import render as render_worker
+from wmrlab.experiments.sim.faults import PartFault
 from wmrlab.experiments.sim.sensing.pipeline import FrameLog, FramePipeline, FrameRecord
 from wmrlab.experiments.sim.sensing.stage import Observation
 from wmrlab.experiments.sim.sensing.timing import FrameTiming
@@ -44,6 +45,8 @@ class PendingObservation:
     def result(self) -> Observation:
         if self._job.result is None:
             self._collect(self._job)
+        if self._job.result is None:  # not collected at the end: its vision step failed
+            self._job.future.result()  # raises what it raised
         return self._job.result[1]
 
 
@@ -187,7 +190,10 @@ class CameraSensing:
     def finish(self, history) -> None:
         """Collect the frames still in flight at the end of the run and stop the workers."""
         if self._jobs:
-            self.collect_through(self._jobs[-1])
+            try:
+                self.collect_through(self._jobs[-1])
+            except PartFault:
+                pass  # the estimator failed: the run ended there, and its outcome says so
         self._jobs.clear()
         self.close()
 
