@@ -686,3 +686,34 @@ def test_local_workers_run_without_the_malloc_trim_threshold_and_the_profiler(mo
         assert list(client.run(_worker_settings).values()) == [(None, False, False, 1000)]
     with connect(None, 1, worker_config={}) as client:  # Dask's defaults, for comparison
         assert list(client.run(_worker_settings).values()) == [("65536", True, True, 20)]
+
+
+@pytest.mark.slow
+def test_a_sweep_of_plugin_controllers_runs_on_the_cluster(cluster, tmp_path, capsys):
+    # The user's scheduler and workers load the sweep's plugin by its recorded reference (the
+    # same file here) and check its hash; a compiled and a Python plugin run beside a built-in.
+    plugin = tmp_path / "pid.py"
+    plugin.write_text((ROOT / "examples" / "wheel_pid.py").read_text())
+    path = write(
+        tmp_path / "plugins.toml",
+        'base = "paper-round-rectangle"\nplugins = ["pid.py"]\ncondition = "disturbed"\n'
+        "duration = 2.0\nseeds = 2\n[grid]\n"
+        'controller = ["asmdc", "wheel-pid", "wheel-pid-numba"]\n',
+    )
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(path), "--out", str(out), "--scheduler", cluster, "--quiet"]) == 0
+    rows = rows_of(out)
+    sweep = load_sweep(path)
+    assert set(rows) == {r.run_id for r in sweep.runs} and len(rows) == 6
+    assert all(row["outcome"] == "ok" for row in rows.values())
+    for r in sweep.runs:
+        if r.seed == 1 and r.values["controller"] != "asmdc":
+            data, flat = single_run_metrics(r.config, tmp_path / r.run_id)
+            assert data["controller"] == r.values["controller"]
+            assert_row_matches(rows[r.run_id], flat)
+    for seed in (0, 1):
+        by = {row["controller"]: row for row in rows.values() if row["seed"] == seed}
+        # The two forms give the same numbers; the PID is not the ASMDC.
+        pid = by["wheel-pid"]["overall.position_rms"]
+        assert by["wheel-pid-numba"]["overall.position_rms"] == pid
+        assert pid != by["asmdc"]["overall.position_rms"]
