@@ -17,6 +17,14 @@ Printed:
   wall time it hardly depends on what else the machine is
   doing, so it is the figure to trust on a loaded machine.
 
+Then a study of gains: ``--points`` random points (default 128) of the ASMDC's and the
+kinematic law's gains on the paper's disturbed round rectangle (40 s each, one seed), run by
+the engine on 2 workers with each point a task of its own (``--batch 1``: how every grid and
+random point ran before studies were batched) and with the points batched (the engine's
+default: the runs of one configuration but for their gains, up to ``DEFAULT_BATCH`` to a task,
+one vectorised simulation each): runs per CPU-second of every process, and wall time (goal:
+batched >= 8x one task per run, in runs per CPU-second).
+
 ``--dask-defaults`` starts the local cluster with Dask's own worker settings instead of the
 engine's (:data:`wmrlab.experiments.studies.sweep.engine.LOCAL_WORKER_CONFIG`), to measure what
 those cost.
@@ -32,6 +40,7 @@ and its render process), so on a 2-core machine two workers share the cores with
 processes; the figures also depend on what else the machine is doing.
 
     python benchmarks/sweep.py [--duration S] [--seeds N] [--repeats N] [--dask-defaults]
+                               [--points N] [--part camera|gains|both]
 """
 
 from __future__ import annotations
@@ -137,14 +146,70 @@ def direct(path: Path) -> tuple[float, float, float]:
     return float(out[-3]), float(out[-2]), float(out[-1])
 
 
-def timed_sweep(client, sweep, folder: Path) -> float:
+GAINS = """\
+base = "paper-round-rectangle"
+condition = "disturbed"
+seeds = 1
+[random]
+count = {points}
+seed = 0
+"controllers.asmdc.rho" = {{ log_uniform = [5.0, 200.0] }}
+"controllers.asmdc.beta" = {{ uniform = [2.0, 10.0] }}
+"controllers.asmdc.eps" = {{ uniform = [0.02, 0.1] }}
+"kinematic.k1" = {{ uniform = [1.0, 4.0] }}
+"""
+
+
+def gain_study(points: int, repeats: int, tmp: Path) -> None:
+    from wmrlab.experiments.studies.sweep.engine import connect
+    from wmrlab.experiments.studies.sweep.spec import load_sweep
+    from wmrlab.experiments.studies.sweep.task import DEFAULT_BATCH, run_task
+
+    path = tmp / "gains.toml"
+    path.write_text(GAINS.format(points=points))
+    sweep = load_sweep(path)
+    n = len(sweep.runs)
+    print(
+        f"gain study: {n} random points (ASMDC rho, beta, eps; Kanayama k1) on "
+        f"paper-round-rectangle, disturbed, 40 s; 2 workers; {repeats} repeats"
+    )
+    rates: dict[int, list[float]] = {1: [], DEFAULT_BATCH: []}
+    with connect(None, 2, None) as client:
+        warm = sweep.runs[0]
+        client.gather(
+            [
+                client.submit(run_task, warm.config, [0], ["w"], pure=False, workers=[w])
+                for w in client.scheduler_info()["workers"]
+            ]
+        )
+        for k in range(repeats):
+            for batch in (1, DEFAULT_BATCH):
+                c0 = tree_cpu()
+                wall = timed_sweep(client, sweep, tmp / f"g{batch}-{k}", batch)
+                cpu = tree_cpu() - c0
+                rates[batch].append(n / cpu)
+                print(
+                    f"  repeat {k}, {'one task per run' if batch == 1 else f'batched ({batch})'}:"
+                    f" wall {wall:.2f} s, CPU {cpu:.2f} s, {n / cpu:.1f} runs per CPU-second"
+                )
+    for batch, label in ((1, "one task per run"), (DEFAULT_BATCH, "batched")):
+        print(
+            f"{label}: runs per CPU-second min {min(rates[batch]):.1f}, median "
+            f"{statistics.median(rates[batch]):.1f}"
+        )
+    ratio = statistics.median(rates[DEFAULT_BATCH]) / statistics.median(rates[1])
+    print(f"batched / one task per run (medians): {ratio:.1f}x   (goal >= 8x)")
+
+
+def timed_sweep(client, sweep, folder: Path, batch: int | None = None) -> float:
     from wmrlab.experiments.studies.sweep.engine import execute, make_tasks
     from wmrlab.experiments.studies.sweep.results import ResultStore
 
     store = ResultStore(folder, sweep)
     store.open()
     t0 = time.perf_counter()
-    counts = execute(client, make_tasks(sweep.runs), store, progress=False)
+    tasks = make_tasks(sweep.runs) if batch is None else make_tasks(sweep.runs, batch=batch)
+    counts = execute(client, tasks, store, progress=False)
     wall = time.perf_counter() - t0
     if counts.failed:
         raise SystemExit(f"{counts.failed} runs failed")
@@ -161,6 +226,8 @@ def main() -> None:
         action="store_true",
         help="local cluster with Dask's default worker settings (not the engine's)",
     )
+    ap.add_argument("--points", type=int, default=128, help="points of the gain study")
+    ap.add_argument("--part", choices=("camera", "gains", "both"), default="both")
     ap.add_argument("--direct", type=Path, metavar="GRID", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.direct is not None:
@@ -176,6 +243,12 @@ def main() -> None:
     from wmrlab.experiments.studies.sweep.task import run_task
 
     tmp = Path(tempfile.mkdtemp(prefix="wmrlab-bench-sweep-"))
+    print(f"load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores")
+    if args.part in ("gains", "both"):
+        gain_study(args.points, args.repeats, tmp)
+    if args.part == "gains":
+        shutil.rmtree(tmp, ignore_errors=True)
+        return
     path = tmp / "grid.toml"
     path.write_text(GRID.format(duration=args.duration, seeds=args.seeds))
     sweep = load_sweep(path)

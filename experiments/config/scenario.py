@@ -740,6 +740,11 @@ TRAJECTORY_PARAM_RANGES = {
 MAX_REF_SPEED, MAX_REF_TURN_RATE, MAX_REF_POSITION = 20.0, 100.0, 1e4
 
 
+#: References found valid, by what decides it (the factory, its parameters, the duration and
+#: the period): the scenarios of a study differing in other values check theirs once.
+_VALID_REFERENCES: dict = {}
+
+
 def _check_trajectory(s: Scenario) -> None:
     """Parameter types and ranges, then the reference on a grid over the run: finite, speeds
     and positions within bounds (so no reference can feed NaN or inf to the loop)."""
@@ -750,6 +755,27 @@ def _check_trajectory(s: Scenario) -> None:
     for key, value in s.trajectory_params.items():
         low, high = TRAJECTORY_PARAM_RANGES.get(key, (-1e6, 1e6))
         check_number(value, f"trajectory_params.{key}", low, high=high)
+    try:
+        key = (
+            TRAJECTORIES.get(s.trajectory),
+            s.trajectory,
+            tuple(sorted((k, repr(v)) for k, v in s.trajectory_params.items())),
+            s.duration,
+            s.timing.control_dt,
+        )
+        hash(key)
+    except TypeError:
+        key = None
+    if key is not None and key in _VALID_REFERENCES:
+        return
+    _check_reference(s)
+    if key is not None:
+        if len(_VALID_REFERENCES) > 256:
+            _VALID_REFERENCES.clear()
+        _VALID_REFERENCES[key] = True
+
+
+def _check_reference(s: Scenario) -> None:
     try:
         traj = s.make_trajectory()
     except ControlConfigError as exc:

@@ -326,7 +326,7 @@ class _IdealDriver(_Driver):
         self.ideal_run = step.stretch_for(scenario.make_controller(), law).ideal_run
         self.host = step.Host(
             int(sensing.host_every),
-            np.ascontiguousarray(np.tile(law.params(), (n, 1)), float),
+            tables.law_params,
             scenario.command_rate == "analytic",
         )
         half, max_err, max_tau = _bounds(scenario, sensing.name)
@@ -630,9 +630,13 @@ class Experiment:
         self.spill = spill
         self._driver: _Driver | None = None
 
-    def reset(self, seed=None, sensing: SensingStage | None = None) -> StepInfo:
+    def reset(self, seed=None, sensing: SensingStage | None = None, variants=None) -> StepInfo:
         """Set up a run with this seed (an int, or a sequence for a batch; default the
-        scenario's), with ``sensing`` or the scenario's own stage. Ends a run in progress."""
+        scenario's), with ``sensing`` or the scenario's own stage. Ends a run in progress.
+
+        ``variants``: for a batch, one scenario per seed, each differing from this one only in
+        its start and its compiled controller's and law's gains (see
+        :func:`wmrlab.experiments.sim.tables.batch_key`): configurations simulated together."""
         self.close()
         seed = self.scenario.seed if seed is None else seed
         seeds = [int(s) for s in (seed if np.ndim(seed) else [seed])]
@@ -640,7 +644,9 @@ class Experiment:
         check_memory(self.scenario, n, self.record)
         sensing = make_sensing(self.scenario, seeds, run_generator) if sensing is None else sensing
         try:
-            tables = set_up(self.scenario, seeds, self.record, sensing.needs_history, self.spill)
+            tables = set_up(
+                self.scenario, seeds, self.record, sensing.needs_history, self.spill, variants
+            )
             link = self.scenario.radio if sensing.name != "ideal" else IDEAL_RADIO
             radio = Radio(link, run_generator(seeds[0], "radio") if n == 1 else None)
             if not radio.ideal and n != 1:
@@ -818,6 +824,7 @@ def simulate(
     sensing: SensingStage | None = None,
     observers=(),
     spill: Spill | None = None,
+    variants=None,
 ) -> SimResult:
     """Run the scenario once per seed, all runs advancing together.
 
@@ -838,8 +845,11 @@ def simulate(
     spill : Spill or None
         Make the per-period tables in a scratch file (:mod:`wmrlab.experiments.sim.spill`), so that
         the run's memory does not grow with its length; None: in memory.
+    variants : sequence of Scenario or None
+        One configuration per seed, simulated together (see :meth:`Experiment.reset`); the
+        result's ``scenario`` is ``scenario``, its runs those of the variants.
     """
     experiment = Experiment(scenario, record, observers, spill)
-    experiment.reset([int(s) for s in seeds], sensing)
+    experiment.reset([int(s) for s in seeds], sensing, variants)
     experiment.step(1 << 62, progress)
     return experiment.result()

@@ -81,6 +81,8 @@ class RunTables:
     trajectory: (
         object  # wmrlab.control.Trajectory: the reference at any t, for latency compensation
     )
+    #: (N, P) the kinematic law's packed gains, a row per run.
+    law_params: np.ndarray | None = None
 
 
 def check_memory(scenario: Scenario, n: int, record: bool) -> None:
@@ -186,12 +188,42 @@ def _inputs(
     )
 
 
-def _robot(scenario: Scenario, controller, n: int) -> step.Robot:
+def batch_key(scenario: Scenario) -> str:
+    """What must be equal for runs to be simulated together: everything but the seed, the
+    start posture, and the gains of the selected controller and kinematic law that reach the
+    compiled step as per-run rows (``params``). Parts without a compiled form give a key of
+    their own (their Python step has one set of gains)."""
+    import hashlib
+    import json
+
+    from wmrlab.control import compiled_command_of, compiled_step_of
+
+    controller, law = scenario.make_controller(), scenario.kinematic
+    config = scenario.to_dict()
+    for key in ("seed", "start", "controllers", "kinematic"):
+        config.pop(key, None)
+    params, hold, scale, follows = controller_flags(controller, scenario.robot)
+    step_kernel, law_kernel = compiled_step_of(controller), compiled_command_of(law)
+    config["batched parts"] = {
+        "controller": [controller.name, len(params), hold.tolist(), scale, follows],
+        "kinematic": [law.name, len(law.params()), law.preview_window()],
+        "compiled": [step_kernel is not None and law_kernel is not None],
+    }
+    if step_kernel is None or law_kernel is None:
+        config["batched parts"]["gains"] = [controller.gains(), law.gains()]
+    text = json.dumps(config, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _robot(scenario: Scenario, controllers, n: int) -> step.Robot:
     nom, enc = scenario.robot, scenario.encoders
-    params, hold, scale, follows = controller_flags(controller, nom)
+    rows = [controller_flags(c, nom)[0] for c in controllers]
+    controller = controllers[0]
+    _, hold, scale, follows = controller_flags(controller, nom)
     rec_idx = np.array([controller.record.get(name, -1) for name in RECORDED], dtype=np.int64)
+    params = np.array(rows if len(rows) == n else [rows[0]] * n, dtype=float)
     return step.Robot(
-        np.ascontiguousarray(np.tile(params, (n, 1)), float),
+        np.ascontiguousarray(params.reshape(n, -1), float),
         np.array([nom.m, nom.I, nom.R, nom.r], dtype=float),
         hold,
         scale,
@@ -208,7 +240,7 @@ def _robot(scenario: Scenario, controller, n: int) -> step.Robot:
     )
 
 
-def _state(scenario: Scenario, controller, n: int) -> step.State:
+def _state(scenario: Scenario, controller, n: int, variants=None) -> step.State:
     x = np.zeros((n, 5))
     x[:, :3] = scenario.start
     init = np.array(controller.initial_state(n), dtype=float, order="C")
@@ -217,6 +249,10 @@ def _state(scenario: Scenario, controller, n: int) -> step.State:
             f"controller {controller.name!r}: initial_state({n}) has shape {init.shape}, "
             f"expected ({n}, {controller.state_size})"
         )
+    if variants is not None:
+        for i, v in enumerate(variants):
+            x[i, :3] = v.start
+            init[i] = v.make_controller().initial_state(1)[0]
     arc = np.zeros(n)  # travelled arc length, m (for the encoders)
     enc = scenario.encoders
     if enc.ideal:
@@ -242,16 +278,35 @@ def set_up(
     record: bool,
     needs_history: bool,
     spill: Spill | None = None,
+    variants: list[Scenario] | None = None,
 ) -> RunTables:
     """Every table and record of a run of the scenario for these seeds. The per-period ones
     (inputs, time series, history) are made by ``spill`` (in memory when None; see
-    :mod:`wmrlab.experiments.sim.spill`)."""
+    :mod:`wmrlab.experiments.sim.spill`).
+
+    ``variants``: one scenario per seed, of one :func:`batch_key` with ``scenario`` (they
+    differ in their start and the gains of their controller and kinematic law, given to the
+    compiled step as per-run rows); None: every run is ``scenario``."""
     spill = spill if spill is not None else Spill(None)
     n = len(seeds)
     n_steps = int(round(scenario.duration / scenario.timing.control_dt))
     trajectory = scenario.make_trajectory()
     inputs = _inputs(scenario, seeds, n_steps, trajectory, spill)
     controller = scenario.make_controller()
+    if variants is not None:
+        if len(variants) != n:
+            raise ScenarioError(f"{len(variants)} variants for {n} seeds, expected one each")
+        key = batch_key(scenario)
+        if any(batch_key(v) != key for v in variants):
+            raise ScenarioError(
+                "the variants of a batch may differ only in their start and their compiled "
+                "controller's and kinematic law's gains"
+            )
+        controllers = [v.make_controller() for v in variants]
+        law_rows = [v.kinematic.params() for v in variants]
+    else:
+        controllers = [controller]
+        law_rows = [scenario.kinematic.params()] * n
     acc = Accumulator.zeros(n, scenario.window_edges())
     history = spill.zeros((n_steps + 1, n, 5)) if needs_history else None
     outputs = step.Outputs(
@@ -265,11 +320,12 @@ def set_up(
         acc.tau_peak,
     )
     return RunTables(
-        _robot(scenario, controller, n),
+        _robot(scenario, controllers, n),
         inputs,
-        _state(scenario, controller, n),
+        _state(scenario, controller, n, variants),
         outputs,
         acc,
         history,
         trajectory,
+        np.ascontiguousarray(np.array(law_rows, dtype=float).reshape(n, -1)),
     )

@@ -9,6 +9,7 @@ import pytest
 
 from wmrlab.experiments.cli.main import main
 from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.errors import ScenarioError
 from wmrlab.experiments.sim.loop import COLUMNS, simulate
 
 REQUIRED_COLUMNS = [
@@ -206,3 +207,57 @@ def test_bad_cli_values_exit_2(tmp_path, capsys, args):
         main(["run", "paper-straight", *args, "--out", str(tmp_path / "o")])
     assert exc.value.code == 2
     assert args[1] in capsys.readouterr().err
+
+
+def test_configurations_differing_in_gains_and_starts_batch_to_their_single_runs():
+    # A study's points (controller and kinematic gains, starts) simulated together give each
+    # run's numbers exactly: the gains reach the compiled step as per-run rows.
+    from wmrlab.experiments.sim.tables import batch_key
+
+    base = get_scenario("paper-round-rectangle").with_options(condition="disturbed", duration=6.0)
+    rng = np.random.default_rng(0)
+    variants = [
+        base.with_options(
+            controllers={"asmdc": {"rho": [float(r), float(r)], "beta": float(b)}},
+            kinematic={"k1": float(k)},
+            start=(float(x), 1.0, 3.0),
+        )
+        for r, b, k, x in zip(
+            rng.uniform(10, 100, 4),
+            rng.uniform(2, 8, 4),
+            rng.uniform(1, 3, 4),
+            [2, 1, 0, -1],
+            strict=True,
+        )
+    ]
+    assert len({batch_key(v) for v in variants}) == 1
+    batch = simulate(base, [0, 1, 2, 3], variants=variants)
+    for i, v in enumerate(variants):
+        single = simulate(v, [i])
+        np.testing.assert_array_equal(batch.records[i], single.records[0])
+        np.testing.assert_array_equal(batch.final_c[i], single.final_c[0])
+    # What the compiled step cannot take per run (another controller, an adaptation law that
+    # changes the drive's options, another reference) is another batch.
+    assert batch_key(base.with_options(controller="smdc")) != batch_key(base)
+    assert batch_key(base.with_options(controllers={"asmdc": {"adaptation": "bounded"}})) != (
+        batch_key(base)
+    )
+    assert batch_key(base.with_options(duration=7.0)) != batch_key(base)
+    with pytest.raises(ScenarioError, match="may differ only"):
+        simulate(base, [0, 1], variants=[base, base.with_options(controller="smdc")])
+
+
+def test_a_sweep_batches_its_gain_points_into_few_tasks(tmp_path):
+    from wmrlab.experiments.studies.sweep.engine import make_tasks
+    from wmrlab.experiments.studies.sweep.spec import load_sweep
+
+    path = tmp_path / "gains.toml"
+    path.write_text(
+        'base = "paper-round-rectangle"\nseeds = 2\n[random]\ncount = 20\nseed = 0\n'
+        '"controllers.asmdc.rho" = { log_uniform = [5.0, 200.0] }\n'
+        '"kinematic.k1" = { uniform = [1.0, 4.0] }\n'
+    )
+    runs = load_sweep(path).runs
+    tasks = make_tasks(runs, batch=32)
+    assert len(runs) == 40 and [len(t.runs) for t in tasks] == [32, 8]
+    assert len(make_tasks(runs, batch=1)) == 40

@@ -40,8 +40,9 @@ class Task:
 def make_tasks(
     runs: list[RunSpec], batch: int = DEFAULT_BATCH, keep_runs: bool = False
 ) -> list[Task]:
-    """Group the runs into tasks: the seeds of an ideal-sensing configuration together (up to
-    ``batch`` per task, in one vectorised simulation), every other run alone."""
+    """Group the runs into tasks: the ideal-sensing runs of one group (seeds, and the grid and
+    random points that differ only in gains and starts) together, up to ``batch`` per task, in
+    one vectorised simulation; every other run alone."""
     tasks: list[Task] = []
     open_groups: dict[str, Task] = {}
     for r in runs:
@@ -194,12 +195,14 @@ def execute(
     counts = Counts(submitted=sum(len(t.runs) for t in tasks))
     futures = {}
     for t in tasks:
+        configs = [r.config for r in t.runs]
         fut = client.submit(
             run_task,
             t.config,
             [r.seed for r in t.runs],
             [r.run_id for r in t.runs],
             keep_dir,
+            configs if any(c != {**t.config, "seed": c["seed"]} for c in configs) else None,
             pure=False,
         )
         futures[fut] = t

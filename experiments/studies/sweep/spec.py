@@ -44,6 +44,7 @@ import numpy as np
 from wmrlab.experiments.config.load import resolve_scenario, scenario_from_dict
 from wmrlab.experiments.config.scenario import Scenario
 from wmrlab.experiments.errors import ScenarioError, check_number
+from wmrlab.experiments.sim.tables import batch_key
 
 SWEEP_KEYS = (
     "base",
@@ -74,8 +75,9 @@ class RunSpec:
     values : dict
         The swept values of this run, by dotted path (grid and random keys).
     group : str
-        Hash of the configuration without the seed: runs of one group differ only in their
-        seed, so ideal-sensing groups are simulated as one vectorised batch.
+        :func:`wmrlab.experiments.sim.tables.batch_key` of the run: runs of one group differ
+        only in their seed, start and compiled parts' gains, so ideal-sensing groups are
+        simulated as one vectorised batch.
     batchable : bool
         Ideal sensing (no camera, no radio randomness): seeds can share one simulation.
     """
@@ -353,7 +355,9 @@ def _expand(path: Path, data: dict, plugins: tuple = ()) -> Sweep:
                     raise ScenarioError(f"{exc} (in the runs with {shown})") from None
                 config = scenario.to_dict()
                 config.pop("seed")
-                group = _digest(config)
+                # Runs of one group are simulated together: those differing only in their seed,
+                # start and compiled parts' gains (grid and random points too).
+                group = batch_key(scenario)
                 for seed in seeds:
                     config_s = {**config, "seed": seed}
                     sweep.runs.append(

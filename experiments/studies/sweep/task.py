@@ -90,12 +90,13 @@ def _error_text(exc: BaseException) -> str:
     return " ".join(text.split())[:2000]  # one line
 
 
-def _simulate_metrics(scenario, seeds: list[int]) -> list[dict]:
-    """metrics.json's dict of each seed, from one (vectorised) simulation without records."""
+def _simulate_metrics(scenario, seeds: list[int], variants=None) -> list[dict]:
+    """metrics.json's dict of each seed, from one (vectorised) simulation without records;
+    ``variants`` one scenario per seed (configurations simulated together)."""
     from wmrlab.experiments.outputs.tables import metrics, vision_metrics
     from wmrlab.experiments.sim.loop import simulate
 
-    result = simulate(scenario, seeds, record=False)
+    result = simulate(scenario, seeds, record=False, variants=variants)
     out = []
     for i in range(len(seeds)):
         data = metrics(result, run=i)
@@ -115,8 +116,32 @@ def _write_run_folder(scenario, folder: Path) -> dict:
     return outcome.metrics
 
 
+def _run_variants(configs: list[dict], seeds: list[int], run_ids: list[str], t0: float):
+    """Runs of different configurations of one batch, simulated together; where that fails
+    (one of them the cause), each alone, so the others are still recorded."""
+    from wmrlab.experiments.config.load import scenario_from_dict
+
+    try:
+        variants = [scenario_from_dict(c) for c in configs]
+        data = _simulate_metrics(variants[0], seeds, variants)
+    except Exception:  # noqa: BLE001  (one run may be the cause: run them one by one)
+        pass
+    else:
+        wall = (time.perf_counter() - t0) / len(seeds)
+        return [_row(r, s, d, wall) for r, s, d in zip(run_ids, seeds, data, strict=True)]
+    return [
+        row
+        for c, s, r in zip(configs, seeds, run_ids, strict=True)
+        for row in run_task(c, [s], [r])
+    ]
+
+
 def run_task(
-    config: dict, seeds: list[int], run_ids: list[str], keep_dir: str | None = None
+    config: dict,
+    seeds: list[int],
+    run_ids: list[str],
+    keep_dir: str | None = None,
+    configs: list[dict] | None = None,
 ) -> list[dict]:
     """Run ``config`` (a resolved scenario configuration) once per seed.
 
@@ -131,6 +156,9 @@ def run_task(
         The runs' ids, in the order of ``seeds``.
     keep_dir : str or None
         Write each run's folder (as ``wmrlab run`` does) into ``keep_dir/RUN_ID``.
+    configs : list of dict or None
+        Each run's own configuration, where they differ (in gains and starts: one batch, see
+        :func:`wmrlab.experiments.sim.tables.batch_key`); None: every run is ``config``.
 
     Returns
     -------
@@ -144,6 +172,8 @@ def run_task(
 
     seeds = [int(s) for s in seeds]
     t0 = time.perf_counter()
+    if configs is not None:
+        return _run_variants(configs, seeds, run_ids, t0)
     try:
         scenario = scenario_from_dict({**config, "seed": seeds[0]})
     except Exception as exc:  # noqa: BLE001  (recorded, the sweep goes on)
