@@ -52,6 +52,7 @@ _HOME = {
     "dynamics": "wmrlab.control.model",
     "input_matrix": "wmrlab.control.model",
     "input_matrix_inverse": "wmrlab.control.model",
+    "inverse_gains": "wmrlab.control.model",
     "plant_step": "wmrlab.control.model",
     "wheel_speeds": "wmrlab.control.model",
     "NOMINAL": "wmrlab.control.params",
@@ -125,6 +126,7 @@ if TYPE_CHECKING:  # what static tools see: the same names, imported eagerly
         dynamics,
         input_matrix,
         input_matrix_inverse,
+        inverse_gains,
         plant_step,
         wheel_speeds,
     )
@@ -205,6 +207,7 @@ __all__ = [
     "filtered_difference",
     "input_matrix",
     "input_matrix_inverse",
+    "inverse_gains",
     "is_kernel",
     "kanayama",
     "kanayama_command",

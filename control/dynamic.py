@@ -59,6 +59,7 @@ import numpy as np
 from numba import njit
 
 from wmrlab.control.errors import ControlConfigError
+from wmrlab.control.model import inverse_gains
 from wmrlab.control.params import RobotParams
 
 #: Adaptation laws of the ASMDC (``[controllers.asmdc] adaptation``).
@@ -92,9 +93,7 @@ def ideal_step(params, nu_c, dnu_c, nu, state, nominal, dt):
     """The reported torque E^-1 nu_c' (the plant follows the command itself); no state."""
     n = nu.shape[0]
     tau = np.zeros((n, 2))
-    m, I, R, r = nominal[0], nominal[1], nominal[2], nominal[3]
-    a11 = 0.5 * r * m
-    a12 = 0.5 * r * I / R
+    a11, a12 = inverse_gains(nominal[0], nominal[1], nominal[2], nominal[3])
     for i in range(n):
         u0 = dnu_c[i, 0]
         u1 = dnu_c[i, 1]
@@ -130,9 +129,7 @@ def computed_torque_step(params, nu_c, dnu_c, nu, state, nominal, dt):
     n = nu.shape[0]
     tau = np.zeros((n, 2))
     new = state.copy()
-    m, I, R, r = nominal[0], nominal[1], nominal[2], nominal[3]
-    a11 = 0.5 * r * m
-    a12 = 0.5 * r * I / R
+    a11, a12 = inverse_gains(nominal[0], nominal[1], nominal[2], nominal[3])
     for i in range(n):
         beta = params[i, 0]
         e0 = nu_c[i, 0] - nu[i, 0]
@@ -157,9 +154,7 @@ def smdc_step(params, nu_c, dnu_c, nu, state, nominal, dt):
     n = nu.shape[0]
     tau = np.zeros((n, 2))
     new = state.copy()
-    m, I, R, r = nominal[0], nominal[1], nominal[2], nominal[3]
-    a11 = 0.5 * r * m
-    a12 = 0.5 * r * I / R
+    a11, a12 = inverse_gains(nominal[0], nominal[1], nominal[2], nominal[3])
     for i in range(n):
         beta, eps = params[i, 0], params[i, 1]
         e0 = nu_c[i, 0] - nu[i, 0]
@@ -189,9 +184,7 @@ def asmdc_step(params, nu_c, dnu_c, nu, state, nominal, dt):
     n = nu.shape[0]
     tau = np.zeros((n, 2))
     new = state.copy()
-    m, I, R, r = nominal[0], nominal[1], nominal[2], nominal[3]
-    a11 = 0.5 * r * m
-    a12 = 0.5 * r * I / R
+    a11, a12 = inverse_gains(nominal[0], nominal[1], nominal[2], nominal[3])
     for i in range(n):
         beta, eps = params[i, 0], params[i, 1]
         sigma, dead_zone = params[i, 6], params[i, 9]
@@ -499,8 +492,7 @@ class ASMDC(DynamicController):
         if self.c_max is not None:
             c_max = self.c_max
         elif bounded and nominal is not None and nominal.tau_max is not None:
-            a11 = 0.5 * nominal.r * nominal.m
-            a12 = 0.5 * nominal.r * nominal.I / nominal.R
+            a11, a12 = inverse_gains.py_func(nominal.m, nominal.I, nominal.R, nominal.r)
             c_max = (nominal.tau_max / a11, nominal.tau_max / a12)
             # The design value stays reachable even with a small torque limit.
             c_max = (max(c_max[0], self.c0[0]), max(c_max[1], self.c0[1]))

@@ -19,10 +19,18 @@ def input_matrix(params: RobotParams) -> np.ndarray:
     return np.array([[1.0 / m, 1.0 / m], [R / I, -R / I]]) / r
 
 
+@njit(cache=True)
+def inverse_gains(m, I, R, r):
+    """(a11, a12) of E^-1 = (r/2) [[m, I/R], [m, -I/R]] = [[a11, a12], [a11, -a12]], the map
+    from a desired nu' to the wheel torques (the one definition: every controller of this
+    package and :func:`input_matrix_inverse` use it)."""
+    return 0.5 * r * m, 0.5 * r * I / R
+
+
 def input_matrix_inverse(params: RobotParams) -> np.ndarray:
     """E^-1 = (r/2) [[m, I/R], [m, -I/R]], shape (2, 2): maps a desired nu' to wheel torques."""
-    m, I, R, r = params.m, params.I, params.R, params.r
-    return 0.5 * r * np.array([[m, I / R], [m, -I / R]])
+    a11, a12 = inverse_gains.py_func(params.m, params.I, params.R, params.r)
+    return np.array([[a11, a12], [a11, -a12]])
 
 
 def wheel_speeds(nu: np.ndarray, params: RobotParams) -> np.ndarray:
