@@ -52,6 +52,9 @@ from wmrlab.vision.markers import MarkerSpec
 from wmrlab.vision.tracker import TrackerConfig
 
 SENSING_MODES = ("ideal", "camera")
+#: Default start of the steady-state metrics' window, s: after the start transient of every
+#: built-in scenario (the robot starts off the path; it has converged by then).
+STEADY_FROM = 5.0
 
 
 @dataclass(frozen=True)
@@ -256,6 +259,9 @@ class Scenario:
     command_rate: str = "analytic"
     command_rate_time_constant: float = 0.01
     windows: tuple[float, ...] | None = None
+    #: Start of the steady-state metrics' window, s (after the start transient; see
+    #: :meth:`steady_window`).
+    steady_from: float = STEADY_FROM
     robot: RobotParams = field(default_factory=RobotParams)
     kinematic: KinematicLaw = field(default_factory=Kanayama)
     controllers: Controllers = field(default_factory=Controllers)
@@ -314,6 +320,12 @@ class Scenario:
         inner = [w for w in inner if 0 < w < self.duration]
         return [0.0, *sorted(inner), self.duration]
 
+    def steady_window(self) -> tuple[float, float]:
+        """The steady-state window [t0, duration] (s): from ``steady_from``, or from half the
+        duration in a run shorter than that."""
+        t0 = self.steady_from if self.steady_from < self.duration else 0.5 * self.duration
+        return (t0, self.duration)
+
     def with_options(self, **changes) -> Scenario:
         """A copy with top-level fields changed (``None`` values are ignored), re-validated.
 
@@ -352,6 +364,10 @@ class Scenario:
         }
         if self.windows is not None:
             out["windows"] = list(self.windows)
+        if self.steady_from != STEADY_FROM:
+            # Written only when not the default, so that the files and the sweep run ids of
+            # configurations from before the key existed stay the same.
+            out["steady_from"] = self.steady_from
         out["trajectory_params"] = dict(self.trajectory_params)
         out["robot"] = {k: v for k, v in _dataclass_dict(self.robot).items() if v is not None}
         out["kinematic"] = kinematic_dict(self.kinematic)
@@ -547,6 +563,8 @@ def parse_scenario(data: dict, base: Scenario | None = None) -> Scenario:
         if not (isinstance(s, list | tuple) and len(s) == 3):
             raise ScenarioError(f"start = {s!r} is invalid, expected [x, y, theta] (m, m, rad)")
         kw["start"] = tuple(float(check_number(v, f"start[{i}]")) for i, v in enumerate(s))
+    if "steady_from" in data:
+        kw["steady_from"] = float(check_number(data["steady_from"], "steady_from", 0.0, high=1e6))
     if "windows" in data:
         w = data["windows"]
         if not isinstance(w, list | tuple):

@@ -20,7 +20,8 @@ def metrics(result: SimResult, run: int = 0) -> dict:
 
     Position error is the distance from the reference point, sqrt(e1^2 + e2^2), m; heading
     error |e3|, rad (also given in degrees). Windows are [t0, t1) except the last, which
-    includes the end.
+    includes the end. ``overall`` is the whole run, ``steady`` the steady-state window (from
+    the scenario's ``steady_from``, after the start transient, to the end).
     """
     acc = result.acc
     s = result.scenario
@@ -66,6 +67,7 @@ def metrics(result: SimResult, run: int = 0) -> dict:
             "wall_time": "s",
         },
         "overall": stats(n_win, edges[0], edges[-1]),
+        "steady": stats(n_win + 1, acc.steady_t0, edges[-1]),
         "windows": [stats(w, edges[w], edges[w + 1]) for w in range(n_win)],
         "peak_torque": {
             "right": float(acc.tau_peak[run, n_win, 0]),

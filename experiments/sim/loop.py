@@ -124,7 +124,8 @@ def _violation(x, acc, half, max_err, max_tau) -> list[tuple[str, str]]:
     out = []
     for i in range(x.shape[0]):
         xi = x[i]
-        pos, tau = acc.pos_max[i, -1], max(acc.tau_peak[i, -1, 0], acc.tau_peak[i, -1, 1])
+        o = step.OVERALL
+        pos, tau = acc.pos_max[i, o], max(acc.tau_peak[i, o, 0], acc.tau_peak[i, o, 1])
         if not (math.isfinite(xi[0] + xi[1] + xi[2] + xi[3] + xi[4]) and math.isfinite(tau)):
             out.append(("diverged", "the robot's state or torque is not finite"))
         elif pos > max_err:

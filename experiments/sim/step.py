@@ -88,6 +88,7 @@ class Inputs(NamedTuple):
     dist: np.ndarray  # (N, K, 2) disturbance values of each run, nu' units
     d_index: np.ndarray  # (T,) int: column of ``dist`` acting in period k, -1 none
     window: np.ndarray  # (T,) int: metric window of period k
+    steady_from: int  # first period of the steady-state window
 
 
 class State(NamedTuple):
@@ -107,12 +108,18 @@ class Outputs(NamedTuple):
 
     rec: np.ndarray  # (N, T, C) time series rows (T = 0: not recorded)
     history: np.ndarray  # (T + 1, N, 5) true states for the camera ((0, N, 5): not kept)
-    count: np.ndarray  # (W + 1,) samples per window
-    pos_sq: np.ndarray  # (N, W + 1) sum of squared position error, m^2
-    pos_max: np.ndarray  # (N, W + 1) m
-    head_sq: np.ndarray  # (N, W + 1) rad^2
-    head_max: np.ndarray  # (N, W + 1) rad
-    tau_peak: np.ndarray  # (N, W + 1, 2) N m
+    # Metric sums: columns 0..W-1 the windows, W (OVERALL) the whole run, W + 1 (STEADY) the
+    # steady-state window.
+    count: np.ndarray  # (W + 2,) samples per column
+    pos_sq: np.ndarray  # (N, W + 2) sum of squared position error, m^2
+    pos_max: np.ndarray  # (N, W + 2) m
+    head_sq: np.ndarray  # (N, W + 2) rad^2
+    head_max: np.ndarray  # (N, W + 2) rad
+    tau_peak: np.ndarray  # (N, W + 2, 2) N m
+
+
+#: Columns of the metric sums (negative: from the end): the whole run, the steady state.
+OVERALL, STEADY = -2, -1
 
 
 class Bounds(NamedTuple):
@@ -127,23 +134,35 @@ class Bounds(NamedTuple):
 
 
 @njit(cache=True, inline="always")
-def _accumulate(out, e, tau, window):
-    """Add one period's errors and torques to the metric sums of its window and "overall"."""
+def _add(out, i, w, p2, p, h, tau):
+    """Add run i's period (squared position error p2, position error p, heading error h,
+    torques ``tau[i]``) to column w of the metric sums."""
+    out.pos_sq[i, w] += p2
+    out.head_sq[i, w] += h * h
+    out.pos_max[i, w] = max(out.pos_max[i, w], p)
+    out.head_max[i, w] = max(out.head_max[i, w], h)
+    out.tau_peak[i, w, 0] = max(out.tau_peak[i, w, 0], abs(tau[i, 0]))
+    out.tau_peak[i, w, 1] = max(out.tau_peak[i, w, 1], abs(tau[i, 1]))
+
+
+@njit(cache=True, inline="always")
+def _accumulate(out, e, tau, window, steady):
+    """Add one period's errors and torques to the metric sums of its window and "overall",
+    and of the steady-state window if ``steady``."""
     n = e.shape[0]
-    overall = out.pos_sq.shape[1] - 1
+    overall = out.pos_sq.shape[1] - 2
     out.count[window] += 1
     out.count[overall] += 1
+    if steady:
+        out.count[overall + 1] += 1
     for i in range(n):
         p2 = e[i, 0] ** 2 + e[i, 1] ** 2
         h = abs(e[i, 2])
         p = np.sqrt(p2)
-        for w in (window, overall):
-            out.pos_sq[i, w] += p2
-            out.head_sq[i, w] += h * h
-            out.pos_max[i, w] = max(out.pos_max[i, w], p)
-            out.head_max[i, w] = max(out.head_max[i, w], h)
-            out.tau_peak[i, w, 0] = max(out.tau_peak[i, w, 0], abs(tau[i, 0]))
-            out.tau_peak[i, w, 1] = max(out.tau_peak[i, w, 1], abs(tau[i, 1]))
+        _add(out, i, window, p2, p, h, tau)
+        _add(out, i, overall, p2, p, h, tau)
+        if steady:
+            _add(out, i, overall + 1, p2, p, h, tau)
 
 
 @njit(cache=True)
@@ -166,7 +185,7 @@ def _recorded(state, j, i):
 
 
 @njit(cache=True, inline="always")
-def record_step(out, k, x, ref, nu_c, dnu_c, step, d, m, I, dt, window, rec_idx):
+def record_step(out, k, x, ref, nu_c, dnu_c, step, d, m, I, dt, window, rec_idx, steady):
     """Write row k of the time series (if ``out.rec`` has rows) and accumulate metrics.
 
     ``step`` is what :func:`wmrlab.control.robot.apply_torque` returned for the period (its
@@ -180,7 +199,7 @@ def record_step(out, k, x, ref, nu_c, dnu_c, step, d, m, I, dt, window, rec_idx)
     for i in range(n):
         q_r[i, 0], q_r[i, 1], q_r[i, 2] = ref[0], ref[1], ref[2]
     e = posture_error(x[:, :3].copy(), q_r)
-    _accumulate(out, e, tau, window)
+    _accumulate(out, e, tau, window, steady)
     if out.rec.shape[1] == 0:
         return
     for i in range(n):
@@ -305,6 +324,7 @@ def period_finish(k, robot, inp, st, out, nu_c, dnu_c, nu_meas, d, tau, new_stat
         dt,
         inp.window[k],
         robot.rec_idx,
+        k >= inp.steady_from,
     )
     x_new, _, state, _, _ = step
     if robot.counts_per_rev > 0:
@@ -361,8 +381,8 @@ def out_of_bounds(x, out, bounds):
     the same order, as ``wmrlab.experiments.sim.loop._violation``, which then words the
     reason."""
     xi = x[0]
-    pos = out.pos_max[0, -1]
-    tp0, tp1 = out.tau_peak[0, -1, 0], out.tau_peak[0, -1, 1]
+    pos = out.pos_max[0, -2]  # OVERALL
+    tp0, tp1 = out.tau_peak[0, -2, 0], out.tau_peak[0, -2, 1]
     tau = tp1 if tp1 > tp0 else tp0  # Python's max(tp0, tp1), NaN included
     if not (np.isfinite(xi[0] + xi[1] + xi[2] + xi[3] + xi[4]) and np.isfinite(tau)):
         return True

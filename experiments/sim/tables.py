@@ -37,22 +37,25 @@ def run_generator(seed: int, stream: str) -> np.random.Generator:
 
 @dataclass
 class Accumulator:
-    """Running error and torque statistics of N runs over W windows (plus one "overall").
+    """Running error and torque statistics of N runs over W windows, the whole run and the
+    steady-state window.
 
-    Index W (the last) of each window axis is the whole run.
+    Index W of each window axis is the whole run (``step.OVERALL``), W + 1 the steady state
+    (``step.STEADY``, from ``steady_t0`` s).
     """
 
     edges: np.ndarray  # (W + 1,) window edges, s
-    count: np.ndarray  # (W + 1,) samples per window
-    pos_sq: np.ndarray  # (N, W + 1) sum of squared position error, m^2
-    pos_max: np.ndarray  # (N, W + 1) m
-    head_sq: np.ndarray  # (N, W + 1) rad^2
-    head_max: np.ndarray  # (N, W + 1) rad
-    tau_peak: np.ndarray  # (N, W + 1, 2) peak |tau| per wheel, N m
+    count: np.ndarray  # (W + 2,) samples per window
+    pos_sq: np.ndarray  # (N, W + 2) sum of squared position error, m^2
+    pos_max: np.ndarray  # (N, W + 2) m
+    head_sq: np.ndarray  # (N, W + 2) rad^2
+    head_max: np.ndarray  # (N, W + 2) rad
+    tau_peak: np.ndarray  # (N, W + 2, 2) peak |tau| per wheel, N m
+    steady_t0: float = 0.0  # start of the steady-state window, s
 
     @classmethod
-    def zeros(cls, n: int, edges) -> Accumulator:
-        w = len(edges)  # W windows + overall
+    def zeros(cls, n: int, edges, steady_t0: float = 0.0) -> Accumulator:
+        w = len(edges) + 1  # W windows + overall + steady
         return cls(
             np.asarray(edges, float),
             np.zeros(w),
@@ -61,6 +64,7 @@ class Accumulator:
             np.zeros((n, w)),
             np.zeros((n, w)),
             np.zeros((n, w, 2)),
+            float(steady_t0),
         )
 
 
@@ -183,8 +187,15 @@ def _inputs(
         )
     else:
         tables = np.zeros((len(seeds), 1, 2))
+    steady_from = int(np.ceil(scenario.steady_window()[0] / dt - 1e-9))
     return step.Inputs(
-        ref_table, m_true, I_true, np.ascontiguousarray(tables, float), d_index, window
+        ref_table,
+        m_true,
+        I_true,
+        np.ascontiguousarray(tables, float),
+        d_index,
+        window,
+        steady_from,
     )
 
 
@@ -307,7 +318,7 @@ def set_up(
     else:
         controllers = [controller]
         law_rows = [scenario.kinematic.params()] * n
-    acc = Accumulator.zeros(n, scenario.window_edges())
+    acc = Accumulator.zeros(n, scenario.window_edges(), scenario.steady_window()[0])
     history = spill.zeros((n_steps + 1, n, 5)) if needs_history else None
     outputs = step.Outputs(
         spill.zeros((n, n_steps if record else 0, len(COLUMNS)), period_axis=1),

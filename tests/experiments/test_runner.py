@@ -261,3 +261,24 @@ def test_a_sweep_batches_its_gain_points_into_few_tasks(tmp_path):
     tasks = make_tasks(runs, batch=32)
     assert len(runs) == 40 and [len(t.runs) for t in tasks] == [32, 8]
     assert len(make_tasks(runs, batch=1)) == 40
+
+
+@pytest.mark.parametrize(("duration", "t0"), [(12.0, 5.0), (4.0, 2.0)])
+def test_steady_state_metrics_are_the_series_after_the_transient(duration, t0):
+    from wmrlab.experiments.outputs.tables import metrics
+
+    s = get_scenario("paper-round-rectangle").with_options(duration=duration)
+    assert s.steady_window() == (t0, duration)  # from steady_from, or half a shorter run
+    r = simulate(s, [0])
+    t, e1, e2, e3 = (r.column(c)[0] for c in ("t", "e1", "e2", "e3"))
+    tau = np.abs(np.stack([r.column("tau_r")[0], r.column("tau_l")[0]]))
+    sel = t >= t0 - 1e-9
+    m = metrics(r)["steady"]
+    assert (m["t0"], m["t1"], m["samples"]) == (t0, duration, int(sel.sum()))
+    pos = np.hypot(e1[sel], e2[sel])
+    assert m["position_rms"] == pytest.approx(np.sqrt(np.mean(pos**2)), rel=1e-12)
+    assert m["position_max"] == pytest.approx(pos.max(), rel=1e-12)
+    assert m["heading_rms"] == pytest.approx(np.sqrt(np.mean(e3[sel] ** 2)), rel=1e-12)
+    assert m["peak_torque"]["right"] == pytest.approx(tau[0, sel].max(), rel=1e-12)
+    if duration > 10:  # the start transient is far larger than the steady state
+        assert metrics(r)["overall"]["position_rms"] > 10 * m["position_rms"]
