@@ -287,12 +287,23 @@ def _finish_outputs(scenario, folder: Path, observers, result, wall0: float) -> 
 EXIT_CODES = {"ok": 0, "failsafe": 3, "left_field": 4, "diverged": 5, "error": 6}
 
 
+def _mm(value) -> str:
+    return "n/a" if value is None or value != value else f"{1000 * value:.1f}"
+
+
 def summary_line(scenario: Scenario, data: dict) -> str:
-    o = data["overall"]
-    pos_rms, pos_max = o["position_rms"] * 1000, o["position_max"] * 1000
+    """The run's one line: the steady-state errors first (its window named), then the whole
+    run's, the peak torque, the vision's figures, the speed and an outcome other than ok."""
+    o, st = data["overall"], data.get("steady")
+    head = f"{scenario.name} [{scenario.controller}, {scenario.condition}, seed {scenario.seed}]: "
+    if st is not None and st.get("samples"):
+        head += (
+            f"steady state (t >= {st['t0']:g} s) position error RMS {_mm(st['position_rms'])} mm "
+            f"(max {_mm(st['position_max'])}), heading RMS {st['heading_rms_deg']:.2f} deg; "
+            "whole run "
+        )
     line = (
-        f"{scenario.name} [{scenario.controller}, {scenario.condition}, seed "
-        f"{scenario.seed}]: position error RMS {pos_rms:.1f} mm (max {pos_max:.1f}), "
+        f"{head}position error RMS {_mm(o['position_rms'])} mm (max {_mm(o['position_max'])}), "
         f"heading RMS {o['heading_rms_deg']:.2f} deg, peak torque "
         f"{max(data['peak_torque'].values()):.2f} N m"
     )
