@@ -103,33 +103,83 @@ class OverlayVideo:
         self.drawer = OverlayDrawer(
             camera, reference_xy, marker_height, label, adaptive_gains, field_corners
         )
-        width, height = camera.width, camera.height + self.drawer.extra_rows
-        self._container = av.open(str(path), "w", options={"movflags": "+faststart"})
-        self._stream = self._container.add_stream("libx264", rate=frame_rate(camera.fps))
-        self._stream.width, self._stream.height = width, height
-        self._stream.pix_fmt = "yuv420p"
-        self._stream.options = {"crf": str(crf), "preset": "ultrafast"}
-        # One encoder thread: the loop and the other output already keep both cores busy.
-        self._stream.codec_context.thread_count = 1
-        self.frames_written = 0
-        self._sink = packet_sink
-        # Exposure time of each frame given to the encoder until its packet comes out (the
-        # encoder holds a few frames back); keyed by the packet's pts = the frame's index.
-        self._times: dict[int, float] = {}
+        self._file = H264File(
+            path,
+            camera.width,
+            camera.height + self.drawer.extra_rows,
+            frame_rate(camera.fps),
+            crf,
+            packet_sink,
+        )
+
+    @property
+    def frames_written(self) -> int:
+        return self._file.frames_written
 
     def on_frame(self, fr, series: np.ndarray) -> None:
         """Draw and encode one frame record; ``series`` the time-series rows so far (k, C)."""
         if fr.image is None:
             return  # dropped frame: nothing reached the host, nothing to show
-        img = self.drawer.draw(fr, series[-1] if len(series) else None)
+        self._file.write(self.drawer.draw(fr, series[-1] if len(series) else None), fr.t)
+
+    def close(self) -> None:
+        self._file.close()
+
+
+class H264File:
+    """An H.264 ``.mp4`` written frame by frame from BGR images (libx264, yuv420p,
+    ``+faststart``, one encoder thread).
+
+    Parameters
+    ----------
+    path : Path
+    width, height : int
+        Frame size, pixels (even).
+    rate : fractions.Fraction
+        Nominal frame rate, frames/s.
+    crf : int
+        libx264 constant rate factor.
+    packet_sink : callable, optional
+        See :class:`OverlayVideo`.
+    time_base : fractions.Fraction, optional
+        With it, each frame's presentation time is its ``t`` (a variable frame rate is kept);
+        without it, frames are numbered (the nominal rate).
+    """
+
+    def __init__(self, path: Path, width, height, rate, crf=23, packet_sink=None, time_base=None):
+        self._container = av.open(str(path), "w", options={"movflags": "+faststart"})
+        self._stream = self._container.add_stream("libx264", rate=rate)
+        self._stream.width, self._stream.height = width, height
+        self._stream.pix_fmt = "yuv420p"
+        self._stream.options = {"crf": str(crf), "preset": "ultrafast"}
+        if time_base is not None:
+            self._stream.codec_context.time_base = time_base
+            self._stream.time_base = time_base
+        self._time_base = time_base
+        self._last_pts = -1
+        # One encoder thread: the loop and the other output already keep both cores busy.
+        self._stream.codec_context.thread_count = 1
+        self.frames_written = 0
+        self._sink = packet_sink
+        # Exposure time of each frame given to the encoder until its packet comes out (the
+        # encoder holds a few frames back); keyed by the packet's pts.
+        self._times: dict[int, float] = {}
+
+    def write(self, img: np.ndarray, t: float) -> None:
+        """Encode one BGR image ``(height, width, 3)`` of time ``t`` (s)."""
         # I420 conversion by OpenCV is several times faster than PyAV's software scaler. The
         # frame wraps the new array instead of copying it plane by plane (libavcodec copies it
         # once, as it does any frame it does not own): 0.2-0.3 ms a frame less, same bytes.
         frame = av.VideoFrame.from_numpy_buffer(
             cv2.cvtColor(img, cv2.COLOR_BGR2YUV_I420), format="yuv420p"
         )
+        key = self.frames_written
+        if self._time_base is not None:
+            key = max(int(round(t / self._time_base)), self._last_pts + 1)
+            frame.pts, frame.time_base = key, self._time_base
+            self._last_pts = key
         if self._sink is not None:
-            self._times[self.frames_written] = fr.t
+            self._times[key] = t
         self._mux(self._stream.encode(frame))
         self.frames_written += 1
 
@@ -150,39 +200,20 @@ class OverlayVideo:
         self._container.close()
 
 
-class OverlayDrawer:
-    """Draws the overlays of one run onto its frames, in order (see the module docstring).
+class ProjectedDrawing:
+    """Shapes drawn into camera images through the camera model, at the marker's height:
+    what :class:`OverlayDrawer` (a run's overlay) and the overlay of ``wmrlab track`` share.
 
-    Parameters are those of :class:`OverlayVideo`. :meth:`draw` returns a new BGR image of
-    ``(camera.height + extra_rows, camera.width, 3)``; ``extra_rows`` is 0 unless the text panel
-    needs a band below the image.
+    Parameters
+    ----------
+    camera : wmrlab.vision.Camera
+    marker_height : float
+        Height of the drawn paths and arrows above the floor, m.
     """
 
-    def __init__(
-        self,
-        camera,
-        reference_xy: np.ndarray,
-        marker_height: float,
-        label: str,
-        adaptive_gains: bool = False,
-        field_corners: np.ndarray | None = None,
-    ):
+    def __init__(self, camera, marker_height: float):
         self.camera = camera
         self.height_z = marker_height
-        self.label = label
-        self.adaptive_gains = adaptive_gains
-        shape = (camera.height, camera.width)
-        # The reference path never changes: its coverage is computed once.
-        layer = np.zeros(shape, np.uint8)
-        _dashed(layer, self._to_px(reference_xy))
-        self._ref = _Coverage(layer)
-        # Trails grow by one segment (truth) or dot (estimate) per frame.
-        self._truth = _GrowingCoverage(shape)
-        self._est = _GrowingCoverage(shape)
-        self._last_truth: np.ndarray | None = None
-        self._last_dot: np.ndarray | None = None
-        self.panel = _panel_layout(self._field_mask(field_corners), self._templates())
-        self.extra_rows = self.panel.extra_rows
 
     # -- geometry ------------------------------------------------------------------------------
 
@@ -212,6 +243,70 @@ class OverlayDrawer:
                 mask, [np.round(px * _ONE).astype(np.int32)], 255, cv2.LINE_8, shift=_SHIFT
             )
         return cv2.dilate(mask, np.ones((5, 5), np.uint8)) > 0
+
+    def _arrow(self, img, pose, colour, thickness: int, length: float = 0.12) -> None:
+        tip = pose[:2] + length * np.array([np.cos(pose[2]), np.sin(pose[2])])
+        px = self._to_px(np.array([pose[:2], tip]))
+        self._shape(
+            img,
+            px,
+            colour,
+            lambda lay, pts: cv2.arrowedLine(
+                lay,
+                tuple(pts[0]),
+                tuple(pts[1]),
+                255,
+                thickness,
+                cv2.LINE_AA,
+                shift=_SHIFT,
+                tipLength=0.3,
+            ),
+        )
+
+    def _shape(self, img, px: np.ndarray, colour, draw) -> None:
+        """Draw a small shape's coverage in a scratch layer around ``px`` and blend it."""
+        box = _box(px, img.shape[:2])
+        if box is None:
+            return
+        (x0, y0), (x1, y1) = box
+        layer = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        draw(layer, np.round((px - (x0, y0)) * _ONE).astype(np.int32))
+        ys, xs = np.nonzero(layer)
+        _blend_at(img, (ys + y0) * img.shape[1] + xs + x0, layer[ys, xs], colour)
+
+
+class OverlayDrawer(ProjectedDrawing):
+    """Draws the overlays of one run onto its frames, in order (see the module docstring).
+
+    Parameters are those of :class:`OverlayVideo`. :meth:`draw` returns a new BGR image of
+    ``(camera.height + extra_rows, camera.width, 3)``; ``extra_rows`` is 0 unless the text panel
+    needs a band below the image.
+    """
+
+    def __init__(
+        self,
+        camera,
+        reference_xy: np.ndarray,
+        marker_height: float,
+        label: str,
+        adaptive_gains: bool = False,
+        field_corners: np.ndarray | None = None,
+    ):
+        super().__init__(camera, marker_height)
+        self.label = label
+        self.adaptive_gains = adaptive_gains
+        shape = (camera.height, camera.width)
+        # The reference path never changes: its coverage is computed once.
+        layer = np.zeros(shape, np.uint8)
+        _dashed(layer, self._to_px(reference_xy))
+        self._ref = _Coverage(layer)
+        # Trails grow by one segment (truth) or dot (estimate) per frame.
+        self._truth = _GrowingCoverage(shape)
+        self._est = _GrowingCoverage(shape)
+        self._last_truth: np.ndarray | None = None
+        self._last_dot: np.ndarray | None = None
+        self.panel = _panel_layout(self._field_mask(field_corners), self._templates())
+        self.extra_rows = self.panel.extra_rows
 
     # -- text ----------------------------------------------------------------------------------
 
@@ -313,36 +408,6 @@ class OverlayDrawer:
             img = np.concatenate([img, np.zeros((self.extra_rows, *img.shape[1:]), np.uint8)])
         self.panel.draw(img, self._items(fr, row))
         return img
-
-    def _arrow(self, img, pose, colour, thickness: int, length: float = 0.12) -> None:
-        tip = pose[:2] + length * np.array([np.cos(pose[2]), np.sin(pose[2])])
-        px = self._to_px(np.array([pose[:2], tip]))
-        self._shape(
-            img,
-            px,
-            colour,
-            lambda lay, pts: cv2.arrowedLine(
-                lay,
-                tuple(pts[0]),
-                tuple(pts[1]),
-                255,
-                thickness,
-                cv2.LINE_AA,
-                shift=_SHIFT,
-                tipLength=0.3,
-            ),
-        )
-
-    def _shape(self, img, px: np.ndarray, colour, draw) -> None:
-        """Draw a small shape's coverage in a scratch layer around ``px`` and blend it."""
-        box = _box(px, img.shape[:2])
-        if box is None:
-            return
-        (x0, y0), (x1, y1) = box
-        layer = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        draw(layer, np.round((px - (x0, y0)) * _ONE).astype(np.int32))
-        ys, xs = np.nonzero(layer)
-        _blend_at(img, (ys + y0) * img.shape[1] + xs + x0, layer[ys, xs], colour)
 
 
 def _box(px: np.ndarray, shape, pad: int = 6):
