@@ -2,11 +2,14 @@
 
     wmrlab run [SCENARIO|FILE.toml] [--controller NAME] [--condition NAME] [--seed N]
                [--duration S] [--out DIR] [--params FILE] [--no-video] [--no-rerun]
-               [--rerun-codec h264|av1]
+               [--rerun-codec h264|av1] [--camera-video]
 
 Outputs: ``config.toml`` (fully resolved: ``wmrlab run DIR/config.toml`` reproduces the run),
 ``timeseries.csv``, ``metrics.json``, ``figure.png``; with the camera in the loop also
-``frames.csv``, ``overlay.mp4`` and ``recording.rrd``. Everything is validated before the run;
+``frames.csv``, ``overlay.mp4`` and ``recording.rrd``; with ``--camera-video`` also the raw
+camera frames the vision step saw, ``camera.mkv`` (lossless) with their exposure times and
+truth (``camera_frames.csv``), ``camera.toml`` and ``params.toml``, for ``wmrlab track``.
+Everything is validated before the run;
 the files are written into a hidden staging folder and moved into DIR only when the run has
 succeeded, so a failure leaves nothing half-written.
 
@@ -71,6 +74,12 @@ def register(sub) -> None:
         "it), av1 encodes the raw camera frames a second time (the viewer "
         "decodes it by itself)",
     )
+    p.add_argument(
+        "--camera-video",
+        action="store_true",
+        help="also write camera.mkv (the raw frames the vision step saw, lossless FFV1) with "
+        "camera_frames.csv (their exposure times and truth), camera.toml and params.toml",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -133,6 +142,13 @@ def run(args) -> int:
         duration=args.duration,
         vision_params=None if args.params is None else str(args.params.resolve()),
     )
+    if args.camera_video and scenario.sensing != "camera":
+        from wmrlab.experiments.errors import ScenarioError
+
+        raise ScenarioError(
+            f"--camera-video needs the camera in the loop, but scenario {scenario.name!r} has "
+            f"sensing = {scenario.sensing!r} (use a field-* scenario, or sensing = 'camera')"
+        )
     out = args.out if args.out is not None else default_out_dir(scenario)
     folder = OutputFolder(out, "run", force=args.force)
     folder.check()
@@ -148,6 +164,7 @@ def run(args) -> int:
             rerun=not args.no_rerun,
             progress_bar=not args.quiet,
             rerun_codec=args.rerun_codec,
+            camera_video=args.camera_video,
         )
     print(outcome.summary)
     print(f"-> {out}")

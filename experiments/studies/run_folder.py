@@ -6,7 +6,10 @@ every run folder is the same whichever command wrote it.
 
 Files: ``config.toml`` (fully resolved: running it reproduces the run), ``timeseries.csv``,
 ``metrics.json``, ``figure.png``; with the camera in the loop also ``frames.csv``,
-``overlay.mp4`` (unless ``video=False``) and ``recording.rrd`` (unless ``rerun=False``).
+``overlay.mp4`` (unless ``video=False``) and ``recording.rrd`` (unless ``rerun=False``), and
+with ``camera_video=True`` the raw frames the vision step saw, ``camera.mkv`` with
+``camera_frames.csv``, ``camera.toml`` and ``params.toml``
+(:mod:`wmrlab.experiments.outputs.camera_video`).
 """
 
 from __future__ import annotations
@@ -69,15 +72,33 @@ def start_render_process(scenario: Scenario, figures: bool = True, video: bool =
 
 
 def observers_for(
-    scenario: Scenario, folder: Path, video: bool, rerun: bool, rerun_codec: str = "h264"
+    scenario: Scenario,
+    folder: Path,
+    video: bool,
+    rerun: bool,
+    rerun_codec: str = "h264",
+    camera_video: bool = False,
 ) -> list:
     """The outputs that consume camera frames while the run goes: ``timeseries.csv`` (written
-    as the run goes, see :class:`~wmrlab.experiments.outputs.tables.TimeseriesWriter`), the video
-    and the recording. With both the video and an H.264 recording, the recording logs the video's
-    encoded packets (one encode for both files)."""
+    as the run goes, see :class:`~wmrlab.experiments.outputs.tables.TimeseriesWriter`), the raw
+    camera frames (``camera_video``), the video and the recording. With both the video and an
+    H.264 recording, the recording logs the video's encoded packets (one encode for both
+    files)."""
     if scenario.sensing != "camera":
         return []
     out: list = [TimeseriesWriter(folder / "timeseries.csv")]
+    if camera_video:
+        from wmrlab.experiments.outputs.camera_video import CameraVideo
+
+        out.append(
+            CameraVideo(
+                folder,
+                scenario.camera.vision,
+                scenario.marker.id,
+                scenario.vision_params.params,
+                scenario.tracker,
+            )
+        )
     if not (video or rerun):
         return out
     from wmrlab.experiments.outputs.recording import RerunRecorder
@@ -183,11 +204,13 @@ def write_run(
     rerun: bool = True,
     progress_bar: bool = True,
     rerun_codec: str = "h264",
+    camera_video: bool = False,
 ) -> RunOutcome:
     """Simulate ``scenario`` (its own seed) and write every output file into ``folder``.
 
     ``rerun_codec`` ("h264" or "av1") is the video codec of ``recording.rrd``'s camera view
-    (see :mod:`wmrlab.experiments.outputs.recording`).
+    (see :mod:`wmrlab.experiments.outputs.recording`). ``camera_video`` also writes the raw
+    camera frames (``camera.mkv`` and its tables, camera runs only).
 
     ``folder`` must exist; callers pass a staging folder (see
     :mod:`wmrlab.experiments.outputs.folder`). The run's per-period tables are made in unnamed
@@ -209,7 +232,7 @@ def write_run(
             bar.n = int(100 * done / total)
             bar.refresh()
 
-    observers = observers_for(scenario, folder, video, rerun, rerun_codec)
+    observers = observers_for(scenario, folder, video, rerun, rerun_codec, camera_video)
     # One worker thread per output: the video and the recording encode in parallel, the
     # time series is formatted while the loop waits for camera frames.
     workers = [BackgroundObservers([ob]) for ob in observers]
