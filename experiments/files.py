@@ -99,3 +99,77 @@ def write_atomic(path: Path, data: bytes) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+#: Largest CSV table read (frame times, ground truth), bytes.
+MAX_TABLE_BYTES = 256 * 1024 * 1024
+
+
+def read_csv_columns(
+    path: str | Path, what: str, required: tuple[str, ...], optional: tuple[str, ...] = ()
+) -> dict:
+    """Numeric columns of a CSV file with a header row, as float arrays (an empty cell is NaN).
+
+    Parameters
+    ----------
+    path : path
+    what : str
+        How the file was given (``"--truth file"``), for the messages.
+    required, optional : tuple of str
+        Columns that must be there, and those read when they are.
+
+    Returns
+    -------
+    dict of str to ndarray of shape (rows,)
+
+    Raises
+    ------
+    ScenarioError
+        A missing or unreadable file, a missing column, a cell that is not a number; one line
+        naming the file (and the line).
+    """
+    import csv
+
+    import numpy as np
+
+    path = Path(path)
+    try:
+        if path.is_dir():
+            raise ScenarioError(f"{what} {str(path)!r} is a folder, expected a CSV file")
+        if path.stat().st_size > MAX_TABLE_BYTES:
+            raise ScenarioError(
+                f"{what} {str(path)!r} is larger than {MAX_TABLE_BYTES >> 20} MiB, expected a "
+                "table of frames"
+            )
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except FileNotFoundError:
+        raise ScenarioError(f"{what} {str(path)!r} does not exist") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(
+            f"{what} {str(path)!r} is not UTF-8 text, expected a CSV file"
+        ) from None
+    except (OSError, csv.Error) as exc:
+        raise ScenarioError(f"{what} {str(path)!r} cannot be read ({exc})") from None
+    if not rows:
+        raise ScenarioError(f"{what} {str(path)!r} is empty, expected a CSV file with a header")
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise ScenarioError(
+            f"{what} {str(path)!r} has no column {missing[0]!r}, expected "
+            f"{', '.join(required)} (it has {', '.join(header)[:120]})"
+        )
+    wanted = [c for c in (*required, *optional) if c in header]
+    out = {c: np.empty(len(rows) - 1) for c in wanted}
+    for n, row in enumerate(rows[1:]):
+        for c in wanted:
+            k = header.index(c)
+            cell = row[k].strip() if k < len(row) else ""
+            try:
+                out[c][n] = float(cell) if cell else math.nan
+            except ValueError:
+                raise ScenarioError(
+                    f"{what} {str(path)!r} line {n + 2}: {c} = {cell[:40]!r} is not a number"
+                ) from None
+    return out
