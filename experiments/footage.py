@@ -681,10 +681,11 @@ def count_gaps(times) -> Gaps:
     return Gaps(period, int(len(long)), dropped, float(d.max()))
 
 
-def read_ahead(frames: Iterator, depth: int = PREFETCH) -> Iterator:
+def read_ahead(frames: Iterator, depth: int = PREFETCH, should_stop=None) -> Iterator:
     """``frames`` read on a worker thread, up to ``depth`` ahead of the consumer (decoding
     releases the interpreter's lock, so it overlaps the vision step). Errors are raised in the
-    consumer, in order; closing the returned generator stops the worker."""
+    consumer, in order; closing the returned generator stops the worker. ``should_stop()``,
+    asked while waiting for a frame (a camera that has stopped delivering), ends it early."""
     q: queue.Queue = queue.Queue(maxsize=depth)
     stop = threading.Event()
     done = object()
@@ -708,7 +709,12 @@ def read_ahead(frames: Iterator, depth: int = PREFETCH) -> Iterator:
     worker.start()
     try:
         while True:
-            exc, item = q.get()
+            try:
+                exc, item = q.get(timeout=0.2)
+            except queue.Empty:
+                if should_stop is not None and should_stop():
+                    return
+                continue
             if exc is not None:
                 raise exc
             if item is done:

@@ -61,8 +61,22 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def add_marker_arguments(p) -> None:
-    """The marker options shared by locate, render and tune-vision (defaults: MarkerSpec's)."""
+def marker_ids(text: str) -> list[int]:
+    """``--marker-id`` of ``wmrlab track``: one id or several, comma-separated (``0,3,7``)."""
+    import argparse
+
+    parts = [p.strip() for p in text.split(",")]
+    if not all(p.isdigit() for p in parts) or len(set(parts)) != len(parts):
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a marker id or a comma-separated list of distinct ids (0,3,7)"
+        )
+    return [int(p) for p in parts]
+
+
+def add_marker_arguments(p, several_ids: bool = False) -> None:
+    """The marker options shared by locate, render, tune-vision and track (defaults:
+    MarkerSpec's). With ``several_ids``, ``--marker-id`` takes a comma-separated list (one
+    marker per id, all of the same dictionary, size, height and offset)."""
     m = MarkerSpec()
     p.add_argument(
         "--marker-dict",
@@ -70,7 +84,15 @@ def add_marker_arguments(p) -> None:
         help=f"marker dictionary: {', '.join(MARKER_FAMILIES)} (tested), or any "
         "OpenCV DICT_... name",
     )
-    p.add_argument("--marker-id", type=int, default=m.id, help="marker id")
+    if several_ids:
+        p.add_argument(
+            "--marker-id",
+            type=marker_ids,
+            default=str(m.id),  # a string: argparse parses it like a given value
+            help="marker id, or several comma-separated (one track each)",
+        )
+    else:
+        p.add_argument("--marker-id", type=int, default=m.id, help="marker id")
     p.add_argument(
         "--marker-size", type=finite_float, default=m.size, help="black square side, metres"
     )
@@ -90,10 +112,10 @@ def add_marker_arguments(p) -> None:
     )
 
 
-def marker_from_args(args) -> MarkerSpec:
+def marker_from_args(args, marker_id: int | None = None) -> MarkerSpec:
     return MarkerSpec(
         dictionary=args.marker_dict,
-        id=args.marker_id,
+        id=args.marker_id if marker_id is None else marker_id,
         size=args.marker_size,
         height=args.marker_height,
         offset=tuple(args.marker_offset),

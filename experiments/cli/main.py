@@ -157,6 +157,10 @@ COMMANDS = {
         "wmrlab.experiments.cli.tune_vision",
         "tune the detector settings on rendered frames",
     ),
+    "track": (
+        "wmrlab.experiments.cli.track",
+        "track markers in a video, an image sequence or a live camera",
+    ),
     "sweep": ("wmrlab.experiments.cli.sweep", "run a grid of scenario values and seeds on Dask"),
 }
 COMMAND_MODULES = [module for module, _ in COMMANDS.values()]

@@ -70,7 +70,7 @@ CODECS = ("h264", "av1")
 SAMPLES_PER_SEND = 128
 
 
-class _Encoder:
+class SampleEncoder:
     """Frames in, video samples out, one per frame, no reordering: ``encode`` and ``flush``
     return ``(index, sample, keyframe)`` with ``index`` the frame's count from 0."""
 
@@ -165,7 +165,9 @@ class RerunRecorder:
         self.codec = codec
         self.rec = rr.RecordingStream(application_id)
         self.rec.save(str(path), default_blueprint=blueprint())
-        self._enc = _Encoder(codec, camera.width, camera.height, camera.fps) if encode else None
+        self._enc = (
+            SampleEncoder(codec, camera.width, camera.height, camera.fps) if encode else None
+        )
         self._enc_times: dict[int, float] = {}  # frame index -> t, until its sample is out
         # Video samples not sent yet (t, sample, keyframe); sent every SAMPLES_PER_SEND.
         self._samples: list[tuple[float, bytes, bool]] = []
