@@ -302,7 +302,7 @@ def _check_matroska(fh, path: Path, size: int) -> None:
 def _open_video(path: Path, duration: float | None, timestamps: np.ndarray | None) -> Footage:
     import av
 
-    av.logging.set_level(None)  # FFmpeg's own messages stay off the terminal
+    quiet_ffmpeg()
     if path.is_dir():
         raise FootageError(f"video {path} is a folder")
     if not path.exists():
@@ -323,7 +323,9 @@ def _open_video(path: Path, duration: float | None, timestamps: np.ndarray | Non
         ctx = stream.codec_context
         if not ctx.width or not ctx.height:
             raise FootageError(f"video {path}: its frame size is unknown (no decodable frame)")
-        stream.thread_type = "AUTO"  # frame and slice threads: decodes ahead on both cores
+        # Slice threads only: a frame thread would report a damaged frame's errors while
+        # decoding a later one (the reader runs beside the vision step anyway).
+        stream.thread_type = "SLICE"
         rate = stream.guessed_rate or stream.average_rate
         nominal = float(rate) if rate else None
         expected = stream.frames or None
@@ -348,6 +350,22 @@ def _open_video(path: Path, duration: float | None, timestamps: np.ndarray | Non
     return footage
 
 
+def quiet_ffmpeg() -> None:
+    """FFmpeg's messages are not printed (nor sent to Python's logging) but its errors are
+    still counted (``av.logging.get_last_error``): how a frame that decodes with errors
+    (a slice CRC mismatch, concealed) is recognised."""
+    import logging
+
+    import av
+
+    av.logging.set_level(av.logging.FATAL)
+    logger = logging.getLogger("libav")
+    if not any(isinstance(h, logging.NullHandler) for h in logger.handlers):
+        # Another part may lower the level again (the recording's encoder): its messages
+        # still never reach the terminal through logging's last-resort handler.
+        logger.addHandler(logging.NullHandler())
+
+
 def _reason(exc) -> str:
     return " ".join(str(getattr(exc, "strerror", None) or exc).split())[:200]
 
@@ -370,10 +388,15 @@ def _video_frames(container, stream, footage: Footage, duration, table) -> Itera
         except av.error.FFmpegError as exc:
             ended_early = exc
             break
+        errors = av.logging.get_last_error()[0]
         try:
             frames = packet.decode()
         except av.error.FFmpegError:
             counts.decode_errors += 1
+            continue
+        if frames and av.logging.get_last_error()[0] != errors:
+            # Decoded with errors (the decoder concealed them): not an image to measure.
+            counts.decode_errors += len(frames)
             continue
         for frame in frames:
             if frame.width != footage.width or frame.height != footage.height:
@@ -684,26 +707,40 @@ def count_gaps(times) -> Gaps:
 def read_ahead(frames: Iterator, depth: int = PREFETCH, should_stop=None) -> Iterator:
     """``frames`` read on a worker thread, up to ``depth`` ahead of the consumer (decoding
     releases the interpreter's lock, so it overlaps the vision step). Errors are raised in the
-    consumer, in order; closing the returned generator stops the worker. ``should_stop()``,
-    asked while waiting for a frame (a camera that has stopped delivering), ends it early."""
+    consumer, in order; closing the returned generator stops the worker.
+
+    Once ``should_stop()`` is true (a live capture's Ctrl-C) the worker reads no further, and
+    the frames it had read are still handed over: everything captured up to it is kept. A
+    source that delivers nothing more (a camera that hangs) ends the consumer's wait too.
+    """
     q: queue.Queue = queue.Queue(maxsize=depth)
     stop = threading.Event()
     done = object()
 
+    def stopped() -> bool:
+        return stop.is_set() or (should_stop is not None and should_stop())
+
+    def put(entry) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(entry, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
     def work():
         try:
-            for item in frames:
-                while not stop.is_set():
-                    try:
-                        q.put((None, item), timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
-                if stop.is_set():
+            while not stopped():
+                try:
+                    item = next(frames)
+                except StopIteration:
+                    break
+                if not put((None, item)):
                     return
-            q.put((None, done))
+            put((None, done))
         except BaseException as exc:  # noqa: BLE001  (handed to the consumer)
-            q.put((exc, None))
+            put((exc, None))
 
     worker = threading.Thread(target=work, name="wmrlab-footage", daemon=True)
     worker.start()
@@ -712,8 +749,12 @@ def read_ahead(frames: Iterator, depth: int = PREFETCH, should_stop=None) -> Ite
             try:
                 exc, item = q.get(timeout=0.2)
             except queue.Empty:
-                if should_stop is not None and should_stop():
+                if should_stop is not None and should_stop() and not worker.is_alive():
                     return
+                if should_stop is not None and should_stop():
+                    worker.join(timeout=1.0)  # it may be waiting for a frame that never comes
+                    if worker.is_alive() and q.empty():
+                        return
                 continue
             if exc is not None:
                 raise exc

@@ -315,8 +315,8 @@ def run_track(
 
     Frames are decoded on a worker thread ahead of the vision step; each record goes to
     every observer (``on_frame(record, None)``, in order) and ``progress(1)``. The job ends
-    at the footage's end or when ``should_stop()`` says so (a live capture's Ctrl-C); the
-    observers are closed by the caller.
+    at the footage's end or, once ``should_stop()`` says so (a live capture's Ctrl-C), when
+    the frames read until then are done; the observers are closed by the caller.
     """
     summary = TrackSummary(marker_ids)
     need_images = bool(observers)
@@ -328,8 +328,6 @@ def run_track(
                 ob.on_frame(record, None)
             if progress is not None:
                 progress(1)
-            if should_stop is not None and should_stop():
-                break
     finally:
         close = getattr(frames, "close", None)
         if close is not None:

@@ -28,7 +28,8 @@ def _help(command: str) -> str:
 
 
 @pytest.mark.parametrize(
-    "command", ["run", "render", "locate", "calibrate", "calibration-views", "tune-vision"]
+    "command",
+    ["run", "render", "locate", "calibrate", "calibration-views", "tune-vision", "track"],
 )
 def test_every_default_is_shown_once_in_help(command):
     parser = next(a for a in build_parser()._actions if a.dest == "command").choices[command]

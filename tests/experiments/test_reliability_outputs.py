@@ -40,6 +40,7 @@ COMMANDS = {
     "tune-vision": ["tune-vision", "--frames", "2", "--candidates", "1", "--quiet"],
     "calibrate": ["calibrate", "--board-images", "board", "--floor-image", "floor.png"],
     "calibration-views": ["calibration-views", "--views", "4"],
+    "track": ["track", "footage.mkv", "--camera", "camera.toml"],
 }
 
 
