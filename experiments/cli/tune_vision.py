@@ -1,8 +1,15 @@
-"""``wmrlab tune-vision``: choose detector settings on a rendered validation set.
+"""``wmrlab tune-vision``: choose detector settings on a rendered validation set, or on footage.
 
     wmrlab tune-vision [--frames N] [--candidates N] [--seed N] [--camera CAMERA.toml]
                        [--interlaced] [--marker-...] [--stage-frame K] [--out DIR] [--force]
                        [--quiet]
+    wmrlab tune-vision --footage SOURCE --camera CAMERA.toml [--truth FILE] [--frames N] ...
+
+With ``--footage`` (a video, an image sequence: what ``wmrlab track`` reads) the candidates
+track the first ``--frames`` frames of the footage (default 300) and are judged without
+ground truth (:mod:`wmrlab.experiments.studies.tune_footage`: detection rate, pose jitter
+where the robot stands still, corner reprojection residual, speed); ``--truth`` adds the
+errors against a truth table, and the choice is then the truth-based one.
 
 Renders ``--frames`` frames across the field (positions, headings, speeds 0-1 m/s with a
 1/60 s exposure, lighting, noise 2-5 grey levels), evaluates ``--candidates`` detector settings
@@ -52,7 +59,23 @@ MAX_FRAMES, MAX_CANDIDATES = 5000, 2000
 
 def register(sub) -> None:
     p = sub.add_parser("tune-vision", help="tune the detector settings on rendered frames")
-    p.add_argument("--frames", type=positive_int, default=120, help="validation frames to render")
+    p.add_argument(
+        "--frames",
+        type=positive_int,
+        help="validation frames to render (default 120), or with --footage the first frames "
+        "of the footage to use (default 300)",
+    )
+    p.add_argument(
+        "--footage",
+        metavar="SOURCE",
+        help="tune on this video or image sequence (no truth needed) instead of rendered frames",
+    )
+    p.add_argument(
+        "--truth",
+        type=Path,
+        help="with --footage: CSV of t, x, y, theta (as wmrlab track takes): the choice "
+        "is then made against the truth",
+    )
     p.add_argument(
         "--candidates", type=positive_int, default=48, help="detector settings to evaluate"
     )
@@ -83,6 +106,12 @@ def run(args) -> int:
     # Imported here: the renderer is only needed when the command runs, not for `--help`.
     from wmrlab.experiments.studies import tune_vision as tv
 
+    if args.footage is not None:
+        return run_footage(args)
+    if args.truth is not None:
+        raise ScenarioError("--truth is for --footage (rendered frames bring their own truth)")
+    if args.frames is None:
+        args.frames = 120
     camera = read_camera(args.camera) if args.camera is not None else default_camera()
     marker = marker_from_args(args)
     check_marker_below(camera, marker)
@@ -186,3 +215,146 @@ def _write_outputs(tmp: Path, params_text: str, csv_text: str, stages) -> None:
     for name, image in stages.items():
         if not cv2.imwrite(str(tmp / "stages" / f"{name}.png"), image):
             raise OSError(f"cannot write {tmp / 'stages' / name}.png")
+
+
+def run_footage(args) -> int:
+    """``tune-vision --footage``: the candidates judged on the user's footage."""
+    from wmrlab.experiments.cli.track import check_size
+    from wmrlab.experiments.footage import open_footage
+    from wmrlab.experiments.studies import tune_footage as tf
+    from wmrlab.experiments.studies import tune_vision as tv
+    from wmrlab.experiments.studies.track import Truth
+
+    if args.camera is None:
+        raise ScenarioError(
+            "--footage needs --camera: the description of the camera that filmed it"
+        )
+    if args.interlaced:
+        raise ScenarioError("--interlaced is for rendered frames; footage is what it is")
+    n_frames = 300 if args.frames is None else args.frames
+    if n_frames > MAX_FRAMES or args.candidates > MAX_CANDIDATES:
+        raise ScenarioError(
+            f"--frames {n_frames} / --candidates {args.candidates} is too many, expected at "
+            f"most {MAX_FRAMES} frames (they are kept in memory) and {MAX_CANDIDATES} candidates"
+        )
+    camera = read_camera(args.camera)
+    marker = marker_from_args(args)
+    check_marker_below(camera, marker)
+    out = args.out or unique_default(Path("runs"), f"tune-vision-{time.strftime('%Y%m%d-%H%M%S')}")
+    folder = OutputFolder(out, "tune-vision", force=args.force)
+    folder.check()
+    truth_table = Truth.from_csv(args.truth) if args.truth is not None else None
+    footage = open_footage(args.footage, fps=camera.fps, size=(camera.width, camera.height))
+    try:
+        check_size(footage, camera, args.camera)
+        frames = []
+        for f in footage.frames():
+            frames.append(f)
+            if len(frames) == n_frames:
+                break
+    finally:
+        footage.close()
+    if len(frames) < 2:
+        raise ScenarioError(f"--footage {args.footage} has {len(frames)} frame, expected several")
+    if not 0 <= args.stage_frame < len(frames):
+        raise ScenarioError(
+            f"--stage-frame {args.stage_frame} is not a frame index, expected 0..{len(frames) - 1}"
+        )
+    truth = None
+    if truth_table is not None:
+        truth = np.array(
+            [
+                p if p is not None else np.full(3, np.nan)
+                for p in (truth_table.at(f.t, marker.id) for f in frames)
+            ]
+        )
+    rng = np.random.default_rng(args.seed)
+    candidates = tv.sample_candidates(args.candidates, rng)
+    with tqdm(
+        total=len(frames) * (1 + len(candidates)),
+        desc="tune-vision",
+        unit="frame",
+        file=sys.stderr,
+        disable=args.quiet,
+        leave=False,
+    ) as bar:
+        bar.update(len(frames))
+        evaluations, stretches = tf.evaluate_all(
+            candidates, frames, camera, marker, truth, progress=bar.update
+        )
+    front = tf.pareto_front(evaluations)
+    chosen = tf.choose_without_truth(evaluations)
+    still = sum(len(s) for s in stretches)
+    print(
+        f"footage {args.footage}: {len(frames)} frames ({still} in {len(stretches)} still "
+        f"stretches), {len(candidates)} candidates (* = Pareto-best, without truth)"
+    )
+    print(tf.format_table(evaluations, front))
+    print()
+    print(f"chosen without truth: {tv.describe(chosen.params)}")
+    print(
+        f"  detection {100 * chosen.detection_rate:.1f} % ({100 * chosen.roi_rate:.1f} % "
+        f"local), jitter {1e3 * chosen.jitter_position:.3f} mm / "
+        f"{math.degrees(chosen.jitter_heading):.3f} deg, residual {chosen.residual_px:.3f} px, "
+        f"{chosen.roi_ms:.2f} ms a frame, {chosen.full_ms:.2f} ms full frame"
+    )
+    if not stretches:
+        print("  (no still stretch in these frames: the residual stood in for the jitter)")
+    written = chosen
+    if truth is not None:
+        by_truth = tv.choose([e.with_truth() for e in evaluations])
+        written = next(e for e in evaluations if e.params == by_truth.params)
+        print(
+            f"chosen with the truth: {tv.describe(by_truth.params)} (score {by_truth.score():.3f}"
+            f"; the choice without truth scores {chosen.with_truth().score():.3f})"
+        )
+    stages = detection_stages(
+        frames[args.stage_frame].image, MarkerDetector(marker.dictionary, written.params)
+    )
+    with folder.staging() as tmp:
+        _write_outputs(
+            tmp, params_to_toml(written.params), _footage_csv(evaluations, front), stages
+        )
+    print(f"wrote {out / 'params.toml'}, {out / 'candidates.csv'}, {out / 'stages'}/")
+    return 0
+
+
+def _footage_csv(evaluations, front) -> str:
+    buf = io.StringIO()
+    keys = list(evaluations[0].params.to_dict())
+    writer = csv.writer(buf)
+    writer.writerow(
+        [
+            "index",
+            "pareto",
+            "detection_rate",
+            "roi_rate",
+            "jitter_position_m",
+            "jitter_heading_rad",
+            "residual_px",
+            "roi_ms",
+            "full_ms",
+            "position_rmse_m",
+            "heading_rmse_rad",
+            *keys,
+        ]
+    )
+    for i, e in enumerate(evaluations):
+        d = e.params.to_dict()
+        writer.writerow(
+            [
+                i,
+                int(any(e is f for f in front)),
+                e.detection_rate,
+                e.roi_rate,
+                e.jitter_position,
+                e.jitter_heading,
+                e.residual_px,
+                e.roi_ms,
+                e.full_ms,
+                e.position_rmse,
+                e.heading_rmse,
+                *(d[k] for k in keys),
+            ]
+        )
+    return buf.getvalue()
