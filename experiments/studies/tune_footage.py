@@ -16,12 +16,16 @@ filter: what ``wmrlab track`` does), and is judged by figures that need no truth
   drift), pooled over the stretches;
 - **corner reprojection residual**: the median RMS residual of the fitted marker square, px;
 - **speed**: the median milliseconds per frame of the tracker's step, and of a full-frame
-  search (on every :data:`FULL_FRAME_EVERY`-th frame).
+  search (on every :data:`FULL_FRAME_EVERY`-th frame): the thread's CPU time, which a machine
+  shared with other work inflates far less than the wall clock (the ranking of the candidates
+  is what matters here; ``wmrlab track`` reports the wall-clock rate).
 
 :func:`choose_without_truth` takes the Pareto-best candidates (no other is better on every
 figure), keeps those whose detection and ROI rates are within ``rate_slack`` of the best, and
-picks the lowest goal-normalised score: position jitter / 1 mm + heading jitter / 0.5 deg + ROI
-ms / 2 ms (with no still stretch in the footage: residual / 0.1 px + ROI ms / 2 ms). With a
+picks the lowest goal-normalised score: position jitter / 1 mm + heading jitter / 0.5 deg +
+residual / 0.1 px + ROI ms / 2 ms (the jitter terms are left out when the footage has no
+still stretch). The jitter sees the poses' noise but not a steady bias, which a badly fitted
+marker square shows in its residual instead. With a
 truth table the same pass also measures the RMS errors, and :meth:`FootageEvaluation.with_truth`
 gives the :class:`~wmrlab.experiments.studies.tune_vision.Evaluation` that ``tune-vision``'s
 own choice (:func:`~wmrlab.experiments.studies.tune_vision.choose`) takes, with the same
@@ -78,7 +82,7 @@ class FootageEvaluation:
     residual_px : float
         Median reprojection residual of the measurements, px.
     roi_ms, full_ms : float
-        Median ms per frame of the tracker's step, and of a full-frame search.
+        Median CPU ms per frame of the tracker's step, and of a full-frame search.
     position_rmse, heading_rmse : float
         Against a truth table, m and rad (NaN without one).
     """
@@ -100,12 +104,13 @@ class FootageEvaluation:
 
     def score(self) -> float:
         """Goal-normalised cost without truth (module docstring)."""
+        # The jitter sees the noise of the poses; a corner method that is steady but biased
+        # (a marker square fitted badly) shows in the residual instead.
+        accuracy = self.residual_px / GOAL_RESIDUAL_PX
         if self.has_jitter:
-            accuracy = (
+            accuracy += (
                 self.jitter_position / GOAL_POSITION_M + self.jitter_heading / GOAL_HEADING_RAD
             )
-        else:
-            accuracy = self.residual_px / GOAL_RESIDUAL_PX
         return accuracy + self.roi_ms / GOAL_ROI_MS
 
     def with_truth(self) -> Evaluation:
@@ -210,18 +215,18 @@ def measure(
     residuals = np.full(n, np.nan)
     searches, step_ms, full_ms = [], [], []
     for i, f in enumerate(frames):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         result = tracker.process(f.image, f.t)
-        step_ms.append(1e3 * (time.perf_counter() - t0))
+        step_ms.append(1e3 * (time.thread_time() - t0))
         meas = result.measurements.get(marker.id)
         searches.append(result.searches.get(marker.id, ""))
         if meas is not None:
             poses[i] = (meas.x, meas.y, meas.theta)
             residuals[i] = meas.residual_px
         if i % FULL_FRAME_EVERY == 0:
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             tracker.locator.locate(f.image)
-            full_ms.append(1e3 * (time.perf_counter() - t0))
+            full_ms.append(1e3 * (time.thread_time() - t0))
     return times, poses, searches, residuals, np.array(step_ms), np.array(full_ms)
 
 
