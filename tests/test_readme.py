@@ -65,7 +65,15 @@ def test_quickstart_lines_run_in_a_fresh_folder(tmp_path, monkeypatch, capsys):
     commands = quickstart_commands()
     names = [c[1] for c in commands]
     # The quickstart shows the main job, a reproduction, render -> locate, and calibration.
-    for needed in ("scenarios", "run", "render", "locate", "calibration-views", "calibrate"):
+    for needed in (
+        "scenarios",
+        "run",
+        "render",
+        "locate",
+        "calibration-views",
+        "calibrate",
+        "track",
+    ):
         assert needed in names, f"quickstart has no `wmrlab {needed}` line"
     monkeypatch.chdir(tmp_path)
     outputs = {}
@@ -107,6 +115,15 @@ def test_quickstart_lines_run_in_a_fresh_folder(tmp_path, monkeypatch, capsys):
             assert got["found"]
             assert abs(got["x"] - robot["x"]) < 0.005 and abs(got["y"] - robot["y"]) < 0.005
             assert abs(got["theta"] - robot["theta"]) < 0.0087
+    # track found the robot in every frame of a run's footage, within 1 mm of the truth.
+    for argv in commands:
+        if argv[1] == "track":
+            summary = json.loads(
+                (tmp_path / argv[argv.index("--out") + 1] / "track.json").read_text()
+            )
+            accuracy = summary["markers"]["0"]["accuracy"]["measured"]
+            assert summary["frames"] > 0 and accuracy["frames"] == summary["frames"]
+            assert accuracy["position_p99"] < 1e-3
     # calibrate recovered the camera that took the views: focal lengths within 0.5 %.
     for argv in commands:
         if argv[1] == "calibrate":
