@@ -62,8 +62,8 @@ def register(sub) -> None:
     p.add_argument(
         "--frames",
         type=positive_int,
-        help="validation frames to render (default 120), or with --footage the first frames "
-        "of the footage to use (default 300)",
+        help="validation frames to render: 120 unless given; with --footage, the first "
+        "frames of the footage to use: 300 unless given",
     )
     p.add_argument(
         "--footage",
