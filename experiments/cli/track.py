@@ -256,6 +256,7 @@ def _track_into(staging: Path, footage, tracker, markers, camera, truth, args) -
                 truth,
                 progress=bar.update,
                 should_stop=(lambda: stop.is_set()) if stop is not None else None,
+                keep_images=bool(outputs),
             )
             stopped = stop is not None and stop.is_set()
     except BaseException:

@@ -133,8 +133,9 @@ class TrackRecorder:
             self._enc_times[self._enc.n] = record.t
             for n, sample, key in self._enc.encode(record.image):
                 self.add_sample(self._enc_times.pop(n), sample, key)
-        self._rows.append(record)
-        if self._rows[-1].t - self._rows[0].t >= SECONDS_PER_SEND:
+        # The numbers only: a minute of kept images would be hundreds of MB.
+        self._rows.append((record.t, record.index, record.markers))
+        if self._rows[-1][0] - self._rows[0][0] >= SECONDS_PER_SEND:
             self._send_rows()
 
     def _px(self, marker_id: int, xy: np.ndarray) -> np.ndarray:
@@ -146,8 +147,8 @@ class TrackRecorder:
         if not rows:
             return
         rec = self.rec
-        t = np.array([r.t for r in rows])
-        frame = np.array([r.index for r in rows])
+        t = np.array([r[0] for r in rows])
+        frame = np.array([r[1] for r in rows])
 
         def index(keep=None):
             keep = slice(None) if keep is None else keep
@@ -157,7 +158,7 @@ class TrackRecorder:
             ]
 
         for k, marker_id in enumerate(self.ids):
-            ms = [r.markers[k] for r in rows]
+            ms = [r[2][k] for r in rows]
             status = np.array([_STATUS_VALUE[m.status] for m in ms])
             rec.send_columns(
                 f"status/{marker_id}", indexes=index(), columns=rr.Scalars.columns(scalars=status)

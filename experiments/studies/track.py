@@ -310,6 +310,7 @@ def run_track(
     truth: Truth | None = None,
     progress: Callable[[int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    keep_images: bool = True,
 ) -> dict:
     """Track ``footage`` through the outputs and return the summary (``track.json``).
 
@@ -317,12 +318,12 @@ def run_track(
     every observer (``on_frame(record, None)``, in order) and ``progress(1)``. The job ends
     at the footage's end or, once ``should_stop()`` says so (a live capture's Ctrl-C), when
     the frames read until then are done; the observers are closed by the caller.
+    ``keep_images``: the records carry their images (for the overlay and the recording).
     """
     summary = TrackSummary(marker_ids)
-    need_images = bool(observers)
     frames = read_ahead(footage.frames(), should_stop=should_stop)
     try:
-        for record in track_frames(frames, tracker, marker_ids, truth, need_images):
+        for record in track_frames(frames, tracker, marker_ids, truth, keep_images):
             summary.add(record)
             for ob in observers:
                 ob.on_frame(record, None)
