@@ -102,6 +102,14 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _check_counts(frames: int, candidates: int) -> None:
+    if frames > MAX_FRAMES or candidates > MAX_CANDIDATES:
+        raise ScenarioError(
+            f"--frames {frames} / --candidates {candidates} is too many, expected at "
+            f"most {MAX_FRAMES} frames (they are kept in memory) and {MAX_CANDIDATES} candidates"
+        )
+
+
 def run(args) -> int:
     # Imported here: the renderer is only needed when the command runs, not for `--help`.
     from wmrlab.experiments.studies import tune_vision as tv
@@ -115,11 +123,7 @@ def run(args) -> int:
     camera = read_camera(args.camera) if args.camera is not None else default_camera()
     marker = marker_from_args(args)
     check_marker_below(camera, marker)
-    if args.frames > MAX_FRAMES or args.candidates > MAX_CANDIDATES:
-        raise ScenarioError(
-            f"--frames {args.frames} / --candidates {args.candidates} is too many, expected at "
-            f"most {MAX_FRAMES} frames (they are kept in memory) and {MAX_CANDIDATES} candidates"
-        )
+    _check_counts(args.frames, args.candidates)
     if not 0 <= args.stage_frame < args.frames:
         raise ScenarioError(
             f"--stage-frame {args.stage_frame} is not a frame index, expected 0..{args.frames - 1}"
@@ -171,37 +175,42 @@ def run(args) -> int:
     return 0
 
 
-def _csv(evaluations, front) -> str:
+#: ``candidates.csv`` columns after ``index`` and ``pareto``, as (column, attribute), for the
+#: rendered validation set and for footage; the detector settings follow.
+RENDERED_COLUMNS = (
+    ("detection_rate", "detection_rate"),
+    ("roi_rate", "roi_rate"),
+    ("full_detection_rate", "full_detection_rate"),
+    ("position_rmse_m", "position_rmse"),
+    ("heading_rmse_rad", "heading_rmse"),
+    ("roi_ms", "roi_ms"),
+    ("full_ms", "full_ms"),
+)
+FOOTAGE_COLUMNS = (
+    ("detection_rate", "detection_rate"),
+    ("roi_rate", "roi_rate"),
+    ("jitter_position_m", "jitter_position"),
+    ("jitter_heading_rad", "jitter_heading"),
+    ("residual_px", "residual_px"),
+    ("roi_ms", "roi_ms"),
+    ("full_ms", "full_ms"),
+    ("position_rmse_m", "position_rmse"),
+    ("heading_rmse_rad", "heading_rmse"),
+)
+
+
+def _csv(evaluations, front, columns=RENDERED_COLUMNS) -> str:
     buf = io.StringIO()
     keys = list(evaluations[0].params.to_dict())
     writer = csv.writer(buf)
-    writer.writerow(
-        [
-            "index",
-            "pareto",
-            "detection_rate",
-            "roi_rate",
-            "full_detection_rate",
-            "position_rmse_m",
-            "heading_rmse_rad",
-            "roi_ms",
-            "full_ms",
-            *keys,
-        ]
-    )
+    writer.writerow(["index", "pareto", *(c for c, _ in columns), *keys])
     for i, e in enumerate(evaluations):
         d = e.params.to_dict()
         writer.writerow(
             [
                 i,
                 int(any(e is f for f in front)),
-                e.detection_rate,
-                e.roi_rate,
-                e.full_detection_rate,
-                e.position_rmse,
-                e.heading_rmse,
-                e.roi_ms,
-                e.full_ms,
+                *(getattr(e, attr) for _, attr in columns),
                 *(d[k] for k in keys),
             ]
         )
@@ -232,11 +241,7 @@ def run_footage(args) -> int:
     if args.interlaced:
         raise ScenarioError("--interlaced is for rendered frames; footage is what it is")
     n_frames = 300 if args.frames is None else args.frames
-    if n_frames > MAX_FRAMES or args.candidates > MAX_CANDIDATES:
-        raise ScenarioError(
-            f"--frames {n_frames} / --candidates {args.candidates} is too many, expected at "
-            f"most {MAX_FRAMES} frames (they are kept in memory) and {MAX_CANDIDATES} candidates"
-        )
+    _check_counts(n_frames, args.candidates)
     camera = read_camera(args.camera)
     marker = marker_from_args(args)
     check_marker_below(camera, marker)
@@ -313,48 +318,7 @@ def run_footage(args) -> int:
     )
     with folder.staging() as tmp:
         _write_outputs(
-            tmp, params_to_toml(written.params), _footage_csv(evaluations, front), stages
+            tmp, params_to_toml(written.params), _csv(evaluations, front, FOOTAGE_COLUMNS), stages
         )
     print(f"wrote {out / 'params.toml'}, {out / 'candidates.csv'}, {out / 'stages'}/")
     return 0
-
-
-def _footage_csv(evaluations, front) -> str:
-    buf = io.StringIO()
-    keys = list(evaluations[0].params.to_dict())
-    writer = csv.writer(buf)
-    writer.writerow(
-        [
-            "index",
-            "pareto",
-            "detection_rate",
-            "roi_rate",
-            "jitter_position_m",
-            "jitter_heading_rad",
-            "residual_px",
-            "roi_ms",
-            "full_ms",
-            "position_rmse_m",
-            "heading_rmse_rad",
-            *keys,
-        ]
-    )
-    for i, e in enumerate(evaluations):
-        d = e.params.to_dict()
-        writer.writerow(
-            [
-                i,
-                int(any(e is f for f in front)),
-                e.detection_rate,
-                e.roi_rate,
-                e.jitter_position,
-                e.jitter_heading,
-                e.residual_px,
-                e.roi_ms,
-                e.full_ms,
-                e.position_rmse,
-                e.heading_rmse,
-                *(d[k] for k in keys),
-            ]
-        )
-    return buf.getvalue()

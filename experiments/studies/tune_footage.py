@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wmrlab.experiments.studies import tune_vision
 from wmrlab.experiments.studies.tune_vision import (
     GOAL_HEADING_RAD,
     GOAL_POSITION_M,
@@ -297,29 +298,16 @@ def _objectives(e: FootageEvaluation) -> tuple[float, ...]:
 
 def pareto_front(evaluations: Sequence[FootageEvaluation]) -> list[FootageEvaluation]:
     """Candidates that no other is at least as good as on every figure and better on one."""
-    objs = [_objectives(e) for e in evaluations]
-    return [
-        evaluations[i]
-        for i, a in enumerate(objs)
-        if not any(
-            all(bj <= aj for aj, bj in zip(a, b, strict=True)) and b != a
-            for j, b in enumerate(objs)
-            if j != i
-        )
-    ]
+    return tune_vision.pareto_front(evaluations, _objectives)
 
 
 def choose_without_truth(
     evaluations: Sequence[FootageEvaluation], rate_slack: float = 0.005
 ) -> FootageEvaluation:
     """The Pareto candidate with the lowest :meth:`FootageEvaluation.score` among those whose
-    detection rate and ROI rate are within ``rate_slack`` of the best."""
-    front = pareto_front(evaluations)
-    best = max(e.detection_rate for e in front)
-    eligible = [e for e in front if e.detection_rate >= best - rate_slack]
-    best_roi = max(e.roi_rate for e in eligible)
-    eligible = [e for e in eligible if e.roi_rate >= best_roi - rate_slack]
-    return min(eligible, key=lambda e: e.score())
+    detection rate and ROI rate are within ``rate_slack`` of the best (the rule of
+    :func:`~wmrlab.experiments.studies.tune_vision.choose`, on these figures)."""
+    return tune_vision.choose(evaluations, rate_slack, _objectives)
 
 
 def format_table(evaluations: Sequence[FootageEvaluation], mark=()) -> str:

@@ -277,10 +277,11 @@ def _objectives(e: Evaluation) -> tuple[float, ...]:
     return (-e.detection_rate, -e.roi_rate, e.position_rmse, e.heading_rmse, e.roi_ms, e.full_ms)
 
 
-def pareto_front(evaluations: Sequence[Evaluation]) -> list[Evaluation]:
+def pareto_front(evaluations: Sequence, objectives=None) -> list:
     """Candidates not dominated on (detection rate, ROI hit rate, position, heading, ROI ms,
-    full ms)."""
-    objs = [_objectives(e) for e in evaluations]
+    full ms), or on the figures ``objectives(e)`` gives (a tuple, all minimised)."""
+    objectives = objectives or _objectives
+    objs = [objectives(e) for e in evaluations]
     front = []
     for i, a in enumerate(objs):
         dominated = any(
@@ -293,10 +294,11 @@ def pareto_front(evaluations: Sequence[Evaluation]) -> list[Evaluation]:
     return front
 
 
-def choose(evaluations: Sequence[Evaluation], rate_slack: float = 0.005) -> Evaluation:
-    """The Pareto candidate with the lowest :meth:`Evaluation.score` among those whose
-    detection rate and ROI hit rate are within ``rate_slack`` of the best."""
-    front = pareto_front(evaluations)
+def choose(evaluations: Sequence, rate_slack: float = 0.005, objectives=None):
+    """The Pareto candidate (:func:`pareto_front`, with ``objectives``) with the lowest
+    ``score()`` among those whose detection rate and ROI hit rate are within ``rate_slack``
+    of the best."""
+    front = pareto_front(evaluations, objectives)
     best_rate = max(e.detection_rate for e in front)
     eligible = [e for e in front if e.detection_rate >= best_rate - rate_slack]
     best_roi = max(e.roi_rate for e in eligible)
