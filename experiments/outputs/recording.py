@@ -121,6 +121,22 @@ class SampleEncoder:
         return [(int(p.pts), bytes(p), bool(p.is_keyframe)) for p in packets]
 
 
+def send_video_samples(rec, timeline: str, samples) -> int:
+    """Send video samples ``(t, sample, keyframe)`` (s, bytes, bool) to ``camera/image`` as one
+    column on ``timeline``; returns how many."""
+    if not samples:
+        return 0
+    rec.send_columns(
+        "camera/image",
+        indexes=[rr.TimeColumn(timeline, duration=np.array([t for t, _, _ in samples]))],
+        columns=rr.VideoStream.columns(
+            sample=[np.frombuffer(b, np.uint8) for _, b, _ in samples],
+            is_keyframe=[k for _, _, k in samples],
+        ),
+    )
+    return len(samples)
+
+
 class RerunRecorder:
     """Log the run to an ``.rrd`` file: video samples as they come, the rest at the end.
 
@@ -209,18 +225,7 @@ class RerunRecorder:
             self._send_samples()
 
     def _send_samples(self) -> None:
-        if not self._samples:
-            return
-        ts = np.array([t for t, _, _ in self._samples])
-        self.rec.send_columns(
-            "camera/image",
-            indexes=[rr.TimeColumn("sim_time", duration=ts)],
-            columns=rr.VideoStream.columns(
-                sample=[np.frombuffer(b, np.uint8) for _, b, _ in self._samples],
-                is_keyframe=[k for _, _, k in self._samples],
-            ),
-        )
-        self.samples_sent += len(self._samples)
+        self.samples_sent += send_video_samples(self.rec, "sim_time", self._samples)
         self._samples = []
 
     def _add_encoded(self, out) -> None:

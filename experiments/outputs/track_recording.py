@@ -30,7 +30,11 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from wmrlab.experiments.outputs.recording import SAMPLES_PER_SEND, SampleEncoder
+from wmrlab.experiments.outputs.recording import (
+    SAMPLES_PER_SEND,
+    SampleEncoder,
+    send_video_samples,
+)
 
 #: Longest stretch of footage whose per-frame entities are sent in one column each, s.
 SECONDS_PER_SEND = 60.0
@@ -116,16 +120,7 @@ class TrackRecorder:
             self._send_samples()
 
     def _send_samples(self) -> None:
-        if not self._samples:
-            return
-        self.rec.send_columns(
-            "camera/image",
-            indexes=[rr.TimeColumn("frame_time", duration=[t for t, _, _ in self._samples])],
-            columns=rr.VideoStream.columns(
-                sample=[np.frombuffer(b, np.uint8) for _, b, _ in self._samples],
-                is_keyframe=[k for _, _, k in self._samples],
-            ),
-        )
+        send_video_samples(self.rec, "frame_time", self._samples)
         self._samples = []
 
     def on_frame(self, record, series=None) -> None:
