@@ -343,3 +343,30 @@ def test_marker_ids_and_truth_ids_are_checked(footage, tmp_path, capsys):
         tmp_path / "t.csv",
         match="no rows for marker id 3",
     )
+
+
+def test_ctrl_c_on_a_file_writes_nothing(footage, tmp_path, monkeypatch, capsys):
+    import wmrlab.experiments.footage as footage_module
+
+    real = footage_module.frame_image
+    count = [0]
+
+    def decode_then_interrupt(frame):
+        count[0] += 1
+        if count[0] == 10:
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C while the video is being tracked
+        return real(frame)
+
+    monkeypatch.setattr(footage_module, "frame_image", decode_then_interrupt)
+    before = sorted(os.listdir(tmp_path))
+    code, out = _track(footage, tmp_path, footage / "robots.mkv")
+    assert code == 130
+    assert capsys.readouterr().err.strip() == "wmrlab track: interrupted"
+    assert not out.exists() and sorted(os.listdir(tmp_path)) == before
+
+
+def test_duration_reads_a_file_from_its_first_frame(footage, tmp_path):
+    code, out = _track(footage, tmp_path, footage / "robots.mkv", "--duration", "0.5", "--no-video")
+    assert code == 0
+    summary = json.loads((out / "track.json").read_text())
+    assert summary["frames"] == 16  # 0 to 0.5 s at 30 frames/s, both ends
