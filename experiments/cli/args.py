@@ -54,3 +54,11 @@ def finite_nonneg(text: str) -> float:
     if value < 0:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number >= 0")
     return value
+
+
+def positive_rate(text: str) -> float:
+    """A finite rate > 0 (frames/s)."""
+    value = finite_float(text) if text.strip() else math.nan
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a rate > 0 (frames/s)")
+    return value

@@ -31,7 +31,7 @@ import threading
 import time
 from pathlib import Path
 
-from wmrlab.experiments.cli.args import positive_seconds
+from wmrlab.experiments.cli.args import positive_rate, positive_seconds
 from wmrlab.experiments.cli.locate import add_marker_arguments
 
 # The footage, vision and output modules (PyAV, OpenCV, numba, rerun) are imported by run()
@@ -67,7 +67,7 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--fps",
-        type=positive_seconds,
+        type=positive_rate,
         help="frame rate of an image sequence, frames/s (default: the camera file's)",
     )
     p.add_argument(

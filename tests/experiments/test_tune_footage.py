@@ -153,3 +153,8 @@ def test_tune_vision_on_footage_writes_params_that_track_and_locate_take(footage
         == 0
     )
     assert "x = -0.5000 m" in capsys.readouterr().out
+    # `wmrlab run --params FILE` reads it as a scenario's vision_params.
+    from wmrlab.experiments.config.vision import vision_params_from_path
+    from wmrlab.vision.params import params_from_toml
+
+    assert vision_params_from_path(str(params)).params == params_from_toml(params.read_text())
