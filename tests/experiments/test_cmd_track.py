@@ -346,7 +346,7 @@ def test_marker_ids_and_truth_ids_are_checked(footage, tmp_path, capsys):
 
 
 def test_ctrl_c_on_a_file_writes_nothing(footage, tmp_path, monkeypatch, capsys):
-    import wmrlab.experiments.footage as footage_module
+    import wmrlab.experiments.footage.video as footage_module
 
     real = footage_module.frame_image
     count = [0]
