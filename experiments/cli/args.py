@@ -61,3 +61,11 @@ def merged_plugins(scenario, loaded) -> tuple | None:
     new ones (the scenario's are kept)."""
     new = [p for p in loaded if p not in scenario.plugins]
     return (*scenario.plugins, *new) if new else None
+
+
+def positive_rate(text: str) -> float:
+    """A finite rate > 0 (frames/s)."""
+    value = finite_float(text) if text.strip() else math.nan
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a rate > 0 (frames/s)")
+    return value
