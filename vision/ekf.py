@@ -33,6 +33,7 @@ __all__ = [
     "predict",
     "update_odometry",
     "update_pose",
+    "update_pose_covariance",
 ]
 
 
