@@ -45,7 +45,7 @@ Use it in a scenario file::
     [estimator]
     name = "aruco-pnp"
 
-or ``wmrlab locate --plugin examples/aruco_pnp.py`` with such a file.
+(``examples/aruco_pnp.toml`` is such a file: ``wmrlab run examples/aruco_pnp.toml``).
 """
 
 from __future__ import annotations

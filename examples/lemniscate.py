@@ -28,13 +28,15 @@ Parameters (the scenario's ``trajectory_params``; numbers only): ``a`` (m, defau
 ``period`` (s, default 30: speeds 0.18 to 0.25 m/s), ``centre_x``, ``centre_y`` (m, default 0,
 the field's centre). The default curve spans 2.4 m x 0.85 m, well inside the 3 m x 2.5 m field.
 
-Use it from a scenario file::
+Use it from a scenario file (this one with the camera in the loop)::
 
     plugins = ["lemniscate.py"]
     base = "field-round-rectangle"
     trajectory = "lemniscate"
     trajectory_params = { a = 1.2, period = 30.0 }
     start = [1.1, -0.1, 1.4]
+
+(``examples/lemniscate.toml`` is the camera-free one: ``wmrlab run examples/lemniscate.toml``).
 """
 
 from __future__ import annotations

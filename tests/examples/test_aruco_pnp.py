@@ -134,9 +134,11 @@ def test_a_bad_option_stops_the_run_before_it_starts(tmp_path, example, capsys):
 
 @pytest.mark.slow
 def test_a_camera_run_with_it_in_the_loop(tmp_path, example):
-    path = scenario_file(tmp_path, example, 'name = "aruco-pnp"')
+    # The documented scenario file, examples/aruco_pnp.toml, for 2 s.
+    path = str(example("aruco_pnp").with_suffix(".toml"))
     out = tmp_path / "run"
-    assert main(["run", path, "--quiet", "--no-video", "--no-rerun", "--out", str(out)]) == 0
+    argv = ["run", path, "--duration", "2", "--quiet", "--no-video", "--no-rerun"]
+    assert main([*argv, "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     vision = metrics["vision"]
     assert metrics["outcome"] == "ok" and vision["frames"] == 60

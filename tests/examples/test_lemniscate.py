@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from wmrlab.control import Trajectory
-from wmrlab.experiments.config.load import scenario_from_dict
+from wmrlab.experiments.config.load import load_scenario_file
 from wmrlab.experiments.errors import ScenarioError
 from wmrlab.experiments.registry import TRAJECTORIES
 from wmrlab.experiments.sim.loop import simulate
@@ -76,24 +76,10 @@ def test_the_default_fits_the_field(lemniscate):
     assert np.abs(ref.x).max() < 1.5 - 0.25 and np.abs(ref.y).max() < 1.25 - 0.25
 
 
-def lemniscate_scenario(path, **changes):
-    return scenario_from_dict(
-        {
-            "plugins": [str(path)],
-            "base": "field-round-rectangle-ideal",
-            "name": "lemniscate-ideal",
-            "trajectory": "lemniscate",
-            "trajectory_params": {"a": 1.2, "period": 30.0},
-            "start": [1.1, -0.1, 1.4],
-            "duration": 30.0,
-            **changes,
-        }
-    )
-
-
 def test_a_camera_free_run_follows_it(example):
-    scenario = lemniscate_scenario(example("lemniscate"))
-    assert scenario.sensing == "ideal"
+    # The documented scenario file, examples/lemniscate.toml.
+    scenario = load_scenario_file(example("lemniscate").with_suffix(".toml"))
+    assert scenario.sensing == "ideal" and scenario.trajectory == "lemniscate"
     result = simulate(scenario, [0])
     assert result.outcome == "ok"
     t = result.column("t")[0]
@@ -105,8 +91,8 @@ def test_a_camera_free_run_follows_it(example):
 
 
 def test_bad_parameters_are_refused(example):
-    path = example("lemniscate")
+    scenario = load_scenario_file(example("lemniscate").with_suffix(".toml"))
     with pytest.raises(ScenarioError, match="period"):
-        lemniscate_scenario(path, trajectory_params={"period": 0.0})
+        scenario.with_options(trajectory_params={"period": 0.0})
     with pytest.raises(ScenarioError, match="centre"):
-        lemniscate_scenario(path, trajectory_params={"centre": 1.0})
+        scenario.with_options(trajectory_params={"centre": 1.0})
