@@ -97,6 +97,8 @@ class TrackingEnv(gymnasium.Env):
         The reward's normalisation of the position (m) and heading (rad) errors.
     outcome_penalty : float
         Subtracted from the reward of a step that stops the run on an outcome.
+    record : bool
+        Keep the run's time series (for :attr:`experiment`'s ``result()``).
     render_mode : None
         No rendering (headless); the camera's frames are the run's own.
     """
@@ -112,6 +114,7 @@ class TrackingEnv(gymnasium.Env):
         position_scale: float = 0.1,
         heading_scale: float = 0.2,
         outcome_penalty: float = 100.0,
+        record: bool = False,
         render_mode: None = None,
     ):
         if render_mode is not None:
@@ -146,7 +149,7 @@ class TrackingEnv(gymnasium.Env):
         low = -high
         low[7:] = 0.0
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        self._experiment = Experiment(self.scenario, record=False)
+        self._experiment = Experiment(self.scenario, record=bool(record))
         self._steps = 0
         self._sent = np.zeros(2, dtype=np.float32)
         self._info = None

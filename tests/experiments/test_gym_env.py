@@ -121,7 +121,7 @@ def test_commands_go_over_the_radio_and_close_leaves_nothing_running():
 
 
 def test_an_ideal_sensing_step_is_one_host_period():
-    env = gymnasium.make(ENV_ID, scenario="field-round-rectangle-ideal", duration=0.05)
+    env = gymnasium.make(ENV_ID, scenario="field-round-rectangle-ideal", duration=0.05, record=True)
     trace, terminated, truncated, info = run_episode(env, seed=0)
     assert len(trace) == 51 and truncated and not terminated
     assert np.allclose(np.diff([t for *_, t in trace]), 1e-3)
@@ -130,6 +130,13 @@ def test_an_ideal_sensing_step_is_one_host_period():
     # what the reference (0.3 m/s) and the robot move in that 1 ms.
     assert obs[8] == 1.0 and obs[7] == pytest.approx(1e-3)
     assert np.allclose(obs[:3], info["true_error"], rtol=0, atol=0.5e-3)
+    # The run's own result, its time series kept: with ideal sensing (an ideal radio) period
+    # i holds the command sent at its start, the policy's action as float32.
+    result = env.unwrapped.experiment.result()
+    assert result.records.shape[:2] == (1, 50) and result.t_end == 0.05
+    sent = np.array([tracking_policy(obs) for obs, *_ in trace[:-1]], dtype=np.float32)
+    assert np.array_equal(result.column("v_c")[0], sent[:, 0].astype(float))
+    assert np.array_equal(result.column("omega_c")[0], sent[:, 1].astype(float))
     env.close()
 
 
