@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from wmrlab.control import DynamicController
+from wmrlab.control import ControlConfigError, DynamicController
 from wmrlab.experiments.registry import register_controller
 
 # State columns: the error integrals (right, left), rad; the previous errors, rad/s; and 1.0
@@ -50,7 +50,9 @@ class WheelPID(DynamicController):
         for gain in ("kp", "ki", "kd"):
             value = getattr(self, gain)
             if not (isinstance(value, int | float) and 0 <= value < 1e6):
-                raise ValueError(f"wheel-pid gain {gain} = {value!r}, expected a number >= 0")
+                raise ControlConfigError(
+                    f"wheel-pid gain {gain} = {value!r}, expected a number >= 0"
+                )
 
     def params(self, nominal) -> np.ndarray:
         return np.array([self.kp, self.ki, self.kd, float(self.feedforward)])

@@ -8,6 +8,7 @@ import pytest
 
 from wmrlab.control import RobotParams
 from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.errors import ScenarioError
 from wmrlab.experiments.registry import CONTROLLERS
 from wmrlab.experiments.sim.loop import simulate
 
@@ -39,3 +40,9 @@ def test_a_run_is_the_same_in_both_forms(pid):
     a, b = (r.records[0] for r in runs)
     assert runs[0].outcome == runs[1].outcome == "ok"
     assert np.allclose(a, b, rtol=1e-9, atol=1e-9)
+
+
+def test_a_bad_gain_is_a_one_line_error(pid):
+    base = get_scenario("paper-straight")
+    with pytest.raises(ScenarioError, match="wheel-pid gain ki = -3.0"):
+        base.with_options(controller="wheel-pid", controllers={"wheel-pid": {"ki": -3.0}})
