@@ -54,11 +54,11 @@ reaches the scenario's duration. ``info`` holds ``t`` (s), ``outcome``, ``true_e
 (m, m, rad) and the true ``state`` (5,) (x, y, theta, v, omega: m, rad, m/s, rad/s), for
 analysis: the agent is meant to see only the observation.
 
-Seeding follows Gymnasium's rules: ``reset(seed=s)`` runs the scenario with run seed ``s`` (so
-``reset(seed=s)`` gives the run ``wmrlab run --seed s`` draws from: sensor noise, frame drops,
-latencies, radio losses); ``reset()`` without a seed draws the run seed from the environment's
-``np_random``. :meth:`TrackingEnv.close` ends the run and stops the idle render processes, so no
-helper process or thread is left.
+Seeding follows Gymnasium's rules: ``reset(seed=s)`` runs the scenario with run seed ``s`` (the
+random streams of ``wmrlab run --seed s``: sensor noise, frame drops, latencies, radio losses),
+so the same seed and actions give the same episode; ``reset()`` without a seed draws the run
+seed from the environment's ``np_random``. :meth:`TrackingEnv.close` ends the run and stops
+the idle render processes, so no helper process or thread is left.
 """
 
 from __future__ import annotations

@@ -82,7 +82,7 @@ def test_sinc_series_and_closed_form_meet(samson):
     for x in (below * (1 - 1e-9), -below * (1 - 1e-9)):
         assert module.sinc(x) == pytest.approx(math.sin(x) / x, rel=1e-15)
         closed = (x * math.cos(x) - math.sin(x)) / x**2
-        assert module.sinc_rate(x) == pytest.approx(closed, rel=1e-9)
+        assert module.sinc_rate(x) == pytest.approx(closed, rel=2e-11)
     assert module.sinc(0.0) == 1.0 and module.sinc_rate(0.0) == 0.0
     h = 1e-6
     for x in (0.0, 3e-3, -0.05, 0.8, 2.5):
