@@ -559,5 +559,7 @@ def build_controller(cls: type[DynamicController], **gains) -> DynamicController
             )
     try:
         return cls(**gains)
-    except TypeError as exc:  # e.g. a list where a number is expected
+    except ControlConfigError:
+        raise
+    except (TypeError, ValueError) as exc:  # a list where a number is expected; a plugin's check
         raise ControlConfigError(f"controller {cls.name!r}: {exc}") from None

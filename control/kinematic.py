@@ -358,5 +358,7 @@ def build_law(cls: type[KinematicLaw], **gains) -> KinematicLaw:
             )
     try:
         return cls(**gains)
-    except TypeError as exc:
+    except ControlConfigError:
+        raise
+    except (TypeError, ValueError) as exc:  # a list where a number is expected; a plugin's check
         raise ControlConfigError(f"kinematic law {cls.name!r}: {exc}") from None

@@ -187,9 +187,18 @@ class Controllers:
         ScenarioError naming the gain if one is unknown or invalid."""
         return controllers_from_table({name: gains}, self)
 
-    def to_dict(self) -> dict:
-        """Every registered controller with all its gains, by name (for TOML)."""
-        return {name: self[name].gains() for name in CONTROLLERS}
+    def to_dict(self, plugins=()) -> dict:
+        """The controllers with all their gains, by name (for TOML): the built-in ones, those
+        of ``plugins`` (PluginRef records) and those whose gains are set; never a controller
+        some other plugin loaded in this process registered (the file would then depend on
+        the process)."""
+        refs = {p.ref for p in plugins}
+        names = [
+            name
+            for name in CONTROLLERS
+            if CONTROLLERS.entry(name).origin in ("built-in", *refs) or name in dict(self._set)
+        ]
+        return {name: self[name].gains() for name in names}
 
 
 def controllers_from_table(table: dict, base: Controllers | None = None) -> Controllers:
@@ -389,7 +398,7 @@ class Scenario:
                 out["estimator"] = self.estimator.to_dict()
         # Every registered controller with its gains, so switching --controller on a rerun
         # of this file stays reproducible too.
-        out["controllers"] = self.controllers.to_dict()
+        out["controllers"] = self.controllers.to_dict(self.plugins)
         out["conditions"] = {name: _condition_dict(c) for name, c in self.conditions.items()}
         return out
 
@@ -659,11 +668,13 @@ def _condition_from_dict(table: dict, where: str) -> Condition:
 
 
 def validate(s: Scenario) -> Scenario:
-    """Check cross-field consistency; returns the scenario unchanged or raises ScenarioError.
+    """Check cross-field consistency; returns the scenario or raises ScenarioError.
 
     The tables are already typed and checked on their own (files read) when parsed; this
     checks what depends on several of them (timing against duration, the marker against the
-    camera, the reference over the run) and reads no file, so ``with_options`` is cheap.
+    camera, the reference over the run) and reads no file, so ``with_options`` is cheap. A
+    part the scenario names that a plugin registered has that plugin recorded in
+    ``plugins`` (the returned scenario), however the plugin was loaded.
     """
     if s.controller not in CONTROLLERS:
         CONTROLLERS.get(s.controller)  # ScenarioError naming the registered ones
@@ -720,7 +731,30 @@ def validate(s: Scenario) -> Scenario:
     elif s.vision_params.file:
         raise ScenarioError(_params_without_camera(s.vision_params.file, s.name, s.sensing))
     _check_trajectory(s)
-    return s
+    return _with_part_plugins(s)
+
+
+def _with_part_plugins(s: Scenario) -> Scenario:
+    """``s`` with the plugins that registered the parts it names added to ``plugins``."""
+    from wmrlab.experiments import plugins
+    from wmrlab.experiments.registry import ESTIMATORS
+
+    names = [
+        (CONTROLLERS, s.controller),
+        (KINEMATIC_LAWS, s.kinematic.name),
+        (TRAJECTORIES, s.trajectory),
+    ]
+    if s.sensing == "camera":
+        names.append((ESTIMATORS, s.estimator.name))
+    have = {p.ref for p in s.plugins}
+    loaded = {p.ref: p for p in plugins.loaded()}
+    new = []
+    for registry, name in names:
+        origin = registry.entry(name).origin
+        if origin != "built-in" and origin not in have and origin in loaded:
+            have.add(origin)
+            new.append(loaded[origin])
+    return replace(s, plugins=(*s.plugins, *new)) if new else s
 
 
 #: Most memory a single run may need for its time series and tables, bytes (about 5,800 s at

@@ -482,3 +482,21 @@ def test_an_estimator_that_cannot_be_built_is_one_line(tmp_path):
     s = scenario_from_dict({"base": "field-circle", "plugins": [str(path)]})
     with pytest.raises(PluginError, match="'broken' could not be built: RuntimeError: no camera"):
         parts(s.with_options(estimator={"name": "broken"}))
+
+
+def test_a_config_does_not_depend_on_the_plugins_loaded_in_the_process():
+    plugins.load_plugin(str(WHEEL_PID))
+    builtin = {c.name for c in __import__("wmrlab.control", fromlist=["x"]).BUILTIN_CONTROLLERS}
+    plain = get_scenario("paper-straight")
+    assert set(plain.to_dict()["controllers"]) == builtin and "plugins" not in plain.to_dict()
+    # Naming a plugin's part records its plugin, however it was loaded.
+    pid = plain.with_options(controller="wheel-pid")
+    assert [p.ref for p in pid.plugins] == [str(WHEEL_PID)]
+    assert {"wheel-pid", "wheel-pid-numba"} <= set(pid.to_dict()["controllers"])
+
+
+def test_a_plugin_gain_check_is_a_one_line_error(tmp_path):
+    with pytest.raises(ScenarioError, match="wheel-pid gain kp = -1"):
+        get_scenario("paper-straight").with_options(
+            plugins=[str(WHEEL_PID)], controllers={"wheel-pid": {"kp": -1}}
+        )
