@@ -54,6 +54,7 @@ HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != HERE]
 
 from wmrlab.experiments.processes import figure as figure_worker  # noqa: E402
+from wmrlab.experiments.processes import helper  # noqa: E402
 from wmrlab.experiments.processes.render import TrueTrajectory  # noqa: E402
 from wmrlab.experiments.sim.columns import COLUMNS  # noqa: E402
 
@@ -84,7 +85,7 @@ def figure_alone(args: tuple, png: Path) -> float:
     figure_worker.start()
     figure_worker.plot_panels_async(png, *args).wait()
     wall = time.perf_counter() - t0
-    if not figure_worker._PROCESS:  # it failed, and the figure was drawn here instead
+    if helper.idle("figure") is None:  # it failed, and the figure was drawn here instead
         raise SystemExit("the figure process failed: no bound measured")
     figure_worker.abort()
     return wall
@@ -153,10 +154,13 @@ def paper_bounds(repeat: int, tmp: Path) -> None:
 
 def frame_costs(frames: int = 300) -> dict:
     """CPU seconds per camera frame of the default scenario: render, vision, video."""
+    import cv2
+
     from wmrlab.experiments.config.load import get_scenario
     from wmrlab.experiments.outputs.video import OverlayVideo
     from wmrlab.experiments.sim.sensing import setup as vision_setup
 
+    cv2.setNumThreads(1)  # as in a run (the vision step's pipeline and the helpers set it)
     scenario = get_scenario("field-round-rectangle")
     renderer, tracker = vision_setup.parts(scenario)
     fps = renderer.camera.fps

@@ -1,11 +1,11 @@
 """How long the loop's process waits for the render process at the start of a camera run.
 
-A run asks ``wmrlab``'s render process (started as the command starts) to serve it by
-handing it the renderer: :class:`wmrlab.experiments.processes.render.RenderProcess`. The render
-process reads the renderer only once it has imported the rendering code and loaded its kernels. This
-script starts a fresh render process, then at once builds a ``RenderProcess`` for the default
-720 x 480 camera (as a run does), and prints, as min / median over ``--repeat`` fresh
-processes:
+A run asks ``wmrlab``'s render process (a helper process of kind ``"render"``, started as the
+command starts) to serve it by handing it the renderer:
+:class:`wmrlab.experiments.processes.render.RenderProcess`. The render process reads the
+renderer only once it has imported the rendering code and loaded its kernels. This script
+starts a fresh render process, then at once builds a ``RenderProcess`` for the default 720 x 480
+camera (as a run does), and prints, as min / median over ``--repeat`` fresh processes:
 
 - how long the constructor holds up the loop's process (the hand-over runs on a background
   thread, so the loop can go on setting up meanwhile);
@@ -29,6 +29,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 import numpy as np
 
 from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.processes import helper
 from wmrlab.experiments.processes import render as render_worker
 from wmrlab.experiments.sim.sensing import setup as vision_setup
 from wmrlab.sim_camera import Renderer, RobotSpec, Scene, SensorSpec
@@ -46,7 +47,7 @@ def main() -> None:
     history[:, 0, 0] = 0.1
     blocked, first = [], []
     for _ in range(args.repeat):
-        render_worker.start_server()
+        helper.start("render")
         t0 = time.perf_counter()
         proc = render_worker.RenderProcess(renderer, np.random.default_rng(0))
         t1 = time.perf_counter()
@@ -54,7 +55,7 @@ def main() -> None:
         proc.receive()
         t2 = time.perf_counter()
         proc.close()
-        render_worker.shutdown_pool()  # the next repeat starts a fresh process
+        helper.stop("render")  # the next repeat starts a fresh process
         blocked.append(t1 - t0)
         first.append(t2 - t0)
     print(f"{cam.width}x{cam.height}, {args.repeat} fresh render processes (min / median)")

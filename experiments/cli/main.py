@@ -288,30 +288,25 @@ def _end_process(code: int) -> None:
     except (OSError, ValueError):
         pass
     _stop_helpers()
+    if os.environ.get("WMRLAB_SWITCH_OFF"):  # a benchmark measuring what the exit saves
+        from wmrlab.experiments.processes.helper import enabled
+
+        if not enabled("fast-exit"):
+            return
     os._exit(code)
 
 
-#: The helper processes' modules and what stops the ones they keep (idle by the time a
-#: command ends: it has waited for every output).
-_HELPERS = (
-    ("wmrlab.experiments.processes.render", "shutdown_pool"),
-    ("wmrlab.experiments.processes.figure", "abort"),
-    ("wmrlab.experiments.processes.video", "shutdown"),
-)
-
-
 def _stop_helpers() -> None:
-    """Stop the helper processes this command kept (a render process in its pool, the figure
-    process), so that none outlives it. Left alone, each would end when its pipe closes, after
-    0.2-0.3 s of its interpreter's teardown that the next command would share the cores with.
-    Only modules already imported are asked (nothing is imported here)."""
-    for name, stop in _HELPERS:
-        module = sys.modules.get(name)
-        if module is not None:
-            try:
-                getattr(module, stop)()
-            except Exception:  # noqa: BLE001  (the command's result stands; exiting anyway)
-                pass
+    """Stop the helper processes this command kept (idle by the time a command ends: it has
+    waited for every output), so that none outlives it. Left alone, each would end when its
+    socket closes, after 0.2-0.3 s of its interpreter's teardown that the next command would
+    share the cores with. Nothing is imported here: without the module, none was started."""
+    helper = sys.modules.get("wmrlab.experiments.processes.helper")
+    if helper is not None:
+        try:
+            helper.stop()
+        except Exception:  # noqa: BLE001  (the command's result stands; exiting anyway)
+            pass
 
 
 def _run(argv: list[str] | None) -> int:

@@ -110,16 +110,14 @@ def run(args) -> int:
     # figure process imports matplotlib, the render process the rendering code and its
     # kernels, on the other core meanwhile, and both are ready sooner (a paper run is done
     # when its figure is drawn; a camera run's first frame waits for its render process).
-    from wmrlab.experiments.processes import figure as figure_worker
-    from wmrlab.experiments.processes import render as render_worker
-    from wmrlab.experiments.processes import video as video_worker
+    from wmrlab.experiments.processes import helper
 
     camera_guess = probably_camera(args.scenario)
     if camera_guess:
-        render_worker.start_server()
+        helper.start("render")
         if not args.no_video:
-            video_worker.start()
-    figure_worker.start()
+            helper.start("video")
+    helper.start("figure")
     from wmrlab.experiments.config.load import resolve_scenario
     from wmrlab.experiments.outputs.folder import OutputFolder
     from wmrlab.experiments.sim.precompile import announce_compiling
@@ -137,8 +135,8 @@ def run(args) -> int:
     folder = OutputFolder(out, "run", force=args.force)
     folder.check()
     if camera_guess and scenario.sensing != "camera":
-        render_worker.shutdown_pool()
-        video_worker.shutdown()
+        helper.stop("render")
+        helper.stop("video")
     start_render_process(scenario, video=not args.no_video)  # if the guess missed them
     with folder.staging() as staging:
         outcome = write_run(

@@ -29,7 +29,6 @@ from pathlib import Path
 import av
 import cv2
 import numpy as np
-from numba import njit
 
 from wmrlab.experiments.sim.columns import COLUMNS
 
@@ -75,6 +74,11 @@ class OverlayVideo:
         The field's outer corners on the floor (with its boundary band), m; the text panel goes
         where neither they nor the paths drawn at ``marker_height`` reach. Default: the
         3 m x 2.5 m field with its 5 cm band.
+    drawer : OverlayDrawer, optional
+        The drawer to use, made beforehand from the same arguments (the video process gets
+        one made in the run's process, so that it needs no camera model: ``camera``,
+        ``reference_xy``, ``marker_height``, ``label``, ``adaptive_gains`` and
+        ``field_corners`` are then not used).
     packet_sink : callable, optional
         ``packet_sink(t, sample, keyframe)`` receives every encoded frame as it comes out of
         the encoder, in order: ``t`` the frame's exposure time (s, simulated), ``sample`` the
@@ -95,17 +99,16 @@ class OverlayVideo:
         adaptive_gains: bool = False,
         field_corners: np.ndarray | None = None,
         packet_sink=None,
+        drawer: OverlayDrawer | None = None,
     ):
-        self.camera = camera
-        self.height_z = marker_height
-        self.label = label
-        self.adaptive_gains = adaptive_gains
-        self.drawer = OverlayDrawer(
-            camera, reference_xy, marker_height, label, adaptive_gains, field_corners
-        )
-        width, height = camera.width, camera.height + self.drawer.extra_rows
+        if drawer is None:
+            drawer = OverlayDrawer(
+                camera, reference_xy, marker_height, label, adaptive_gains, field_corners
+            )
+        self.drawer = drawer
+        width, height = drawer.width, drawer.height + drawer.extra_rows
         self._container = av.open(str(path), "w", options={"movflags": "+faststart"})
-        self._stream = self._container.add_stream("libx264", rate=frame_rate(camera.fps))
+        self._stream = self._container.add_stream("libx264", rate=frame_rate(drawer.fps))
         self._stream.width, self._stream.height = width, height
         self._stream.pix_fmt = "yuv420p"
         self._stream.options = {"crf": str(crf), "preset": "ultrafast"}
@@ -117,11 +120,12 @@ class OverlayVideo:
         # encoder holds a few frames back); keyed by the packet's pts = the frame's index.
         self._times: dict[int, float] = {}
 
-    def on_frame(self, fr, series: np.ndarray) -> None:
-        """Draw and encode one frame record; ``series`` the time-series rows so far (k, C)."""
+    def on_frame(self, fr, series: np.ndarray, px: np.ndarray | None = None) -> None:
+        """Draw and encode one frame record; ``series`` the time-series rows so far (k, C);
+        ``px`` the frame's points in the image (:meth:`OverlayDrawer.project`), if known."""
         if fr.image is None:
             return  # dropped frame: nothing reached the host, nothing to show
-        img = self.drawer.draw(fr, series[-1] if len(series) else None)
+        img = self.drawer.draw(fr, series[-1] if len(series) else None, px)
         # I420 conversion by OpenCV is several times faster than PyAV's software scaler. The
         # frame wraps the new array instead of copying it plane by plane (libavcodec copies it
         # once, as it does any frame it does not own): 0.2-0.3 ms a frame less, same bytes.
@@ -156,6 +160,11 @@ class OverlayDrawer:
     Parameters are those of :class:`OverlayVideo`. :meth:`draw` returns a new BGR image of
     ``(camera.height + extra_rows, camera.width, 3)``; ``extra_rows`` is 0 unless the text panel
     needs a band below the image.
+
+    The camera model is used when the drawer is made and by :meth:`project`, the frame's few
+    points in the image; a pickled drawer leaves it behind, and is given those points with
+    each frame (:meth:`draw`'s ``px``): the video process then needs no camera model, and so
+    neither numba nor the vision package.
     """
 
     def __init__(
@@ -168,6 +177,7 @@ class OverlayDrawer:
         field_corners: np.ndarray | None = None,
     ):
         self.camera = camera
+        self.width, self.height, self.fps = camera.width, camera.height, camera.fps
         self.height_z = marker_height
         self.label = label
         self.adaptive_gains = adaptive_gains
@@ -184,7 +194,26 @@ class OverlayDrawer:
         self.panel = _panel_layout(self._field_mask(field_corners), self._templates())
         self.extra_rows = self.panel.extra_rows
 
+    def __getstate__(self):
+        return {**self.__dict__, "camera": None}
+
     # -- geometry ------------------------------------------------------------------------------
+
+    #: Length of the heading arrows, m.
+    ARROW = 0.12
+
+    def project(self, fr) -> np.ndarray:
+        """The points of frame ``fr`` in the image, (4, 2) pixels: the true position, the
+        tip of the true heading arrow, the estimate and its arrow's tip (NaN without an
+        estimate)."""
+        poses = [fr.truth] + ([fr.estimate] if fr.found else [])
+        xy = []
+        for pose in poses:
+            pose = np.asarray(pose, dtype=np.float64)
+            xy += [pose[:2], pose[:2] + self.ARROW * np.array([np.cos(pose[2]), np.sin(pose[2])])]
+        px = np.full((4, 2), np.nan)
+        px[: len(xy)] = self._to_px(np.array(xy))
+        return px
 
     def _to_px(self, xy: np.ndarray, z: float | None = None) -> np.ndarray:
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
@@ -272,13 +301,16 @@ class OverlayDrawer:
 
     # -- drawing -------------------------------------------------------------------------------
 
-    def draw(self, fr, row) -> np.ndarray:
+    def draw(self, fr, row, px: np.ndarray | None = None) -> np.ndarray:
         """The frame ``fr`` (a :class:`wmrlab.experiments.sim.sensing.FrameRecord` with its image)
-        with the overlays; ``row`` the time-series row of its exposure time (or None)."""
+        with the overlays; ``row`` the time-series row of its exposure time (or None); ``px``
+        its :meth:`project` (computed here if None)."""
+        if px is None:
+            px = self.project(fr)
         img = fr.image
         img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
         self._ref.blend(img, REFERENCE)
-        truth_px = self._to_px(fr.truth[:2])[0]
+        truth_px = px[0]
         if self._last_truth is not None:
             self._truth.add(
                 np.array([self._last_truth, truth_px]),
@@ -288,7 +320,7 @@ class OverlayDrawer:
             )
         self._last_truth = truth_px
         if fr.found:
-            p = self._to_px(fr.estimate[:2])[0]
+            p = px[2]
             if self._last_dot is None or np.hypot(*(p - self._last_dot)) >= DOT_SPACING:
                 self._est.add(
                     p[None],
@@ -307,16 +339,15 @@ class OverlayDrawer:
                 lambda lay, pts: cv2.polylines(lay, [pts], True, 255, 1, cv2.LINE_AA, shift=_SHIFT),
             )
         if fr.found:
-            self._arrow(img, fr.estimate, RED, 2)
-        self._arrow(img, fr.truth, GREEN, 1)
+            self._arrow(img, px[2:4], RED, 2)
+        self._arrow(img, px[0:2], GREEN, 1)
         if self.extra_rows:
             img = np.concatenate([img, np.zeros((self.extra_rows, *img.shape[1:]), np.uint8)])
         self.panel.draw(img, self._items(fr, row))
         return img
 
-    def _arrow(self, img, pose, colour, thickness: int, length: float = 0.12) -> None:
-        tip = pose[:2] + length * np.array([np.cos(pose[2]), np.sin(pose[2])])
-        px = self._to_px(np.array([pose[:2], tip]))
+    def _arrow(self, img, px: np.ndarray, colour, thickness: int) -> None:
+        """An arrow from ``px[0]`` to ``px[1]`` (pixels)."""
         self._shape(
             img,
             px,
@@ -362,26 +393,17 @@ def _blend_at(img, flat, coverage, colour) -> None:
     """``img = (1 - a) img + a colour`` at the flat pixel indices ``flat``, ``a = coverage/255``.
 
     Blending by coverage is what keeps anti-aliased edges from fading into black. Each pixel
-    is blended on its own (the order of ``flat`` does not matter; its indices are distinct)."""
+    is blended on its own (the order of ``flat`` does not matter; its indices are distinct);
+    in float32, ``p + (c - p) a + 0.5`` truncated to uint8."""
     if len(flat) == 0:
         return
     pixels = img.reshape(-1, img.shape[2])
-    _blend_kernel(pixels, np.asarray(flat, np.intp), coverage, np.asarray(colour, np.float32))
-
-
-@njit(cache=True, nogil=True)
-def _blend_kernel(pixels, flat, coverage, colour):
-    """The blend in float32, as numpy would do it on the gathered pixels: the same bits
-    (``(p + (c - p) a + 0.5)`` truncated to uint8), without the gathers and copies, and
-    without the GIL, so the loop's thread runs meanwhile."""
-    scale = np.float32(1.0 / 255.0)
-    half = np.float32(0.5)
-    for i in range(flat.shape[0]):
-        a = np.float32(coverage[i]) * scale
-        row = flat[i]
-        for ch in range(pixels.shape[1]):
-            p = np.float32(pixels[row, ch])
-            pixels[row, ch] = np.uint8(p + (colour[ch] - p) * a + half)
+    flat = np.asarray(flat, np.intp)
+    a = coverage.astype(np.float32) * np.float32(1.0 / 255.0)
+    p = pixels[flat].astype(np.float32)
+    p += (np.asarray(colour, np.float32) - p) * a[:, None]
+    p += np.float32(0.5)
+    pixels[flat] = p.astype(np.uint8)
 
 
 class _Coverage:

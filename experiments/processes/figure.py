@@ -1,61 +1,53 @@
 """Drawing ``figure.png`` in a helper process, beside the run.
 
-matplotlib costs a run about 0.5 s to import and 0.4-0.9 s to draw the eight panels, all of it
-holding the interpreter's lock, at the end of the run, when nothing else is left to overlap
-with. A figure process is a plain interpreter (``python -m wmrlab.experiments.processes.figure``)
-started when the run starts: it imports matplotlib on the other core while the run sets up and
-simulates, then draws the panels it is sent while the run writes its other outputs. The figure
-is drawn by the same code (:func:`wmrlab.experiments.outputs.figures.plot_panels`) from the same
-data, so the PNG is byte-identical to one drawn in the run's own process.
+matplotlib takes a run about half a second to import and as long again to draw the eight
+panels, all of it holding the interpreter's lock, at the end of the run, when nothing else is
+left to overlap with. A figure process (:mod:`wmrlab.experiments.processes.helper`, kind
+``"figure"``) started as the command starts imports matplotlib on the other core while the run
+sets up and simulates, then draws the panels it is sent while the run writes its other outputs.
+The figure is drawn by the same code (:func:`wmrlab.experiments.outputs.figures.plot_panels`)
+from the same data, so the PNG is byte-identical to one drawn in the run's own process.
 
-The process is kept for the next figure of the same command (``wmrlab compare`` draws many)
-and ends when its pipe closes, that is when the command's process exits. Wherever it cannot
-be used (it failed to start, died, or this is not a POSIX system) the figure is drawn in the
-run's process, as before. Ctrl-C is the run's to handle: the figure process ignores it, and
-:func:`abort` stops it before the run removes its staging folder.
+Only a figure process the command started (:func:`start`) is used, and it is kept for the
+command's next figure (``wmrlab compare`` draws many); without one (a library call, a Dask
+worker, a failure to start) the figure is drawn in the calling process.
 """
 
 from __future__ import annotations
 
 import os
-import pickle
-import subprocess
-import threading
 from pathlib import Path
 
-from wmrlab.experiments.processes.base import keep_started, picklable, serve_piped, stop_piped
-from wmrlab.experiments.sim import spill
-
-_LOCK = threading.Lock()
-_PROCESS: list[subprocess.Popen] = []  # at most one
+from wmrlab.experiments.processes import helper
 
 
 def start() -> None:
-    """Have a figure process importing matplotlib in the background (no-op if one runs)."""
-    keep_started(_PROCESS, _LOCK, "wmrlab.experiments.processes.figure")
+    """Have a figure process importing matplotlib in the background (no-op if one is idle)."""
+    helper.start("figure")
 
 
 class Pending:
     """A figure being drawn: :meth:`wait` returns once ``path`` is written."""
 
-    def __init__(self, args: tuple, proc: subprocess.Popen | None):
+    def __init__(self, args: tuple, proc: helper.Helper | None):
         self._args = args
         self._proc = proc
 
     def wait(self) -> None:
-        """Wait for the figure process's answer; draw here if it failed or is gone. An error
-        of the drawing itself is raised here either way."""
+        """Wait for the figure process's answer; draw here if it is gone. An error of the
+        drawing itself is raised here either way."""
         proc, self._proc = self._proc, None
         if proc is not None:
             try:
-                answer = pickle.load(proc.stdout)
-            except (EOFError, OSError, pickle.UnpicklingError):
-                answer = None
-            if answer == "ok":
+                proc.answer()
+            except helper.HelperGone:
+                proc.kill()
+            except BaseException:
+                helper.give_back(proc)
+                raise
+            else:
+                helper.give_back(proc)
                 return
-            if isinstance(answer, BaseException):
-                raise answer
-            _forget(proc)
         _plot_here(*self._args)
 
 
@@ -64,16 +56,12 @@ def plot_panels_async(path: Path, curves, events, title: str, zoom_after) -> Pen
     without one, nothing is sent and :meth:`Pending.wait` draws them in this process."""
     # Absolute: the figure process keeps the working directory it was started in.
     args = (Path(os.path.abspath(path)), curves, events, title, zoom_after)
-    with _LOCK:
-        proc = _PROCESS[0] if _PROCESS and _PROCESS[0].poll() is None else None
+    proc = helper.idle("figure") and helper.take("figure")
     if proc is not None:
         try:
-            # A spilled series goes by its file (wmrlab.experiments.sim.spill), not through the
-            # pipe.
-            spill.Pickler(proc.stdin, protocol=pickle.HIGHEST_PROTOCOL).dump(args)
-            proc.stdin.flush()
-        except (OSError, pickle.PicklingError):
-            _forget(proc)
+            proc.request("draw", *args)
+        except helper.HelperGone:
+            proc.kill()
             proc = None
     return Pending(args, proc)
 
@@ -87,19 +75,9 @@ def plot_run_async(path: Path, result, run: int = 0) -> Pending:
 
 
 def abort() -> None:
-    """Stop the figure process now (a run interrupted or failed: it may be drawing into the
+    """Stop the figure processes now (a run interrupted or failed: one may be drawing into the
     staging folder that is about to be removed). The next :func:`start` starts a fresh one."""
-    with _LOCK:
-        procs, _PROCESS[:] = list(_PROCESS), []
-    for proc in procs:
-        stop_piped(proc)
-
-
-def _forget(proc: subprocess.Popen) -> None:
-    with _LOCK:
-        if proc in _PROCESS:
-            _PROCESS.remove(proc)
-    stop_piped(proc)
+    helper.stop("figure")
 
 
 def _plot_here(path, curves, events, title, zoom_after) -> None:
@@ -108,33 +86,24 @@ def _plot_here(path, curves, events, title, zoom_after) -> None:
     plot_panels(path, curves, events, title, zoom_after)
 
 
-def _serve(inp, out) -> None:
-    """The figure process: draw each request, answer "ok" or the exception, until EOF."""
-    while True:
-        try:
-            args = pickle.load(inp)
-        except (EOFError, OSError, pickle.UnpicklingError):
-            return  # the run's process is gone (or closed the pipe): nothing more to draw
-        try:
-            _plot_here(*args)
-            answer = "ok"
-        except Exception as exc:  # noqa: BLE001  (sent back and raised in the run's process)
-            answer = picklable(exc)
-        try:
-            pickle.dump(answer, out, protocol=pickle.HIGHEST_PROTOCOL)
-            out.flush()
-        except (OSError, pickle.PicklingError):
-            return
+class FigureService:
+    """The figure process's side: ``draw`` one figure per request."""
 
+    def __init__(self, emit):
+        pass
 
-if __name__ == "__main__":
-    serve_piped(
-        _serve,
-        (  # what the first figure imports (no numba: control imports it only when used)
+    def warm_up(self) -> None:
+        """Import what the first figure needs (no numba: control imports it only when used)."""
+        import importlib
+
+        for module in (
             "matplotlib.backends.backend_agg",
             "matplotlib.figure",
             "matplotlib.transforms",
             "wmrlab.control.trajectories",
             "wmrlab.experiments.outputs.figures",
-        ),
-    )
+        ):
+            importlib.import_module(module)
+
+    def op_draw(self, path, curves, events, title, zoom_after) -> None:
+        _plot_here(path, curves, events, title, zoom_after)

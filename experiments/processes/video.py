@@ -1,66 +1,36 @@
 """Drawing and encoding ``overlay.mp4`` in a helper process, beside the run.
 
 The overlay's drawing is a few dozen small OpenCV and numpy calls a frame, each taking and
-giving back the interpreter's lock. In the run's process they cut into the vision thread and
-the loop, which wait for that lock between their compiled parts: measured on the default 60 s
-run, the run with all outputs took 12.5 s with the drawing left out against 17.0 s with it,
-far more than the drawing's own 1 ms a frame. A video process (``python -m
-wmrlab.experiments.processes.video``) draws and encodes instead; the run's process only hands it
-each frame (its image, the vision step's results and the time-series row of the frame) through a
-pipe, and gets the encoded packets back for the Rerun recording. The frames are drawn and
-encoded by the same code (:class:`wmrlab.experiments.outputs.video.OverlayVideo`) from the same
-data, so the file is byte-identical to one written in the run's process.
+giving back the interpreter's lock; in the run's process they would cut into the vision thread
+and the loop, which wait for that lock between their compiled parts. A video process
+(:mod:`wmrlab.experiments.processes.helper`, kind ``"video"``) draws and encodes instead: the
+run's process copies each frame's image into shared memory
+(:class:`~wmrlab.experiments.processes.helper.FrameSlots`) and sends the rest of the frame (the
+vision step's results, the time-series row of the frame and the frame's few points projected
+into the image); the encoded packets come back as events, for the Rerun recording. The
+drawer (:class:`~wmrlab.experiments.outputs.video.OverlayDrawer`) is made in the run's process
+and sent without its camera model, so the video process imports neither numba nor the vision
+package. The frames are drawn and encoded by the same code
+(:class:`wmrlab.experiments.outputs.video.OverlayVideo`) from the same data, so the file is
+byte-identical to one written in the run's process.
 
-:func:`start` has a process importing OpenCV and PyAV before the run needs it; :class:`VideoProcess`
-is the observer the run uses, with :class:`~wmrlab.experiments.outputs.video.OverlayVideo`'s
-``on_frame`` / ``close``. Where no process can be started (not POSIX, or it failed) the run
-writes the video itself, as before. The process ignores Ctrl-C (the run's to handle:
-:meth:`VideoProcess.abort` stops it before the run removes its staging folder) and ends when
-its pipe closes, that is when the run's process exits.
+:class:`VideoProcess` is the run's observer, with
+:class:`~wmrlab.experiments.outputs.video.OverlayVideo`'s ``on_frame`` / ``close``;
+:class:`VideoService` the video process's side. Where no process can be started the run writes
+the video itself (:func:`open_video`).
 """
 
 from __future__ import annotations
 
+import collections
 import os
-import pickle
-import subprocess
 import threading
+from types import SimpleNamespace
 
-from wmrlab.experiments.processes.base import (
-    keep_started,
-    picklable,
-    serve_piped,
-    spawn_piped,
-    stop_piped,
-)
+from wmrlab.experiments.processes import helper
 
-_MODULE = "wmrlab.experiments.processes.video"
-_LOCK = threading.Lock()
-_IDLE: list[subprocess.Popen] = []  # at most one process started ahead of its run
-
-
-def start() -> None:
-    """Have a video process importing in the background (no-op if one is waiting)."""
-    keep_started(_IDLE, _LOCK, _MODULE)
-
-
-def _take() -> subprocess.Popen | None:
-    """The waiting process (started by :func:`start`), else a new one; None if none starts."""
-    with _LOCK:
-        procs, _IDLE[:] = list(_IDLE), []
-    for proc in procs:
-        if proc.poll() is None:
-            return proc
-        stop_piped(proc)
-    return spawn_piped(_MODULE)
-
-
-def shutdown() -> None:
-    """Stop a process started ahead of a run that will not use it."""
-    with _LOCK:
-        procs, _IDLE[:] = list(_IDLE), []
-    for proc in procs:
-        stop_piped(proc)
+#: Frames the run may have sent ahead of the video process.
+SLOTS = 4
 
 
 class VideoProcess:
@@ -73,41 +43,53 @@ class VideoProcess:
     Construct with :func:`open_video`, which falls back to an in-process ``OverlayVideo``.
     """
 
-    def __init__(self, proc: subprocess.Popen, kwargs: dict, packet_sink=None):
-        self._proc = proc
+    def __init__(self, proc: helper.Helper, path, drawer, packet_sink=None):
+        self._helper = proc
+        self._drawer = drawer
         self._sink = packet_sink
         self._error: BaseException | None = None
-        self._closed = threading.Event()
+        self._slots: helper.FrameSlots | None = None
+        self._free = threading.Semaphore(SLOTS)
+        self._sent = 0
+        self._ops: collections.deque = collections.deque()  # requests not yet answered
+        self._ops_ready = threading.Condition()
+        self._done = threading.Event()
+        if packet_sink is not None:
+            proc.on_event = lambda packet: packet_sink(*packet)
         self._reader = threading.Thread(target=self._read, name="wmrlab-video-read", daemon=True)
         self._reader.start()
-        self._send(("open", kwargs))
+        self._request("open", path, drawer)
 
-    def _send(self, msg) -> None:
+    def _request(self, op: str, *args, fd=None) -> None:
+        with self._ops_ready:
+            self._ops.append(op)
+            self._ops_ready.notify()
         try:
-            pickle.dump(msg, self._proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
-        except (OSError, ValueError) as exc:  # the process ended: its reason comes first
-            self._closed.wait(timeout=10.0)  # the reader takes in its last answer
-            stop_piped(self._proc)
-            raise self._error or RuntimeError(f"the video process ended: {exc}") from None
+            self._helper.request(op, *args, fd=fd)
+        except helper.HelperGone:
+            self._done.wait(timeout=10.0)  # the reader takes in its last answer: its reason
+            self.abort()
+            raise self._error or RuntimeError("the video process ended") from None
 
     def _read(self) -> None:
+        """The answers, in order: a frame's frees its slot; close's ends the reading."""
         try:
             while True:
-                msg = pickle.load(self._proc.stdout)
-                if msg[0] == "packet":
-                    if self._sink is not None:
-                        self._sink(*msg[1:])
-                elif msg[0] == "error":
-                    self._error = msg[1]
-                elif msg[0] == "closed":
+                with self._ops_ready:
+                    while not self._ops:
+                        self._ops_ready.wait()
+                    op = self._ops.popleft()
+                self._helper.answer()
+                if op == "frame":
+                    self._free.release()
+                elif op == "close":
                     return
-        except (EOFError, OSError, ValueError, pickle.UnpicklingError) as exc:
-            if self._error is None:
-                self._error = RuntimeError(f"the video process ended before the video: {exc}")
-        except BaseException as exc:  # noqa: BLE001  (the sink's; raised by close())
-            self._error = exc
+        except BaseException as exc:  # noqa: BLE001  (the process's or the sink's; raised by
+            if self._error is None:  # on_frame or close)
+                self._error = exc
+            self._free.release()  # a frame waiting for a slot sees the error
         finally:
-            self._closed.set()
+            self._done.set()
 
     def on_frame(self, fr, series) -> None:
         if self._error is not None:
@@ -115,88 +97,106 @@ class VideoProcess:
             raise self._error
         if fr.image is None:
             return  # dropped frame: nothing reached the host, nothing to show
-        self._send(("frame", fr, series[-1] if len(series) else None))
+        if self._slots is None:
+            self._slots, fd = helper.FrameSlots.create(fr.image.shape, SLOTS)
+            try:
+                self._request("slots", fr.image.shape, SLOTS, fd=fd)
+            finally:
+                os.close(fd)
+        self._free.acquire()
+        if self._error is not None:
+            self.abort()
+            raise self._error
+        slot = self._sent % SLOTS
+        self._sent += 1
+        self._slots.view(slot)[...] = fr.image
+        # What the drawing reads, in plain types: unpickling a FrameRecord would import the
+        # sensing package (and numba) into the video process.
+        record = SimpleNamespace(
+            t=fr.t,
+            truth=fr.truth,
+            found=fr.found,
+            estimate=fr.estimate,
+            corners_px=fr.corners_px,
+            status=fr.status,
+            image=None,
+        )
+        px = self._drawer.project(fr)
+        self._request("frame", slot, record, series[-1] if len(series) else None, px)
 
     def close(self) -> None:
-        """Finish the video (the process encodes what it was sent, writes the file, ends)."""
+        """Finish the video (the process encodes what it was sent and writes the file)."""
         try:
             if self._error is None:
-                self._send(("close",))
-                self._proc.stdin.flush()
+                self._request("close")
         except BaseException:
             self.abort()
             raise
-        self._closed.wait()
+        self._done.wait()
         self._reader.join()
-        stop_piped(self._proc)
+        if self._slots is not None:
+            self._slots.close()
         if self._error is not None:
+            self.abort()
             raise self._error
+        helper.give_back(self._helper)
 
     def abort(self) -> None:
         """Stop the process now (the run failed or was interrupted); nothing is finished."""
-        stop_piped(self._proc)
-        self._closed.wait()
+        self._helper.kill()
+        self._done.wait()
 
 
 def open_video(path, camera, reference_xy, marker_height, label, adaptive_gains, packet_sink):
     """``overlay.mp4``'s observer: a :class:`VideoProcess` where one can be started, else an
     in-process :class:`~wmrlab.experiments.outputs.video.OverlayVideo` (the same file)."""
-    kwargs = dict(
-        path=os.path.abspath(path),
-        camera=camera,
-        reference_xy=reference_xy,
-        marker_height=marker_height,
-        label=label,
-        adaptive_gains=adaptive_gains,
-    )
-    proc = _take()
+    from wmrlab.experiments.outputs.video import OverlayDrawer, OverlayVideo
+
+    drawer = OverlayDrawer(camera, reference_xy, marker_height, label, adaptive_gains)
+    proc = helper.take("video")
     if proc is not None:
         try:
-            return VideoProcess(proc, kwargs, packet_sink)
+            return VideoProcess(proc, os.path.abspath(path), drawer, packet_sink)
         except (OSError, RuntimeError):
-            stop_piped(proc)
-    from wmrlab.experiments.outputs.video import OverlayVideo
-
-    return OverlayVideo(packet_sink=packet_sink, **kwargs)
+            proc.kill()
+    return OverlayVideo(path, camera, None, None, None, packet_sink=packet_sink, drawer=drawer)
 
 
-def _serve(inp, out) -> None:
-    """The video process: one video, then end."""
+class VideoService:
+    """The video process's side: ``open``, ``slots``, ``frame``..., ``close``, one video after
+    another."""
 
-    def answer(msg) -> None:
-        pickle.dump(msg, out, protocol=pickle.HIGHEST_PROTOCOL)
+    def __init__(self, emit):
+        self._emit = emit
+        self._video = self._slots = None
 
-    video = None
-    while True:
+    def warm_up(self) -> None:
+        """Import what the first frame needs (OpenCV, PyAV), while the run sets up."""
+        import cv2
+
+        import wmrlab.experiments.outputs.video  # noqa: F401
+
+        cv2.setNumThreads(1)  # one of several busy processes: OpenCV's threads only contend
+
+    def op_open(self, path, drawer) -> None:
+        from wmrlab.experiments.outputs.video import OverlayVideo
+
+        sink = lambda *packet: self._emit(packet)  # noqa: E731
+        self._video = OverlayVideo(path, None, None, None, None, packet_sink=sink, drawer=drawer)
+
+    def op_slots(self, shape, count, fd) -> None:
         try:
-            msg = pickle.load(inp)
-        except (EOFError, OSError, pickle.UnpicklingError):
-            return  # the run's process is gone: nothing more to write, and no one to tell
-        try:
-            if msg[0] == "open":
-                from wmrlab.experiments.outputs.video import OverlayVideo
+            self._slots = helper.FrameSlots(fd, shape, count)
+        finally:
+            os.close(fd)
 
-                video = OverlayVideo(
-                    packet_sink=lambda t, sample, key: answer(("packet", t, sample, key)),
-                    **msg[1],
-                )
-            elif msg[0] == "frame":
-                _, fr, row = msg
-                video.on_frame(fr, [] if row is None else [row])
-            elif msg[0] == "close":
-                video.close()
-                answer(("closed",))
-                out.flush()
-                return
-        except Exception as exc:  # noqa: BLE001  (sent to the run's process, which raises it)
-            try:
-                answer(("error", picklable(exc)))
-                answer(("closed",))
-                out.flush()
-            except (OSError, pickle.PicklingError):
-                pass
-            return
+    def op_frame(self, slot, record, row, px) -> None:
+        record.image = self._slots.view(slot)
+        self._video.on_frame(record, [] if row is None else [row], px)
 
-
-if __name__ == "__main__":
-    serve_piped(_serve, ("wmrlab.experiments.outputs.video",))  # what the first frame needs
+    def op_close(self) -> None:
+        video, self._video = self._video, None
+        if self._slots is not None:
+            self._slots.close()
+            self._slots = None
+        video.close()

@@ -142,6 +142,10 @@ def warm_host() -> None:
     kinematic law, each called once with a run's argument types. About 1.5 s of compiling on
     an empty cache; with the step's 5-7 s it balances the render process's share
     (:func:`warm_vision`), which is why the line consensus (1 s) is there, not here."""
+    from wmrlab.experiments.processes.helper import enabled
+
+    if not enabled("split-compile"):
+        return  # the run compiles these as it meets them
     import numpy as np
 
     from wmrlab.control import kanayama_command

@@ -37,7 +37,7 @@ from wmrlab.experiments.outputs.tables import (
     write_timeseries,
 )
 from wmrlab.experiments.processes import figure as figure_worker
-from wmrlab.experiments.processes import render as render_worker
+from wmrlab.experiments.processes import helper
 from wmrlab.experiments.sim.loop import SimResult, simulate
 from wmrlab.experiments.sim.spill import Spill, steady_heap
 
@@ -59,13 +59,11 @@ def start_render_process(scenario: Scenario, figures: bool = True, video: bool =
     folders (``figures``), the figure process (it imports matplotlib while the run goes on, see
     :mod:`wmrlab.experiments.processes.figure`)."""
     if scenario.sensing == "camera":
-        render_worker.start_server()
+        helper.start("render")
         if video:
-            from wmrlab.experiments.processes import video as video_worker
-
-            video_worker.start()
+            helper.start("video")
     if figures:
-        figure_worker.start()
+        helper.start("figure")
 
 
 def observers_for(
@@ -90,7 +88,7 @@ def observers_for(
     ref = traj.evaluate(np.linspace(0.0, scenario.duration, max(int(scenario.duration * 50), 2)))
     ref_xy = np.column_stack([ref.x, ref.y])
     label = f"{scenario.controller}, {scenario.condition}"
-    shared = video and rerun and rerun_codec == "h264"
+    shared = video and rerun and rerun_codec == "h264" and helper.enabled("shared-encode")
     recorder = None
     if rerun:
         recorder = RerunRecorder(

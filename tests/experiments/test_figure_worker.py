@@ -11,6 +11,7 @@ import pytest
 
 from wmrlab.experiments.outputs.figures import Curves, plot_panels
 from wmrlab.experiments.processes import figure as figure_worker
+from wmrlab.experiments.processes import helper
 from wmrlab.experiments.sim.columns import COLUMNS
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="the helper process is POSIX-only")
@@ -44,14 +45,14 @@ def test_the_helper_draws_the_same_bytes(tmp_path, fresh_helper):
     args = _panels()
     plot_panels(tmp_path / "here.png", *args)
     figure_worker.start()
-    proc = figure_worker._PROCESS[0]
+    proc = helper.idle("figure")
     figure_worker.plot_panels_async(tmp_path / "there.png", *args).wait()
-    assert proc.poll() is None  # drawn by the helper, which is still serving
+    assert proc.alive()  # drawn by the helper, which is still serving
     assert (tmp_path / "there.png").read_bytes() == (tmp_path / "here.png").read_bytes()
     # The helper serves the next figure too.
     figure_worker.plot_panels_async(tmp_path / "again.png", *args).wait()
     assert (tmp_path / "again.png").read_bytes() == (tmp_path / "here.png").read_bytes()
-    assert figure_worker._PROCESS == [proc]
+    assert helper.idle("figure") is proc
 
 
 @pytest.mark.slow
@@ -60,8 +61,9 @@ def test_without_a_helper_the_figure_is_drawn_here(tmp_path, fresh_helper):
     figure_worker.plot_panels_async(tmp_path / "never.png", *args).wait()  # none started
     assert (tmp_path / "never.png").stat().st_size > 10_000
     figure_worker.start()
-    figure_worker._PROCESS[0].kill()
-    figure_worker._PROCESS[0].wait()
+    dead = helper.idle("figure").proc
+    dead.kill()
+    dead.wait()
     figure_worker.plot_panels_async(tmp_path / "dead.png", *args).wait()
     assert (tmp_path / "dead.png").read_bytes() == (tmp_path / "never.png").read_bytes()
 
@@ -69,13 +71,13 @@ def test_without_a_helper_the_figure_is_drawn_here(tmp_path, fresh_helper):
 @pytest.mark.slow
 def test_a_drawing_error_reaches_the_caller_and_abort_stops_the_helper(tmp_path, fresh_helper):
     figure_worker.start()
-    proc = figure_worker._PROCESS[0]
+    proc = helper.idle("figure")
     pending = figure_worker.plot_panels_async(tmp_path / "missing" / "f.png", *_panels())
     with pytest.raises(FileNotFoundError):
         pending.wait()
-    assert proc.poll() is None  # the helper answered and goes on serving
+    assert proc.alive() and helper.idle("figure") is proc  # answered, and goes on serving
     figure_worker.abort()
-    assert proc.poll() is not None and figure_worker._PROCESS == []
+    assert not proc.alive() and helper.idle("figure") is None
 
 
 @pytest.mark.slow

@@ -9,7 +9,6 @@ kernel a second time.
 
 import pickle
 import types
-from multiprocessing.reduction import ForkingPickler
 
 import numpy as np
 import pytest
@@ -17,7 +16,7 @@ import pytest
 from wmrlab.control import kanayama_command
 from wmrlab.experiments.config import builtin  # noqa: F401
 from wmrlab.experiments.config.load import get_scenario
-from wmrlab.experiments.processes import base, render_server
+from wmrlab.experiments.processes import helper, render_service
 from wmrlab.experiments.sim import precompile  # noqa: F401
 from wmrlab.experiments.sim.loop import simulate
 from wmrlab.experiments.sim.sensing import setup as vision_setup  # noqa: F401
@@ -27,18 +26,12 @@ from wmrlab.vision import ekf, robust
 
 
 def _as_sent(renderer):
-    """``renderer`` as the render process gets it: through the run's connection's pickler."""
-    return pickle.loads(ForkingPickler.dumps(renderer))
+    """``renderer`` as the render process gets it: through the helpers' pickler."""
+    return pickle.loads(helper.dumps(renderer))
 
 
 def _signatures(*kernels_):
     return {k.py_func.__name__: set(k.signatures) for k in kernels_}
-
-
-def test_helpers_inherit_a_numba_setting_of_the_user(monkeypatch):
-    """A user's ``NUMBA_OPT`` (or any numba setting) applies to the helper processes too."""
-    monkeypatch.setenv("NUMBA_OPT", "2")
-    assert base.helper_env()["NUMBA_OPT"] == "2"
 
 
 def test_a_pickled_renderer_keeps_its_read_only_tables():
@@ -60,7 +53,7 @@ def test_a_pickled_renderer_keeps_its_read_only_tables():
 def test_the_render_share_compiles_what_a_sent_renderer_calls():
     """After the render process's warm-up (its own kernels and :func:`warm_vision`), a
     renderer as a run sends it renders with no new signature of any rendering kernel."""
-    render_server._warm_up()
+    render_service._warm_up()
     precompile.warm_vision(frames=2)
     watched = (
         vision_camera._project_points,
@@ -100,7 +93,7 @@ def test_the_two_shares_compile_the_signatures_a_camera_run_calls():
     consensus, :func:`warm_host` in the loop's, which compiles the other two), the tracker's
     prediction, the line consensus and the host's law have exactly the argument types of a
     camera run: a run then adds no signature to any of them."""
-    render_server._warm_up()
+    render_service._warm_up()
     precompile.warm_vision(frames=2)
     precompile.warm_host()
     watched = (ekf._predict_steps, robust._consensus_lines, kanayama_command)

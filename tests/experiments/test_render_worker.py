@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from wmrlab.experiments.config.load import get_scenario
-from wmrlab.experiments.processes import base
+from wmrlab.experiments.processes import helper
 from wmrlab.experiments.processes import render as render_worker
 from wmrlab.experiments.processes.render import RenderProcess, TrueTrajectory
 from wmrlab.experiments.sim.loop import run_generator, simulate
@@ -203,10 +203,10 @@ def test_ctrl_c_stops_the_run_its_render_process_and_writes_nothing(tmp_path):
 
 @pytest.mark.slow
 def test_without_a_render_process_the_worker_thread_renders(monkeypatch):
-    def no_process():
+    def no_process(kind):
         raise OSError("cannot start processes here")
 
-    monkeypatch.setattr(render_worker, "_acquire", no_process)
+    monkeypatch.setattr(helper, "Helper", no_process)
     scenario = get_scenario("field-round-rectangle").with_options(duration=0.5)
     sensing = vision_setup.build(scenario, run_generator(0, "camera"), run_generator(0, "vision"))
     assert sensing._render is None
@@ -223,7 +223,7 @@ def test_a_render_process_starts_no_render_process_of_its_own(monkeypatch):
     # always be cached (numba refuses some at NUMBA_OPT=0, a cache folder may be read-only):
     # if its warm-up started a render process, that one would compile and start another,
     # without end. The process is marked, and marked processes never start one.
-    server = render_worker._Server()
+    server = helper.Helper("render")
     try:
         # Read once the child has exec'd: in the moment between fork and exec its environ
         # reads empty (this read came back [b''] once in CI, on a loaded machine).
@@ -233,10 +233,10 @@ def test_a_render_process_starts_no_render_process_of_its_own(monkeypatch):
         while environ == [b""] and time.monotonic() < deadline:
             time.sleep(0.01)
             environ = path.read_bytes().split(b"\0")
-        assert f"{render_worker.IN_RENDER_PROCESS}=1".encode() in environ
+        assert f"{helper.IN_HELPER}=render".encode() in environ
     finally:
         server.kill()
-    monkeypatch.setenv(render_worker.IN_RENDER_PROCESS, "1")
+    monkeypatch.setenv(helper.IN_HELPER, "render")
     assert not render_worker.available()
     scenario = get_scenario("field-round-rectangle")
     sensing = vision_setup.build(scenario, run_generator(0, "camera"), run_generator(0, "vision"))
@@ -247,10 +247,10 @@ def test_a_render_process_starts_no_render_process_of_its_own(monkeypatch):
 def test_the_vision_warm_up_starts_no_render_process(monkeypatch):
     from wmrlab.experiments.sim.precompile import warm_vision
 
-    def refuse():
+    def refuse(kind):
         raise AssertionError("warm_vision started a render process")
 
-    monkeypatch.setattr(render_worker, "_Server", refuse)
+    monkeypatch.setattr(helper, "Helper", refuse)
     warm_vision(frames=2)
 
 
@@ -263,6 +263,6 @@ class _NeedsTwo(Exception):
 
 def test_an_error_that_does_not_survive_pickling_is_sent_as_its_text():
     plain = ValueError("bad frame")
-    assert base.picklable(plain) is plain
-    sent = base.picklable(_NeedsTwo(2, "No such file"))
+    assert helper.picklable(plain) is plain
+    sent = helper.picklable(_NeedsTwo(2, "No such file"))
     assert type(sent) is RuntimeError and str(sent) == "_NeedsTwo: 2: No such file"

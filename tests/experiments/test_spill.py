@@ -312,6 +312,7 @@ def test_the_figure_process_draws_a_spilled_series_by_reference(tmp_path):
     """The figure process maps the run's file and draws the bytes drawn here."""
     from wmrlab.experiments.outputs.figures import Curves, plot_panels
     from wmrlab.experiments.processes import figure as figure_worker
+    from wmrlab.experiments.processes import helper
 
     s = spill.Spill(tmp_path)
     rec = s.zeros((30_000, _series(1).shape[1]))
@@ -320,10 +321,10 @@ def test_the_figure_process_draws_a_spilled_series_by_reference(tmp_path):
     plot_panels(tmp_path / "here.png", *args)
     figure_worker.abort()
     figure_worker.start()
-    proc = figure_worker._PROCESS[0]
+    proc = helper.idle("figure")
     try:
         figure_worker.plot_panels_async(tmp_path / "there.png", *args).wait()
-        assert proc.poll() is None  # drawn there, not here after a failure
+        assert proc.alive() and helper.idle("figure") is proc  # drawn there, not here
     finally:
         figure_worker.abort()
     assert (tmp_path / "there.png").read_bytes() == (tmp_path / "here.png").read_bytes()

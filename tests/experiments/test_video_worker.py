@@ -13,6 +13,7 @@ import pytest
 
 from wmrlab.control import make_trajectory
 from wmrlab.experiments.outputs.video import OverlayVideo
+from wmrlab.experiments.processes import helper
 from wmrlab.experiments.processes import video as video_worker
 from wmrlab.experiments.sim.columns import COLUMNS
 from wmrlab.sim_camera import Renderer, RobotSpec, Scene, constant_twist
@@ -85,22 +86,22 @@ def test_the_process_writes_the_same_file_and_packets(tmp_path, frames):
     assert (tmp_path / "there.mp4").read_bytes() == (tmp_path / "here.mp4").read_bytes()
     assert len(here) == len(records) - 1  # the dropped frame is not in the video
     assert there == here  # (exposure time, sample, keyframe) in order
-    assert video._proc.poll() is not None  # one video, then the process ends
+    assert video._helper.alive() and helper.idle("video") is video._helper  # kept for the next
 
 
 def test_a_process_started_ahead_is_the_one_used(tmp_path, frames):
     records, kwargs = frames
-    video_worker.start()
-    waiting = video_worker._IDLE[0]
+    helper.start("video")
+    waiting = helper.idle("video")
     video = video_worker.open_video(tmp_path / "v.mp4", packet_sink=None, **kwargs)
-    assert video._proc is waiting and video_worker._IDLE == []
+    assert video._helper is waiting and helper.idle("video") is None
     _write(video, records[:3])
     assert (tmp_path / "v.mp4").stat().st_size > 1000
 
 
 def test_without_a_process_the_video_is_written_here(tmp_path, frames, monkeypatch):
     records, kwargs = frames
-    monkeypatch.setattr(video_worker, "_take", lambda: None)
+    monkeypatch.setenv(helper.SWITCH_OFF, "video")
     video = video_worker.open_video(tmp_path / "v.mp4", packet_sink=None, **kwargs)
     assert isinstance(video, OverlayVideo)
     _write(video, records[:3])
@@ -112,15 +113,15 @@ def test_an_error_of_the_process_reaches_the_run(tmp_path, frames):
     video = video_worker.open_video(tmp_path / "missing" / "v.mp4", packet_sink=None, **kwargs)
     with pytest.raises(Exception, match="missing|No such file"):
         _write(video, records[:3])
-    assert video._proc.poll() is not None
+    assert not video._helper.alive()
 
 
 def test_a_process_that_dies_is_an_error_not_a_hang(tmp_path, frames):
     records, kwargs = frames
     video = video_worker.open_video(tmp_path / "v.mp4", packet_sink=None, **kwargs)
     video.on_frame(*records[0])
-    video._proc.kill()
-    video._proc.wait()
+    video._helper.proc.kill()
+    video._helper.proc.wait()
     with pytest.raises(RuntimeError, match="video process ended"):
         _write(video, records[1:])
 
@@ -130,4 +131,16 @@ def test_abort_stops_the_process(tmp_path, frames):
     video = video_worker.open_video(tmp_path / "v.mp4", packet_sink=None, **kwargs)
     video.on_frame(*records[0])
     video.abort()
-    assert video._proc.poll() is not None
+    assert not video._helper.alive()
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the process's memory map")
+def test_the_video_process_loads_no_numba(tmp_path, frames):
+    """The drawer comes made, without its camera model, and the frames as plain values: the
+    video process imports neither numba nor the vision package (about a second of CPU)."""
+    records, kwargs = frames
+    video = video_worker.open_video(tmp_path / "v.mp4", packet_sink=None, **kwargs)
+    _write(video, records[:4])
+    maps = open(f"/proc/{video._helper.proc.pid}/maps").read()
+    assert "cv2" in maps and "/av/" in maps  # the map lists the extensions it loaded
+    assert "numba" not in maps and "llvmlite" not in maps

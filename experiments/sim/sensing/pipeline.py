@@ -13,6 +13,7 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from wmrlab.experiments.processes import render as render_worker
@@ -174,6 +175,10 @@ class FramePipeline:
         self.marker_id = marker_id
         self.rng_camera = rng_camera
         self.blackouts = tuple(blackouts)
+        # OpenCV's own thread pool does not pay here: the vision step's calls are small
+        # (a region of interest), and the loop, the render process and the outputs keep the
+        # cores busy, so its threads only add their hand-offs to the CPU a frame costs.
+        cv2.setNumThreads(1)
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="wmrlab-vision")
         self.render = None
         if render_process and render_worker.available():
