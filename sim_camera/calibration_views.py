@@ -22,7 +22,7 @@ import numpy as np
 from wmrlab.sim_camera import kernels
 from wmrlab.sim_camera.errors import SceneError
 from wmrlab.sim_camera.sampling import subsample_weights
-from wmrlab.sim_camera.sensor import SensorSpec, lighting_gain, normal_quantile_table, uniform_u16
+from wmrlab.sim_camera.sensor import SensorSpec, add_noise, lighting_gain
 from wmrlab.vision.camera import Camera
 from wmrlab.vision.rotations import rodrigues, rotation_to_rvec
 from wmrlab.vision.targets import BoardSpec
@@ -205,7 +205,6 @@ def calibration_views(
     texels_per_m = TEXELS_PER_SQUARE / board.square_size
     sx, sy = board.size
     gain = lighting_gain(W, H, (camera.K[0, 2], camera.K[1, 2]), sensor)
-    lut = normal_quantile_table()
     lv = np.asarray(levels, dtype=np.float64)
     images = []
     for rvec, tvec in zip(rvecs, tvecs, strict=True):
@@ -218,10 +217,7 @@ def calibration_views(
         sig = np.ascontiguousarray((img * gain)[:, :, None])
         out = np.empty(sig.shape, dtype=np.uint8)
         if sensor.noisy:
-            rand = uniform_u16(rng, sig.size)
-            kernels.quantize_with_noise(
-                sig, rand, lut, sensor.read_noise**2, sensor.shot_noise_gain, out
-            )
+            add_noise(sig, rng, sensor, out)
         else:
             kernels.quantize(sig, out)
         image = out[:, :, 0]

@@ -29,6 +29,7 @@ __all__ = [
     "ROBOT_MATERIALS",
     "floor_material",
     "quantize",
+    "quantize_tails",
     "quantize_with_noise",
     "render_board",
     "render_floor",
@@ -549,34 +550,71 @@ def render_robot_patch(
 
 
 @numba.njit(**_JIT_FAST)
-def quantize_with_noise(signal, rand, lut, read_var, shot_gain, out):
-    """Add shot and read noise, round and clip to 8 bits.
+def quantize_with_noise(signal, rand, lut, read_var, shot_gain, out, tail_at):
+    """Add shot and read noise, round and clip to 8 bits; the samples whose deviate lies in a
+    tail bin are left for :func:`quantize_tails`.
 
     Parameters
     ----------
     signal : (H, W, C) float32, C-contiguous
         Noise-free lit image, digital numbers (DN).
     rand : (H * W * C,) uint16
-        Uniform random integers, one per sample.
-    lut : (65536,) float32
-        Standard-normal quantiles indexed by ``rand``.
+        Uniform random integers, one per sample: its bin of the normal distribution.
+    lut : (131072,) float32
+        :func:`wmrlab.sim_camera.sensor.normal_quantile_table`.
     read_var : float
         Read-noise variance, DN^2.
     shot_gain : float
         Shot-noise variance per DN of signal, DN.
     out : (H, W, C) uint8, C-contiguous
+    tail_at : (H * W * C,) intp
+        Receives the flat indices of the samples in the two outermost bins, in order.
+
+    Returns
+    -------
+    int
+        How many such samples (``tail_at[:n]``); their ``out`` is not written.
     """
     s_ = signal.ravel()
     o_ = out.ravel()
     rv = np.float32(read_var)
     sg = np.float32(shot_gain)
     zero = np.float32(0.0)
+    n = 0
     for i in range(s_.size):
+        k = rand[i]
+        if k == 0 or k == 65535:
+            tail_at[n] = i
+            n += 1
+            continue
         s = s_[i]
         var = rv + sg * max(s, zero)
-        v = s + np.sqrt(var) * lut[rand[i]] + np.float32(0.5)
+        v = s + np.sqrt(var) * lut[k] + np.float32(0.5)
         v = min(max(v, zero), np.float32(255.0))
         o_[i] = np.uint8(np.int32(v))  # truncation of v >= 0: floor, i.e. round(s + noise)
+    return n
+
+
+@numba.njit(**_JIT_FAST)
+def quantize_tails(signal, rand, sub, tail_at, lut, read_var, shot_gain, out):
+    """:func:`quantize_with_noise` for the samples it left: sample ``tail_at[m]`` (in bin
+    ``rand[tail_at[m]]``, 0 or 65535) takes the tail quantile of its sub-bin ``sub[m]`` (uint16),
+    negative in bin 0 and positive in bin 65535."""
+    s_ = signal.ravel()
+    o_ = out.ravel()
+    rv = np.float32(read_var)
+    sg = np.float32(shot_gain)
+    zero = np.float32(0.0)
+    for m in range(tail_at.shape[0]):
+        i = tail_at[m]
+        z = lut[65536 + np.intp(sub[m])]
+        if rand[i] != 0:
+            z = -z
+        s = s_[i]
+        var = rv + sg * max(s, zero)
+        v = s + np.sqrt(var) * z + np.float32(0.5)
+        v = min(max(v, zero), np.float32(255.0))
+        o_[i] = np.uint8(np.int32(v))
 
 
 @numba.njit(**_JIT_FAST)

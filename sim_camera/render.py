@@ -35,10 +35,9 @@ from wmrlab.sim_camera.sampling import subsample_weights
 from wmrlab.sim_camera.scene import RobotSpec, Scene, check_field_in_view, luminance
 from wmrlab.sim_camera.sensor import (
     SensorSpec,
+    add_noise,
     jpeg_roundtrip,
     lighting_gain,
-    normal_quantile_table,
-    uniform_u16,
 )
 from wmrlab.vision.camera import Camera
 from wmrlab.vision.markers import MarkerSpec, marker_cells
@@ -292,15 +291,13 @@ class Renderer:
         )
         self._gain.setflags(write=False)
         self._robots = tuple(self._robot_model(r) for r in scene.robots)
-        self._lut = normal_quantile_table()
 
     def __setstate__(self, state):
-        """Unpickled (in the loop's render process): pickling drops the read-only flags of the
-        gain and the noise table, which numba types as distinct arguments, so the kernels
-        compiled (and cached) for the renderer as built would be compiled a second time."""
+        """Unpickled (in the loop's render process): pickling drops the read-only flag of the
+        gain, which numba types as a distinct argument, so the kernels compiled (and cached)
+        for the renderer as built would be compiled a second time."""
         self.__dict__.update(state)
-        for table in (self._gain, self._lut):
-            table.setflags(write=False)
+        self._gain.setflags(write=False)
 
     # ------------------------------------------------------------------ setup
 
@@ -625,15 +622,7 @@ class Renderer:
         self._draw_robots(signal, field_t, schedule, poses)
         out = np.empty(signal.shape, dtype=np.uint8)
         if sensor.noisy:
-            rand = uniform_u16(rng, signal.size)
-            kernels.quantize_with_noise(
-                signal,
-                rand,
-                self._lut,
-                sensor.read_noise**2,
-                sensor.shot_noise_gain,
-                out,
-            )
+            add_noise(signal, rng, sensor, out)
         else:
             kernels.quantize(signal, out)
         image = out[:, :, 0] if out.shape[2] == 1 else out

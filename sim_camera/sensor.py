@@ -12,10 +12,20 @@ DN per photo-electron). After rounding, the variance of ``image - s`` is ``var +
 continuous ``s`` (the quantisation noise), as with a real 8-bit sensor.
 
 The normal deviates ``z`` are drawn from the caller's ``numpy.random.Generator`` as 16-bit
-uniform integers (``rng.bit_generator.random_raw``), mapped through a table of the 65536
-standard-normal quantiles ``Phi^-1((k + 1/2) / 65536)`` (rescaled to unit variance). This is
-exact up to a truncation at 4.3 sigma and about ten times faster than
-``rng.standard_normal`` on a full frame; no other random number generator is touched.
+uniform integers (``rng.bit_generator.random_raw``, four per 64-bit word), each mapped to a
+standard-normal quantile through two tables (:func:`normal_quantile_table`, rescaled to unit
+variance): a sample's integer ``k`` picks one of 65536 equiprobable bins, ``z = Phi^-1((k +
+1/2) / 65536)``; in the two outermost bins (``|z|`` beyond 4.17, about 11 samples of a 720 x 480
+frame) a second integer ``j``, drawn after the frame's first ones in the order of the samples,
+picks one of 65536 equiprobable sub-bins, ``z = -+Phi^-1((j + 1/2) / 2^32)``
+(:func:`add_noise`). ``z`` is then a discrete
+variable whose distribution function is within 7.9e-6 (half a bin, after the rescaling) of the
+normal one, ``Phi``, everywhere, and within 4.6e-10 beyond 4.17 sigma: the chance of ``|z|``
+beyond 4.5 sigma is 6.7954e-6 (normal: 6.7953e-6), beyond 5 sigma 5.732e-7 (5.733e-7), beyond
+6 sigma 1.9e-9 (2.0e-9); no value lies beyond 6.34 sigma (a normal variable lands there with
+probability 2.3e-10). ``tests/sim_camera/test_sensor.py`` checks these bounds on the tables,
+and the tails of the noise drawn. It costs a fraction of ``rng.standard_normal`` on a full
+frame (``benchmarks/render.py``); no other random number generator is touched.
 """
 
 from __future__ import annotations
@@ -36,6 +46,8 @@ __all__ = [
     "SensorSpec",
     "jpeg_roundtrip",
     "lighting_gain",
+    "add_noise",
+    "normal_deviates",
     "normal_quantile_table",
     "uniform_u16",
 ]
@@ -164,21 +176,34 @@ class SensorSpec:
         return (dt, -dt) if self.field_order == "bottom_first" else (-dt, dt)
 
 
+#: Equiprobable bins of the first table, and sub-bins of each of its two outermost bins.
+NORMAL_BINS = 65536
+
+
 @functools.cache
 def normal_quantile_table() -> np.ndarray:
-    """Standard-normal quantiles of the 65536 equiprobable bins, unit variance.
+    """The standard-normal quantiles of the noise (module docstring), unit variance.
+
+    ``table[k]`` for ``1 <= k <= 65534`` is ``Phi^-1((k + 1/2) / 65536)``; ``table[65536 + j]``
+    is ``Phi^-1((j + 1/2) / 2^32)``, the lower tail (negated for the upper one); both rescaled
+    by one factor so that the variable has unit variance. ``table[0]`` and ``table[65535]``
+    are unused.
 
     Returns
     -------
-    ndarray of shape (65536,), float32 (read-only)
+    ndarray of shape (131072,), float32 (read-only)
     """
-    k = np.arange(65536, dtype=np.float64)
-    # The standard library's quantile: the same table as scipy's ndtri to the last float32 bit
-    # (a test checks), without importing scipy.special (0.3-0.8 s); this loop takes 0.04 s.
+    n = NORMAL_BINS
+    k = np.arange(n, dtype=np.float64)
+    # The standard library's quantile: the same as scipy's ndtri to the last float32 bit (a
+    # test checks), without importing scipy.special (0.3-0.8 s); these loops take 0.1 s.
     inv_cdf = NormalDist().inv_cdf
-    z = np.array([inv_cdf(p) for p in ((k + 0.5) / 65536.0).tolist()])
-    z /= math.sqrt(float(np.mean(z * z)))
-    out = z.astype(np.float32)
+    main = np.array([inv_cdf(p) for p in ((k + 0.5) / n).tolist()])
+    tail = np.array([inv_cdf(p) for p in ((k + 0.5) / (float(n) * n)).tolist()])
+    main[0], main[-1] = tail[-1], -tail[-1]  # unused
+    # E[z^2]: the inner bins with probability 1/n each, the tail sub-bins 1/n^2 (two tails).
+    var = (np.sum(main[1:-1] ** 2) + 2.0 * np.sum(tail**2) / n) / n
+    out = (np.concatenate([main, tail]) / math.sqrt(var)).astype(np.float32)
     out.setflags(write=False)
     return out
 
@@ -192,6 +217,48 @@ def uniform_u16(rng: np.random.Generator, n: int) -> np.ndarray:
     """
     words = rng.bit_generator.random_raw((n + 3) // 4)
     return np.ascontiguousarray(words).view(np.uint16)[:n]
+
+
+def add_noise(signal: np.ndarray, rng: np.random.Generator, sensor: SensorSpec, out) -> None:
+    """``out = clip(round(signal + sqrt(var) z), 0, 255)`` (module docstring), ``z`` drawn from
+    ``rng``: the bins of every sample first, then the sub-bins of the samples in the two
+    outermost bins, in order.
+
+    Parameters
+    ----------
+    signal : ndarray of shape (H, W, C), float32, C-contiguous
+        Lit, noise-free image, DN.
+    rng : numpy.random.Generator
+    sensor : SensorSpec
+    out : ndarray of shape (H, W, C), uint8, C-contiguous
+    """
+    from wmrlab.sim_camera import kernels
+
+    table = normal_quantile_table()
+    bins = uniform_u16(rng, signal.size)
+    tail_at = np.empty(signal.size, np.intp)  # touched only where written: a few entries
+    var, gain = sensor.read_noise**2, sensor.shot_noise_gain
+    n_tail = kernels.quantize_with_noise(signal, bins, table, var, gain, out, tail_at)
+    if n_tail:
+        sub = uniform_u16(rng, n_tail)
+        kernels.quantize_tails(signal, bins, sub, tail_at[:n_tail], table, var, gain, out)
+
+
+def normal_deviates(rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` standard-normal deviates drawn as :func:`add_noise` draws them (its reference,
+    in numpy).
+
+    Returns
+    -------
+    ndarray of shape (n,), float32
+    """
+    table = normal_quantile_table()
+    k = uniform_u16(rng, n).astype(np.intp)
+    z = table[k]
+    tail = np.flatnonzero((k == 0) | (k == NORMAL_BINS - 1))
+    j = uniform_u16(rng, tail.size).astype(np.intp)
+    z[tail] = np.where(k[tail] == 0, 1.0, -1.0).astype(np.float32) * table[NORMAL_BINS + j]
+    return z
 
 
 def lighting_gain(

@@ -116,10 +116,13 @@ def test_noise_table_without_scipy_equals_scipy_ndtri():
 
     from wmrlab.sim_camera.sensor import normal_quantile_table
 
-    z = ndtri((np.arange(65536, dtype=np.float64) + 0.5) / 65536.0)
-    z /= math.sqrt(float(np.mean(z * z)))
+    k = np.arange(65536, dtype=np.float64) + 0.5
+    main, tail = ndtri(k / 65536.0), ndtri(k / 65536.0**2)
+    main[0], main[-1] = tail[-1], -tail[-1]  # unused entries
+    var = (np.sum(main[1:-1] ** 2) + 2.0 * np.sum(tail**2) / 65536.0) / 65536.0
+    z = np.concatenate([main, tail]) / math.sqrt(var)
     table = normal_quantile_table()
-    assert table.dtype == np.float32 and table.shape == (65536,)
+    assert table.dtype == np.float32 and table.shape == (131072,)
     assert np.array_equal(table, z.astype(np.float32))
 
 

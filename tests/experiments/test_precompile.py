@@ -44,7 +44,7 @@ def test_a_pickled_renderer_keeps_its_read_only_tables():
         built, got = getattr(renderer.camera, name), getattr(sent.camera, name)
         assert not built.flags.writeable and not got.flags.writeable, name
         np.testing.assert_array_equal(got, built)
-    for name in ("_gain", "_lut"):
+    for name in ("_gain",):
         assert not getattr(sent, name).flags.writeable, name
         np.testing.assert_array_equal(getattr(sent, name), getattr(renderer, name))
 

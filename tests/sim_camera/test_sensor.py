@@ -3,6 +3,8 @@ JPEG, interlacing, drops, grey/BGR output."""
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import pytest
@@ -11,7 +13,15 @@ from wmrlab.sim_camera.errors import SceneError
 from wmrlab.sim_camera.motion import constant_twist, static_poses
 from wmrlab.sim_camera.render import Renderer
 from wmrlab.sim_camera.scene import FieldSpec, RobotAppearance, Scene, default_scene
-from wmrlab.sim_camera.sensor import SensorSpec, lighting_gain, normal_quantile_table, uniform_u16
+from wmrlab.sim_camera.sensor import (
+    NORMAL_BINS,
+    SensorSpec,
+    add_noise,
+    lighting_gain,
+    normal_deviates,
+    normal_quantile_table,
+    uniform_u16,
+)
 from wmrlab.vision.camera import default_camera
 
 CAM = default_camera()
@@ -31,17 +41,70 @@ def flat_patch(field_point) -> tuple[slice, slice]:
     return slice(v - 40, v + 40), slice(u - 40, u + 40)
 
 
-def test_normal_table_is_standard_normal():
-    z = normal_quantile_table().astype(np.float64)
-    assert z.shape == (65536,)
-    assert abs(z.mean()) < 1e-6
-    assert z.var() == pytest.approx(1.0, abs=1e-5)
-    assert np.mean(z**4) == pytest.approx(3.0, rel=0.01)  # Gaussian kurtosis
-    assert np.all(np.diff(z) > 0)
-    # Uniform 16-bit integers from the generator's raw stream.
+def _atoms():
+    """The noise deviate's distribution: its values, sorted, and their probabilities."""
+    table = normal_quantile_table().astype(np.float64)
+    n = NORMAL_BINS
+    tail = table[n:]
+    values = np.concatenate([table[1 : n - 1], tail, -tail])
+    probs = np.concatenate([np.full(n - 2, 1.0 / n), np.full(2 * n, 1.0 / n / n)])
+    order = np.argsort(values)
+    return values[order], probs[order]
+
+
+def test_the_noise_deviate_has_the_normal_distribution_function_to_its_resolution():
+    """Exactly, from the tables: unit variance, and the distribution function within half a
+    first-level bin (2^-17, a little more after the rescaling) of the normal one everywhere,
+    within two tail sub-bins (2 x 2^-32) beyond 4.17 sigma, where the tails live."""
+    values, probs = _atoms()
+    assert probs.sum() == pytest.approx(1.0, abs=1e-12)
+    assert np.sum(values * probs) == pytest.approx(0.0, abs=1e-9)
+    assert np.sum(values**2 * probs) == pytest.approx(1.0, abs=1e-8)
+    cdf = np.cumsum(probs)
+    phi = 0.5 * (1.0 + np.vectorize(math.erf)(values / math.sqrt(2.0)))
+    err = np.maximum(np.abs(cdf - phi), np.abs(cdf - probs - phi))  # both sides of each step
+    tail = np.abs(values) > 4.17
+    assert err[~tail].max() < 2.0**-17 * 1.05
+    assert err[tail].max() < 2 * 2.0**-32
+    assert np.abs(values).max() == pytest.approx(6.338, abs=0.01)
+
+
+@pytest.mark.parametrize("x", [4.5, 5.0, 5.5])
+def test_the_two_sided_tails_are_the_normal_ones(x):
+    values, probs = _atoms()
+    normal = math.erfc(x / math.sqrt(2.0))
+    assert probs[np.abs(values) > x].sum() == pytest.approx(normal, rel=0.01)
+
+
+def test_the_noise_is_the_references_deviates_and_its_tails_are_normal():
+    """Through the sensor's noise (no shot noise, sigma = 20 DN about 128): each pixel is
+    round(128 + 20 z) with z the reference's deviates of the same generator, and in 4e6
+    pixels the counts beyond 3.5 and 4.5 sigma are the normal ones within 5 standard
+    deviations of a binomial count."""
+    n = 4_000_000
+    signal = np.full((2000, 2000, 1), 128.0, np.float32)
+    out = np.empty(signal.shape, np.uint8)
+    add_noise(
+        signal, np.random.default_rng(3), SensorSpec(read_noise=20.0, shot_noise_gain=0.0), out
+    )
+    z = normal_deviates(np.random.default_rng(3), n)
+    expected = np.clip(np.floor(np.float32(128.0) + np.float32(20.0) * z + np.float32(0.5)), 0, 255)
+    assert np.array_equal(out.ravel(), expected.astype(np.uint8))
+    dev = np.abs(out.ravel().astype(int) - 128)
+    for k in (3.5, 4.5):
+        # |round(20 z)| > limit where 20 |z| >= limit + 0.5, limit = floor(20 k).
+        limit = math.floor(20 * k)
+        p = math.erfc((limit + 0.5) / 20 / math.sqrt(2.0))
+        count = int(np.count_nonzero(dev > limit))
+        assert abs(count - n * p) < 5 * math.sqrt(n * p * (1 - p)), (k, count, n * p)
+
+
+def test_uniform_integers_are_uniform():
     u = uniform_u16(np.random.default_rng(0), 400_000)
-    counts = np.bincount(u >> 12, minlength=16)
-    assert np.all(np.abs(counts - 25_000) < 5 * np.sqrt(25_000))
+    assert u.dtype == np.uint16 and u.shape == (400_000,)
+    for part in (u >> 12, u & 15):  # high and low bits
+        counts = np.bincount(part, minlength=16)
+        assert np.all(np.abs(counts - 25_000) < 5 * np.sqrt(25_000))
 
 
 def test_read_noise_std_on_a_flat_patch():
