@@ -2,7 +2,8 @@
 
 Each figure is the wall time of a fresh process (interpreter start, imports, compilation or
 cache loading, the run, writing the outputs, teardown), printed as min / median / max of
-``--repeat`` runs, with the peak resident memory of the process:
+``--repeat`` runs, with its CPU time (user + sys of the process and of every process it waited
+for: its helper processes; min / median) and the peak resident memory of the process:
 
 - cold: the first run after a fresh install, i.e. with an empty numba compile cache. The cache
   is made empty by pointing ``NUMBA_CACHE_DIR`` at a new empty folder for each cold run: numba
@@ -23,8 +24,10 @@ print the peak of each helper process (render, video, figure), read from ``/proc
 ``VmHWM``, every 0.2 s) while the run goes. The load average is printed first and
 last: on a busy machine the figures are pessimistic.
 
-Floors (issue 14): cold default run under 20 s; paper run / naive loop at most 0.6; default
-experiment at least 8x real time with all outputs and 20x without.
+Floors (issue 31), each printed with whether the medians meet it: the cold default run under
+15 s; the paper run at most 1.2 x the naive loop; the default experiment at least 8x real time
+with all outputs and 12x without the video and the recording. For a floor the medians miss,
+the bound that stops it is printed too (``benchmarks/floor_bounds.py``'s, measured here).
 
     python benchmarks/cli_speed.py [--repeat N >= 3] [--long] [--skip-cold]
 """
@@ -46,11 +49,12 @@ HERE = Path(__file__).resolve().parent
 
 
 COMPILING = "compiling the simulation kernels once"
+HELPER = b"wmrlab.experiments.processes.helper"  # a helper process's module, then its kind
 
 
 class HelperPeaks(threading.Thread):
-    """Peak resident set (``VmHWM``, MiB) of each descendant of ``pid``, by its module name
-    (``wmrlab.experiments.processes.render`` ...), read from ``/proc`` every 0.2 s until
+    """Peak resident set (``VmHWM``, MiB) of each helper process descendant of ``pid``, by its
+    kind (``render``, ``video``, ``figure``), read from ``/proc`` every 0.2 s until
     :meth:`stop`."""
 
     def __init__(self, pid: int):
@@ -73,12 +77,11 @@ class HelperPeaks(threading.Thread):
                     status = Path(f"/proc/{pid}/status").read_text()
                 except OSError:
                     continue
-                name = next((a.decode() for a in argv if a.startswith(b"experiments.")), None)
-                if name is None or "VmHWM:" not in status:
+                if HELPER not in argv or "VmHWM:" not in status:
                     continue
+                kind = argv[argv.index(HELPER) + 1].decode()
                 hwm = int(status.split("VmHWM:")[1].split()[0]) / 1024.0
-                short = name.removeprefix("experiments.").removesuffix("_worker")
-                self.peaks[short] = max(self.peaks.get(short, 0.0), hwm)
+                self.peaks[kind] = max(self.peaks.get(kind, 0.0), hwm)
 
     def stop(self) -> dict:
         self._done.set()
@@ -93,7 +96,7 @@ def timed(
     compiles: bool | None = None,
     helpers: dict | None = None,
 ):
-    """(wall s, peak RSS MiB) of one process; raises if it fails, or if ``compiles`` is given
+    """(wall s, CPU s, peak RSS MiB) of one process; raises if it fails, or if ``compiles`` is given
     and the first-run line is not printed exactly once (True) or printed at all (False).
     ``helpers``, if given, receives the helper processes' peaks (:class:`HelperPeaks`)."""
     t0 = time.perf_counter()
@@ -119,7 +122,7 @@ def timed(
             f"{' '.join(cmd)}: the line {COMPILING!r} printed "
             f"{err.count(COMPILING)} times (expected {1 if compiles else 0})"
         )
-    return wall, usage.ru_maxrss / 1024.0
+    return wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024.0
 
 
 def load() -> str:
@@ -138,24 +141,39 @@ def series(
     compiles: bool | None = None,
     helpers: dict | None = None,
 ):
-    walls, rss = [], []
+    """Run ``make_cmd(tmp)`` ``repeat`` times; print and return (walls, CPU times, peak RSS)."""
+    walls, cpus, rss = [], [], []
     for i in range(repeat):
         with tempfile.TemporaryDirectory() as tmp:
             env = dict(os.environ) if env_for is None else env_for(i)
-            wall, mem = timed(
+            wall, cpu, mem = timed(
                 make_cmd(Path(tmp)), env=env, cwd=Path(tmp), compiles=compiles, helpers=helpers
             )
         walls.append(wall)
+        cpus.append(cpu)
         rss.append(mem)
     med = statistics.median(walls)
     line = (
         f"{label:46s} min {min(walls):6.2f} s  median {med:6.2f} s  max {max(walls):6.2f} s"
+        f"  CPU {min(cpus):6.2f} / {statistics.median(cpus):6.2f} s"
         f"  peak RSS {max(rss):6.0f} MiB"
     )
     if simulated:
         line += f"  ({simulated / min(walls):4.1f}x / {simulated / med:4.1f}x real time)"
     print(line, flush=True)
-    return walls, max(rss)
+    return walls, cpus, max(rss)
+
+
+def verdict(label: str, value: float, floor: float, at_most: bool, unit: str = "") -> bool:
+    """Print whether ``value`` meets ``floor``; returns it."""
+    met = value <= floor if at_most else value >= floor
+    sign = "<=" if at_most else ">="
+    print(
+        f"{'floor: ' + label:46s} {value:6.2f}{unit} (floor {sign} {floor:g}{unit}): "
+        f"{'met' if met else 'NOT met'}",
+        flush=True,
+    )
+    return met
 
 
 def main() -> None:
@@ -163,6 +181,7 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--long", action="store_true", help="also the 600 s memory runs")
     p.add_argument("--skip-cold", action="store_true")
+    p.add_argument("--no-bounds", action="store_true", help="no bounds for missed floors")
     args = p.parse_args()
     if args.repeat < 3:
         p.error(f"--repeat {args.repeat}: expected at least 3 (min / median of >= 3 runs)")
@@ -181,7 +200,7 @@ def main() -> None:
                 shutil.rmtree(d, ignore_errors=True)
                 return {**os.environ, "NUMBA_CACHE_DIR": str(d)}
 
-            series(
+            cold, _, _ = series(
                 "cold: wmrlab run (60 s, all outputs)",
                 lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
                 args.repeat,
@@ -217,7 +236,7 @@ def main() -> None:
         )
         shutil.rmtree("/tmp/wmrlab-warm-p" + str(os.getpid()), ignore_errors=True)
         shutil.rmtree("/tmp/wmrlab-warm-" + str(os.getpid()), ignore_errors=True)
-        paper, _ = series(
+        paper, _, _ = series(
             "warm: run paper-round-rectangle asmdc disturbed",
             lambda tmp: [
                 *wmrlab,
@@ -235,16 +254,18 @@ def main() -> None:
             lambda i: warm_env,
             compiles=False,
         )
-        naive, _ = series(
+        naive, _, _ = series(
             "naive scalar numpy loop, same 40 s run",
             lambda tmp: [sys.executable, str(HERE / "naive_loop.py")],
             args.repeat,
         )
-        print(
-            f"{'ratio paper run / naive loop (median)':46s} "
-            f"{statistics.median(paper) / statistics.median(naive):.2f} (floor <= 0.6)"
+        paper_ok = verdict(
+            "paper run / naive loop (medians)",
+            statistics.median(paper) / statistics.median(naive),
+            1.2,
+            at_most=True,
         )
-        _, rss_all = series(
+        full, _, rss_all = series(
             "warm: wmrlab run (60 s, all outputs)",
             lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
             args.repeat,
@@ -252,7 +273,7 @@ def main() -> None:
             simulated=60.0,
             compiles=False,
         )
-        _, rss_bare = series(
+        bare, _, rss_bare = series(
             "warm: wmrlab run --no-video --no-rerun (60 s)",
             lambda tmp: [
                 *wmrlab,
@@ -268,13 +289,42 @@ def main() -> None:
             simulated=60.0,
             compiles=False,
         )
+        full_ok = verdict(
+            "all outputs, real-time factor (median)",
+            60.0 / statistics.median(full),
+            8.0,
+            False,
+            "x",
+        )
+        bare_ok = verdict(
+            "no video, no Rerun, real-time factor (median)",
+            60.0 / statistics.median(bare),
+            12.0,
+            False,
+            "x",
+        )
+        cold_ok = args.skip_cold or verdict(
+            "cold run, wall (median)", statistics.median(cold), 15.0, True, " s"
+        )
+        if not (paper_ok and full_ok and bare_ok and cold_ok) and not args.no_bounds:
+            print("bounds under the floors missed (benchmarks/floor_bounds.py):", flush=True)
+            sys.path.insert(0, str(HERE))
+            import floor_bounds
+
+            with tempfile.TemporaryDirectory() as d:
+                if not paper_ok:
+                    floor_bounds.paper_bounds(args.repeat, Path(d))
+                if not (full_ok and bare_ok):
+                    floor_bounds.camera_bounds(args.repeat, Path(d))
+                if not cold_ok:
+                    floor_bounds.cold_bounds(args.repeat, Path(d))
         if args.long:
             for label, flags, rss60 in (
                 ("--no-video --no-rerun", ["--no-video", "--no-rerun"], rss_bare),
                 ("all outputs", [], rss_all),
             ):
                 peaks: dict = {}
-                _, rss600 = series(
+                _, _, rss600 = series(
                     f"warm: 600 s run, {label}",
                     lambda tmp, flags=flags: [
                         *wmrlab,

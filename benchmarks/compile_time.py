@@ -60,18 +60,20 @@ t0 = time.perf_counter()
 if share == "loop":
     import numpy as np
 
-    from wmrlab.experiments import builtin, precompile, run_tables, step  # noqa: F401
+    from wmrlab.experiments.config import builtin  # noqa: F401
     from wmrlab.experiments.config.load import get_scenario
+    from wmrlab.experiments.sim import precompile, step
+    from wmrlab.experiments.sim import tables as run_tables
 
     tables = run_tables.set_up(get_scenario("field-round-rectangle"), [0], True, True)
     z = np.zeros((1, 2))
     step.advance(0, 10, tables.robot, tables.inputs, tables.state, tables.outputs, z, z)
     precompile.warm_host()
 elif share == "render":
-    from wmrlab.experiments.processes import render_server
+    from wmrlab.experiments.processes import render_service
     from wmrlab.experiments.sim import precompile
 
-    render_server._warm_up()
+    render_service._warm_up()
     precompile.warm_vision()
 else:
     raise SystemExit(f"unknown share {share!r}")
@@ -84,8 +86,10 @@ _LOOP_SPEED = r"""
 import json, time
 import numpy as np
 
-from wmrlab.experiments import builtin, run_tables, step  # noqa: F401
+from wmrlab.experiments.config import builtin  # noqa: F401
 from wmrlab.experiments.config.load import get_scenario
+from wmrlab.experiments.sim import step
+from wmrlab.experiments.sim import tables as run_tables
 
 scenario = get_scenario("paper-round-rectangle")
 

@@ -1,15 +1,15 @@
-"""Lower bounds under ``cli_speed.py``'s floors, from parts whose cost today's outputs fix.
+"""Lower bounds under ``cli_speed.py``'s floors, from parts whose cost the outputs fix.
 
 ``benchmarks/cli_speed.py`` holds the whole ``wmrlab`` command to four floors. This script
-measures the parts that every run meeting them would still contain, as long as its outputs stay
-byte-identical for the same seed, and prints the bound each gives against its floor:
+measures the parts that every run meeting them would still contain, with the outputs it writes
+today, and prints the bound each gives against its floor:
 
 1. the paper run (``run paper-round-rectangle --controller asmdc --condition disturbed``) at
-   most 0.6 x the naive scalar loop (``benchmarks/naive_loop.py``, timed here too):
+   most 1.2 x the naive scalar loop (``benchmarks/naive_loop.py``, timed here too):
 
-   - ``figure.png``: the figure process (``python -m wmrlab.experiments.processes.figure``, the one
-     ``wmrlab run`` starts as it starts) started alone with the paper run's panels waiting in
-     its pipe, timed from its start until it answers that the PNG is written. The PNG is
+   - ``figure.png``: the figure process (the helper process of kind ``"figure"`` that ``wmrlab
+     run`` starts as it starts) started alone with the paper run's panels sent to it, timed
+     from its start until it answers that the PNG is written. The PNG is
      checked to be byte-identical to the ``figure.png`` of ``wmrlab run``. The command returns
      only once its figure is written, so it cannot take less than this; no other program
      writes matplotlib's bytes;
@@ -17,13 +17,20 @@ byte-identical for the same seed, and prints the bound each gives against its fl
      whole process. Any run through numba kernels pays at least this (the paper run's batch
      loop is compiled).
 
-2. the default 60 s camera experiment at 20x real time without outputs (3.0 s) and 8x with
-   all of them (7.5 s): the CPU each camera frame takes, measured in this process, warm, on
-   frames of the default scenario's camera along its reference path: rendering (noise
-   included), the vision step, and for the video its drawing and encoding. The frames' work
-   cannot start before the command has started its processes and cannot overlap the figure,
-   which needs the whole run, so the wall time is at least a 0.2 s run's (the same command,
-   six frames) plus the frames' CPU spread over all cores.
+2. the default 60 s camera experiment at 12x real time without the video and the recording
+   (5.0 s) and 8x with all outputs (7.5 s): the CPU each camera frame takes, measured in this
+   process, warm, on frames of the default scenario's camera along its reference path, with
+   OpenCV on one thread as in a run: rendering (noise included), the vision step, and for the
+   video its drawing and encoding (printed against the target of 3.5 ms for the three). The
+   frames' work cannot start before the command has started its processes and cannot overlap
+   the figure, which needs the whole run, so the wall time is at least a 0.2 s run's (the same
+   command, six frames) plus the frames' CPU spread over all cores.
+
+3. the first run with an empty numba cache under 15 s: its kernels are compiled in two shares
+   at once, one in the command's process and one in its render process
+   (``experiments/sim/precompile.py``), so it cannot end before the longer share is compiled;
+   each share's compile time is measured alone in a fresh interpreter with an empty cache
+   (``benchmarks/compile_time.py``'s shares).
 
 A bound above its floor means that floor cannot be met without changing what the outputs
 hold, what a frame costs or the hardware; a bound below it means it can only be met with the
@@ -148,7 +155,7 @@ def paper_bounds(repeat: int, tmp: Path) -> None:
     )
     print(
         f"{'paper run / naive loop: at least':52s} {max(fig, nb) / naive_med:.2f} "
-        f"(floor <= 0.6; the figure alone {fig / naive_med:.2f}, numba alone {nb / naive_med:.2f})"
+        f"(floor <= 1.2; the figure alone {fig / naive_med:.2f}, numba alone {nb / naive_med:.2f})"
     )
 
 
@@ -220,6 +227,8 @@ def camera_bounds(repeat: int, tmp: Path) -> None:
     cores = os.cpu_count() or 1
     for name in ("render", "vision", "video"):
         print(f"{'CPU per frame: ' + name:52s} {cost[name] * 1e3:7.3f} ms")
+    total = sum(cost[p] for p in ("render", "vision", "video"))
+    print(f"{'CPU per frame: render + vision + video':52s} {total * 1e3:7.3f} ms (target <= 3.5)")
     wmrlab = [
         sys.executable,
         "-m",
@@ -230,7 +239,7 @@ def camera_bounds(repeat: int, tmp: Path) -> None:
         "--quiet",
     ]
     for label, extra, parts, floor in (
-        ("--no-video --no-rerun", ["--no-video", "--no-rerun"], ("render", "vision"), 3.0),
+        ("--no-video --no-rerun", ["--no-video", "--no-rerun"], ("render", "vision"), 5.0),
         ("all outputs", [], ("render", "vision", "video"), 7.5),
     ):
         short = [
@@ -246,16 +255,36 @@ def camera_bounds(repeat: int, tmp: Path) -> None:
         )
 
 
+def cold_bounds(repeat: int, tmp: Path) -> None:
+    sys.path.insert(0, str(HERE))
+    import compile_time
+
+    longest = 0.0
+    for share in ("loop", "render"):
+        totals = [
+            compile_time._child(compile_time._CHILD, [share], str(tmp / f"c-{share}-{i}"), "3")[
+                "total"
+            ]
+            for i in range(repeat)
+        ]
+        longest = max(longest, line(f"compile, {share} share alone (empty cache)", totals))
+    print(f"{'first run, empty cache: at least':52s} {longest:7.3f} s (floor < 15 s)")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=3)
     args = p.parse_args()
     if args.repeat < 3:
         p.error(f"--repeat {args.repeat}: expected at least 3 (min / median of >= 3 runs)")
-    print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores, repeat {args.repeat}")
+    print(
+        f"python {sys.version.split()[0]}, {os.cpu_count()} cores, repeat {args.repeat}; "
+        f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
+    )
     with tempfile.TemporaryDirectory() as d:
         paper_bounds(args.repeat, Path(d))
         camera_bounds(args.repeat, Path(d))
+        cold_bounds(args.repeat, Path(d))
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import fractions
 import itertools
+import math
 from pathlib import Path
 
 import av
@@ -182,13 +183,11 @@ class OverlayDrawer:
         self.label = label
         self.adaptive_gains = adaptive_gains
         shape = (camera.height, camera.width)
-        # The reference path never changes: its coverage is computed once.
-        layer = np.zeros(shape, np.uint8)
-        _dashed(layer, self._to_px(reference_xy))
-        self._ref = _Coverage(layer)
-        # Trails grow by one segment (truth) or dot (estimate) per frame.
-        self._truth = _GrowingCoverage(shape)
-        self._est = _GrowingCoverage(shape)
+        # The paths, in drawing order: the reference (drawn once), then the trails, which grow
+        # by one dot (estimates) or segment (truth) a frame.
+        self._paths = _Paths(shape, (REFERENCE, RED, GREEN))
+        _dashed(self._paths.layers[_REF], self._to_px(reference_xy))
+        self._paths.update(((0, 0), (camera.width, camera.height)))
         self._last_truth: np.ndarray | None = None
         self._last_dot: np.ndarray | None = None
         self.panel = _panel_layout(self._field_mask(field_corners), self._templates())
@@ -307,12 +306,10 @@ class OverlayDrawer:
         its :meth:`project` (computed here if None)."""
         if px is None:
             px = self.project(fr)
-        img = fr.image
-        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
-        self._ref.blend(img, REFERENCE)
         truth_px = px[0]
         if self._last_truth is not None:
-            self._truth.add(
+            self._paths.add(
+                _TRUTH,
                 np.array([self._last_truth, truth_px]),
                 lambda lay, pts: cv2.line(
                     lay, tuple(pts[0]), tuple(pts[1]), 255, 1, cv2.LINE_AA, shift=_SHIFT
@@ -322,15 +319,17 @@ class OverlayDrawer:
         if fr.found:
             p = px[2]
             if self._last_dot is None or np.hypot(*(p - self._last_dot)) >= DOT_SPACING:
-                self._est.add(
+                self._paths.add(
+                    _EST,
                     p[None],
                     lambda lay, pts: cv2.circle(
                         lay, tuple(pts[0]), int(1.6 * _ONE), 255, -1, cv2.LINE_AA, shift=_SHIFT
                     ),
                 )
                 self._last_dot = p
-        self._est.blend(img, RED)
-        self._truth.blend(img, GREEN)
+        img = fr.image
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
+        self._paths.blend(fr.image, img)
         if fr.corners_px is not None:
             self._shape(
                 img,
@@ -378,15 +377,19 @@ class OverlayDrawer:
 
 def _box(px: np.ndarray, shape, pad: int = 6):
     """Integer pixel box ``((x0, y0), (x1, y1))`` around points ``px`` (N, 2), clipped to the
-    image; None if empty or not finite."""
-    if not np.all(np.isfinite(px)):
+    image; None if empty or not finite. (In plain floats: a few points, every frame.)"""
+    pts = px.tolist()
+    us, vs = [p[0] for p in pts], [p[1] for p in pts]
+    if not all(math.isfinite(c) for c in us + vs):
         return None
     h, w = shape
-    lo = np.clip(np.floor(px.min(axis=0)) - pad, 0, [w, h]).astype(int)
-    hi = np.clip(np.ceil(px.max(axis=0)) + pad + 1, 0, [w, h]).astype(int)
-    if np.any(hi <= lo):
+    x0 = min(max(math.floor(min(us)) - pad, 0), w)
+    y0 = min(max(math.floor(min(vs)) - pad, 0), h)
+    x1 = min(max(math.ceil(max(us)) + pad + 1, 0), w)
+    y1 = min(max(math.ceil(max(vs)) + pad + 1, 0), h)
+    if x1 <= x0 or y1 <= y0:
         return None
-    return tuple(lo), tuple(hi)
+    return (x0, y0), (x1, y1)
 
 
 def _blend_at(img, flat, coverage, colour) -> None:
@@ -406,39 +409,86 @@ def _blend_at(img, flat, coverage, colour) -> None:
     pixels[flat] = p.astype(np.uint8)
 
 
-class _Coverage:
-    """A fixed coverage layer, kept as its non-zero pixels for a fast blend per frame."""
-
-    def __init__(self, layer: np.ndarray):
-        ys, xs = np.nonzero(layer)
-        self.flat = ys * layer.shape[1] + xs
-        self.a = layer[ys, xs]
-
-    def blend(self, img, colour) -> None:
-        _blend_at(img, self.flat, self.a, colour)
+_REF, _EST, _TRUTH = 0, 1, 2  # the path layers, in drawing order
 
 
-class _GrowingCoverage:
-    """A coverage layer that grows by small shapes, with the list of its covered pixels kept
-    up to date (a full-image search per frame would cost more than the rest of the drawing)."""
+class _Paths:
+    """Coverage layers blended in order, one over the other (the paths): each covered pixel
+    keeps the whole blend as one map ``out = x A + B`` of its camera value ``x``, so a frame is
+    blended in one pass over the covered pixels, whatever the number of layers; a layer that
+    grows by a small shape updates the pixels of that shape's box only.
 
-    def __init__(self, shape):
-        self.layer = np.zeros(shape, np.uint8)
-        self.flat = np.empty(0, np.intp)
+    ``A`` and ``B`` are the layers' blends ``y = (1 - a) y + a colour`` (``a = coverage/255``)
+    composed exactly, in float32; the result is rounded once, as one blend is.
+    """
 
-    def add(self, px: np.ndarray, draw) -> None:
-        box = _box(px, self.layer.shape)
+    def __init__(self, shape, colours):
+        self.shape = shape
+        self.layers = [np.zeros(shape, np.uint8) for _ in colours]
+        self.colours = np.asarray(colours, np.float32)  # (L, 3), BGR
+        self._slot = np.full(shape[0] * shape[1], -1, np.intp)  # pixel -> its row below
+        self._n = 0
+        self._flat = np.empty(0, np.intp)  # the covered pixels (flat indices)
+        self._a = np.empty(0, np.float32)  # their A
+        self._b = np.empty((0, 3), np.float32)  # their B
+
+    def add(self, layer: int, px: np.ndarray, draw) -> None:
+        """Draw a small shape around points ``px`` (N, 2) into ``layer``: ``draw(sub, pts)``
+        draws into the sub-layer of its box, ``pts`` in its fixed-point pixels."""
+        box = _box(px, self.shape)
         if box is None:
             return
         (x0, y0), (x1, y1) = box
-        sub = self.layer[y0:y1, x0:x1]
-        before = sub != 0
-        draw(sub, np.round((px - (x0, y0)) * _ONE).astype(np.int32))
-        ys, xs = np.nonzero((sub != 0) & ~before)  # pixels covered for the first time
-        self.flat = np.concatenate([self.flat, (ys + y0) * self.layer.shape[1] + xs + x0])
+        draw(self.layers[layer][y0:y1, x0:x1], np.round((px - (x0, y0)) * _ONE).astype(np.int32))
+        self.update(box)
 
-    def blend(self, img, colour) -> None:
-        _blend_at(img, self.flat, self.layer.ravel()[self.flat], colour)
+    def update(self, box) -> None:
+        """Compose the layers anew at the covered pixels of ``box`` ((x0, y0), (x1, y1))."""
+        (x0, y0), (x1, y1) = box
+        cov = np.stack([layer[y0:y1, x0:x1] for layer in self.layers])
+        ys, xs = np.nonzero(cov.any(axis=0))
+        if len(ys) == 0:
+            return
+        flat = (ys + y0) * self.shape[1] + xs + x0
+        a = cov[:, ys, xs].astype(np.float32) * np.float32(1.0 / 255.0)  # (L, n)
+        A = np.ones(len(flat), np.float32)
+        B = np.zeros((len(flat), 3), np.float32)
+        for alpha, colour in zip(a, self.colours, strict=True):
+            keep = np.float32(1.0) - alpha
+            A *= keep
+            B = B * keep[:, None] + alpha[:, None] * colour
+        rows = self._slot[flat]
+        new = rows < 0
+        if new.any():
+            rows[new] = self._grow(flat[new])
+        self._a[rows] = A
+        self._b[rows] = B
+
+    def _grow(self, flat: np.ndarray) -> np.ndarray:
+        """Rows for pixels covered for the first time (the arrays grow by doubling)."""
+        n, m = self._n, len(flat)
+        if n + m > len(self._flat):
+            size = max(2 * len(self._flat), n + m, 1024)
+            self._flat = np.resize(self._flat, size)
+            self._a = np.resize(self._a, size)
+            self._b = np.resize(self._b, (size, 3))
+        rows = np.arange(n, n + m)
+        self._flat[rows] = flat
+        self._slot[flat] = rows
+        self._n = n + m
+        return rows
+
+    def blend(self, camera_image: np.ndarray, img: np.ndarray) -> None:
+        """Write the blend of the camera image (H, W) or (H, W, 3) into ``img`` (its BGR
+        copy) at the covered pixels."""
+        n = self._n
+        if n == 0:
+            return
+        flat = self._flat[:n]
+        x = camera_image.reshape(-1, 1 if camera_image.ndim == 2 else 3)[flat]
+        out = x.astype(np.float32) * self._a[:n, None] + self._b[:n]
+        out += np.float32(0.5)
+        img.reshape(-1, 3)[flat] = out.astype(np.uint8)
 
 
 def _dashed(layer, px: np.ndarray, on: float = 8.0, off: float = 5.0) -> None:
