@@ -14,7 +14,9 @@ after. A mechanism whose wall ratio's range straddles 1 has no effect beyond the
 - ``split-compile``: the first run's compilation shared with the render process (measured
   cold: each run with a new empty ``NUMBA_CACHE_DIR``; with ``--cold`` only, it takes minutes);
 - ``fast-exit``: the command ends without the interpreter's teardown;
-- ``shared-encode``: one H.264 encode for ``overlay.mp4`` and ``recording.rrd``.
+- ``shared-encode``: one H.264 encode for ``overlay.mp4`` and ``recording.rrd``;
+- ``spill``, ``steady-heap``: memory, not speed (a run's long tables in scratch files, glibc's
+  fixed mapping threshold): measured on a 120 s run, with the peak RSS of the run's process.
 
     python benchmarks/mechanisms.py [--pairs N >= 3] [--cold] [--only NAME,...]
 """
@@ -47,6 +49,8 @@ COMMANDS = {
     "split-compile": (["run", "--duration", "2", "--no-video", "--no-rerun"], True),
     "fast-exit": (PAPER, False),
     "shared-encode": (CAMERA, False),
+    "spill": (["run", "--duration", "120", "--no-video", "--no-rerun"], False),
+    "steady-heap": (["run", "--duration", "120"], False),
 }
 
 
@@ -54,8 +58,9 @@ def load() -> str:
     return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def once(cmd: list[str], env: dict) -> tuple[float, float]:
-    """(wall s, CPU s) of one whole process and what it waited for; raises if it fails."""
+def once(cmd: list[str], env: dict) -> tuple[float, float, float]:
+    """(wall s, CPU s, peak RSS MiB) of one whole process and what it waited for (CPU: theirs
+    too; RSS: the largest one's); raises if it fails."""
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         proc = subprocess.Popen(
@@ -71,7 +76,7 @@ def once(cmd: list[str], env: dict) -> tuple[float, float]:
         proc.stderr.close()
     if os.waitstatus_to_exitcode(status) != 0:
         raise SystemExit(f"{' '.join(cmd)} failed: {err.strip()[-400:]}")
-    return wall, usage.ru_utime + usage.ru_stime
+    return wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024.0
 
 
 def measure(name: str, pairs: int, cache: Path) -> None:
@@ -79,6 +84,7 @@ def measure(name: str, pairs: int, cache: Path) -> None:
     base = {k: v for k, v in os.environ.items() if k != SWITCH_OFF}
     walls: dict[str, list[float]] = {"on": [], "off": []}
     cpus: dict[str, list[float]] = {"on": [], "off": []}
+    rss: dict[str, list[float]] = {"on": [], "off": []}
     for i in range(pairs):
         for mode in ("on", "off"):
             env = dict(base)
@@ -90,9 +96,10 @@ def measure(name: str, pairs: int, cache: Path) -> None:
                 env["NUMBA_CACHE_DIR"] = str(empty)
             else:
                 env["NUMBA_CACHE_DIR"] = str(cache)
-            wall, cpu = once([*WMRLAB, *args], env)
+            wall, cpu, mem = once([*WMRLAB, *args], env)
             walls[mode].append(wall)
             cpus[mode].append(cpu)
+            rss[mode].append(mem)
             if cold:
                 shutil.rmtree(empty, ignore_errors=True)
     wall_r = [b / a for a, b in zip(walls["on"], walls["off"], strict=True)]
@@ -102,7 +109,8 @@ def measure(name: str, pairs: int, cache: Path) -> None:
         f"{statistics.median(walls['off']):6.2f} s  off/on {statistics.median(wall_r):.2f} "
         f"({min(wall_r):.2f}-{max(wall_r):.2f});  CPU on {statistics.median(cpus['on']):6.2f} s  "
         f"off {statistics.median(cpus['off']):6.2f} s  off/on {statistics.median(cpu_r):.2f} "
-        f"({min(cpu_r):.2f}-{max(cpu_r):.2f});  {'cold' if cold else 'warm'}: "
+        f"({min(cpu_r):.2f}-{max(cpu_r):.2f});  peak RSS on {statistics.median(rss['on']):.0f} "
+        f"off {statistics.median(rss['off']):.0f} MiB;  {'cold' if cold else 'warm'}: "
         f"wmrlab {' '.join(args)}",
         flush=True,
     )

@@ -54,11 +54,22 @@ SERVICES = {
     "video": "wmrlab.experiments.processes.video:VideoService",
     "figure": "wmrlab.experiments.processes.figure:FigureService",
 }
-#: The speed mechanisms that can be switched off, for measuring each one's effect
+#: The speed and memory mechanisms that can be switched off, for measuring each one's effect
 #: (``benchmarks/mechanisms.py``): the three helper kinds, the split of the first run's
 #: compilation between the command and its render process, ending a command without the
-#: interpreter's teardown, and one H.264 encode for both overlay.mp4 and recording.rrd.
-MECHANISMS = ("render", "video", "figure", "split-compile", "fast-exit", "shared-encode")
+#: interpreter's teardown, one H.264 encode for both overlay.mp4 and recording.rrd, a run's
+#: long tables in scratch files (:mod:`wmrlab.experiments.sim.spill`) and glibc's fixed
+#: mapping threshold (:func:`wmrlab.experiments.sim.spill.steady_heap`).
+MECHANISMS = (
+    "render",
+    "video",
+    "figure",
+    "split-compile",
+    "fast-exit",
+    "shared-encode",
+    "spill",
+    "steady-heap",
+)
 #: Comma-separated names of :data:`MECHANISMS` to switch off, e.g. ``render,fast-exit``.
 SWITCH_OFF = "WMRLAB_SWITCH_OFF"
 #: Set in a helper's environment (to its kind): a helper starts no helpers of its own.

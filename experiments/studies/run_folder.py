@@ -212,8 +212,8 @@ def write_run(
     # time series is formatted while the loop waits for camera frames.
     workers = [BackgroundObservers([ob]) for ob in observers]
     wall0 = time.perf_counter()
-    spill = Spill(folder)
-    if scenario.sensing == "camera" and (video or rerun):
+    spill = Spill(folder if helper.enabled("spill") else None)
+    if scenario.sensing == "camera" and (video or rerun) and helper.enabled("steady-heap"):
         steady_heap()
     try:
         with ctrl_c_at_safe_points() as interrupted:
