@@ -243,7 +243,7 @@ def test_sharp_marker_fitted_by_consensus_is_finished_by_the_whole_edge_fit():
     det = MarkerDetector(family)
     rng = np.random.default_rng(5)
     consensus, finished = [], []
-    for _ in range(12):
+    for _ in range(60):
         frame = render(condition_sample("clean", rng, marker), rng)
         truth = frame.truth[0].corners_px
         start = truth + rng.uniform(-1.0, 1.0, truth.shape)
@@ -253,9 +253,10 @@ def test_sharp_marker_fitted_by_consensus_is_finished_by_the_whole_edge_fit():
         consensus.append(np.linalg.norm(plain.corners_px - truth, axis=1))
         finished.append(np.linalg.norm(done.corners_px - truth, axis=1))
     consensus, finished = np.concatenate(consensus), np.concatenate(finished)
-    # Measured with this seed: RMS 0.049 px -> 0.037 px, worst corner 0.14 px -> 0.08 px.
-    assert np.sqrt(np.mean(finished**2)) < 0.85 * np.sqrt(np.mean(consensus**2))
-    assert finished.max() < 0.15
+    # A statistic of the noise drawn: over 60 frames the RMS went down by 16-30 % for seeds
+    # 5-7 (0.047 px -> 0.039 px with this one), and the worst corner with it (0.19 -> 0.15).
+    assert np.sqrt(np.mean(finished**2)) < 0.9 * np.sqrt(np.mean(consensus**2))
+    assert finished.max() < min(consensus.max(), 0.2)
 
 
 def test_predicted_corners_keep_an_occluded_marker_and_check_its_code():
