@@ -52,7 +52,6 @@ class VideoProcess:
         self._free = threading.Semaphore(SLOTS)
         self._sent = 0
         self._ops: collections.deque = collections.deque()  # requests not yet answered
-        self._ops_ready = threading.Condition()
         self._done = threading.Event()
         if packet_sink is not None:
             proc.on_event = lambda packet: packet_sink(*packet)
@@ -61,9 +60,7 @@ class VideoProcess:
         self._request("open", path, drawer)
 
     def _request(self, op: str, *args, fd=None) -> None:
-        with self._ops_ready:
-            self._ops.append(op)
-            self._ops_ready.notify()
+        self._ops.append(op)
         try:
             self._helper.request(op, *args, fd=fd)
         except helper.HelperGone:
@@ -72,14 +69,12 @@ class VideoProcess:
             raise self._error or RuntimeError("the video process ended") from None
 
     def _read(self) -> None:
-        """The answers, in order: a frame's frees its slot; close's ends the reading."""
+        """The answers, in order: a frame's frees its slot; close's ends the reading. Blocked
+        on the socket, so that a killed process ends it at once."""
         try:
             while True:
-                with self._ops_ready:
-                    while not self._ops:
-                        self._ops_ready.wait()
-                    op = self._ops.popleft()
                 self._helper.answer()
+                op = self._ops.popleft()  # appended before its request was sent
                 if op == "frame":
                     self._free.release()
                 elif op == "close":

@@ -144,3 +144,23 @@ def test_the_video_process_loads_no_numba(tmp_path, frames):
     maps = open(f"/proc/{video._helper.proc.pid}/maps").read()
     assert "cv2" in maps and "/av/" in maps  # the map lists the extensions it loaded
     assert "numba" not in maps and "llvmlite" not in maps
+
+
+def test_abort_returns_when_every_frame_is_answered(tmp_path, frames):
+    """Aborted while the process is idle (every request answered, the reader waiting for the
+    next answer), as when a run is interrupted between frames: abort returns."""
+    import threading
+    import time
+
+    records, kwargs = frames
+    video = video_worker.open_video(tmp_path / "v.mp4", packet_sink=None, **kwargs)
+    video.on_frame(*records[0])
+    deadline = time.monotonic() + 30
+    while video._free._value < video_worker.SLOTS and time.monotonic() < deadline:
+        time.sleep(0.01)  # until the frame's answer has freed its slot
+    assert video._free._value == video_worker.SLOTS
+    time.sleep(0.2)  # the reader back to waiting
+    done = threading.Thread(target=video.abort, daemon=True)
+    done.start()
+    done.join(timeout=10)
+    assert not done.is_alive() and not video._helper.alive()
