@@ -249,7 +249,7 @@ class Renderer:
 
     Notes
     -----
-    Construction renders and caches the static background (about 0.1-1 s); each
+    Construction renders and caches the static background (on first use); each
     :meth:`render` then draws only the robots' regions and adds noise. The renderer holds no
     random state: every frame's randomness comes from the generator passed to :meth:`render`.
     """

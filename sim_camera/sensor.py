@@ -196,7 +196,7 @@ def normal_quantile_table() -> np.ndarray:
     n = NORMAL_BINS
     k = np.arange(n, dtype=np.float64)
     # The standard library's quantile: the same as scipy's ndtri to the last float32 bit (a
-    # test checks), without importing scipy.special (0.3-0.8 s); these loops take 0.1 s.
+    # test checks), without importing scipy.special, which costs more than these loops.
     inv_cdf = NormalDist().inv_cdf
     main = np.array([inv_cdf(p) for p in ((k + 0.5) / n).tolist()])
     tail = np.array([inv_cdf(p) for p in ((k + 0.5) / (float(n) * n)).tolist()])

@@ -299,8 +299,8 @@ def _end_process(code: int) -> None:
 def _stop_helpers() -> None:
     """Stop the helper processes this command kept (idle by the time a command ends: it has
     waited for every output), so that none outlives it. Left alone, each would end when its
-    socket closes, after 0.2-0.3 s of its interpreter's teardown that the next command would
-    share the cores with. Nothing is imported here: without the module, none was started."""
+    socket closes, after its interpreter's teardown, which the next command would share the
+    cores with. Nothing is imported here: without the module, none was started."""
     helper = sys.modules.get("wmrlab.experiments.processes.helper")
     if helper is not None:
         try:

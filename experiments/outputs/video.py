@@ -129,7 +129,7 @@ class OverlayVideo:
         img = self.drawer.draw(fr, series[-1] if len(series) else None, px)
         # I420 conversion by OpenCV is several times faster than PyAV's software scaler. The
         # frame wraps the new array instead of copying it plane by plane (libavcodec copies it
-        # once, as it does any frame it does not own): 0.2-0.3 ms a frame less, same bytes.
+        # once, as it does any frame it does not own): less work, same bytes.
         frame = av.VideoFrame.from_numpy_buffer(
             cv2.cvtColor(img, cv2.COLOR_BGR2YUV_I420), format="yuv420p"
         )

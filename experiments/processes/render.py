@@ -90,8 +90,7 @@ class RenderProcess:
     render process from then on: do not draw from it here. :meth:`close` hands the process
     back to the pool.
 
-    The renderer (about 14 MB pickled for a 720 x 480 camera: its ray tables) is sent on a
-    background thread while the loop's process goes on setting up the run; the render process
+    The renderer (megabytes pickled: its ray tables) is sent on a background thread while the loop's process goes on setting up the run; the render process
     reads it once its warm-up is done. The first :meth:`submit` waits for the sending.
 
     Raises :class:`OSError` if no render process can be started.

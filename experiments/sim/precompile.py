@@ -139,9 +139,10 @@ def warm_vision(frames: int = 4) -> None:
 def warm_host() -> None:
     """The loop's process's share of a camera run's compilation (besides its step and the
     lens, which it compiles as it sets the run up): the tracker's prediction and the host's
-    kinematic law, each called once with a run's argument types. About 1.5 s of compiling on
-    an empty cache; with the step's 5-7 s it balances the render process's share
-    (:func:`warm_vision`), which is why the line consensus (1 s) is there, not here."""
+    kinematic law, each called once with a run's argument types. With the step it balances
+    the render process's share (:func:`warm_vision`), which is why the line consensus is
+    there, not here (``benchmarks/compile_time.py`` times the shares). A no-op with
+    ``split-compile`` switched off."""
     from wmrlab.experiments.processes.helper import enabled
 
     if not enabled("split-compile"):

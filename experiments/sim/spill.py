@@ -2,11 +2,10 @@
 memory does not grow with its length.
 
 A run's per-period tables (the 1 kHz time series, the reference and parameter tables the step
-reads, the true-state history the camera renders from) grow with the run: about 0.35 MiB per
-simulated second. :class:`Spill` makes them in an anonymous file (``O_TMPFILE``: it has no
+reads, the true-state history the camera renders from) grow with the run. :class:`Spill` makes them in an anonymous file (``O_TMPFILE``: it has no
 name, and disappears with the process) in the run's own staging folder, mapped shared into
-memory. The file's space is reserved when it is made (a 600 s camera run takes about 220 MB of
-disk while it runs); where that or the mapping fails (a full disk, a file system that cannot
+memory. The file's space is reserved when it is made (docs/architecture.md says how much);
+where that or the mapping fails (a full disk, a file system that cannot
 map files) the table is made in memory instead. On a file system kept in memory (``tmpfs``)
 the file's pages are memory too: the process no longer holds them, the system does.
 
@@ -120,15 +119,14 @@ _HEAP: list[bool] = []
 def steady_heap() -> None:
     """Have glibc map every block of 256 KiB or more on its own, and unmap it when freed.
 
-    A camera run with the video or the recording passes its frames through buffers of a
-    megabyte (the image, its copies, what is pickled to the helper processes), allocated and
+    A camera run with the video or the recording passes its frames through buffers of a few
+    hundred kilobytes (each image taken from the render process, its copies), allocated and
     freed on several threads. By default glibc raises its mapping threshold to the largest
-    block freed so far, so these come from the heap after the first, which then grew with the
-    run (about 0.05 MiB per simulated second) although nothing in it was live. A fixed
-    threshold keeps the process's memory flat (peak 313 MiB against 342 MiB for the default
-    run), at no cost in wall time there (farm-bench A/B 0.99, 6 pairs). Without those outputs
-    there is no growth to stop and the extra page faults cost 6 % (A/B 1.06): the run calls
-    this only with them. Once per process; no-op without glibc."""
+    block freed so far, so these come from the heap after the first, which then grows with
+    the run although nothing in it is live; a fixed threshold keeps the process's memory flat
+    (``benchmarks/mechanisms.py`` measures it, switch ``steady-heap``). Without those outputs
+    there is no such growth, and the run does not call this. Once per process; no-op without
+    glibc."""
     if _HEAP:
         return
     _HEAP.append(True)
