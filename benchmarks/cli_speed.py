@@ -127,9 +127,12 @@ def timed(
 
 def load() -> str:
     try:
-        return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+        text = "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
     except OSError:
-        return "load average unknown"
+        text = "load average unknown"
+    if sys.dont_write_bytecode:  # every process then compiles every module it imports
+        text += "; no bytecode cache (PYTHONDONTWRITEBYTECODE)"
+    return text
 
 
 def series(
@@ -176,10 +179,118 @@ def verdict(label: str, value: float, floor: float, at_most: bool, unit: str = "
     return met
 
 
+def timing_floors(args, wmrlab, warm_env, cache):
+    """The cold, paper and 60 s runs and their floors; returns the 60 s runs' peak RSS
+    (without, with the outputs)."""
+    if not args.skip_cold:
+
+        def cold_env(i):
+            d = cache.with_name(f"{cache.name}-cold-{i}")
+            shutil.rmtree(d, ignore_errors=True)
+            return {**os.environ, "NUMBA_CACHE_DIR": str(d)}
+
+        cold, _, _ = series(
+            "cold: wmrlab run (60 s, all outputs)",
+            lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
+            args.repeat,
+            cold_env,
+            simulated=60.0,
+            compiles=True,
+        )
+    paper, _, _ = series(
+        "warm: run paper-round-rectangle asmdc disturbed",
+        lambda tmp: [
+            *wmrlab,
+            "run",
+            "paper-round-rectangle",
+            "--controller",
+            "asmdc",
+            "--condition",
+            "disturbed",
+            "--out",
+            str(tmp / "o"),
+            "--quiet",
+        ],
+        args.repeat,
+        lambda i: warm_env,
+        compiles=False,
+    )
+    naive, _, _ = series(
+        "naive scalar numpy loop, same 40 s run",
+        lambda tmp: [sys.executable, str(HERE / "naive_loop.py")],
+        args.repeat,
+    )
+    paper_ok = verdict(
+        "paper run / naive loop (medians)",
+        statistics.median(paper) / statistics.median(naive),
+        1.2,
+        at_most=True,
+    )
+    full, _, rss_all = series(
+        "warm: wmrlab run (60 s, all outputs)",
+        lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
+        args.repeat,
+        lambda i: warm_env,
+        simulated=60.0,
+        compiles=False,
+    )
+    bare, _, rss_bare = series(
+        "warm: wmrlab run --no-video --no-rerun (60 s)",
+        lambda tmp: [
+            *wmrlab,
+            "run",
+            "--no-video",
+            "--no-rerun",
+            "--out",
+            str(tmp / "o"),
+            "--quiet",
+        ],
+        args.repeat,
+        lambda i: warm_env,
+        simulated=60.0,
+        compiles=False,
+    )
+    full_ok = verdict(
+        "all outputs, real-time factor (median)",
+        60.0 / statistics.median(full),
+        8.0,
+        False,
+        "x",
+    )
+    bare_ok = verdict(
+        "no video, no Rerun, real-time factor (median)",
+        60.0 / statistics.median(bare),
+        12.0,
+        False,
+        "x",
+    )
+    cold_ok = args.skip_cold or verdict(
+        "cold run, wall (median)", statistics.median(cold), 15.0, True, " s"
+    )
+    if not (paper_ok and full_ok and bare_ok and cold_ok) and not args.no_bounds:
+        print("bounds under the floors missed (benchmarks/floor_bounds.py):", flush=True)
+        sys.path.insert(0, str(HERE))
+        import floor_bounds
+
+        with tempfile.TemporaryDirectory() as d:
+            if not paper_ok:
+                floor_bounds.paper_bounds(args.repeat, Path(d))
+            if not (full_ok and bare_ok):
+                floor_bounds.camera_bounds(args.repeat, Path(d))
+            if not cold_ok:
+                floor_bounds.cold_bounds(args.repeat, Path(d))
+    return rss_bare, rss_all
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--long", action="store_true", help="also the 600 s memory runs")
+    p.add_argument(
+        "--long-only",
+        action="store_true",
+        help="only the memory runs: 60 s and 600 s, each without and with the outputs",
+    )
     p.add_argument("--skip-cold", action="store_true")
     p.add_argument("--no-bounds", action="store_true", help="no bounds for missed floors")
     args = p.parse_args()
@@ -193,21 +304,6 @@ def main() -> None:
         f"times are whole processes (min / median / max); {load()}"
     )
     try:
-        if not args.skip_cold:
-
-            def cold_env(i):
-                d = cache.with_name(f"{cache.name}-cold-{i}")
-                shutil.rmtree(d, ignore_errors=True)
-                return {**os.environ, "NUMBA_CACHE_DIR": str(d)}
-
-            cold, _, _ = series(
-                "cold: wmrlab run (60 s, all outputs)",
-                lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
-                args.repeat,
-                cold_env,
-                simulated=60.0,
-                compiles=True,
-            )
         # Fill the warm cache (all code paths the runs below use).
         timed(
             [
@@ -236,93 +332,32 @@ def main() -> None:
         )
         shutil.rmtree("/tmp/wmrlab-warm-p" + str(os.getpid()), ignore_errors=True)
         shutil.rmtree("/tmp/wmrlab-warm-" + str(os.getpid()), ignore_errors=True)
-        paper, _, _ = series(
-            "warm: run paper-round-rectangle asmdc disturbed",
-            lambda tmp: [
-                *wmrlab,
-                "run",
-                "paper-round-rectangle",
-                "--controller",
-                "asmdc",
-                "--condition",
-                "disturbed",
-                "--out",
-                str(tmp / "o"),
-                "--quiet",
-            ],
-            args.repeat,
-            lambda i: warm_env,
-            compiles=False,
-        )
-        naive, _, _ = series(
-            "naive scalar numpy loop, same 40 s run",
-            lambda tmp: [sys.executable, str(HERE / "naive_loop.py")],
-            args.repeat,
-        )
-        paper_ok = verdict(
-            "paper run / naive loop (medians)",
-            statistics.median(paper) / statistics.median(naive),
-            1.2,
-            at_most=True,
-        )
-        full, _, rss_all = series(
-            "warm: wmrlab run (60 s, all outputs)",
-            lambda tmp: [*wmrlab, "run", "--out", str(tmp / "o"), "--quiet"],
-            args.repeat,
-            lambda i: warm_env,
-            simulated=60.0,
-            compiles=False,
-        )
-        bare, _, rss_bare = series(
-            "warm: wmrlab run --no-video --no-rerun (60 s)",
-            lambda tmp: [
-                *wmrlab,
-                "run",
-                "--no-video",
-                "--no-rerun",
-                "--out",
-                str(tmp / "o"),
-                "--quiet",
-            ],
-            args.repeat,
-            lambda i: warm_env,
-            simulated=60.0,
-            compiles=False,
-        )
-        full_ok = verdict(
-            "all outputs, real-time factor (median)",
-            60.0 / statistics.median(full),
-            8.0,
-            False,
-            "x",
-        )
-        bare_ok = verdict(
-            "no video, no Rerun, real-time factor (median)",
-            60.0 / statistics.median(bare),
-            12.0,
-            False,
-            "x",
-        )
-        cold_ok = args.skip_cold or verdict(
-            "cold run, wall (median)", statistics.median(cold), 15.0, True, " s"
-        )
-        if not (paper_ok and full_ok and bare_ok and cold_ok) and not args.no_bounds:
-            print("bounds under the floors missed (benchmarks/floor_bounds.py):", flush=True)
-            sys.path.insert(0, str(HERE))
-            import floor_bounds
-
-            with tempfile.TemporaryDirectory() as d:
-                if not paper_ok:
-                    floor_bounds.paper_bounds(args.repeat, Path(d))
-                if not (full_ok and bare_ok):
-                    floor_bounds.camera_bounds(args.repeat, Path(d))
-                if not cold_ok:
-                    floor_bounds.cold_bounds(args.repeat, Path(d))
+        if args.long_only:
+            rss_bare = rss_all = None
+            args.long = True
+        else:
+            rss_bare, rss_all = timing_floors(args, wmrlab, warm_env, cache)
         if args.long:
             for label, flags, rss60 in (
                 ("--no-video --no-rerun", ["--no-video", "--no-rerun"], rss_bare),
                 ("all outputs", [], rss_all),
             ):
+                if rss60 is None:
+                    _, _, rss60 = series(
+                        f"warm: 60 s run, {label}",
+                        lambda tmp, flags=flags: [
+                            *wmrlab,
+                            "run",
+                            *flags,
+                            "--out",
+                            str(tmp / "o"),
+                            "--quiet",
+                        ],
+                        1,
+                        lambda i: warm_env,
+                        simulated=60.0,
+                        compiles=False,
+                    )
                 peaks: dict = {}
                 _, _, rss600 = series(
                     f"warm: 600 s run, {label}",

@@ -55,7 +55,10 @@ COMMANDS = {
 
 
 def load() -> str:
-    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+    text = "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+    if sys.dont_write_bytecode:  # every process then compiles every module it imports
+        text += "; no bytecode cache (PYTHONDONTWRITEBYTECODE)"
+    return text
 
 
 def once(cmd: list[str], env: dict) -> tuple[float, float, float]:
