@@ -17,6 +17,15 @@ them) goes through :class:`OutputFolder`:
 
 Default folder names are built with :func:`safe_name`, which keeps them a single path component
 (no separators, no ``..``), so a scenario name cannot steer them outside ``runs/``.
+
+Symbolic links: wmrlab never makes one, so a link in a folder it writes was put there by
+someone else, and nothing is written through it. A staged folder is fresh and private (mode
+0700), and its commit refuses a link found in it; a folder written in place (a sweep's) is
+written with :class:`SafeFolder`, which refuses links and writes every file through a
+temporary file and a rename relative to the folder's open descriptor.
+
+Mount points: a target that is a mount point cannot be renamed, so the two-rename commit
+cannot replace it; it is refused before anything runs (:func:`check_path`).
 """
 
 from __future__ import annotations
@@ -27,6 +36,7 @@ import os
 import re
 import shutil
 import signal
+import stat
 import tempfile
 import threading
 import time
@@ -94,6 +104,42 @@ def check_path(out: Path, raw: str, flag: str, expected: str) -> None:
         raise OutputError(f"{flag} {raw!r} exists and is not a folder")
 
 
+def is_mount_point(path: Path) -> bool:
+    """Whether ``path`` is a mount point (a file system of its own, or a bind mount)."""
+    try:
+        if os.path.ismount(path):
+            return True
+        real = os.path.realpath(path)
+        with open("/proc/self/mountinfo", encoding="utf-8", errors="replace") as fh:
+            # Field 5 is the mount point, with spaces and the like escaped as octal.
+            points = {line.split()[4] for line in fh if len(line.split()) > 4}
+    except OSError:
+        return False
+    return _mountinfo_escape(real) in points
+
+
+def _mountinfo_escape(path: str) -> str:
+    return "".join(f"\\{ord(c):03o}" if c in " \t\n\\" else c for c in path)
+
+
+def check_writable(folder: Path, raw: str, flag: str) -> None:
+    """Raise :class:`OutputError` naming the folder if files cannot be made in ``folder``
+    (a read-only file system, no permission); a folder that does not exist yet is judged by
+    its nearest existing parent."""
+    probe = folder
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise OutputError(f"{flag} {raw!r}: {str(probe)!r} is not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        try:
+            read_only = os.statvfs(probe).f_flag & os.ST_RDONLY
+        except OSError:
+            read_only = False
+        why = "a read-only file system" if read_only else "no permission to write there"
+        raise OutputError(f"{flag} {raw!r}: folder {str(probe)!r} is not writable ({why})")
+
+
 def is_marked(folder: Path, command: str) -> bool:
     """Whether ``folder`` carries :data:`MARKER` naming ``command``."""
     data = _marker(folder)
@@ -111,6 +157,11 @@ def _listing(folder: Path) -> list[str]:
         for f in files:
             out.append((rel / f).as_posix())
     return sorted(out)
+
+
+def _links(folder: Path) -> list[str]:
+    """The symbolic links under ``folder`` (not followed), relative, sorted."""
+    return sorted(p for p in _listing(folder) if (folder / p.rstrip("/")).is_symlink())
 
 
 def foreign_entries(folder: Path) -> list[str]:
@@ -141,6 +192,7 @@ def signals_deferred():
 
 
 def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, killed and not yet reaped, does not)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -149,17 +201,22 @@ def _pid_alive(pid: int) -> bool:
         return True
     except (OverflowError, ValueError):
         return False
-    return True
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True
+    return state not in ("Z", "X")
 
 
-def remove_stale_staging(parent: Path, name: str) -> list[Path]:
-    """Remove the staging folders ``parent/.name-*`` of earlier runs whose process is gone.
+def remove_stale_staging(parent: Path, name: str | None) -> list[Path]:
+    """Remove the staging folders ``parent/.name-*`` (any name with None) of earlier runs
+    whose process is gone.
 
     Only folders that carry :data:`STAGING_MARKER` with a dead process id are removed; returns
     them."""
     removed = []
     try:
-        candidates = list(parent.glob(f".{glob_escape(name)}-*"))
+        candidates = list(parent.glob(".*-*" if name is None else f".{glob_escape(name)}-*"))
     except OSError:
         return removed
     for folder in candidates:
@@ -218,6 +275,14 @@ class OutputFolder:
             raise OutputError(
                 f"{self.flag} {self.raw!r} does not name a new folder, expected e.g. runs/NAME"
             )
+        if out.is_dir() and is_mount_point(out):
+            # The commit renames the target aside and the staging folder into place: a mount
+            # point cannot be renamed, so it is refused before anything runs.
+            raise OutputError(
+                f"{self.flag} {self.raw!r} is a mount point, which cannot be replaced; expected "
+                f"a new folder, e.g. {str(out / 'run')!r} inside it"
+            )
+        check_writable(out.parent, self.raw, self.flag)
         if out.is_dir() and _nonempty(out):
             if not self.force:
                 raise OutputError(
@@ -254,8 +319,17 @@ class OutputFolder:
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=parent))
         try:
             _write_json(tmp / STAGING_MARKER, {"pid": os.getpid(), "created": time.time()})
-            yield tmp
-            self._commit(tmp)
+            try:
+                yield tmp
+                self._commit(tmp)
+            except OSError as exc:
+                if isinstance(exc, OutputError) or exc.filename:
+                    raise
+                # A full disk or a file system turned read-only: no file name in the error.
+                raise OutputError(
+                    f"{self.flag} {self.raw!r}: writing the output failed "
+                    f"({exc.strerror or exc}); nothing was written"
+                ) from None
         finally:
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
@@ -264,6 +338,12 @@ class OutputFolder:
         self.check()  # the target may have changed while the command ran
         out = self.out
         (tmp / STAGING_MARKER).unlink()
+        links = _links(tmp)
+        if links:
+            raise OutputError(
+                f"{self.flag} {self.raw!r}: {links[0]!r} in the staged output is a symbolic "
+                "link, which wmrlab never makes; refusing to commit it"
+            )
         mark_output(tmp, self.command)
         old = None
         with signals_deferred():
@@ -300,3 +380,141 @@ def _nonempty(folder: Path) -> bool:
 
 def _write_json(path: Path, data: dict) -> None:
     path.write_text(json.dumps(data) + "\n", encoding="utf-8")
+
+
+class SafeFolder:
+    """A folder written in place (a sweep's), never through a symbolic link.
+
+    The folder is opened once (``O_NOFOLLOW``: it may not be a link itself) and every file is
+    made relative to that descriptor: written to a fresh hidden temporary name (``O_EXCL``,
+    so not through anything already there) and renamed onto its name. A name that is a link
+    (put there by someone else: wmrlab makes none) is refused with :class:`OutputError`; a
+    link appearing in the instant between that check and the rename would itself be replaced,
+    its target untouched. Sub-folders are opened the same way (:meth:`sub`).
+
+    Parameters
+    ----------
+    folder : Path
+        An existing folder.
+    """
+
+    def __init__(self, folder: Path, _fd: int | None = None):
+        self.path = Path(folder)
+        if _fd is None:
+            try:
+                _fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
+            except OSError as exc:
+                raise self._refused(self.path, exc) from None
+        self.fd = _fd
+
+    @staticmethod
+    def _refused(path: Path, exc: OSError) -> OSError:
+        if os.path.islink(path):
+            return OutputError(
+                f"{str(path)!r} is a symbolic link, which wmrlab did not make; refusing to "
+                "write through it"
+            )
+        return OSError(exc.errno, exc.strerror, str(path))
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _check_not_link(self, name: str) -> None:
+        try:
+            st = os.stat(name, dir_fd=self.fd, follow_symlinks=False)
+        except FileNotFoundError:
+            return
+        if stat.S_ISLNK(st.st_mode):
+            raise OutputError(
+                f"{str(self.path / name)!r} is a symbolic link, which wmrlab did not make; "
+                "refusing to write through it or replace it"
+            )
+
+    def sub(self, name: str) -> SafeFolder:
+        """The sub-folder ``name`` (made if missing), opened the same way."""
+        self._check_not_link(name)
+        try:
+            os.mkdir(name, dir_fd=self.fd)
+        except FileExistsError:
+            pass
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(self.path / name)) from None
+        try:
+            fd = os.open(name, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW, dir_fd=self.fd)
+        except OSError as exc:
+            raise self._refused(self.path / name, exc) from None
+        return SafeFolder(self.path / name, fd)
+
+    @contextlib.contextmanager
+    def open(self, name: str, mode: str = "wb"):
+        """A new file object for ``name`` (``"wb"`` or ``"w"``): written to a temporary name,
+        renamed onto ``name`` when the block ends without an exception, removed otherwise."""
+        if "/" in name or name in ("", ".", ".."):
+            raise ValueError(f"{name!r} is not a file name")
+        self._check_not_link(name)
+        tmp = f".{name}.{os.getpid()}.{os.urandom(4).hex()}.tmp"
+        flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW
+        try:
+            fd = os.open(tmp, flags, 0o644, dir_fd=self.fd)
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(self.path / name)) from None
+        try:
+            with os.fdopen(fd, mode, encoding="utf-8" if "b" not in mode else None) as fh:
+                yield fh
+            self._check_not_link(name)
+            os.replace(tmp, name, src_dir_fd=self.fd, dst_dir_fd=self.fd)
+        except BaseException as exc:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp, dir_fd=self.fd)
+            if isinstance(exc, OSError) and not isinstance(exc, OutputError) and not exc.filename:
+                raise OSError(exc.errno, exc.strerror, str(self.path / name)) from None
+            raise
+
+    def write_bytes(self, name: str, data: bytes) -> None:
+        with self.open(name, "wb") as fh:
+            fh.write(data)
+
+    def write_text(self, name: str, text: str) -> None:
+        self.write_bytes(name, text.encode("utf-8"))
+
+    def unlink(self, name: str) -> None:
+        """Remove the file ``name`` (a regular file this folder's command wrote; never a
+        link or a folder)."""
+        self._check_not_link(name)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(name, dir_fd=self.fd)
+
+    def files(self, pattern: str) -> list[str]:
+        """Names of the regular files (not links) matching the glob ``pattern``, sorted."""
+        import fnmatch
+
+        out = []
+        with os.scandir(self.fd) as it:
+            for entry in it:
+                if fnmatch.fnmatchcase(entry.name, pattern) and entry.is_file(
+                    follow_symlinks=False
+                ):
+                    out.append(entry.name)
+        return sorted(out)
+
+
+def links_in(folder: Path, names: list[str]) -> list[str]:
+    """The symbolic links among ``folder``'s entries ``names`` and, for those that are folders,
+    their direct entries; relative paths, sorted."""
+    found = []
+    for name in names:
+        path = folder / name
+        if path.is_symlink():
+            found.append(name)
+        elif path.is_dir():
+            with os.scandir(path) as it:
+                found += [f"{name}/{e.name}" for e in it if e.is_symlink()]
+    return sorted(found)

@@ -14,6 +14,11 @@ Layout of ``DIR``:
   when an invocation ends (normally or by Ctrl-C); the part files it holds are then removed.
 - ``summary.md``, ``plots/*.png`` (:mod:`wmrlab.experiments.studies.sweep.summary`),
   ``runs/RUN_ID/`` with ``--keep-runs``.
+
+The folder is written in place (it is resumed), so every file goes through
+:class:`~wmrlab.experiments.outputs.folder.SafeFolder`: a temporary file and a rename, never
+through a symbolic link; a folder holding a link where one of these files or folders goes is
+refused before anything runs (:func:`check_folder`).
 """
 
 from __future__ import annotations
@@ -27,12 +32,31 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from wmrlab.experiments.outputs.folder import MARKER, OutputError, check_path, is_marked
+from wmrlab.experiments.outputs.folder import (
+    MARKER,
+    OutputError,
+    SafeFolder,
+    check_path,
+    check_writable,
+    is_marked,
+    links_in,
+)
 from wmrlab.experiments.studies.sweep.spec import Sweep, canonical_json
 
 COMMAND = "sweep"
 FIXED_BEFORE = ("run_id",)
 FIXED_AFTER = ("controller", "seed", "condition", "outcome", "wall_time", "error")
+#: What a sweep writes in its folder (folders: their entries are checked for links too).
+OWN_ENTRIES = (
+    MARKER,
+    "sweep.toml",
+    "results.parquet",
+    "results.csv",
+    "summary.md",
+    "plots",
+    "parts",
+    "runs",
+)
 
 
 def _is_sweep_output(folder: Path) -> bool:
@@ -43,8 +67,16 @@ def check_folder(out: Path, raw: str, flag: str = "--out") -> bool:
     """Raise OutputError unless a sweep may write ``out``: a new or empty folder, or a previous
     sweep output (resumed). Returns whether it is a previous sweep output."""
     check_path(out, raw, flag, "a sweep folder")
+    check_writable(out, raw, flag)
     if out.is_dir():
         if _is_sweep_output(out):
+            links = links_in(out, list(OWN_ENTRIES))
+            if links:
+                raise OutputError(
+                    f"{flag} {raw!r}: {links[0]!r} is a symbolic link, which `wmrlab sweep` "
+                    "did not make; refusing to write through it or replace it (remove it, or "
+                    "use another --out)"
+                )
             return True
         with os.scandir(out) as it:
             if any(True for _ in it):
@@ -78,17 +110,6 @@ def _stored_digest(folder: Path) -> str | None:
         return None
 
 
-def _atomic_write(path: Path, write) -> None:
-    """``write(tmp_path)`` then rename onto ``path``: readers see the old file or the new."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def _value_kind(values: list) -> str:
     if all(isinstance(v, bool) for v in values):
         return "bool"
@@ -119,24 +140,43 @@ class ResultStore:
         }
         self._specs = {r.run_id: r for r in sweep.runs}
         self._n = 0
+        self._dir: SafeFolder | None = None
+        self._parts_dir: SafeFolder | None = None
 
     # -- setup --------------------------------------------------------------------------------
+    def _folders(self) -> tuple[SafeFolder, SafeFolder]:
+        """The sweep folder and its ``parts/``, made and opened on first use."""
+        if self._dir is None:
+            try:
+                self.folder.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise OSError(exc.errno, exc.strerror, str(self.folder)) from None
+            self._dir = SafeFolder(self.folder)
+            self._parts_dir = self._dir.sub("parts")
+        return self._dir, self._parts_dir
+
     def open(self) -> None:
         """Make the folder, write its marker and the copy of the sweep file."""
-        self.parts.mkdir(parents=True, exist_ok=True)
+        folder, _ = self._folders()
         marker = {"command": COMMAND, "created": time.time(), "sweep": self.sweep.digest}
-        _atomic_write(
-            self.folder / MARKER,
-            lambda p: p.write_text(json.dumps(marker) + "\n", encoding="utf-8"),
-        )
-        text = self.sweep.path.read_text(encoding="utf-8")
-        _atomic_write(self.folder / "sweep.toml", lambda p: p.write_text(text, encoding="utf-8"))
+        folder.write_text(MARKER, json.dumps(marker) + "\n")
+        folder.write_text("sweep.toml", self.sweep.text)
+
+    def close(self) -> None:
+        """Close the folder's descriptors (idempotent)."""
+        for d in (self._parts_dir, self._dir):
+            if d is not None:
+                d.close()
+        self._dir = self._parts_dir = None
 
     # -- rows ---------------------------------------------------------------------------------
     def _part_files(self) -> list[Path]:
-        if not self.parts.is_dir():
+        """The part files: regular files only (a link there is not ours)."""
+        if not self.parts.is_dir() or self.parts.is_symlink():
             return []
-        return sorted(p for p in self.parts.glob("part-*.parquet") if p.is_file())
+        return sorted(
+            p for p in self.parts.glob("part-*.parquet") if p.is_file() and not p.is_symlink()
+        )
 
     def read(self) -> pa.Table | None:
         """Every recorded row (results.parquet and part files), one per run id, or None."""
@@ -220,7 +260,9 @@ class ResultStore:
         table = self._table(rows)
         self._n += 1
         name = f"part-{time.time_ns():020d}-{os.getpid()}-{self._n:06d}.parquet"
-        _atomic_write(self.parts / name, lambda p: pq.write_table(table, p))
+        _, parts = self._folders()
+        with parts.open(name) as fh:
+            pq.write_table(table, fh)
 
     def consolidate(self, csv: bool = False) -> pa.Table | None:
         """Rewrite results.parquet (and results.csv) with every row; remove the part files it
@@ -229,9 +271,27 @@ class ResultStore:
         table = self.read()
         if table is None:
             return None
-        _atomic_write(self.folder / "results.parquet", lambda p: pq.write_table(table, p))
+        folder, parts_dir = self._folders()
+        with folder.open("results.parquet") as fh:
+            pq.write_table(table, fh)
         if csv:
-            _atomic_write(self.folder / "results.csv", lambda p: pacsv.write_csv(table, p))
+            with folder.open("results.csv") as fh:
+                write_csv(table, fh)
         for p in parts:
-            p.unlink(missing_ok=True)
+            parts_dir.unlink(p.name)
         return table
+
+
+def write_csv(table: pa.Table, fh) -> None:
+    """``table`` as CSV: strict (a missing or not-finite number is an empty cell, never ``nan``
+    or ``inf``); floats in their shortest form that reads back to the same value."""
+    import pyarrow.compute as pc
+
+    cols = {}
+    for name in table.column_names:
+        col = table.column(name)
+        if pa.types.is_floating(col.type):
+            finite = pc.is_finite(col)
+            col = pc.if_else(finite, pc.cast(col, pa.string()), pa.scalar(None, pa.string()))
+        cols[name] = col
+    pacsv.write_csv(pa.table(cols), fh)

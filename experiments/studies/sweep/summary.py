@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wmrlab.experiments.outputs.folder import safe_name
+from wmrlab.experiments.outputs.folder import SafeFolder, safe_name
 
 #: (column, label, unit, scale): the metrics plotted, in the plots' units.
 HEADLINE = (
@@ -60,6 +60,15 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
     cols = {name: table.column(name).to_pylist() for name in table.column_names}
     cols = {k: [v for v, m in zip(vals, mask, strict=True) if m] for k, vals in cols.items()}
     n = int(mask.sum())
+    with SafeFolder(folder) as out, out.sub("plots") as plots_dir:
+        return _write_summary(out, plots_dir, sweep, cols, n, len(ids), plt)
+
+
+def _write_summary(
+    out: SafeFolder, plots_dir: SafeFolder, sweep, cols: dict, n: int, n_sweep: int, plt
+) -> list[Path]:
+    """The plots and summary.md of the ``n`` recorded rows ``cols`` (column -> values) of a
+    sweep of ``n_sweep`` runs."""
     outcome = cols["outcome"]
     controllers = _order(cols["controller"])
     conditions = [c for c in sweep.conditions if c in set(cols["condition"])]
@@ -67,9 +76,13 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
     metrics = [
         m for m in HEADLINE if m[0] in cols and np.isfinite(np.array(cols[m[0]], dtype=float)).any()
     ]
-    plots_dir = folder / "plots"
-    plots_dir.mkdir(exist_ok=True)
     plots: list[Path] = []
+
+    def save(fig, name: str) -> None:
+        with plots_dir.open(name) as fh:
+            fig.savefig(fh, dpi=110, format="png")
+        plt.close(fig)
+        plots.append(plots_dir.path / name)
 
     def values(metric: str, scale: float, **where) -> np.ndarray:
         sel = [i for i in range(n) if all(cols[k][i] == v for k, v in where.items())]
@@ -117,10 +130,7 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
                 fontsize=10,
             )
             fig.tight_layout()
-            path = plots_dir / f"{safe_name(m[0])}--vs--{safe_name(var or 'controller')}.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            plots.append(path)
+            save(fig, f"{safe_name(m[0])}--vs--{safe_name(var or 'controller')}.png")
 
     # -- heat maps for two-key grids -------------------------------------------------------
     if len(variables) == 2:
@@ -167,10 +177,7 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
                     ax.set_title(f"{ctrl}, {cond}", fontsize=9)
             fig.colorbar(im, ax=axes, shrink=0.8, label=label(m))
             fig.suptitle(f"{m[1]}: median over seeds", fontsize=10)
-            path = plots_dir / f"heatmap--{safe_name(m[0])}.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            plots.append(path)
+            save(fig, f"heatmap--{safe_name(m[0])}.png")
 
     # -- summary.md --------------------------------------------------------------------------
     counts: dict[str, int] = {}
@@ -184,7 +191,7 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
         + (", ".join(f"`{p}`" for p in sweep.swept) or "nothing (seeds only)")
         + ".",
         "",
-        f"Runs in this sweep: {len(ids)}; recorded: {n}; "
+        f"Runs in this sweep: {n_sweep}; recorded: {n}; "
         + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items()))
         + ".",
         "",
@@ -223,5 +230,5 @@ def write_summary(folder: Path, sweep, table, ids: set[str]) -> list[Path]:
         lines += ["## Plots", ""]
         lines += [f"![{p.stem}](plots/{p.name})" for p in plots]
         lines.append("")
-    (folder / "summary.md").write_text("\n".join(lines), encoding="utf-8")
+    out.write_text("summary.md", "\n".join(lines))
     return plots
