@@ -27,6 +27,19 @@ def check_number(value, where: str, low=None, high=None, strict_low=False, integ
 #: the run loop's safe-point handler: only the first signal interrupts, later ones are noted so
 #: they cannot break the clean-up).
 signals_received: list[int] = []
+#: Called with the signal number when the first SIGINT / SIGTERM of the process is noted, by
+#: whichever handler receives it (:func:`note_signal`); the CLI registers what the ``wmrlab``
+#: process does then.
+first_signal_hooks: list = []
+
+
+def note_signal(signum: int) -> None:
+    """Record a SIGINT / SIGTERM in :data:`signals_received`; the first one runs
+    :data:`first_signal_hooks`."""
+    signals_received.append(signum)
+    if len(signals_received) == 1:
+        for hook in first_signal_hooks:
+            hook(signum)
 
 
 class Interrupted(KeyboardInterrupt):

@@ -60,7 +60,7 @@ from wmrlab.experiments.sim.tables import (  # noqa: F401  (re-exported: the loo
 )
 
 #: Outcomes of a run, in increasing severity.
-OUTCOMES = ("ok", "failsafe", "left_field", "diverged")
+OUTCOMES = ("ok", "failsafe", "no_command", "left_field", "diverged")
 #: The field the ``left_field`` bound refers to: 3 m x 2.5 m centred on the origin.
 FIELD_HALF = (1.5, 1.25)
 
@@ -563,6 +563,18 @@ def _outcomes(scenario: Scenario, d: _Driver):
         outcomes = [o or "ok" for o, _ in found]
         outcome = outcomes[0]
     stops = d.watchdog.stops if d.watchdog is not None else 0
+    never = getattr(d, "held", ()) is None  # the event loop's robot: nothing ever arrived
+    if never and outcomes[0] in ("ok", "failsafe"):
+        log = d.log
+        lost = sum(1 for a in log.t_arrival if a != a)
+        outcome = outcomes[0] = "no_command"
+        reason = (
+            f"no command reached the robot in the {end.n_done * d.dt:g} s run ({len(log.t_sent)} "
+            f"sent, {lost} lost on the radio, the others not arrived by the end): it was never "
+            "commanded"
+        )
+        t = d.watchdog.first_stop if d.watchdog.first_stop is not None else 0.0
+        return outcome, reason, t, outcomes, stops
     if outcomes[0] == "ok" and stops:
         outcome = outcomes[0] = "failsafe"
         reason = (

@@ -88,7 +88,9 @@ class Radio:
 
 class Watchdog:
     """The robot's own fail-safe: it stops (``stopped`` command) when no new command has
-    reached it for ``timeout`` s (0: never).
+    reached it for ``timeout`` s (0: never). It is armed from the start: the robot boots at
+    t = 0 holding no command (it stands still), and a first command that has not arrived by
+    t = ``timeout`` trips it like any other silence.
 
     Attributes
     ----------
@@ -111,7 +113,7 @@ class Watchdog:
         """The command the robot acts on at t, holding ``held`` (None: none received yet)."""
         if held is not self._last:
             self._last, self._t_rx, self._tripped = held, t, False
-        if self.timeout > 0 and held is not None and t + 1e-12 >= self._t_rx + self.timeout:
+        if self.timeout > 0 and t + 1e-12 >= self._t_rx + self.timeout:
             if not self._tripped:
                 self._tripped = True
                 self.stops += 1
@@ -120,7 +122,7 @@ class Watchdog:
         return held if held is not None else self.stopped
 
     def next_due(self) -> float:
-        """When it would stop the robot if no new command arrives (inf: not armed), s."""
-        if self.timeout > 0 and self._last is not None and not self._tripped:
+        """When it would stop the robot if no new command arrives (inf: off, or tripped), s."""
+        if self.timeout > 0 and not self._tripped:
             return self._t_rx + self.timeout
         return float("inf")

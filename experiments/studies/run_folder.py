@@ -25,7 +25,7 @@ import numpy as np
 
 from wmrlab.control import CONTROLLERS
 from wmrlab.experiments.config.scenario import Scenario
-from wmrlab.experiments.errors import Interrupted, signals_received
+from wmrlab.experiments.errors import Interrupted, note_signal
 from wmrlab.experiments.outputs.background import BackgroundObservers
 from wmrlab.experiments.outputs.tables import (
     TimeseriesWriter,
@@ -145,7 +145,7 @@ def ctrl_c_at_safe_points():
     raised = []
 
     def handler(signum, frame):
-        signals_received.append(signum)
+        note_signal(signum)
         if not event.is_set():
             event.signum = signum
             event.set()
@@ -286,7 +286,7 @@ def _finish_outputs(scenario, folder: Path, observers, result, wall0: float) -> 
 
 
 #: Exit code of ``wmrlab run`` for each outcome (the run folder is written in every case).
-EXIT_CODES = {"ok": 0, "failsafe": 3, "left_field": 4, "diverged": 5}
+EXIT_CODES = {"ok": 0, "failsafe": 3, "left_field": 4, "diverged": 5, "no_command": 6}
 
 
 def summary_line(scenario: Scenario, data: dict) -> str:

@@ -141,7 +141,8 @@ def test_watchdog_stops_after_its_timeout_and_rearms_on_a_new_command():
     stopped = Command(0.0, np.zeros((1, 2)), np.zeros((1, 2)), stop=True)
     wd = Watchdog(0.1, stopped)
     a = Command(0.0, np.ones((1, 2)), np.zeros((1, 2)))
-    assert wd.command(0.0, None) is stopped and wd.next_due() == math.inf
+    # Armed from the start: the robot boots holding no command (it stands still).
+    assert wd.command(0.0, None) is stopped and wd.next_due() == pytest.approx(0.1)
     assert wd.command(0.0, a) is a and wd.next_due() == pytest.approx(0.1)
     assert wd.command(0.0999, a) is a
     assert wd.command(0.1, a) is stopped and wd.command(0.2, a) is stopped
@@ -149,6 +150,12 @@ def test_watchdog_stops_after_its_timeout_and_rearms_on_a_new_command():
     b = Command(0.25, np.ones((1, 2)), np.zeros((1, 2)))
     assert wd.command(0.25, b) is b and wd.next_due() == pytest.approx(0.35)
     assert Watchdog(0.0, stopped).command(100.0, a) is a  # 0: never stops
+    # No first command by t = timeout: that silence trips it too (it used to arm only after
+    # a first command, so a robot that never heard from the host ended "ok").
+    silent = Watchdog(0.1, stopped)
+    assert silent.command(0.05, None) is stopped and silent.stops == 0
+    assert silent.command(0.1, None) is stopped and (silent.stops, silent.first_stop) == (1, 0.1)
+    assert silent.next_due() == math.inf
 
 
 @pytest.mark.slow
