@@ -105,8 +105,69 @@ MAX_IMAGE_PIXELS = 50_000_000
 MAX_IMAGE_SIDE = 20_000
 
 
+def _tiff_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) of the first image of a TIFF or BigTIFF file (its first directory's
+    ImageWidth and ImageLength tags), else None."""
+    order = {b"II": "<", b"MM": ">"}.get(data[:2])
+    if order is None or len(data) < 16:
+        return None
+    (magic,) = struct.unpack(order + "H", data[2:4])
+    big = magic == 43
+    if magic not in (42, 43):
+        return None
+    if big:
+        (ifd,) = struct.unpack(order + "Q", data[8:16])
+        count_fmt, entry_size, head_size = "Q", 20, 8
+    else:
+        (ifd,) = struct.unpack(order + "I", data[4:8])
+        count_fmt, entry_size, head_size = "H", 12, 2
+    if ifd + head_size > len(data):
+        return None
+    (count,) = struct.unpack(order + count_fmt, data[ifd : ifd + head_size])
+    found = {}
+    for k in range(min(count, 4096)):
+        at = ifd + head_size + k * entry_size
+        entry = data[at : at + entry_size]
+        if len(entry) < entry_size:
+            return None
+        tag, kind = struct.unpack(order + "HH", entry[:4])
+        if tag in (256, 257):
+            value = entry[12:20] if big else entry[8:12]
+            fmt = {3: "H", 4: "I", 16: "Q"}.get(kind)
+            if fmt is None:
+                return None
+            (found[tag],) = struct.unpack(order + fmt, value[: struct.calcsize(fmt)])
+    if 256 in found and 257 in found:
+        return found[256], found[257]
+    return None
+
+
+def _webp_size(head: bytes) -> tuple[int, int] | None:
+    """(width, height) of a WebP file (lossy ``VP8``, lossless ``VP8L`` or extended
+    ``VP8X``), else None."""
+    if head[:4] != b"RIFF" or head[8:12] != b"WEBP" or len(head) < 30:
+        return None
+    chunk = head[12:16]
+    if chunk == b"VP8 " and head[23:26] == b"\x9d\x01\x2a":
+        w, h = struct.unpack("<HH", head[26:30])
+        return w & 0x3FFF, h & 0x3FFF
+    if chunk == b"VP8L" and head[20] == 0x2F:
+        (bits,) = struct.unpack("<I", head[21:25])
+        return (bits & 0x3FFF) + 1, ((bits >> 14) & 0x3FFF) + 1
+    if chunk == b"VP8X":
+        w = int.from_bytes(head[24:27], "little") + 1
+        h = int.from_bytes(head[27:30], "little") + 1
+        return w, h
+    return None
+
+
 def image_size_from_header(head: bytes) -> tuple[int, int] | None:
-    """(width, height) from the first bytes of a PNG, JPEG, BMP or PNM file, else None."""
+    """(width, height) from the first bytes of a PNG, JPEG, BMP, PNM, TIFF or WebP file,
+    else None (a TIFF's directory may lie anywhere: pass the whole file for those)."""
+    if head[:2] in (b"II", b"MM"):
+        return _tiff_size(head)
+    if head[:4] == b"RIFF":
+        return _webp_size(head)
     if head[:8] == b"\x89PNG\r\n\x1a\n" and len(head) >= 24:
         return struct.unpack(">II", head[16:24])
     if head[:2] == b"BM" and len(head) >= 26:
@@ -173,20 +234,19 @@ def read_image(path: Path):
         raise OSError(f"image {path} does not exist") from None
     if not data:
         raise OSError(f"image {path} is an empty file")
-    size = image_size_from_header(data[:65536])
-    if size is not None:
-        w, h = size
-        if (
-            w <= 0
-            or h <= 0
-            or w > MAX_IMAGE_SIDE
-            or h > MAX_IMAGE_SIDE
-            or (w * h > MAX_IMAGE_PIXELS)
-        ):
-            raise OSError(
-                f"image {path} is {w}x{h} pixels, expected 1 to {MAX_IMAGE_SIDE} per side and "
-                f"at most {MAX_IMAGE_PIXELS} pixels"
-            )
+    size = image_size_from_header(data if data[:2] in (b"II", b"MM") else data[:65536])
+    if size is None:
+        # Decoding an image whose size is unknown could take any amount of memory.
+        raise OSError(
+            f"cannot read image {path}: not a PNG, JPEG, BMP, PNM, TIFF or WebP file, or its "
+            "header is corrupt"
+        )
+    w, h = size
+    if w <= 0 or h <= 0 or w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE or w * h > MAX_IMAGE_PIXELS:
+        raise OSError(
+            f"image {path} is {w}x{h} pixels, expected 1 to {MAX_IMAGE_SIDE} per side and "
+            f"at most {MAX_IMAGE_PIXELS} pixels"
+        )
     with quiet_stderr() as chatter:
         try:
             image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)

@@ -16,7 +16,7 @@ Units: SI throughout; angles in radians (``start = [x, y, theta]``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 
 from wmrlab.control import (
     ASMDC,
@@ -339,6 +339,16 @@ def _table(value, where: str) -> dict:
 def _build(cls, table: dict, where: str):
     """Construct a config dataclass from a TOML table, naming the key on any error."""
     _check_keys(table, {f.name for f in fields(cls)}, where)
+    required = [
+        f.name
+        for f in fields(cls)
+        if f.default is MISSING and f.default_factory is MISSING and f.init
+    ]
+    missing = [k for k in required if k not in table]
+    if missing:
+        raise ScenarioError(
+            f"{where}: missing key {missing[0]!r}, expected the keys {required} (every one of them)"
+        )
     for key, value in table.items():
         if isinstance(value, list):
             table = {**table, key: tuple(value)}
@@ -574,6 +584,14 @@ def validate(s: Scenario) -> Scenario:
                 f"timing.host_period = {t.host_period!r} must be a whole multiple of "
                 f"timing.control_dt = {t.control_dt!r}"
             )
+    wd = s.safety.watchdog
+    if 0 < wd < t.control_dt:
+        # The robot acts once per control period: a shorter watchdog could never trip.
+        raise ScenarioError(
+            f"safety.watchdog = {wd!r} s is shorter than one control period "
+            f"(timing.control_dt = {t.control_dt!r} s), expected 0 (off) or at least that"
+        )
+    check_name(s.name)
     check_number(s.duration, "duration", 0.0, strict_low=True)
     if s.duration < t.control_dt:
         raise ScenarioError(
@@ -601,6 +619,28 @@ def validate(s: Scenario) -> Scenario:
         raise ScenarioError(_params_without_camera(s.vision_params.file, s.name, s.sensing))
     _check_trajectory(s)
     return s
+
+
+#: Longest scenario name, characters.
+MAX_NAME = 200
+
+
+def check_name(name) -> None:
+    """A scenario name is a line of printable text (it heads figures, summary lines and
+    reports): no control character (a NUL, a line break, a tab), at most :data:`MAX_NAME`
+    characters."""
+    if not isinstance(name, str) or not name.strip():
+        raise ScenarioError(f"name = {name!r} is invalid, expected a non-empty string")
+    if len(name) > MAX_NAME:
+        raise ScenarioError(
+            f"name = {name[:40]!r}... is {len(name)} characters long, expected at most {MAX_NAME}"
+        )
+    if not name.isprintable():
+        bad = next(c for c in name if not c.isprintable())
+        raise ScenarioError(
+            f"name = {name!r} holds the control character {bad!r}, expected one line of "
+            "printable text"
+        )
 
 
 #: Most memory a single run may need for its time series and tables, bytes (about 5,800 s at

@@ -33,7 +33,7 @@ from wmrlab.experiments.errors import ScenarioError, check_number
 from wmrlab.experiments.files import load_toml_file
 from wmrlab.sim_camera.errors import SceneError
 from wmrlab.sim_camera.sensor import SensorSpec
-from wmrlab.vision.camera import Camera, default_camera
+from wmrlab.vision.camera import MAX_FPS, MAX_HEIGHT, MAX_WIDTH, MIN_SIZE, Camera, default_camera
 from wmrlab.vision.camera_file import camera_from_toml
 from wmrlab.vision.errors import VisionError
 from wmrlab.vision.markers import MarkerSpec
@@ -41,6 +41,8 @@ from wmrlab.vision.params import DetectorParams, params_from_toml
 from wmrlab.vision.tracker import TrackerConfig
 
 CAMERA_KEYS = ("width", "height", "fps", "file", "vision_file", "blackout")
+#: Lowest camera frame rate, frames/s (the highest is the camera model's ``MAX_FPS``).
+MIN_FPS = 0.1
 #: Most blackout intervals accepted in ``[camera]``.
 MAX_BLACKOUTS = 100
 #: Shortest tracker prediction sub-step accepted, s (the control period): shorter ones only
@@ -147,12 +149,18 @@ class CameraConfig:
 
     def __post_init__(self) -> None:
         for key, low, high, integer in (
-            ("width", 16, 8192, True),
-            ("height", 16, 8192, True),
-            ("fps", 0.1, 1000.0, False),
+            ("width", MIN_SIZE, MAX_WIDTH, True),
+            ("height", MIN_SIZE, MAX_HEIGHT, True),
+            ("fps", MIN_FPS, MAX_FPS, False),
         ):
             if getattr(self, key) is not None:
                 check_number(getattr(self, key), f"camera.{key}", low, high=high, integer=integer)
+        for key in ("width", "height"):
+            if getattr(self, key) is not None and getattr(self, key) % 2:
+                raise ScenarioError(
+                    f"camera.{key} = {getattr(self, key)!r} is invalid, expected an even number "
+                    "of pixels (the video is H.264 with 4:2:0 chroma)"
+                )
         object.__setattr__(self, "blackout", _blackouts(self.blackout))
         for key in ("file", "vision_file"):
             if not isinstance(getattr(self, key), str):

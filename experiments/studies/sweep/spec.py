@@ -34,7 +34,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,6 +47,14 @@ SWEEP_KEYS = ("base", "condition", "conditions", "duration", "seeds", "set", "gr
 RANDOM_KINDS = ("uniform", "log_uniform", "choice")
 #: At most this many runs in one sweep (a typo such as ``seeds = 1e9`` is refused up front).
 MAX_RUNS = 1_000_000
+#: At most this many configurations (grid points x random draws x conditions): each one's
+#: scenario is built and validated before anything runs, a few milliseconds apiece. Counted
+#: from the lists' lengths, before any is built.
+MAX_CONFIGURATIONS = 10_000
+#: Largest seed: ``results.parquet`` stores seeds as 64-bit signed integers.
+MAX_SEED = 2**63 - 1
+#: Validation reports its progress on stderr from this many configurations on.
+ANNOUNCE_FROM = 500
 
 
 @dataclass(frozen=True)
@@ -89,6 +96,8 @@ class Sweep:
     swept: list[str]  # dotted paths of the grid and random keys, in file order
     runs: list[RunSpec] = field(default_factory=list)
     digest: str = ""  # hash of the file's content (a resumed sweep compares it)
+    text: str = ""  # the file's text (copied into the sweep folder)
+    repeated: int = 0  # runs that random draws asked for again (listed once in ``runs``)
 
 
 def canonical_json(obj) -> str:
@@ -178,23 +187,62 @@ def _seeds(value) -> list[int]:
     if isinstance(value, list):
         if not value:
             raise ScenarioError("seeds = [] is invalid, expected a count >= 1 or a list of seeds")
-        seeds = [int(check_number(v, f"seeds[{i}]", 0, integer=True)) for i, v in enumerate(value)]
+        if len(value) > MAX_RUNS:
+            raise ScenarioError(f"seeds lists {len(value)} seeds, expected at most {MAX_RUNS}")
+        seeds = [
+            int(check_number(v, f"seeds[{i}]", 0, integer=True, high=MAX_SEED))
+            for i, v in enumerate(value)
+        ]
         if len(set(seeds)) != len(seeds):
-            raise ScenarioError(f"seeds = {value!r} has repeated seeds")
+            raise ScenarioError(f"seeds = {_short(value)} has repeated seeds")
         return seeds
     n = int(check_number(value, "seeds", 1, integer=True, high=MAX_RUNS))
     return list(range(n))
 
 
+def _short(value, limit: int = 200) -> str:
+    """``repr(value)``, cut to ``limit`` characters (an error message stays one short line)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[: limit - 5]}...{text[-1]}"
+
+
+def _same_number(value):
+    """``value`` with integers as floats, recursively (``2`` and ``2.0`` are one value)."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, int):
+        return float(value)
+    if isinstance(value, list):
+        return [_same_number(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _same_number(v) for k, v in value.items()}
+    return value
+
+
 def _grid(table) -> dict:
     if not isinstance(table, dict):
-        raise ScenarioError(f"grid = {table!r} is invalid, expected a table of key = [values]")
+        raise ScenarioError(
+            f"grid = {_short(table)} is invalid, expected a table of key = [values]"
+        )
     grid = _flatten_keys(table, "grid")
     for path, values in grid.items():
         if not isinstance(values, list) or not values:
             raise ScenarioError(
-                f"grid.{path} = {values!r} is invalid, expected a non-empty list of values"
+                f"grid.{path} = {_short(values)} is invalid, expected a non-empty list of values"
             )
+        if len(values) > MAX_CONFIGURATIONS:
+            raise ScenarioError(
+                f"grid.{path} lists {len(values)} values, expected at most {MAX_CONFIGURATIONS}"
+            )
+        seen: dict[str, int] = {}
+        for i, v in enumerate(values):
+            key = canonical_json(_same_number(v))
+            if key in seen:
+                raise ScenarioError(
+                    f"grid.{path}: value {_short(v)} is listed twice (items {seen[key]} and "
+                    f"{i}), expected distinct values (each would be the same runs)"
+                )
+            seen[key] = i
     return grid
 
 
@@ -204,9 +252,11 @@ def _random_values(table, grid: dict) -> tuple[list[str], list[dict]]:
         raise ScenarioError(f"random = {table!r} is invalid, expected a table")
     table = dict(table)
     count = int(
-        check_number(table.pop("count", None), "random.count", 1, integer=True, high=MAX_RUNS)
+        check_number(
+            table.pop("count", None), "random.count", 1, integer=True, high=MAX_CONFIGURATIONS
+        )
     )
-    seed = int(check_number(table.pop("seed", 0), "random.seed", 0, integer=True))
+    seed = int(check_number(table.pop("seed", 0), "random.seed", 0, integer=True, high=MAX_SEED))
     specs = _flatten_keys(table, "random")
     rng = np.random.default_rng(seed)
     draws: list[dict] = [{} for _ in range(count)]
@@ -247,27 +297,25 @@ def _random_values(table, grid: dict) -> tuple[list[str], list[dict]]:
     return list(specs), draws
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Read a sweep file, build and validate every run's scenario (nothing runs)."""
+def load_sweep(path: str | Path, announce=None) -> Sweep:
+    """Read a sweep file, build and validate every run's scenario (nothing runs).
+
+    ``announce(line)``, if given, is called once before a validation of
+    :data:`ANNOUNCE_FROM` configurations or more (it takes seconds)."""
+    from wmrlab.experiments.files import load_toml_file
+
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(f"sweep file {str(path)!r} does not exist")
+    text, data = load_toml_file(path, "sweep file")
     try:
-        text = path.read_text(encoding="utf-8")
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(f"{path}: not a UTF-8 text file") from None
-    try:
-        sweep = _expand(path, data)
+        sweep = _expand(path, data, announce)
     except ScenarioError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
     sweep.digest = _digest(data)
+    sweep.text = text
     return sweep
 
 
-def _expand(path: Path, data: dict) -> Sweep:
+def _expand(path: Path, data: dict, announce=None) -> Sweep:
     for key in data:
         if key not in SWEEP_KEYS:
             raise ScenarioError(f"unknown key {key!r}, expected one of {list(SWEEP_KEYS)}")
@@ -307,12 +355,25 @@ def _expand(path: Path, data: dict) -> Sweep:
     base_dict = base.to_dict()
     if "duration" in data:
         base_dict["duration"] = check_number(data["duration"], "duration", 0, strict_low=True)
-    points = [dict(zip(grid, combo, strict=True)) for combo in itertools.product(*grid.values())]
-    n_runs = len(points) * len(draws) * len(conditions) * len(seeds)
+    # Counted from the lists' lengths: nothing is built for a sweep that is refused.
+    n_configs = math.prod(len(v) for v in grid.values()) * len(draws) * len(conditions)
+    if n_configs > MAX_CONFIGURATIONS:
+        raise ScenarioError(
+            f"the sweep has {n_configs} configurations (grid points x random draws x "
+            f"conditions), expected at most {MAX_CONFIGURATIONS}"
+        )
+    n_runs = n_configs * len(seeds)
     if n_runs > MAX_RUNS:
-        raise ScenarioError(f"the sweep has {n_runs} runs, expected at most {MAX_RUNS}")
+        raise ScenarioError(
+            f"the sweep has {n_runs} runs ({n_configs} configurations x {len(seeds)} seeds), "
+            f"expected at most {MAX_RUNS}"
+        )
+    if announce is not None and n_configs >= ANNOUNCE_FROM:
+        announce(f"validating the {n_configs} configurations of {path} ...")
+    points = [dict(zip(grid, combo, strict=True)) for combo in itertools.product(*grid.values())]
 
     sweep = Sweep(path, base_name, conditions, seeds, [*grid, *random_keys])
+    first_of: dict[str, dict] = {}  # run id -> the values that gave it
     for point in points:
         for draw in draws:
             values = {**point, **draw}
@@ -328,6 +389,20 @@ def _expand(path: Path, data: dict) -> Sweep:
                 config = scenario.to_dict()
                 config.pop("seed")
                 group = _digest(config)
+                if group in first_of:
+                    if random_keys:
+                        # Random draws may repeat (a `choice` among few values): the same
+                        # runs are listed, and run, once.
+                        sweep.repeated += len(seeds)
+                        continue
+                    shown = ", ".join(f"{k} = {v!r}" for k, v in first_of[group].items())
+                    again = ", ".join(f"{k} = {v!r}" for k, v in values.items())
+                    raise ScenarioError(
+                        f"the runs with {again} are the same runs as those with {shown} "
+                        f"(condition {condition!r}): expected grid values that make "
+                        "distinct configurations"
+                    )
+                first_of[group] = values
                 for seed in seeds:
                     config_s = {**config, "seed": seed}
                     sweep.runs.append(
