@@ -7,6 +7,10 @@ DIR holds one run folder per controller (``DIR/<controller>/``, what ``wmrlab ru
 that controller and seed) and ``comparison.png``, ``comparison.csv``, ``comparison.md``; with
 the camera in the loop also ``comparison.mp4`` and ``composite-<controller>.png``
 (:mod:`wmrlab.experiments.studies.compare`). The folder is written whole or not at all.
+
+Exit code: that of ``wmrlab run`` for the most severe outcome among the runs (0 when every run
+ended ``"ok"``; 3 failsafe, 4 left_field, 5 diverged, 6 no_command); the folder is written in
+every case.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from wmrlab.experiments.studies.compare import (
     controller_scenarios,
     parse_controllers,
     run_entries,
+    worst_outcome,
     write_comparison,
 )
 
@@ -78,17 +83,30 @@ def run(args) -> int:
     for row in _summary(entries):
         print(row)
     print(f"-> {out}")
-    return 0
+    # The folder is written in every case; the exit code says how the runs ended: that of
+    # `wmrlab run` for the most severe outcome among them.
+    from wmrlab.experiments.studies.run_folder import EXIT_CODES
+
+    worst = worst_outcome(e.metrics["outcome"] for e in entries)
+    if worst != "ok":
+        failed = [e.label for e in entries if e.metrics["outcome"] != "ok"]
+        print(f"outcome: {worst} (runs not ok: {', '.join(failed)})")
+    return EXIT_CODES[worst]
 
 
 def _summary(entries) -> list[str]:
+    from wmrlab.experiments.studies.compare import fmt_number
+
     out = []
     for e in entries:
         o = e.metrics["overall"]
         last = e.metrics["windows"][-1]
-        out.append(
-            f"{e.label:16s} position RMS {o['position_rms'] * 1000:8.2f} mm overall, "
-            f"{last['position_rms'] * 1000:8.2f} mm in {last['t0']:g}-{last['t1']:g} s; "
-            f"heading RMS {last['heading_rms_deg']:6.2f} deg there"
+        line = (
+            f"{e.label:16s} position RMS {fmt_number(o['position_rms'], 1000):>8s} mm overall, "
+            f"{fmt_number(last['position_rms'], 1000):>8s} mm in {last['t0']:g}-{last['t1']:g} s; "
+            f"heading RMS {fmt_number(last['heading_rms_deg']):>6s} deg there"
         )
+        if e.metrics["outcome"] != "ok":
+            line += f"; {e.metrics['outcome']}"
+        out.append(line)
     return out

@@ -10,6 +10,15 @@ with code 2.
 Signals: Ctrl-C (SIGINT) and SIGTERM stop the command at any moment, imports included, with one
 line on stderr and exit code 130 (SIGINT) or 143 (SIGTERM); outputs are staged, so nothing
 half-written is left. The handlers are installed first thing, before the heavy imports below.
+In the ``wmrlab`` process itself (not a call of :func:`main` from Python):
+
+- from the first signal on, what the command's clean-up prints on stderr (a library's
+  warnings, Dask's tracebacks as its cluster goes) is dropped: the one line is written to the
+  saved stderr;
+- an interrupt swallowed where Python drops exceptions (a ``__del__``, a ``gc.callbacks``
+  hook) is delivered again (:func:`_unraisable`);
+- the process is the "subreaper" of what it starts (Linux), and when it ends every process
+  it started and left is stopped (:func:`_end_descendants`): none outlives the command.
 """
 
 # ruff: noqa: E402  (the signal handlers must be installed before anything heavy is imported)
@@ -19,9 +28,12 @@ import os
 import signal
 import sys
 
+from wmrlab.experiments.errors import first_signal_hooks as _first_signal_hooks
 from wmrlab.experiments.errors import signals_received as _interrupted  # light: no heavy imports
 
 _finishing = [False]  # main() has returned: signals are only noted
+_process = [False]  # this is the `wmrlab` process itself (main() without argv)
+_saved_stderr: list[int] = []  # fd of the real stderr once it is diverted (see _divert_stderr)
 # While the heavy modules are imported a signal is only noted and acted on once they are in:
 # an exception raised in the middle of initialising a compiled extension can abort the
 # interpreter (SIGABRT) instead of unwinding.
@@ -37,16 +49,103 @@ def _on_signal(signum, frame):
     raised there, the interrupt would be printed as "Exception ignored in ..." with a
     traceback and then lost, and the command would run on to its end."""
     if not _interrupted and not _finishing[0] and not _deferring[0] and _in_finalizer(frame):
-        import _thread
-        import threading
-
-        threading.Timer(0.005, _thread.interrupt_main, (signum,)).start()
+        _deliver_again(signum)
         return
     _interrupted.append(signum)
+    if len(_interrupted) == 1:
+        for hook in _first_signal_hooks:
+            hook(signum)
     if len(_interrupted) == 1 and not _finishing[0] and not _deferring[0]:
         from wmrlab.experiments.errors import Interrupted
 
         raise Interrupted(signum)
+
+
+def _deliver_again(signum: int, after=None) -> None:
+    """Deliver ``signum`` to the main thread again a few milliseconds from now (once the event
+    ``after``, if given, is set): a real signal sent to that thread, so that a blocking call
+    there (a ``sleep``) returns early to act on it."""
+    import _thread
+    import threading
+    import time
+
+    main_id = threading.main_thread().ident
+
+    def deliver():
+        if after is not None:
+            after.wait(1.0)
+        time.sleep(0.005)
+        try:
+            signal.pthread_kill(main_id, signum)
+        except (AttributeError, OSError, ValueError):
+            _thread.interrupt_main(signum)
+
+    threading.Thread(target=deliver, daemon=True).start()
+
+
+def _unraisable(hook):
+    """A ``sys.unraisablehook`` for the ``wmrlab`` process: an interrupt raised where Python
+    drops exceptions (a finalizer, a ``gc.callbacks`` hook such as distributed's
+    ``GCDiagnosis``) would be printed as "Exception ignored in ..." and lost, and the command
+    would run on; it is delivered again instead, quietly. Anything else goes to ``hook``."""
+
+    def unraisable(info):
+        from wmrlab.experiments.errors import Interrupted
+
+        if isinstance(info.exc_value, Interrupted) and not _finishing[0]:
+            import threading
+
+            # Not before this hook has returned: a signal raised inside the hook itself would
+            # be dropped too.
+            left = threading.Event()
+            try:
+                if _interrupted and _interrupted[0] == info.exc_value.signum:
+                    _interrupted.pop(0)  # not acted on: the next delivery is the first again
+                _deliver_again(info.exc_value.signum, left)
+            finally:
+                left.set()
+            return
+        if _interrupted:  # clean-up after an interrupt: not news
+            return
+        hook(info)
+
+    return unraisable
+
+
+def _divert_stderr(signum: int = 0) -> None:
+    """In the ``wmrlab`` process, from the first signal on (unless the command is done): fd 2
+    points at /dev/null (what the clean-up prints is dropped) and the real stderr is kept for
+    the one line."""
+    if not _process[0] or _saved_stderr or _finishing[0]:
+        return
+    try:
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+    try:
+        saved = os.dup(2)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 2)
+        os.close(devnull)
+    except OSError:
+        return
+    _saved_stderr.append(saved)
+
+
+def _say(line: str) -> None:
+    """Write the one line of an interrupt: to the real stderr (saved if diverted)."""
+    if _saved_stderr:
+        try:
+            prefix = "\r\033[K" if os.isatty(_saved_stderr[0]) else ""  # over a progress bar
+            os.write(_saved_stderr[0], f"{prefix}{line}\n".encode())
+            return
+        except OSError:
+            pass
+    try:
+        sys.stderr.write(f"{line}\n")
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
 
 
 def _in_finalizer(frame) -> bool:
@@ -73,8 +172,7 @@ def _exit_interrupted(signum: int) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     name = "terminated" if signum == signal.SIGTERM else "interrupted"
     try:
-        sys.stderr.write(f"wmrlab: {name}\n")
-        sys.stderr.flush()
+        _say(f"wmrlab: {name}")
     finally:
         os._exit(128 + signum)
 
@@ -268,10 +366,30 @@ def main(argv: list[str] | None = None) -> int:
     committed by then, and the interpreter's teardown (0.15-0.3 s of freeing numba's and
     OpenCV's objects) would only add time and a moment in which Python has put the default
     handlers back, so that a Ctrl-C would kill the finished command by signal."""
+    if argv is None:
+        _start_process()
     code = _run(argv)
     if argv is None:
         _end_process(code)
     return code
+
+
+def _start_process() -> None:
+    """What the ``wmrlab`` process sets up before its command: see the module docstring."""
+    _process[0] = True
+    _first_signal_hooks.append(_divert_stderr)
+    sys.unraisablehook = _unraisable(sys.unraisablehook)
+    # The multiprocessing resource tracker (started by Dask's workers) inherits these flags: it
+    # reports the semaphores of processes stopped on an interrupt, and still removes them.
+    sys.warnoptions.append("ignore:resource_tracker:UserWarning")
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            PR_SET_CHILD_SUBREAPER = 36
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
 
 
 def _end_process(code: int) -> None:
@@ -288,7 +406,46 @@ def _end_process(code: int) -> None:
     except (OSError, ValueError):
         pass
     _stop_helpers()
+    _end_descendants()
     os._exit(code)
+
+
+#: Seconds a process left at the end of a command that succeeded has to end by itself.
+_LEFTOVER_GRACE = 1.0
+
+
+def _end_descendants() -> None:
+    """Stop every process this one started and that is still there (Linux: found in /proc;
+    orphans of its children are its own, as their subreaper): at once after an interrupt, after
+    :data:`_LEFTOVER_GRACE` s otherwise. The multiprocessing resource tracker is stopped last,
+    the way multiprocessing does it (it removes what the others left)."""
+    if not sys.platform.startswith("linux"):
+        return
+    import time
+
+    from wmrlab.experiments.studies.cluster import (
+        alive,
+        descendants,
+        kill_all,
+        resource_tracker_pids,
+    )
+
+    trackers = resource_tracker_pids()
+    left = {p for p in descendants() - trackers if alive(p)}
+    if left and not _interrupted:
+        deadline = time.monotonic() + _LEFTOVER_GRACE
+        while left and time.monotonic() < deadline:
+            time.sleep(0.01)
+            left = {p for p in left if alive(p)}
+    kill_all(left)
+    if trackers:
+        import threading
+
+        tracker = sys.modules["multiprocessing.resource_tracker"]._resource_tracker
+        stopper = threading.Thread(target=tracker._stop, daemon=True)
+        stopper.start()
+        stopper.join(2.0)
+        kill_all([p for p in trackers if alive(p)])
 
 
 #: The helper processes' modules and what stops the ones they keep (idle by the time a
@@ -329,6 +486,10 @@ def _run(argv: list[str] | None) -> int:
         _deferring[0] = False
         if _interrupted:  # a signal while importing
             return _interrupted_exit(command, Interrupted(_interrupted[0]))
+        bad = next((a for a in args_in if "\x00" in a), None)
+        if bad is not None:  # only from Python: a process's arguments cannot hold one
+            print(f"{command}: error: argument {bad!r} holds a NUL character", file=sys.stderr)
+            return 2
         args = parser.parse_args(args_in)
         if getattr(args, "func", None) is None:
             parser.print_help()
@@ -406,7 +567,7 @@ def _interrupted_exit(command: str, exc: KeyboardInterrupt) -> int:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
     name = "terminated" if signum == signal.SIGTERM else "interrupted"
-    print(f"{command}: {name}", file=sys.stderr)
+    _say(f"{command}: {name}")
     return 128 + signum
 
 

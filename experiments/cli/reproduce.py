@@ -9,6 +9,10 @@ loop, with stroboscopic composites and the tiled video) and the open questions' 
 (:mod:`wmrlab.experiments.studies.reproduce`). The independent jobs run in parallel on a
 ``dask.distributed`` local cluster of single-threaded worker processes. ``--quick``: one seed,
 12 s field runs and coarse sweeps (what CI runs). The folder is written whole or not at all.
+
+Exit code: 0 when every run ended ``"ok"``, else that of ``wmrlab run`` for the most severe
+outcome among the runs (3 failsafe, 4 left_field, 5 diverged, 6 no_command); the claims'
+verdicts (PASS / FAIL) are in REPORT.md and on stdout, not in the exit code.
 """
 
 from __future__ import annotations
@@ -50,9 +54,11 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from wmrlab.experiments.studies.cluster import check_workers, local_cluster
     from wmrlab.experiments.studies.report import reproduce
-    from wmrlab.experiments.studies.reproduce import dask_executor, make_plan
+    from wmrlab.experiments.studies.reproduce import make_plan
 
+    workers = check_workers(args.workers)
     plan = make_plan(args.seeds, args.quick)
     out = args.out
     if out is None:
@@ -60,20 +66,17 @@ def run(args) -> int:
         out = unique_default(Path("runs"), f"{stamp}-reproduce{'-quick' if args.quick else ''}")
     folder = OutputFolder(out, "reproduce", force=args.force)
     folder.check()
-    workers = args.workers or os.cpu_count() or 1
     t0 = time.perf_counter()
 
     def log(line: str) -> None:
         if not args.quiet:
             print(f"[{time.perf_counter() - t0:6.1f} s] {line}", file=sys.stderr, flush=True)
 
-    with folder.staging() as staging:
-        client, cluster = dask_executor(workers)
-        try:
-            checks = reproduce(staging, plan, client, log, workers=workers)
-        finally:
-            client.close()
-            cluster.close()
+    # The cluster is stopped (on an interrupt: its processes killed) before the staging folder
+    # is removed, so that no job of it writes there afterwards.
+    with folder.staging() as staging, local_cluster(workers) as client:
+        checks = reproduce(staging, plan, client, log, workers=workers)
+        outcomes = run_outcomes(staging / "results.json")
     for c in checks:
         print(f"{c.verdict}  claim {c.claim}: {c.text}")
     print(
@@ -81,4 +84,35 @@ def run(args) -> int:
         f"{time.perf_counter() - t0:.0f} s"
     )
     print(f"-> {out / 'REPORT.md'}")
-    return 0
+    # The claims' verdicts are the report's; the exit code says how the runs ended: that of
+    # `wmrlab run` for the most severe outcome among them.
+    from wmrlab.experiments.studies.compare import worst_outcome
+    from wmrlab.experiments.studies.run_folder import EXIT_CODES
+
+    worst = worst_outcome(outcomes)
+    if worst != "ok":
+        n_bad = sum(o != "ok" for o in outcomes)
+        print(f"outcome: {worst} ({n_bad} of {len(outcomes)} runs not ok; see results.json)")
+    return EXIT_CODES[worst]
+
+
+def run_outcomes(path: Path) -> list[str]:
+    """The outcome of every run recorded in a reproduction's ``results.json`` (each job's
+    ``metrics``), in file order."""
+    from wmrlab.experiments.studies.reproduce import load_results
+
+    found: list[str] = []
+
+    def walk(value) -> None:
+        if isinstance(value, dict):
+            if isinstance(value.get("metrics"), dict) and "outcome" in value["metrics"]:
+                found.append(value["metrics"]["outcome"])
+            else:
+                for v in value.values():
+                    walk(v)
+        elif isinstance(value, list | tuple):
+            for v in value:
+                walk(v)
+
+    walk(list(load_results(path).values()))
+    return found

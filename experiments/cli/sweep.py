@@ -70,7 +70,10 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    import sys
+
     from wmrlab.experiments.errors import ScenarioError
+    from wmrlab.experiments.studies.cluster import check_workers
     from wmrlab.experiments.studies.sweep.engine import connect, execute, make_tasks
     from wmrlab.experiments.studies.sweep.results import ResultStore, check_folder, default_folder
     from wmrlab.experiments.studies.sweep.spec import load_sweep
@@ -84,12 +87,21 @@ def run(args) -> int:
         raise ScenarioError(
             "--scheduler '' is invalid, expected an address such as tcp://127.0.0.1:8786"
         )
-    sweep = load_sweep(args.sweep)
+    if args.scheduler is None:
+        check_workers(args.workers)
+    sweep = load_sweep(args.sweep, announce=lambda line: print(line, file=sys.stderr, flush=True))
     out = args.out
     if out is None:
         out = default_folder(Path("runs"), f"sweep-{args.sweep.stem}", sweep.digest)
     resume = check_folder(out, str(out))
     store = ResultStore(out, sweep)
+    try:
+        return _run(args, sweep, out, store, resume, connect, execute, make_tasks)
+    finally:
+        store.close()
+
+
+def _run(args, sweep, out: Path, store, resume: bool, connect, execute, make_tasks) -> int:
     recorded = store.recorded() if resume else {}
     todo = [
         r
@@ -114,14 +126,7 @@ def run(args) -> int:
         else:
             store.open()
     except KeyboardInterrupt:
-        table = store.consolidate(csv=args.format == "csv") if out.is_dir() else None
-        if table is None:
-            print("interrupted before any run was recorded")
-        else:
-            print(
-                f"interrupted: {table.num_rows} results kept in {out / 'results.parquet'}; "
-                "the same command resumes"
-            )
+        _interrupted(args, out, store, keep_dir)
         raise
     table = store.consolidate(csv=args.format == "csv")
     from wmrlab.experiments.studies.sweep.summary import write_summary
@@ -132,3 +137,22 @@ def run(args) -> int:
         print(f"ran {counts.done} runs in {time.perf_counter() - t0:.1f} s, {counts.failed} failed")
     print(f"-> {out / 'results.parquet'}, {out / 'summary.md'} and {len(plots)} plots")
     return 0
+
+
+def _interrupted(args, out: Path, store, keep_dir: str | None) -> None:
+    """Ctrl-C or SIGTERM (the cluster's processes are stopped by now): keep every recorded
+    result in results.parquet, remove what the stopped runs were writing, say what is kept.
+    (Signals after the first are only noted by the CLI's handler: they cannot cut this
+    short.)"""
+    from wmrlab.experiments.outputs.folder import remove_stale_staging
+
+    if keep_dir is not None and Path(keep_dir).is_dir():
+        remove_stale_staging(Path(keep_dir), None)
+    table = store.consolidate(csv=args.format == "csv") if out.is_dir() else None
+    if table is None:
+        print("interrupted before any run was recorded")
+    else:
+        print(
+            f"interrupted: {table.num_rows} results kept in {out / 'results.parquet'}; "
+            "the same command resumes"
+        )

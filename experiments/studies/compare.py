@@ -204,6 +204,24 @@ def metric_rows(entries: list[Entry]) -> list[dict]:
     return rows
 
 
+def worst_outcome(outcomes) -> str:
+    """The most severe of ``outcomes`` (:data:`wmrlab.experiments.sim.loop.OUTCOMES` order;
+    ``"ok"`` for none)."""
+    from wmrlab.experiments.sim.loop import OUTCOMES
+
+    return max(outcomes, key=OUTCOMES.index, default="ok")
+
+
+def csv_cell(value) -> str:
+    """A value as a cell of ``comparison.csv``: floats with up to 10 significant digits, a
+    missing or not-finite number as an empty cell (never ``nan`` or ``inf``)."""
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return f"{value:.10g}" if math.isfinite(value) else ""
+    return str(value)
+
+
 def write_csv(path: Path, rows: list[dict]) -> None:
     with open(path, "w", newline="") as fh:
         writer = csv.DictWriter(
@@ -211,15 +229,23 @@ def write_csv(path: Path, rows: list[dict]) -> None:
         )
         writer.writeheader()
         for row in rows:
-            writer.writerow(
-                {k: (f"{v:.10g}" if isinstance(v, float) else v) for k, v in row.items()}
-            )
+            writer.writerow({k: csv_cell(v) for k, v in row.items()})
 
 
-def _fmt(value: float, scale: float = 1.0, digits: int = 2) -> str:
-    if value is None or not math.isfinite(value):
+#: Beyond this magnitude comparison.md writes a number in exponent form (``1.23e+07``): the
+#: fixed-point form of a diverged run's values is hundreds of digits long.
+FIXED_POINT_MAX = 1e6
+
+
+def fmt_number(value: float, scale: float = 1.0, digits: int = 2) -> str:
+    """``value * scale`` with ``digits`` decimals (in exponent form from
+    :data:`FIXED_POINT_MAX` on), ``"n/a"`` when missing or not finite."""
+    if value is None or not math.isfinite(value * scale):
         return "n/a"
-    return f"{value * scale:.{digits}f}"
+    value = value * scale
+    if abs(value) >= FIXED_POINT_MAX:
+        return f"{value:.{digits + 1}e}"
+    return f"{value:.{digits}f}"
 
 
 def write_markdown(path: Path, entries: list[Entry], rows: list[dict]) -> None:
@@ -235,11 +261,12 @@ def write_markdown(path: Path, entries: list[Entry], rows: list[dict]) -> None:
         "|---|---|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
-        tau = max(r["peak_torque_right"], r["peak_torque_left"])
+        taus = [t for t in (r["peak_torque_right"], r["peak_torque_left"]) if t == t]
+        tau = max(taus) if taus else math.nan  # NaN only if both are
         lines.append(
-            f"| {r['controller']} | {r['window']} | {_fmt(r['position_rms'], 1000)} | "
-            f"{_fmt(r['position_max'], 1000)} | {_fmt(r['heading_rms_deg'])} | "
-            f"{_fmt(r['heading_max_deg'])} | {_fmt(tau)} |"
+            f"| {r['controller']} | {r['window']} | {fmt_number(r['position_rms'], 1000)} | "
+            f"{fmt_number(r['position_max'], 1000)} | {fmt_number(r['heading_rms_deg'])} | "
+            f"{fmt_number(r['heading_max_deg'])} | {fmt_number(tau)} |"
         )
     lines += [
         "",
@@ -249,7 +276,7 @@ def write_markdown(path: Path, entries: list[Entry], rows: list[dict]) -> None:
     for e in entries:
         c = e.metrics["final_adaptive_gains"]
         rel = os.path.relpath(e.folder, path.parent)
-        lines.append(f"| {e.label} | {_fmt(c['c1'])} | {_fmt(c['c2'])} | `{rel}/` |")
+        lines.append(f"| {e.label} | {fmt_number(c['c1'])} | {fmt_number(c['c2'])} | `{rel}/` |")
     if any("vision" in e.metrics for e in entries):
         lines += [
             "",
@@ -259,8 +286,8 @@ def write_markdown(path: Path, entries: list[Entry], rows: list[dict]) -> None:
         for e in entries:
             v = e.metrics.get("vision", {})
             lines.append(
-                f"| {e.label} | {_fmt(v.get('detection_rate', math.nan), 100, 1)} | "
-                f"{_fmt(v.get('position_rmse', math.nan), 1000)} |"
+                f"| {e.label} | {fmt_number(v.get('detection_rate', math.nan), 100, 1)} | "
+                f"{fmt_number(v.get('position_rmse', math.nan), 1000)} |"
             )
     path.write_text("\n".join(lines) + "\n")
 

@@ -83,8 +83,17 @@ class Plan:
     figures: bool = True
 
 
+#: Most seeds a reproduction measures its claims over: the paper runs of each claim are one
+#: vectorised simulation over the seeds, whose time series are kept (about 10 MB per seed).
+MAX_SEEDS = 100
+
+
 def make_plan(n_seeds: int | None = None, quick: bool = False) -> Plan:
     """The default plan (3 seeds, 150 s field runs) or the quick one (1 seed, 12 s)."""
+    if n_seeds is not None and n_seeds > MAX_SEEDS:
+        from wmrlab.experiments.errors import ScenarioError
+
+        raise ScenarioError(f"--seeds {n_seeds} is out of range, expected at most {MAX_SEEDS}")
     if quick:
         n = 1 if n_seeds is None else n_seeds
         return Plan(
@@ -429,36 +438,38 @@ def run_plan(out: Path, plan: Plan, executor, log=print) -> dict:
     return results
 
 
-def dask_executor(workers: int):
-    """A ``dask.distributed`` client on a local cluster of ``workers`` single-threaded
-    processes (the project's way of running independent jobs in parallel)."""
-    import logging
-    import warnings
-
-    from dask.distributed import Client, LocalCluster
-
-    logging.getLogger("distributed").setLevel(logging.ERROR)
-    with warnings.catch_warnings():
-        # Another cluster on the machine holds the default HTTP port: any free one will do.
-        warnings.filterwarnings("ignore", message="Port .* is already in use")
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-            scheduler_port=0,
-        )
-    return Client(cluster), cluster
-
-
 def save_results(path: Path, results: dict) -> None:
     """The numbers behind the report, ``[[key...], value]`` pairs (SI units, as
-    :func:`run_stats` and ``metrics.json``), so the report can be re-read or re-rendered."""
+    :func:`run_stats` and ``metrics.json``), so the report can be re-read or re-rendered.
+
+    Strict JSON: a number that is not finite is ``null`` (a statistic of an empty selection,
+    NaN; an unbounded gain, ``c_max = inf``); :func:`load_results` reads the statistics'
+    nulls back as NaN."""
     import json
 
+    from wmrlab.experiments.files import strict_json
+
     pairs = [[list(k) if isinstance(k, tuple) else [k], v] for k, v in results.items()]
-    path.write_text(json.dumps(pairs, indent=1, allow_nan=True) + "\n")
+    path.write_text(json.dumps(strict_json(pairs), indent=1, allow_nan=False) + "\n")
+
+
+def _nan_for_null(value):
+    if value is None:
+        return math.nan
+    if isinstance(value, dict):
+        return {k: _nan_for_null(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_nan_for_null(v) for v in value]
+    return value
+
+
+def _stats_nan(value):
+    """``value`` (a job's result, or a list of them) with the nulls of its ``stats`` NaN."""
+    if isinstance(value, list):
+        return [_stats_nan(v) for v in value]
+    if isinstance(value, dict) and "stats" in value:
+        return {**value, "stats": _nan_for_null(value["stats"])}
+    return value
 
 
 def load_results(path: Path) -> dict:
@@ -467,7 +478,7 @@ def load_results(path: Path) -> dict:
 
     out = {}
     for key, value in json.loads(path.read_text()):
-        out[tuple(key) if len(key) > 1 else key[0]] = value
+        out[tuple(key) if len(key) > 1 else key[0]] = _stats_nan(value)
     if "adaptation_variants" in out:
         out["adaptation_variants"] = [tuple(v) for v in out["adaptation_variants"]]
         out["adaptation_runs"] = [tuple(v) for v in out["adaptation_runs"]]

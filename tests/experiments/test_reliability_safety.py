@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -178,3 +179,174 @@ def test_reported_lossy_radio_is_failsafe(tmp_path):
     rows = np.loadtxt(tmp_path / "o" / "timeseries.csv", delimiter=",", skiprows=1)
     x, y = rows[:, COLUMNS.index("x")], rows[:, COLUMNS.index("y")]
     assert np.all(np.abs(x) <= 1.5) and np.all(np.abs(y) <= 1.25)  # stayed in the field
+
+
+# -- compare and reproduce say when runs failed; their tables are strict ----------------------
+
+
+def _diverged_entry(label: str):
+    from wmrlab.experiments.outputs.tables import metrics
+    from wmrlab.experiments.studies.compare import Entry
+
+    s = get_scenario("paper-straight")
+    s = s.with_options(kinematic=type(s.kinematic)(k1=1e6, k2=1e6, k3=1e6), controller=label)
+    r = simulate(s, [0])
+    return Entry(label, s, Path(label), metrics(r), r.records[0])
+
+
+def test_comparison_tables_of_diverged_runs_are_strict(tmp_path):
+    """Case 9: comparison.csv held bare nan / inf and comparison.md a 270-digit heading max."""
+    from wmrlab.experiments.studies.compare import metric_rows, write_csv, write_markdown
+
+    entries = [_diverged_entry("smdc"), _diverged_entry("asmdc")]
+    assert math.isnan(entries[0].metrics["overall"]["position_rms"])
+    assert math.isinf(entries[0].metrics["overall"]["position_max"])
+    entries[1].metrics["overall"]["heading_max_deg"] = 1.7e268
+    rows = metric_rows(entries)
+    write_csv(tmp_path / "comparison.csv", rows)
+    write_markdown(tmp_path / "comparison.md", entries, rows)
+    text = (tmp_path / "comparison.csv").read_text()
+    cells = [c for line in text.splitlines()[1:] for c in line.split(",")[2:]]
+    assert not any(c.strip().lower() in ("nan", "inf", "-inf") for c in cells), text
+    assert "" in cells  # a missing number is an empty cell
+    assert all(math.isfinite(float(c)) and len(c) <= 17 for c in cells if c), text
+    md = (tmp_path / "comparison.md").read_text()
+    assert "nan" not in md.lower().replace("n/a", "") and "inf" not in md.lower()
+    assert "1.700e+270" not in md and "1.700e+268" in md  # exponent form, not 270 digits
+    assert max(len(w) for w in md.split()) < 60
+
+
+@pytest.mark.slow
+def test_compare_exits_with_the_worst_outcome_of_its_runs(tmp_path, capsys):
+    """Case 9: `compare` exited 0 when every controller diverged (`run` exits 5)."""
+    path = tmp_path / "s.toml"
+    path.write_text('base = "paper-straight"\nduration = 1.0\n[safety]\nmax_torque = 0.001\n')
+    argv = ["compare", str(path), "--controllers", "smdc,asmdc", "--quiet", "--no-video"]
+    code = main([*argv, "--no-rerun", "--out", str(tmp_path / "o")])
+    assert code == 5
+    assert "outcome: diverged (runs not ok: smdc, asmdc)" in capsys.readouterr().out
+    for label in ("smdc", "asmdc"):
+        assert _strict_load(tmp_path / "o" / label / "metrics.json")["outcome"] == "diverged"
+    assert (tmp_path / "o" / "comparison.csv").is_file()  # written in every case
+
+
+def test_the_worst_outcome_follows_the_documented_severity():
+    from wmrlab.experiments.sim.loop import OUTCOMES
+    from wmrlab.experiments.studies.compare import worst_outcome
+    from wmrlab.experiments.studies.run_folder import EXIT_CODES
+
+    assert OUTCOMES == ("ok", "failsafe", "no_command", "left_field", "diverged")
+    assert worst_outcome([]) == "ok"
+    assert worst_outcome(["ok", "failsafe", "ok"]) == "failsafe"
+    assert worst_outcome(["no_command", "diverged", "left_field"]) == "diverged"
+    assert worst_outcome(["failsafe", "no_command"]) == "no_command"
+    assert EXIT_CODES == {"ok": 0, "failsafe": 3, "left_field": 4, "diverged": 5, "no_command": 6}
+
+
+def test_reproduce_results_json_is_strict_and_reads_back(tmp_path):
+    from wmrlab.experiments.studies.reproduce import load_results, save_results
+
+    results = {
+        ("paper", "x"): [{"seed": 0, "metrics": {"outcome_t": None}, "stats": {"a": math.nan}}],
+        "adaptation_variants": [("law", {"c_max": math.inf}, "text")],
+        "adaptation_runs": [],
+    }
+    save_results(tmp_path / "results.json", results)
+    back = _strict_load(tmp_path / "results.json")
+    assert back[0][1][0]["stats"]["a"] is None
+    again = load_results(tmp_path / "results.json")
+    assert math.isnan(again[("paper", "x")][0]["stats"]["a"])
+    assert again[("paper", "x")][0]["metrics"]["outcome_t"] is None
+
+
+@pytest.mark.slow
+def test_reproduce_exits_with_the_worst_outcome_of_its_runs(tmp_path, monkeypatch):
+    """`reproduce` exited 0 whatever its runs did; its exit code now says when they failed
+    (its claims' verdicts are in REPORT.md, not in the exit code)."""
+    from wmrlab.experiments.cli import reproduce as cli_reproduce
+
+    seen = {}
+
+    def fake(staging, plan, client, log, workers=None):
+        from wmrlab.experiments.studies.reproduce import save_results
+
+        save_results(
+            staging / "results.json",
+            {
+                ("paper", "a"): [{"seed": 0, "metrics": {"outcome": "ok"}, "stats": {}}],
+                ("field", "b"): {"seed": 0, "metrics": {"outcome": "left_field"}, "stats": {}},
+            },
+        )
+        seen["ran"] = True
+        return []
+
+    monkeypatch.setattr("wmrlab.experiments.studies.report.reproduce", fake)
+    code = main(["reproduce", "--quick", "--workers", "1", "--quiet", "--out", str(tmp_path / "o")])
+    assert seen["ran"] and code == 4
+    assert cli_reproduce.run_outcomes(tmp_path / "o" / "results.json") == ["ok", "left_field"]
+
+
+# -- case 10: a robot that never receives a command ----------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "table",
+    [
+        "[radio]\nloss = 0.99\n",  # 29 of 29 commands lost (seed 0)
+        "[radio]\nlatency = 2.0\n",  # every command arrives after the run
+        '[processing]\nmode = "fixed"\nmean = 1.5\n',  # the first pose after the run
+    ],
+    ids=["radio-loss", "radio-latency", "processing-time"],
+)
+def test_a_robot_that_never_hears_from_the_host_is_no_command_exit_6(tmp_path, capsys, table):
+    """Case 10: the run ended "ok", exit 0: the watchdog armed only after a first command."""
+    path = tmp_path / "s.toml"
+    path.write_text(f'base = "field-round-rectangle"\nduration = 1.0\n{table}')
+    argv = ["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--no-video"]
+    assert main([*argv, "--no-rerun"]) == 6
+    m = _strict_load(tmp_path / "o" / "metrics.json")
+    assert m["outcome"] == "no_command" and "no command reached the robot" in m["outcome_reason"]
+    assert m["outcome_t"] == pytest.approx(0.5)  # the watchdog, armed from the start, tripped
+    assert m["watchdog_stops"] == 1
+    assert "outcome: no_command" in capsys.readouterr().out
+    rows = np.loadtxt(tmp_path / "o" / "timeseries.csv", delimiter=",", skiprows=1)
+    cmd = rows[:, [COLUMNS.index("v_c"), COLUMNS.index("omega_c")]]
+    assert np.all(cmd == 0.0)  # never commanded
+
+
+@pytest.mark.slow
+def test_a_late_first_command_trips_the_watchdog_from_the_start(tmp_path):
+    """A first command later than the watchdog is a silence like any other: "failsafe"."""
+    path = tmp_path / "s.toml"
+    path.write_text(
+        'base = "field-round-rectangle"\nduration = 1.0\n[radio]\nlatency = 0.3\njitter = 0.0\n'
+        "[safety]\nwatchdog = 0.2\n"
+    )
+    argv = ["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--no-video"]
+    assert main([*argv, "--no-rerun"]) == 3
+    m = _strict_load(tmp_path / "o" / "metrics.json")
+    assert m["outcome"] == "failsafe" and m["outcome_t"] == pytest.approx(0.2)
+
+
+# -- minor finding: a diverged run's metrics and its time series -----------------------------
+
+
+def test_a_diverged_runs_metrics_cover_the_periods_run_its_series_the_finite_rows(tmp_path):
+    """Documented as intended (docs/safety.md): metrics.json's windows count every period run
+    up to t_end, the non-finite ones that ended the run included (their statistics are then
+    null); timeseries.csv, strict CSV, ends at the last finite row."""
+    from wmrlab.experiments.outputs.tables import metrics, write_metrics, write_timeseries
+
+    s = get_scenario("paper-straight")
+    s = s.with_options(kinematic=type(s.kinematic)(k1=1e6, k2=1e6, k3=1e6))
+    r = simulate(s, [0])
+    write_metrics(tmp_path / "metrics.json", metrics(r))
+    write_timeseries(tmp_path / "timeseries.csv", r)
+    m = _strict_load(tmp_path / "metrics.json")
+    rows = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1, ndmin=2)
+    dt = s.timing.control_dt
+    assert m["outcome"] == "diverged"
+    assert m["overall"]["samples"] == round(m["t_end"] / dt)
+    assert len(rows) < m["overall"]["samples"] and np.isfinite(rows).all()
+    assert m["overall"]["position_rms"] is None and m["overall"]["position_max"] is None

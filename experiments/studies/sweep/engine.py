@@ -15,12 +15,8 @@ task itself.
 from __future__ import annotations
 
 import contextlib
-import logging
-import os
-import signal
 import sys
 import time
-import warnings
 from dataclasses import dataclass
 
 from wmrlab.experiments.errors import ScenarioError
@@ -56,25 +52,6 @@ def make_tasks(
     return tasks
 
 
-@contextlib.contextmanager
-def _sigint_ignored():
-    """Child processes started inside inherit SIGINT ignored: Ctrl-C in the terminal reaches
-    the whole process group, and the local workers must not die with tracebacks before the
-    client has recorded what they finished (the client stops them itself)."""
-    if sys.platform == "win32" or signal.getsignal(signal.SIGINT) is None:
-        yield
-        return
-    try:
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 #: Dask settings of the local cluster (set while it starts: the scheduler and nannies read them,
 #: and each nanny copies them into its worker process). docs/sweep.md says what to set on your
 #: own cluster.
@@ -106,11 +83,15 @@ LOCAL_WORKER_CONFIG = {
 
 @contextlib.contextmanager
 def connect(scheduler: str | None, workers: int | None, worker_config: dict | None = None):
-    """A :class:`distributed.Client`: to ``scheduler``, or to a new local cluster whose workers
-    get ``worker_config`` (Dask settings; None: :data:`LOCAL_WORKER_CONFIG`)."""
-    from distributed import Client, LocalCluster
+    """A :class:`distributed.Client`: to ``scheduler``, or to a new local cluster
+    (:func:`wmrlab.experiments.studies.cluster.local_cluster`: bounded, out of Ctrl-C's reach,
+    stopped at once by an interrupt) whose workers get ``worker_config`` (Dask settings;
+    None: :data:`LOCAL_WORKER_CONFIG`)."""
+    from wmrlab.experiments.studies.cluster import check_workers, local_cluster
 
     if scheduler is not None:
+        from distributed import Client
+
         try:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError, ValueError) as exc:
@@ -120,31 +101,11 @@ def connect(scheduler: str | None, workers: int | None, worker_config: dict | No
         with client:
             yield client
         return
-    import dask
-
-    n = workers or os.cpu_count() or 1
-    with (
-        _sigint_ignored(),
-        warnings.catch_warnings(),
-        dask.config.set(LOCAL_WORKER_CONFIG if worker_config is None else worker_config),
-    ):
-        # The scheduler's HTTP server (health checks; no dashboard) binds 127.0.0.1 and takes
-        # another port if 8787 is taken, with a warning the user cannot act on.
-        warnings.filterwarnings("ignore", message="Port .* is already in use")
-        cluster = LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
-    try:
-        with Client(cluster) as client:
-            client.run(single_threaded)
-            yield client
-    finally:
-        cluster.close()
+    n = check_workers(workers)
+    config = LOCAL_WORKER_CONFIG if worker_config is None else worker_config
+    with local_cluster(n, config) as client:
+        client.run(single_threaded)
+        yield client
 
 
 @dataclass
@@ -235,8 +196,28 @@ def execute(
                     bar.update(len(rows))
                     bar.set_postfix_str(f"failed {counts.failed}")
     except BaseException:
-        client.cancel(list(futures))
+        _cancel(client, list(futures))
         raise
     finally:
         bar.close()
     return counts
+
+
+def _cancel(client, futures: list) -> None:
+    """Cancel the outstanding tasks on a cluster of the user's (``--scheduler``), quietly and
+    for at most a few seconds; a local cluster is stopped whole by
+    :func:`~wmrlab.experiments.studies.cluster.local_cluster`, nothing to cancel."""
+    if getattr(client, "cluster", None) is not None or not futures:
+        return
+    import threading
+
+    from wmrlab.experiments.studies.cluster import CLOSE_TIMEOUT, dask_quiet
+
+    def cancel():
+        with contextlib.suppress(BaseException):
+            client.cancel(futures)
+
+    with dask_quiet():
+        thread = threading.Thread(target=cancel, daemon=True)
+        thread.start()
+        thread.join(CLOSE_TIMEOUT)

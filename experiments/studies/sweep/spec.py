@@ -46,7 +46,8 @@ from wmrlab.experiments.errors import ScenarioError, check_number
 SWEEP_KEYS = ("base", "condition", "conditions", "duration", "seeds", "set", "grid", "random")
 RANDOM_KINDS = ("uniform", "log_uniform", "choice")
 #: At most this many runs in one sweep (a typo such as ``seeds = 1e9`` is refused up front).
-MAX_RUNS = 1_000_000
+#: Each run is listed, with its id and configuration, before anything runs.
+MAX_RUNS = 100_000
 #: At most this many configurations (grid points x random draws x conditions): each one's
 #: scenario is built and validated before anything runs, a few milliseconds apiece. Counted
 #: from the lists' lengths, before any is built.
@@ -112,6 +113,22 @@ def _digest(obj) -> str:
 def run_id(config: dict, seed: int) -> str:
     """First 16 hex digits of SHA-256 of the canonical JSON of ``{"config", "seed"}``."""
     return _digest({"config": config, "seed": int(seed)})
+
+
+def _run_ids(config: dict, seeds: list[int]) -> list[str]:
+    """:func:`run_id` of ``config`` with each of ``seeds`` as its ``seed``, the configuration's
+    canonical JSON made once: with sorted keys the seed's place in it is fixed, so a
+    placeholder there is replaced by each seed (a placeholder whose JSON, with its escaped NULs,
+    nothing else in the text can hold)."""
+    mark = "\x00seed\x00"
+    mark_json = json.dumps(mark)
+    template = canonical_json({**config, "seed": mark})
+    out = []
+    for seed in seeds:
+        text = template.replace(mark_json, str(int(seed)), 1)
+        digest = hashlib.sha256(f'{{"config":{text},"seed":{int(seed)}}}'.encode())
+        out.append(digest.hexdigest()[:16])
+    return out
 
 
 # -- dotted paths -------------------------------------------------------------------------------
@@ -403,11 +420,11 @@ def _expand(path: Path, data: dict, announce=None) -> Sweep:
                         "distinct configurations"
                     )
                 first_of[group] = values
-                for seed in seeds:
+                for seed, rid in zip(seeds, _run_ids(config, seeds), strict=True):
                     config_s = {**config, "seed": seed}
                     sweep.runs.append(
                         RunSpec(
-                            run_id(config_s, seed),
+                            rid,
                             config_s,
                             seed,
                             condition,
