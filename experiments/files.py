@@ -30,6 +30,8 @@ def read_text_file(path: str | Path, what: str = "file") -> str:
     except OSError as exc:
         reason = exc.strerror or exc
         raise ScenarioError(f"{what} {str(path)!r} cannot be read ({reason})") from None
+    except ScenarioError:
+        raise
     except ValueError:  # a NUL in the path (a file's string): no such file can exist
         raise ScenarioError(f"{what} {str(path)!r} is not a valid path (a NUL character)") from None
     if len(data) > MAX_TEXT_BYTES:

@@ -427,9 +427,16 @@ def _end_descendants() -> None:
         alive,
         descendants,
         kill_all,
+        kill_new_processes,
         resource_tracker_pids,
     )
 
+    module = sys.modules.get("multiprocessing.resource_tracker")
+    if module is not None:
+        # The process ends here: a thread of it (a cluster closing in the background) that
+        # makes a semaphore from now on must not start a new tracker, which would outlive it.
+        module.register = module.unregister = lambda *args, **kwargs: None
+        module._resource_tracker.ensure_running = lambda: None
     trackers = resource_tracker_pids()
     left = {p for p in descendants() - trackers if alive(p)}
     if left and not _interrupted:
@@ -437,12 +444,13 @@ def _end_descendants() -> None:
         while left and time.monotonic() < deadline:
             time.sleep(0.01)
             left = {p for p in left if alive(p)}
-    kill_all(left)
+    # Again until none appears: a process that one of them was starting as it was killed is
+    # an orphan of this process's now (its subreaper).
+    kill_new_processes(set(), rounds=10)
     if trackers:
         import threading
 
-        tracker = sys.modules["multiprocessing.resource_tracker"]._resource_tracker
-        stopper = threading.Thread(target=tracker._stop, daemon=True)
+        stopper = threading.Thread(target=module._resource_tracker._stop, daemon=True)
         stopper.start()
         stopper.join(2.0)
         kill_all([p for p in trackers if alive(p)])

@@ -100,8 +100,9 @@ def alive(pid: int) -> bool:
     return state not in ("Z", "X")
 
 
-def kill_all(pids, wait: float = 2.0) -> None:
-    """SIGKILL ``pids`` and wait up to ``wait`` s for them to be gone (or zombies)."""
+def kill_all(pids, wait: float = 5.0) -> None:
+    """SIGKILL ``pids`` and wait up to ``wait`` s for them to be gone (or zombies: a loaded
+    machine can take a while to tear a large process down)."""
     for pid in pids:
         with contextlib.suppress(OSError):
             os.kill(pid, signal.SIGKILL)
@@ -279,5 +280,17 @@ def local_cluster(workers: int, worker_config: dict | None = None, **cluster_opt
         with dask_quiet():
             _stop_quickly(holder, before)
         raise
-    client.close()
-    holder["cluster"].close()
+    # Closing, the workers' heartbeats can find the scheduler gone and log it with a traceback
+    # (more often on a loaded machine): not news either.
+    with contextlib.suppress(Exception):
+        client.run(quiet_logging)
+    with dask_quiet():
+        client.close()
+        holder["cluster"].close()
+
+
+def quiet_logging() -> None:
+    """Dask's (and its event loops') logging off in this process (run in each worker as its
+    cluster closes)."""
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).disabled = True

@@ -259,7 +259,6 @@ def test_reproduce_results_json_is_strict_and_reads_back(tmp_path):
     assert again[("paper", "x")][0]["metrics"]["outcome_t"] is None
 
 
-@pytest.mark.slow
 def test_reproduce_exits_with_the_worst_outcome_of_its_runs(tmp_path, monkeypatch):
     """`reproduce` exited 0 whatever its runs did; its exit code now says when they failed
     (its claims' verdicts are in REPORT.md, not in the exit code)."""
@@ -281,6 +280,13 @@ def test_reproduce_exits_with_the_worst_outcome_of_its_runs(tmp_path, monkeypatc
         return []
 
     monkeypatch.setattr("wmrlab.experiments.studies.report.reproduce", fake)
+    # No cluster: the fake report runs nothing (and distributed stays unimported here).
+    import contextlib
+
+    monkeypatch.setattr(
+        "wmrlab.experiments.studies.cluster.local_cluster",
+        contextlib.contextmanager(lambda workers: (yield None)),
+    )
     code = main(["reproduce", "--quick", "--workers", "1", "--quiet", "--out", str(tmp_path / "o")])
     assert seen["ran"] and code == 4
     assert cli_reproduce.run_outcomes(tmp_path / "o" / "results.json") == ["ok", "left_field"]

@@ -242,14 +242,25 @@ def _watch(proc, send=None, timeout=240.0):
             raise AssertionError(f"no exit {timeout} s after the start")
         time.sleep(0.005)
     left = sorted({p for p in seen if _alive(p)} | set(_group(proc.pid)))
+    left = [f"{p} {_describe(p)}" for p in left]  # what they are, for the failure's message
     for r in readers:
         r.join(timeout=30)
     for p in left:  # the test's own clean-up: what the command should have stopped
         try:
-            os.kill(p, signal.SIGKILL)
+            os.kill(int(p.split()[0]), signal.SIGKILL)
         except OSError:
             pass
     return out.get("out", ""), out.get("err", ""), left
+
+
+def _describe(pid: int) -> str:
+    """State, parent and command line of a process (for a failure's message)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return "(gone)"
+    return f"state {fields[0]} ppid {fields[1]}: {cmd[:160]}"
 
 
 def _start_session(args, cwd):
@@ -482,3 +493,17 @@ def test_signals_at_random_points(tmp_path, command):
             assert set(ResultStore(tmp_path / "out", sweep).recorded()) <= {
                 r.run_id for r in sweep.runs
             }
+
+
+@pytest.mark.slow
+def test_no_process_outlives_a_sweep_that_ends(tmp_path):
+    """A sweep that completes: exit 0, nothing on stderr, none of its processes (the local
+    cluster's workers, the resource tracker) left the moment it exits."""
+    (tmp_path / "s.toml").write_text(
+        'base = "paper-straight"\nduration = 0.05\nseeds = 2\n[grid]\ncontroller = ["smdc"]\n'
+    )
+    proc = _start_session(["sweep", "s.toml", "--out", "sw", "--workers", "2", "--quiet"], tmp_path)
+    out, err, left = _watch(proc)
+    assert proc.returncode == 0, err
+    assert err == "" and left == []
+    assert "-> sw/results.parquet" in out
