@@ -12,7 +12,8 @@
   processes are killed (SIGKILL: their work is being thrown away; nothing they write outlives
   the command's staging), Dask's logging is silenced (the scheduler would log every
   outstanding task as its client goes), and the cluster objects are closed in the background
-  for at most :data:`CLOSE_TIMEOUT` s. On a normal exit the cluster is closed as Dask does.
+  for at most :data:`CLOSE_TIMEOUT` s. On a normal exit the cluster is closed as Dask does,
+  its workers' logging off first (their heartbeats can find the scheduler gone meanwhile).
 
 Processes are found as descendants of this process (``/proc/PID/task/*/children``, Linux);
 elsewhere only the cluster's own worker processes are known and stopped.
@@ -128,8 +129,9 @@ def kill_new_processes(before: set[int], extra=(), rounds: int = 5) -> set[int]:
 
 
 def resource_tracker_pids() -> set[int]:
-    """The multiprocessing resource tracker of this process, if it runs: it is left to end
-    by itself (it removes what the processes it tracked left behind)."""
+    """The multiprocessing resource tracker of this process, if it runs: it is not killed
+    with the cluster (it removes what the processes it tracked left behind); the CLI stops it
+    last, as multiprocessing does."""
     tracker = sys.modules.get("multiprocessing.resource_tracker")
     pid = getattr(getattr(tracker, "_resource_tracker", None), "_pid", None)
     return set() if pid is None else {pid}
@@ -259,7 +261,7 @@ def local_cluster(workers: int, worker_config: dict | None = None, **cluster_opt
             # The scheduler's HTTP server (health checks; no dashboard) binds 127.0.0.1 and
             # takes another port if 8787 is taken, with a warning the user cannot act on.
             warnings.filterwarnings("ignore", message="Port .* is already in use")
-            cluster = holder["cluster"] = LocalCluster(
+            holder["cluster"] = LocalCluster(
                 n_workers=workers,
                 threads_per_worker=1,
                 processes=True,
@@ -270,7 +272,7 @@ def local_cluster(workers: int, worker_config: dict | None = None, **cluster_opt
                 preload=[__name__],
                 **cluster_options,
             )
-            holder["client"] = Client(cluster)
+            holder["client"] = Client(holder["cluster"])
         return holder["client"]
 
     try:
