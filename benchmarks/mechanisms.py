@@ -18,7 +18,11 @@ after. A mechanism whose wall ratio's range straddles 1 has no effect beyond the
 - ``spill``, ``steady-heap``: memory, not speed (a run's long tables in scratch files, glibc's
   fixed mapping threshold): measured on a 120 s run, with the peak RSS of the run's process;
 - ``batched-reproduce``: ``wmrlab reproduce --quick`` on one worker simulating its gain sweeps'
-  runs as one batch per sweep (off: one simulation per configuration, batched over the seeds).
+  runs as one batch per sweep (off: one simulation per configuration, batched over the seeds);
+- ``local-blur``: the optics blur applied only around the robots, over the background blurred
+  once (off: the whole image blurred every frame), on a field run (camcorder sensor);
+- ``busy-render-off``: a local cluster with as many workers as cores runs its camera runs
+  without render helpers (off: each camera run starts one), on ``wmrlab reproduce --quick``.
 
     python benchmarks/mechanisms.py [--pairs N >= 3] [--cold] [--only NAME,...]
 """
@@ -54,6 +58,11 @@ COMMANDS = {
     "spill": (["run", "--duration", "120", "--no-video", "--no-rerun"], False),
     "steady-heap": (["run", "--duration", "120"], False),
     "batched-reproduce": (["reproduce", "--quick", "--workers", "1"], False),
+    "local-blur": (
+        ["run", "field-round-rectangle", "--duration", "20", "--no-video", "--no-rerun"],
+        False,
+    ),
+    "busy-render-off": (["reproduce", "--quick"], False),
 }
 
 

@@ -113,8 +113,9 @@ def draw_occluders(
     camera,
     gain: np.ndarray,
     row_parity: int = -1,
-) -> None:
-    """Composite a robot's occluders, motion-blurred, into a lit image (in place).
+) -> tuple[int, int, int, int] | None:
+    """Composite a robot's occluders, motion-blurred, into a lit image (in place); the
+    ``(v0, v1, u0, u1)`` box of rows and columns drawn into, None if nothing was.
 
     Parameters
     ----------
@@ -132,9 +133,10 @@ def draw_occluders(
         -1 for every row, 0 or 1 to draw only rows of that parity (one interlaced field).
     """
     if not occluders:
-        return
+        return None
     H, W = signal.shape[:2]
     C = signal.shape[2]
+    box = None
     for occ in occluders:
         local = occ.outline()
         c = np.cos(poses[:, 2])[:, None]
@@ -170,6 +172,11 @@ def draw_occluders(
         a = alpha[:, :, None]
         patch = signal[v0:v1, u0:u1]
         patch[:] = patch * (1.0 - a) + a * lit
+        if box is None:
+            box = (v0, v1, u0, u1)
+        else:
+            box = (min(box[0], v0), max(box[1], v1), min(box[2], u0), max(box[3], u1))
+    return box
 
 
 def _colour_row(bgr: tuple[float, float, float], channels: int) -> np.ndarray:

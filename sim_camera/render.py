@@ -10,7 +10,8 @@ How a frame is made
    its top plate at the marker's real height, two wheels), so perspective, lens distortion and
    parallax are exact; pixels whose four corners see the same surface take its colour, the
    others are supersampled ``n x n``; the time samples are averaged (motion blur).
-3. The optics blur (``psf_sigma``, a Gaussian point-spread function over the whole image).
+3. The optics blur (``psf_sigma``, a Gaussian point-spread function over the whole image;
+   the static background is blurred once, then only the robots' regions per frame).
 4. The sensor (:mod:`wmrlab.sim_camera.sensor`): lighting gain, shot and read noise, 8-bit
    quantisation, optional DV coding and JPEG; optional interlacing renders the robots once per
    field at the field's own instant (with optics blur each field's whole image is rendered
@@ -42,6 +43,7 @@ from wmrlab.sim_camera.sensor import (
     jpeg_roundtrip,
     lighting_gain,
     psf_blur,
+    psf_kernel_size,
 )
 from wmrlab.vision.camera import Camera
 from wmrlab.vision.markers import MarkerSpec, marker_cells
@@ -64,11 +66,17 @@ class RenderQuality:
         sampling), so a moving edge is still sampled at about ``n*n`` (position, time) pairs.
     max_time_samples : int
         Upper bound on the number of time samples per exposure.
+    local_blur : bool
+        With an optics blur (``psf_sigma > 0``): blur only the robots' regions of each frame
+        over the background blurred once (the blur is linear and the background static, so
+        the image is the same up to float rounding); False blurs the whole image every frame.
+        A speed setting (switched off by ``WMRLAB_SWITCH_OFF=local-blur`` in the CLI).
     """
 
     supersampling: int = 4
     blur_step_px: float = 0.5
     max_time_samples: int = 64
+    local_blur: bool = True
 
     def __post_init__(self) -> None:
         s = self.supersampling
@@ -80,6 +88,8 @@ class RenderQuality:
         m = self.max_time_samples
         if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or not 1 <= m <= 1024:
             raise SceneError(f"max_time_samples = {m!r}, expected an integer 1..1024")
+        if not isinstance(self.local_blur, bool):
+            raise SceneError(f"local_blur = {self.local_blur!r}, expected true or false")
 
 
 @dataclass(frozen=True, eq=False)
@@ -507,8 +517,12 @@ class Renderer:
         """The lit image of the scene with the optics blur, before the sensor samples it.
 
         Interlaced with blur: each field's whole image is rendered at its own instants and
-        blurred (the lens blurs the scene, not the field's rows), then its rows are taken."""
+        blurred (the lens blurs the scene, not the field's rows), then its rows are taken.
+        With :attr:`RenderQuality.local_blur` only the regions the robots were drawn into are
+        rendered and blurred, over the background blurred once."""
         sigma = self.sensor.psf_sigma
+        if sigma > 0.0 and self.quality.local_blur:
+            return self._optical_image_local(field_t, schedule, poses)
         if sigma > 0.0 and len(field_t) == 2:
             out = np.empty_like(self._background)
             for f in range(2):
@@ -520,11 +534,50 @@ class Renderer:
         self._draw_robots(signal, field_t, schedule, poses)
         return psf_blur(signal, sigma)
 
+    @functools.cached_property
+    def _blurred_background(self) -> np.ndarray:
+        background = psf_blur(self._background, self.sensor.psf_sigma)
+        background.setflags(write=False)
+        return background
+
+    def _optical_image_local(self, field_t, schedule, poses: np.ndarray) -> np.ndarray:
+        """:meth:`_optical_image` blurring only around what the robots changed.
+
+        Outside a drawn box dilated by the kernel's radius ``k`` the blurred image is the
+        blurred background. Inside it, the blur needs the image up to ``k`` further: each box
+        is blurred from a window dilated by ``2 k`` (clipped at the image's edges, where the
+        window's mirrored border is the image's), of which the part dilated by ``k`` is
+        kept."""
+        sigma = self.sensor.psf_sigma
+        k = (psf_kernel_size(sigma) - 1) // 2
+        H, W = self.camera.height, self.camera.width
+        out = self._blurred_background.copy()
+        scratch = self._background.copy()
+        fields = [(f,) for f in range(len(field_t))] if len(field_t) == 2 else [None]
+        for f, drawn in enumerate(fields):
+            boxes = self._draw_robots(scratch, field_t, schedule, poses, fields=drawn)
+            step = 2 if drawn is not None else 1
+            for r0, r1, c0, c1 in boxes:
+                wr0, wr1 = max(0, r0 - 2 * k), min(H, r1 + 2 * k)
+                wc0, wc1 = max(0, c0 - 2 * k), min(W, c1 + 2 * k)
+                blurred = psf_blur(scratch[wr0:wr1, wc0:wc1], sigma)
+                ir0, ir1 = max(0, r0 - k), min(H, r1 + k)
+                ic0, ic1 = max(0, c0 - k), min(W, c1 + k)
+                if step == 2 and ir0 % 2 != f:  # this field's rows only (field 0 = even rows)
+                    ir0 += 1
+                out[ir0:ir1:step, ic0:ic1] = blurred[
+                    ir0 - wr0 : ir1 - wr0 : step, ic0 - wc0 : ic1 - wc0
+                ]
+            for r0, r1, c0, c1 in boxes:
+                scratch[r0:r1, c0:c1] = self._background[r0:r1, c0:c1]
+        return out
+
     def _draw_robots(
         self, signal: np.ndarray, field_t, schedule, poses: np.ndarray, fields=None
-    ) -> None:
+    ) -> list[tuple[int, int, int, int]]:
         """Draw the robots into ``signal``: every field into its own rows, or only the fields
-        in ``fields`` into every row."""
+        in ``fields`` into every row. Returns the ``(r0, r1, c0, c1)`` boxes drawn into."""
+        boxes = []
         W, H = self.camera.width, self.camera.height
         n_t, per_t = schedule
         n_fields = len(field_t)
@@ -572,7 +625,8 @@ class Renderer:
                     self._gain,
                     signal,
                 )
-                draw_occluders(
+                boxes.append((r0, r1, c0, c1))
+                box = draw_occluders(
                     signal,
                     model.spec.occluders,
                     model.spec.marker.height,
@@ -581,6 +635,9 @@ class Renderer:
                     self._gain,
                     parity,
                 )
+                if box is not None:
+                    boxes.append(box)
+        return boxes
 
     def render_signal(self, t_mid: float, pose_at: PoseAt) -> tuple[np.ndarray, Frame]:
         """The noise-free, lit image before quantisation, and the frame's ground truth.

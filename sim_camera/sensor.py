@@ -57,6 +57,7 @@ __all__ = [
     "SensorSpec",
     "dv_roundtrip",
     "psf_blur",
+    "psf_kernel_size",
     "psf_kernel",
     "jpeg_roundtrip",
     "lighting_gain",
@@ -443,6 +444,11 @@ def psf_kernel(sigma: float) -> np.ndarray:
         else:
             hi = mid
     return kernel(0.5 * (lo + hi))
+
+
+def psf_kernel_size(sigma: float) -> int:
+    """Taps of :func:`psf_kernel` (odd): ``2 ceil(4 sigma) + 1``, at least 3."""
+    return 2 * max(1, math.ceil(4.0 * sigma)) + 1
 
 
 @functools.lru_cache(maxsize=8)

@@ -72,6 +72,8 @@ MECHANISMS = (
     "spill",
     "steady-heap",
     "batched-reproduce",
+    "local-blur",
+    "busy-render-off",
 )
 #: Comma-separated names of :data:`MECHANISMS` to switch off, e.g. ``render,fast-exit``.
 SWITCH_OFF = "WMRLAB_SWITCH_OFF"

@@ -65,6 +65,22 @@ def check_workers(n: int | None, flag: str = "--workers") -> int:
     return n
 
 
+def worker_env(workers: int) -> dict[str, str]:
+    """Environment variables of the local cluster's workers: with as many workers as cores
+    (none free), the camera runs they run render in their own process, without a render
+    helper (``WMRLAB_SWITCH_OFF`` gains ``render``). The render process gains wall time only
+    on a free core; where every core runs a worker it only adds its hand-over's CPU (a pair of
+    concurrent 60 s field runs: about 12 % of their CPU and wall time,
+    ``benchmarks/mechanisms.py --only busy-render-off``). Switched off (the helper kept) by
+    ``WMRLAB_SWITCH_OFF=busy-render-off``."""
+    from wmrlab.experiments.processes.helper import SWITCH_OFF, enabled
+
+    if workers < (os.cpu_count() or 1) or not enabled("busy-render-off"):
+        return {}
+    off = [m for m in os.environ.get(SWITCH_OFF, "").split(",") if m.strip()]
+    return {SWITCH_OFF: ",".join([*off, "render"])}
+
+
 # -- processes -------------------------------------------------------------------------------
 
 
@@ -250,7 +266,8 @@ def die_with_parent() -> None:
 def local_cluster(workers: int, worker_config: dict | None = None, **cluster_options):
     """A :class:`distributed.Client` on a new local cluster of ``workers`` single-threaded
     worker processes on 127.0.0.1 (no dashboard), with the Dask settings ``worker_config`` set
-    while it starts; stopped at once on an exception (module docstring).
+    while it starts and the environment of :func:`worker_env`; stopped at once on an exception
+    (module docstring).
 
     ``workers`` is checked with :func:`check_workers`."""
     check_workers(workers)
@@ -274,6 +291,7 @@ def local_cluster(workers: int, worker_config: dict | None = None, **cluster_opt
                 silence_logs=logging.ERROR,
                 scheduler_port=0,
                 preload=[__name__],
+                env=worker_env(workers),
                 **cluster_options,
             )
             holder["client"] = Client(holder["cluster"])

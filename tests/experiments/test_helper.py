@@ -154,3 +154,20 @@ def test_every_kind_names_a_service_with_a_warm_up():
         service = getattr(importlib.import_module(module), name)
         assert callable(service.warm_up), kind
         assert kind in helper.MECHANISMS
+
+
+def test_a_cluster_with_no_free_core_renders_in_its_workers(monkeypatch):
+    """As many local workers as cores: the workers' camera runs get no render helper (it only
+    pays on a free core); fewer workers, or the policy switched off, keep it; a user's own
+    switches are kept either way."""
+    from wmrlab.experiments.studies.cluster import worker_env
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    monkeypatch.delenv(helper.SWITCH_OFF, raising=False)
+    assert worker_env(2) == {helper.SWITCH_OFF: "render"}
+    assert worker_env(3) == {helper.SWITCH_OFF: "render"}
+    assert worker_env(1) == {}
+    monkeypatch.setenv(helper.SWITCH_OFF, "spill")
+    assert worker_env(2) == {helper.SWITCH_OFF: "spill,render"}
+    monkeypatch.setenv(helper.SWITCH_OFF, "busy-render-off")
+    assert worker_env(2) == {}

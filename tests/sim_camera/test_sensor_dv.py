@@ -14,8 +14,9 @@ import pytest
 
 from wmrlab.sim_camera.errors import SceneError
 from wmrlab.sim_camera.motion import constant_twist, static_poses
-from wmrlab.sim_camera.render import Renderer
-from wmrlab.sim_camera.scene import FieldSpec, Scene, default_scene
+from wmrlab.sim_camera.occluders import Occluder
+from wmrlab.sim_camera.render import Renderer, RenderQuality
+from wmrlab.sim_camera.scene import FieldSpec, RobotSpec, Scene, default_scene
 from wmrlab.sim_camera.sensor import (
     DV_JPEG_QUALITY,
     DV_LUMA_BITS_PER_PIXEL,
@@ -26,6 +27,7 @@ from wmrlab.sim_camera.sensor import (
     psf_kernel,
 )
 from wmrlab.vision.camera import default_camera
+from wmrlab.vision.markers import MarkerSpec
 
 CAM = default_camera()
 DV = SensorSpec(model="dv-camcorder")
@@ -194,3 +196,43 @@ def test_interlaced_fields_are_blurred_as_whole_images():
     np.testing.assert_allclose(frame_signal[0::2], even_whole[0::2], atol=1e-3)
     np.testing.assert_allclose(frame_signal[1::2], odd_whole[1::2], atol=1e-3)
     assert np.abs(even_whole - odd_whole).max() > 50  # the fields really differ
+
+
+@pytest.mark.parametrize("sigma", [0.3, 0.6, 1.5])
+@pytest.mark.parametrize("interlaced", [False, True])
+def test_local_blur_gives_the_whole_image_blur(sigma, interlaced):
+    """Blurring only the robots' regions over the background blurred once is the whole image
+    blurred (the blur is linear, the background static), up to float rounding: for two moving
+    robots, one carrying an occluder and one half out of the image (its window clipped at the
+    image's edge, where both mirror the image)."""
+    occ = Occluder((0.085, -0.09), (0.085, 0.09), 0.015)
+    scene = Scene(
+        robots=(
+            RobotSpec(id=0, marker=MarkerSpec(id=0), occluders=(occ,)),
+            RobotSpec(id=1, marker=MarkerSpec(id=1)),
+        )
+    )
+    sensor = dataclasses.replace(DV, psf_sigma=sigma, interlaced=interlaced)
+    start = np.array([[0.3, -0.2, 0.4], [0.0, 0.0, 0.0]])
+    twist = np.array([[0.8, 0.0, 2.0], [0.0, 0.0, 0.0]])
+    frames = []
+    for x_edge in (0.0, 2.62):  # the second robot at the centre, then partly out of view
+        start[1, 0] = x_edge
+        moving = constant_twist(start.copy(), twist[:, 0], twist[:, 2])
+        pair = [
+            Renderer(CAM, scene, sensor, RenderQuality(local_blur=local)).render_signal(0.1, moving)
+            for local in (True, False)
+        ]
+        frames.append(pair)
+    _, frame = frames[1][0]
+    u = frame.truth[1].corners_px[:, 0]
+    assert u.min() < CAM.width - 1 < u.max()  # the second robot crosses the image's edge
+    background, _ = Renderer(CAM, Scene(robots=()), sensor).render_signal(0.1, None)
+    for (local, _), (whole, _) in frames:
+        assert np.abs(whole - local).max() <= 1e-3
+        assert np.abs(whole - background).max() > 50  # the robots are drawn
+
+
+def test_local_blur_must_be_a_bool():
+    with pytest.raises(SceneError, match="local_blur = 1, expected true or false"):
+        RenderQuality(local_blur=1)

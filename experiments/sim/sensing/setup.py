@@ -9,8 +9,9 @@ so it is the one that imports the renderer.
 from __future__ import annotations
 
 from wmrlab.experiments.errors import ScenarioError
+from wmrlab.experiments.processes.helper import enabled
 from wmrlab.experiments.sim.estimators import build_estimator
-from wmrlab.sim_camera import Renderer, RobotSpec, Scene, SceneError
+from wmrlab.sim_camera import Renderer, RenderQuality, RobotSpec, Scene, SceneError
 from wmrlab.vision import VisionError
 from wmrlab.vision.tracker import VisionTracker
 
@@ -22,7 +23,12 @@ def parts(scenario):
     camera = scenario.camera
     marker = scenario.marker
     try:
-        renderer = Renderer(camera.true, Scene(robots=(RobotSpec(marker=marker),)), scenario.sensor)
+        renderer = Renderer(
+            camera.true,
+            Scene(robots=(RobotSpec(marker=marker),)),
+            scenario.sensor,
+            RenderQuality(local_blur=enabled("local-blur")),
+        )
     except (SceneError, VisionError) as exc:
         raise ScenarioError(f"camera setup: {exc}") from None
     estimator = build_estimator(
