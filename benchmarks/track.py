@@ -12,10 +12,12 @@ start, imports, numba cache loading, the job, the outputs, teardown): its wall t
 time it used (user + system, from ``wait4``; more than the wall time when both cores work)
 and frames / wall time, as min / median / max of ``--runs`` runs after one warm-up run. The
 first row of each size is decode + detect + track with ``poses.csv`` and ``track.json`` only
-(``--no-video --no-rerun``); the second writes every output (``overlay.mp4`` and
-``recording.rrd`` too). ``job frames/s`` is the tracking loop's own rate (``track.json``'s
-``frames_per_second``: from the first frame to the last, without the start-up). The load
-average is printed first and last: on a shared machine the figures are pessimistic.
+(``--no-video --no-rerun``; ``smoothed.csv`` is written, as by default for a file), the
+second the same with ``--no-smooth`` (what the smoother costs); the third writes every
+output (``overlay.mp4`` and ``recording.rrd`` too). ``job frames/s`` is the tracking loop's
+own rate (``track.json``'s ``frames_per_second``: from the first frame to the last, without
+the start-up). The load average is printed first and last: on a shared machine the figures
+are pessimistic.
 
     python benchmarks/track.py [--seconds 60] [--period 10] [--runs 5] [--sizes 720x480,1920x1080]
                                [--work DIR]
@@ -98,7 +100,7 @@ def make_clip(folder: Path, width: int, height: int, seconds: float, period: flo
     return clip
 
 
-def one_run(clip: Path, camera: Path, outputs: bool) -> tuple[float, float, dict]:
+def one_run(clip: Path, camera: Path, outputs: bool, extra=()) -> tuple[float, float, dict]:
     """(wall s, CPU s, track.json) of one ``wmrlab track`` process."""
     with tempfile.TemporaryDirectory(prefix="wmrlab-bench-track-") as tmp:
         out = Path(tmp) / "out"
@@ -116,6 +118,7 @@ def one_run(clip: Path, camera: Path, outputs: bool) -> tuple[float, float, dict
         ]
         if not outputs:
             cmd += ["--no-video", "--no-rerun"]
+        cmd += list(extra)
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         _, status, usage = os.wait4(proc.pid, 0)
@@ -132,12 +135,12 @@ def stats(values) -> str:
     return f"{min(values):7.2f} {statistics.median(values):7.2f} {max(values):7.2f}"
 
 
-def series(label: str, clip: Path, camera: Path, outputs: bool, runs: int) -> None:
-    one_run(clip, camera, outputs)  # warm-up: file cache, numba cache
+def series(label: str, clip: Path, camera: Path, outputs: bool, runs: int, extra=()) -> None:
+    one_run(clip, camera, outputs, extra)  # warm-up: file cache, numba cache
     walls, cpus, rates, jobs = [], [], [], []
     frames = 0
     for _ in range(runs):
-        wall, cpu, summary = one_run(clip, camera, outputs)
+        wall, cpu, summary = one_run(clip, camera, outputs, extra)
         frames = summary["frames"]
         walls.append(wall)
         cpus.append(cpu)
@@ -165,6 +168,14 @@ def main() -> None:
         clip = make_clip(folder, w, h, args.seconds, args.period)
         camera = folder / "camera.toml"
         series(f"{w}x{h} H.264, decode + detect + track", clip, camera, False, args.runs)
+        series(
+            f"{w}x{h} H.264, the same without smoothed.csv (--no-smooth)",
+            clip,
+            camera,
+            False,
+            args.runs,
+            ["--no-smooth"],
+        )
         series(f"{w}x{h} H.264, with overlay.mp4 and recording.rrd", clip, camera, True, args.runs)
     print(f"benchmarks/track.py: {load()}")
 

@@ -30,8 +30,12 @@ __all__ = [
     "PoseEstimate",
     "TrackerConfig",
     "estimate_from_state",
+    "fuse_pose",
     "initialise",
     "predict",
+    "predict_with_jacobian",
+    "reinitialise",
+    "restarts",
     "update_odometry",
     "update_pose",
     "update_pose_covariance",
@@ -210,6 +214,47 @@ class PoseEstimate:
 
 
 @njit(cache=True, nogil=True)
+def _unicycle_step(m, P, F, Q, FP, h, qa, qw, ql):
+    """One prediction step of length ``h`` (s), in place: ``m``, ``P`` move on; ``F`` is left
+    holding the step's Jacobian (``Q``, ``FP`` are scratch)."""
+    x, y, th, v, w = m[0], m[1], m[2], m[3], m[4]
+    thm = th + 0.5 * w * h
+    c, s = math.cos(thm), math.sin(thm)
+    m[0] = x + v * h * c
+    m[1] = y + v * h * s
+    m[2] = th + w * h
+    F[0, 2] = -v * h * s
+    F[0, 3] = h * c
+    F[0, 4] = -0.5 * v * h * h * s
+    F[1, 2] = v * h * c
+    F[1, 3] = h * s
+    F[1, 4] = 0.5 * v * h * h * c
+    F[2, 4] = h
+    a3 = qa * h**3 / 3.0
+    Q[0, 0] = a3 * c * c + ql * h * s * s
+    Q[0, 1] = Q[1, 0] = a3 * c * s - ql * h * s * c
+    Q[1, 1] = a3 * s * s + ql * h * c * c
+    Q[0, 3] = Q[3, 0] = qa * h**2 / 2.0 * c
+    Q[1, 3] = Q[3, 1] = qa * h**2 / 2.0 * s
+    Q[3, 3] = qa * h
+    Q[2, 2] = qw * h**3 / 3.0
+    Q[2, 4] = Q[4, 2] = qw * h**2 / 2.0
+    Q[4, 4] = qw * h
+    for i in range(5):
+        for j in range(5):
+            acc = 0.0
+            for k in range(5):
+                acc += F[i, k] * P[k, j]
+            FP[i, j] = acc
+    for i in range(5):
+        for j in range(5):
+            acc = 0.0
+            for k in range(5):
+                acc += FP[i, k] * F[j, k]
+            P[i, j] = acc + Q[i, j]
+
+
+@njit(cache=True, nogil=True)
 def _predict_steps(mean, cov, h, n, qa, qw, ql):
     """``n`` prediction steps of length ``h`` (s): the unicycle with white along-track and
     angular accelerations (spectral densities ``qa``, ``qw``) and sideways noise ``ql``.
@@ -222,42 +267,62 @@ def _predict_steps(mean, cov, h, n, qa, qw, ql):
     Q = np.zeros((5, 5))
     FP = np.empty((5, 5))
     for _ in range(n):
-        x, y, th, v, w = m[0], m[1], m[2], m[3], m[4]
-        thm = th + 0.5 * w * h
-        c, s = math.cos(thm), math.sin(thm)
-        m[0] = x + v * h * c
-        m[1] = y + v * h * s
-        m[2] = th + w * h
-        F[0, 2] = -v * h * s
-        F[0, 3] = h * c
-        F[0, 4] = -0.5 * v * h * h * s
-        F[1, 2] = v * h * c
-        F[1, 3] = h * s
-        F[1, 4] = 0.5 * v * h * h * c
-        F[2, 4] = h
-        a3 = qa * h**3 / 3.0
-        Q[0, 0] = a3 * c * c + ql * h * s * s
-        Q[0, 1] = Q[1, 0] = a3 * c * s - ql * h * s * c
-        Q[1, 1] = a3 * s * s + ql * h * c * c
-        Q[0, 3] = Q[3, 0] = qa * h**2 / 2.0 * c
-        Q[1, 3] = Q[3, 1] = qa * h**2 / 2.0 * s
-        Q[3, 3] = qa * h
-        Q[2, 2] = qw * h**3 / 3.0
-        Q[2, 4] = Q[4, 2] = qw * h**2 / 2.0
-        Q[4, 4] = qw * h
-        for i in range(5):
-            for j in range(5):
-                acc = 0.0
-                for k in range(5):
-                    acc += F[i, k] * P[k, j]
-                FP[i, j] = acc
-        for i in range(5):
-            for j in range(5):
-                acc = 0.0
-                for k in range(5):
-                    acc += FP[i, k] * F[j, k]
-                P[i, j] = acc + Q[i, j]
+        _unicycle_step(m, P, F, Q, FP, h, qa, qw, ql)
     return m, P
+
+
+@njit(cache=True, nogil=True)
+def _predict_steps_jacobian(mean, cov, h, n, qa, qw, ql):
+    """:func:`_predict_steps` and the Jacobian (5, 5) of the new mean by the old one (the
+    product of the steps' Jacobians), which the smoother needs."""
+    m = mean.copy()
+    P = cov.copy()
+    F = np.eye(5)
+    Q = np.zeros((5, 5))
+    FP = np.empty((5, 5))
+    J = np.eye(5)
+    JJ = np.empty((5, 5))
+    for _ in range(n):
+        _unicycle_step(m, P, F, Q, FP, h, qa, qw, ql)
+        for i in range(5):
+            for j in range(5):
+                acc = 0.0
+                for k in range(5):
+                    acc += F[i, k] * J[k, j]
+                JJ[i, j] = acc
+        J[:, :] = JJ
+    return m, P, J
+
+
+def _substeps(dt: float, cfg: TrackerConfig) -> tuple[float, int]:
+    """The prediction's sub-step length (s) and count over ``dt`` (s)."""
+    n = max(1, int(math.ceil(dt / cfg.max_step)))
+    return dt / n, n
+
+
+def predict_with_jacobian(
+    state: FilterState, t: float, cfg: TrackerConfig
+) -> tuple[FilterState, np.ndarray]:
+    """:func:`predict` of an initialised state, and the Jacobian (5, 5) of the predicted mean
+    by ``state``'s (the identity for ``t == state.t``)."""
+    dt = float(t) - state.t
+    if dt < -1e-12:
+        raise VisionError(f"cannot predict backwards from t = {state.t} s to {t} s")
+    if dt <= 0:
+        return FilterState(float(t), state.mean, state.cov, state.last_pose_t, state.n_gated), (
+            np.eye(5)
+        )
+    h, n = _substeps(dt, cfg)
+    mean, cov, jac = _predict_steps_jacobian(
+        state.mean,
+        state.cov,
+        h,
+        n,
+        float(cfg.accel_psd),
+        float(cfg.alpha_psd),
+        float(cfg.lateral_psd),
+    )
+    return FilterState(float(t), mean, cov, state.last_pose_t, state.n_gated), jac
 
 
 def predict(state: FilterState, t: float, cfg: TrackerConfig) -> FilterState:
@@ -280,8 +345,7 @@ def predict(state: FilterState, t: float, cfg: TrackerConfig) -> FilterState:
         raise VisionError(f"cannot predict backwards from t = {state.t} s to {t} s")
     if not state.initialised or dt <= 0:
         return FilterState(float(t), state.mean, state.cov, state.last_pose_t, state.n_gated)
-    n = max(1, int(math.ceil(dt / cfg.max_step)))
-    h = dt / n
+    h, n = _substeps(dt, cfg)
     mean, cov = _predict_steps(
         state.mean,
         state.cov,
@@ -385,15 +449,23 @@ def update_pose_covariance(
 def _update_pose(state, t, pose, sigma, covariance, cfg) -> tuple[FilterState, bool]:
     pose = np.asarray(pose, dtype=np.float64)
     prior = predict(state, t, cfg)
-    lost = prior.last_pose_t is None or t - prior.last_pose_t > cfg.coast_time
-    if not prior.initialised or lost or prior.n_gated >= cfg.reinit_after:
-        vel = None if not prior.initialised or lost else prior.mean[3:]
-        return initialise(t, pose, sigma, cfg, vel, covariance), True
+    if restarts(prior, t, cfg):
+        return reinitialise(prior, t, pose, sigma, covariance, cfg), True
+    R = np.diag(sigma**2) if covariance is None else covariance
+    return fuse_pose(prior, t, pose, R, cfg)
+
+
+def fuse_pose(
+    prior: FilterState, t: float, pose: np.ndarray, R: np.ndarray, cfg: TrackerConfig
+) -> tuple[FilterState, bool]:
+    """The Kalman update of ``prior`` (initialised, predicted to ``t``; see :func:`restarts`)
+    by a camera pose with covariance ``R`` (3, 3), through the gate: :func:`update_pose`'s
+    ``(state, accepted)``."""
+    pose = np.asarray(pose, dtype=np.float64)
     H = np.zeros((3, 5))
     H[0, 0] = H[1, 1] = H[2, 2] = 1.0
     innov = pose - prior.mean[:3]
     innov[2] = float(wrap_angle(innov[2]))
-    R = np.diag(sigma**2) if covariance is None else covariance
     S = H @ prior.cov @ H.T + R
     d2 = float(innov @ np.linalg.solve(S, innov))
     if d2 > cfg.gate**2:
@@ -402,6 +474,23 @@ def _update_pose(state, t, pose, sigma, covariance, cfg) -> tuple[FilterState, b
         ), False
     mean, cov, _ = _kalman(prior.mean, prior.cov, H, innov, R)
     return FilterState(float(t), mean, cov, float(t), 0), True
+
+
+def restarts(prior: FilterState, t: float, cfg: TrackerConfig) -> bool:
+    """Whether a camera pose at ``t`` (s) re-initialises the filter (``prior`` predicted to
+    ``t``) rather than updating it: before the first pose, after ``coast_time`` without one,
+    or after ``reinit_after`` gated ones."""
+    lost = prior.last_pose_t is None or t - prior.last_pose_t > cfg.coast_time
+    return not prior.initialised or lost or prior.n_gated >= cfg.reinit_after
+
+
+def reinitialise(prior, t, pose, sigma, covariance, cfg) -> FilterState:
+    """The state a camera pose starts where :func:`restarts` says so (the velocity kept
+    unless the track was lost); ``sigma`` (3,) or ``covariance`` (3, 3) as in
+    :func:`initialise`."""
+    lost = prior.last_pose_t is None or t - prior.last_pose_t > cfg.coast_time
+    vel = None if not prior.initialised or lost else prior.mean[3:]
+    return initialise(t, pose, sigma, cfg, vel, covariance)
 
 
 def update_odometry(

@@ -348,6 +348,14 @@ class VisionTracker:
         tracker = self._tracker(marker_id)
         return TrackSnapshot(tracker.state, tracker.config)
 
+    def measurement_covariance(self, meas) -> np.ndarray:
+        """The covariance (3, 3) a camera pose is fused with: its own, or the diagonal of
+        :meth:`measurement_sigma`."""
+        covariance = getattr(meas, "covariance", None)
+        if covariance is not None:
+            return np.array(covariance, dtype=np.float64).reshape(3, 3)
+        return np.diag(self.measurement_sigma(meas) ** 2)
+
     def measurement_sigma(self, meas) -> np.ndarray:
         """Standard deviations given to a camera pose without a covariance: the configured
         ones, inflated when the reprojection residual exceeds 0.3 px (none given: 0)."""

@@ -3,7 +3,8 @@
     wmrlab track SOURCE --camera CAMERA.toml [--marker-dict NAME] [--marker-id N[,N...]]
                  [--marker-size M] [--marker-height H] [--marker-offset FWD LEFT]
                  [--params FILE] [--out DIR] [--force] [--duration S] [--fps F]
-                 [--timestamps FILE] [--truth FILE] [--no-video] [--no-rerun] [--quiet]
+                 [--timestamps FILE] [--truth FILE] [--[no-]smooth] [--no-video]
+                 [--no-rerun] [--quiet]
 
 SOURCE is a video file (whatever PyAV decodes), an image sequence (a folder, a glob pattern in
 quotes, or one image file), or a live camera (a device index such as ``0``, or a device path
@@ -11,8 +12,9 @@ such as ``/dev/video0``; write ``./0`` for a file named ``0``). Every frame goes
 detector and tracker as the loop's frames, stamped with its presentation time (the capture
 clock for a camera); each ``--marker-id`` gets its own track. Writes into ``--out`` (default
 ``runs/track-STAMP-NAME``): ``poses.csv``, ``overlay.mp4`` (unless ``--no-video``),
-``recording.rrd`` (unless ``--no-rerun``) and ``track.json``
-(:mod:`wmrlab.experiments.outputs.track`).
+``recording.rrd`` (unless ``--no-rerun``), ``track.json`` and, for files and image sequences
+(``--smooth``/``--no-smooth`` to choose), ``smoothed.csv``: the tracks smoothed over the whole
+footage (:mod:`wmrlab.experiments.outputs.track`).
 
 A file is tracked to its end with a progress bar on stderr; Ctrl-C stops it and writes
 nothing (exit 130). A live camera is captured for ``--duration`` seconds, or until Ctrl-C,
@@ -23,6 +25,7 @@ folder is written whole or not at all.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import math
 import signal
@@ -83,6 +86,13 @@ def register(sub) -> None:
         type=Path,
         help="CSV with t, x, y, theta (and marker_id) columns: the true poses, for the "
         "accuracy in track.json (a run's camera_frames.csv or frames.csv)",
+    )
+    p.add_argument(
+        "--smooth",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="also write smoothed.csv: each frame's pose from the frames before and after it "
+        "(default: on for files and image sequences, off for a live camera)",
     )
     p.add_argument("--no-video", action="store_true", help="do not write overlay.mp4")
     p.add_argument("--no-rerun", action="store_true", help="do not write recording.rrd")
@@ -260,6 +270,7 @@ def _track_into(staging: Path, footage, tracker, markers, camera, truth, args) -
                 progress=bar.update,
                 should_stop=(lambda: stop.is_set()) if stop is not None else None,
                 keep_images=bool(outputs),
+                smoothed_csv=staging / "smoothed.csv" if _smooth(args, live) else None,
             )
             stopped = stop is not None and stop.is_set()
     except BaseException:
@@ -279,6 +290,12 @@ def _track_into(staging: Path, footage, tracker, markers, camera, truth, args) -
     summary["settings"] = _settings(args, tracker, markers)
     write_track_json(staging / "track.json", summary)
     return summary
+
+
+def _smooth(args, live: bool) -> bool:
+    """Whether to write smoothed.csv: ``--smooth``/``--no-smooth``, else all but live cameras
+    (whose captures can run for hours: the smoother keeps every frame's measurement)."""
+    return (not live) if args.smooth is None else bool(args.smooth)
 
 
 def _media_outputs(staging, footage, camera, markers, truth, args) -> list:
@@ -316,11 +333,14 @@ def _media_outputs(staging, footage, camera, markers, truth, args) -> list:
 def _settings(args, tracker, markers) -> dict:
     import dataclasses
 
+    from wmrlab.experiments.footage import is_device
+
     return {
         "camera": str(args.camera),
         "params": None if args.params is None else str(args.params),
         "timestamps": None if args.timestamps is None else str(args.timestamps),
         "truth": None if args.truth is None else str(args.truth),
+        "smooth": _smooth(args, is_device(args.source)),
         "markers": [dataclasses.asdict(m) for m in markers],
         "detector": tracker.estimator.params.to_dict(),
         "tracker": dataclasses.asdict(tracker.config),
@@ -344,8 +364,15 @@ def _print_summary(summary: dict, out: Path) -> None:
             text += (
                 f" (vs truth: position RMSE {1e3 * acc['position_rmse']:.2f} mm, heading RMSE "
                 f"{acc['heading_rmse_deg']:.2f} deg, {100 * acc['within_goal']:.1f} % of the "
-                "frames within 1 mm and 0.5 deg)"
+                "frames within 1 mm and 0.5 deg"
             )
+            smoothed = m["accuracy"].get("smoothed")
+            if smoothed and smoothed.get("frames"):
+                text += (
+                    f"; smoothed: {1e3 * smoothed['position_rmse']:.2f} mm, "
+                    f"{smoothed['heading_rmse_deg']:.2f} deg, {100 * smoothed['within_goal']:.1f} %"
+                )
+            text += ")"
         parts.append(text)
     parts.append(
         f"{summary['gaps']} gaps ({summary['dropped']} frames dropped), "

@@ -15,6 +15,12 @@ come (a long capture is never held in memory). Columns (:data:`POSE_COLUMNS`):
   residual, pixels; ``search``: ``roi``, ``predicted`` or ``full``;
 - ``x_true``, ``y_true``, ``theta_true``: the truth at ``t`` (with ``--truth`` only).
 
+``smoothed.csv`` (footage files and image sequences, unless ``--no-smooth``; live cameras with
+``--smooth``): ``frame``, ``t``, ``marker_id``, and ``x``, ``y``, ``theta``, ``sigma_x``,
+``sigma_y``, ``sigma_theta`` of the smoothed track (:mod:`wmrlab.vision.smoother`): the same
+filter run over the whole footage, each frame's pose estimated from the frames before and
+after it. ``poses.csv``'s pose is what the tracker knew at the frame (as in the loop).
+
 Floats at full precision (``repr``); an empty cell is a value that does not exist.
 ``track.json``: :meth:`wmrlab.experiments.studies.track.TrackSummary.to_dict` plus the source,
 the settings and the reading counts, strict JSON (``null`` for a missing number).
@@ -25,6 +31,8 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+
+import numpy as np
 
 from wmrlab.experiments.files import strict_json
 
@@ -93,6 +101,35 @@ class PosesWriter:
         self._fh.close()
 
     abort = close
+
+
+SMOOTHED_COLUMNS = (
+    "frame",
+    "t",
+    "marker_id",
+    "x",
+    "y",
+    "theta",
+    "sigma_x",
+    "sigma_y",
+    "sigma_theta",
+)
+
+
+def write_smoothed(path: Path, summary) -> None:
+    """``smoothed.csv``: per frame and marker id, in ``poses.csv``'s order, the smoothed pose
+    (:meth:`wmrlab.experiments.studies.track.TrackSummary.smoothed`) and its standard
+    deviations; empty where the track is lost."""
+    tracks = summary.smoothed()
+    lines = [",".join(SMOOTHED_COLUMNS)]
+    for k, (index, t) in enumerate(zip(summary.indices, summary.times, strict=True)):
+        for marker_id in summary.ids:
+            track = tracks[marker_id]
+            sigma = np.sqrt(np.maximum(np.diagonal(track.cov[k]), 0.0))
+            cells = [str(index), repr(float(t)), str(marker_id)]
+            cells += [_num(v) for v in (*track.pose[k], *sigma)]
+            lines.append(",".join(cells))
+    Path(path).write_text("\n".join(lines) + "\n")
 
 
 def write_track_json(path: Path, data: dict) -> None:

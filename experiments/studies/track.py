@@ -31,8 +31,9 @@ import numpy as np
 
 from wmrlab.experiments.errors import ScenarioError
 from wmrlab.experiments.footage import Footage, FootageFrame, count_gaps, read_ahead
-from wmrlab.vision.ekf import PoseEstimate
+from wmrlab.vision.ekf import PoseEstimate, TrackerConfig
 from wmrlab.vision.pose import MarkerMeasurement
+from wmrlab.vision.smoother import SmoothedTrack, smooth_track
 from wmrlab.vision.tracker import VisionTracker
 
 #: A frame's pose counts as accurate within these of the truth (the pipeline's goals).
@@ -59,6 +60,8 @@ class MarkerFrame:
         ``"roi"``, ``"predicted"`` or ``"full"`` (how the marker was searched).
     truth : ndarray of shape (3,) or None
         The true pose at the frame's time, where a truth table has one.
+    covariance : ndarray of shape (3, 3) or None
+        The covariance the tracker fused the measurement with (``"found"`` only).
     """
 
     marker_id: int
@@ -67,6 +70,7 @@ class MarkerFrame:
     measurement: MarkerMeasurement | None
     search: str
     truth: np.ndarray | None = None
+    covariance: np.ndarray | None = None
 
 
 @dataclass
@@ -198,6 +202,7 @@ def track_frames(
                     meas,
                     result.searches.get(marker_id, ""),
                     None if truth is None else truth.at(frame.t, marker_id),
+                    None if meas is None else tracker.measurement_covariance(meas),
                 )
             )
         compute = time.perf_counter() - wall0
@@ -217,25 +222,49 @@ class _MarkerTally:
     est_err: list = field(default_factory=list)  # (dpos, dhead) of found and predicted frames
     with_truth: int = 0
     searches: dict = field(default_factory=dict)
+    # For the smoother: every frame's measured pose and covariance (None: not measured) and
+    # truth (None: none).
+    poses: list = field(default_factory=list)
+    covariances: list = field(default_factory=list)
+    truths: list = field(default_factory=list)
 
 
 class TrackSummary:
     """Counts and (with truth) accuracy of a tracking job, as ``track.json`` holds them.
 
-    :meth:`add` each :class:`TrackedFrame`, then :meth:`to_dict`.
+    :meth:`add` each :class:`TrackedFrame`, then :meth:`to_dict`. With ``smooth``
+    (``tracker`` then gives the filter's settings) it keeps every frame's measurements for
+    :meth:`smoothed`, and ``to_dict`` scores the smoothed poses too.
     """
 
-    def __init__(self, marker_ids: Iterable[int]):
+    def __init__(
+        self,
+        marker_ids: Iterable[int],
+        smooth: bool = False,
+        tracker_config: TrackerConfig | None = None,
+    ):
         self.ids = [int(i) for i in marker_ids]
         self.tally = {i: _MarkerTally() for i in self.ids}
         self.times: list[float] = []
+        self.indices: list[int] = []
         self.compute: list[float] = []
+        self.smooth = smooth
+        self.tracker_config = TrackerConfig() if tracker_config is None else tracker_config
+        self._smoothed: dict | None = None
 
     def add(self, frame: TrackedFrame) -> None:
         self.times.append(frame.t)
+        self.indices.append(frame.index)
         self.compute.append(frame.compute_time)
+        self._smoothed = None
         for m in frame.markers:
             tally = self.tally[m.marker_id]
+            if self.smooth:
+                meas = m.measurement
+                found = meas is not None
+                tally.poses.append(np.array([meas.x, meas.y, meas.theta]) if found else None)
+                tally.covariances.append(m.covariance if found else None)
+                tally.truths.append(m.truth)
             tally.counts[m.status] += 1
             if m.search:
                 tally.searches[m.search] = tally.searches.get(m.search, 0) + 1
@@ -248,6 +277,30 @@ class TrackSummary:
             if m.status != "lost":
                 d = m.estimate.pose - m.truth
                 tally.est_err.append((math.hypot(d[0], d[1]), float(_angle(d[2]))))
+
+    def smoothed(self) -> dict[int, SmoothedTrack]:
+        """Marker id -> the smoothed poses of every frame added (with ``smooth`` only)."""
+        if not self.smooth:
+            raise ValueError("this summary was made without smooth=True")
+        if self._smoothed is None:
+            t = np.array(self.times)
+            self._smoothed = {
+                i: smooth_track(
+                    t, self.tally[i].poses, self.tally[i].covariances, self.tracker_config
+                )
+                for i in self.ids
+            }
+        return self._smoothed
+
+    def _smoothed_errors(self, marker_id: int) -> list:
+        track = self.smoothed()[marker_id]
+        out = []
+        for k, truth in enumerate(self.tally[marker_id].truths):
+            if truth is None or not np.isfinite(track.pose[k, 0]):
+                continue
+            d = track.pose[k] - truth
+            out.append((math.hypot(d[0], d[1]), float(_angle(d[2]))))
+        return out
 
     @staticmethod
     def _accuracy(errors: list, frames: int) -> dict:
@@ -284,6 +337,7 @@ class TrackSummary:
             "dropped": gaps.dropped,
             "longest_interval": gaps.longest,
             "compute_ms_median": 1e3 * float(np.median(self.compute)) if self.compute else None,
+            "smoothed": self.smooth,
             "markers": {},
         }
         for i in self.ids:
@@ -298,6 +352,10 @@ class TrackSummary:
                     "measured": self._accuracy(tally.meas_err, tally.with_truth),
                     "estimate": self._accuracy(tally.est_err, tally.with_truth),
                 }
+                if self.smooth:
+                    entry["accuracy"]["smoothed"] = self._accuracy(
+                        self._smoothed_errors(i), tally.with_truth
+                    )
             out["markers"][str(i)] = entry
         return out
 
@@ -311,6 +369,7 @@ def run_track(
     progress: Callable[[int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     keep_images: bool = True,
+    smoothed_csv: Path | None = None,
 ) -> dict:
     """Track ``footage`` through the outputs and return the summary (``track.json``).
 
@@ -319,8 +378,10 @@ def run_track(
     at the footage's end or, once ``should_stop()`` says so (a live capture's Ctrl-C), when
     the frames read until then are done; the observers are closed by the caller.
     ``keep_images``: the records carry their images (for the overlay and the recording).
+    ``smoothed_csv``: smooth every marker's track over the whole footage once it is read
+    (:mod:`wmrlab.vision.smoother`), write it there and score it in the summary.
     """
-    summary = TrackSummary(marker_ids)
+    summary = TrackSummary(marker_ids, smoothed_csv is not None, tracker.config)
     frames = read_ahead(footage.frames(), should_stop=should_stop)
     try:
         for record in track_frames(frames, tracker, marker_ids, truth, keep_images):
@@ -334,6 +395,10 @@ def run_track(
         if close is not None:
             close()
     out = summary.to_dict()
+    if smoothed_csv is not None:
+        from wmrlab.experiments.outputs.track import write_smoothed
+
+        write_smoothed(smoothed_csv, summary)
     counts = footage.counts
     out["source"] = {
         "name": footage.name,

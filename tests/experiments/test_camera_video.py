@@ -1,7 +1,8 @@
 """``wmrlab run --camera-video`` footage and ``wmrlab track`` on it: the lossless copy gives the
-loop's own vision poses back, and re-encoded copies (H.264 CRF 23, MJPEG quality 75, a
-variable-frame-rate copy with 5 % of the frames dropped), made here with PyAV, stay within
-1 mm / 0.5 degrees of the truth in at least 99 % of their frames."""
+loop's own vision poses back, and on re-encoded copies (H.264 CRF 23, MJPEG quality 75, a
+variable-frame-rate copy with 5 % of the frames dropped), made here with PyAV, the smoothed
+track (``smoothed.csv``) stays within 1 mm / 0.5 degrees of the truth in at least 99 % of the
+frames; the frames' own measurements in at least 95 %."""
 
 from __future__ import annotations
 
@@ -20,6 +21,8 @@ from wmrlab.experiments.cli.main import main
 pytestmark = pytest.mark.slow
 
 MS = fractions.Fraction(1, 1000)
+#: Seconds of footage: 300 frames (a 4 s clip's 120 frames put one frame at 0.8 % of them).
+DURATION = "10"
 RATE = fractions.Fraction(30000, 1001)
 
 
@@ -45,7 +48,7 @@ def clean_scenario(tmp_path_factory):
 @pytest.fixture(scope="module")
 def run_folder(tmp_path_factory, clean_scenario):
     d = tmp_path_factory.mktemp("camera_video")
-    argv = ["run", clean_scenario, "--duration", "4", "--camera-video", "--quiet"]
+    argv = ["run", clean_scenario, "--duration", DURATION, "--camera-video", "--quiet"]
     assert main([*argv, "--no-video", "--no-rerun", "--out", str(d / "run")]) == 0
     return d / "run"
 
@@ -64,7 +67,7 @@ def test_camera_video_holds_the_frames_the_vision_step_saw(run_folder, clean_sce
     assert np.allclose(times, [float(r["t"]) for r in table], atol=5e-4)  # ms in Matroska
     # The same run gives the same bytes.
     again = tmp_path / "again"
-    argv = ["run", clean_scenario, "--duration", "4", "--camera-video", "--quiet"]
+    argv = ["run", clean_scenario, "--duration", DURATION, "--camera-video", "--quiet"]
     assert main([*argv, "--no-video", "--no-rerun", "--out", str(again)]) == 0
     for name in ("camera.mkv", "camera_frames.csv", "camera.toml", "params.toml"):
         a = hashlib.sha256((run_folder / name).read_bytes()).hexdigest()
@@ -92,7 +95,7 @@ def _track(run_folder, out, source, *extra):
     return json.loads((out / "track.json").read_text()), rows(out / "poses.csv")
 
 
-def test_track_on_camera_mkv_reproduces_the_loops_vision_poses(run_folder, tmp_path):
+def test_track_on_camera_mkv_reproduces_the_loops_vision_poses(run_folder, tmp_path, capsys):
     times = run_folder / "camera_frames.csv"
     summary, poses = _track(
         run_folder, tmp_path / "t", run_folder / "camera.mkv", "--timestamps", times
@@ -109,6 +112,13 @@ def test_track_on_camera_mkv_reproduces_the_loops_vision_poses(run_folder, tmp_p
                 assert float(p[a]) == pytest.approx(float(f[b]), rel=1e-9, abs=1e-10)
     m = summary["markers"]["0"]
     assert m["accuracy"]["frames_with_truth"] == len(seen)
+    measured, smoothed = m["accuracy"]["measured"], m["accuracy"]["smoothed"]
+    with capsys.disabled():  # the figures of docs/vision.md
+        print(
+            f"\ncamera.mkv: {measured['frames']} frames, within 1 mm and 0.5 deg in "
+            f"{100 * measured['within_goal']:.1f} % (smoothed {100 * smoothed['within_goal']:.1f}"
+            f" %), heading RMSE {measured['heading_rmse_deg']:.3f} deg"
+        )
 
 
 def _decoded(run_folder):
@@ -185,7 +195,7 @@ def test_re_encoded_copies_are_tracked_within_1_mm(copies, name, capsys):
     assert acc["frames"] == n  # measured in every frame
     assert acc["position_p99"] <= 1e-3
     # Heading: the joint goal of 1 mm and 0.5 degrees holds in at least 95 % of the frames
-    # here (95.8-99.2 % measured); the issue's 99 % is the separate test below.
+    # here (96.7-99.7 % measured); the issue's 99 % is the separate test below.
     assert acc["within_goal"] >= 0.95, acc
     with capsys.disabled():  # the figures of the note
         print(
@@ -198,25 +208,25 @@ def test_re_encoded_copies_are_tracked_within_1_mm(copies, name, capsys):
         )
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(
-            name,
-            marks=pytest.mark.xfail(
-                name != "h264_crf23.mp4",
-                reason="heading noise of about 0.2 deg RMS on re-encoded frames (the marker's "
-                "corners to about 0.1 px): 95.8 % (JPEG q75) and 96.5 % (H.264, 5 % of the "
-                "frames dropped) within 1 mm and 0.5 deg; the H.264 copy 99.2 %",
-                strict=True,
-            ),
+@pytest.mark.parametrize("name", COPIES)
+def test_re_encoded_copies_meet_the_goal_in_99_percent_of_the_frames(copies, name, capsys):
+    """The smoothed track: each frame's pose from the frames before and after it. The frames'
+    own measurements miss the goal in up to 4 % of the frames (above), and so does the
+    lossless footage (96.7 %): the heading error of the vision step has a pattern over about
+    three frames as the marker's edges cross the pixel grid, which the smoother averages."""
+    summary, n, _ = copies[name]
+    assert summary["smoothed"] is True
+    smoothed = summary["markers"]["0"]["accuracy"]["smoothed"]
+    assert smoothed["frames"] == n
+    with capsys.disabled():  # the figures of the note
+        print(
+            f"\n{name}: smoothed, within 1 mm and 0.5 deg in "
+            f"{100 * smoothed['within_goal']:.1f} %, position RMSE "
+            f"{1e3 * smoothed['position_rmse']:.3f} mm, heading RMSE "
+            f"{smoothed['heading_rmse_deg']:.3f} deg (max {smoothed['heading_max_deg']:.3f})"
         )
-        for name in COPIES
-    ],
-)
-def test_re_encoded_copies_meet_the_goal_in_99_percent_of_the_frames(copies, name):
-    summary, _, _ = copies[name]
-    assert _accuracy(summary)["within_goal"] >= 0.99
+    assert smoothed["within_goal"] >= 0.99
+    assert smoothed["heading_rmse_deg"] < _accuracy(summary)["heading_rmse_deg"]
 
 
 def test_the_tracker_table_round_trips():

@@ -17,7 +17,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from wmrlab.experiments.cli.main import main
-from wmrlab.experiments.outputs.track import POSE_COLUMNS
+from wmrlab.experiments.outputs.track import POSE_COLUMNS, SMOOTHED_COLUMNS
 from wmrlab.sim_camera import Renderer, RobotSpec, Scene, SensorSpec, constant_twist
 from wmrlab.sim_camera.scene import default_scene
 from wmrlab.vision.camera import default_camera
@@ -100,10 +100,19 @@ def test_two_markers_in_an_image_sequence_one_track_each_against_the_truth(
         "overlay.mp4",
         "poses.csv",
         "recording.rrd",
+        "smoothed.csv",
         "track.json",
     ]
     table = rows(out / "poses.csv")
     assert list(table[0]) == list(POSE_COLUMNS)
+    smoothed = rows(out / "smoothed.csv")
+    assert list(smoothed[0]) == list(SMOOTHED_COLUMNS)
+    assert [(r["frame"], r["t"], r["marker_id"]) for r in smoothed] == [
+        (r["frame"], r["t"], r["marker_id"]) for r in table
+    ]
+    for r, p in zip(smoothed, table, strict=True):
+        d = math.hypot(float(r["x"]) - float(p["x_true"]), float(r["y"]) - float(p["y_true"]))
+        assert d < 1e-3 and 0 < float(r["sigma_theta"]) <= float(p["sigma_theta"])  # = at the end
     assert len(table) == 2 * N_FRAMES
     assert [int(r["marker_id"]) for r in table[:4]] == [0, 3, 0, 3]
     for r in table:
@@ -124,6 +133,8 @@ def test_two_markers_in_an_image_sequence_one_track_each_against_the_truth(
         assert (m["found"], m["predicted"], m["lost"]) == (N_FRAMES, 0, 0)
         assert m["accuracy"]["measured"]["within_goal"] == 1.0
         assert m["accuracy"]["measured"]["position_rmse"] < 5e-4
+        assert m["accuracy"]["smoothed"]["within_goal"] == 1.0
+    assert summary["smoothed"] is True and summary["settings"]["smooth"] is True
     with av.open(str(out / "overlay.mp4")) as c:
         assert sum(1 for _ in c.decode(video=0)) == N_FRAMES
     counts: dict[str, int] = {}
@@ -155,6 +166,25 @@ def test_a_video_file_gives_the_same_poses_as_its_frames_as_images(footage, tmp_
     for a, b in zip(video, images, strict=True):
         assert a["t"] == b["t"]
         assert a["x_meas"] == b["x_meas"] and a["theta_meas"] == b["theta_meas"]
+
+
+def test_no_smooth_writes_no_smoothed_track(footage, tmp_path):
+    code, out = _track(
+        footage,
+        tmp_path,
+        footage / "frames",
+        "--fps",
+        "30",
+        "--no-video",
+        "--no-rerun",
+        "--no-smooth",
+        "--truth",
+        footage / "truth.csv",
+    )
+    assert code == 0
+    assert not (out / "smoothed.csv").exists()
+    summary = json.loads((out / "track.json").read_text())
+    assert summary["smoothed"] is False and "smoothed" not in summary["markers"]["0"]["accuracy"]
 
 
 @pytest.mark.slow
@@ -252,6 +282,11 @@ def test_a_live_capture_stops_at_its_duration(footage, tmp_path, monkeypatch):
     assert code == 0
     summary = json.loads((out / "track.json").read_text())
     assert summary["frames"] == 16 and summary["stopped_by_user"] is False  # t = 0 .. 0.5 s
+    assert summary["smoothed"] is False and not (out / "smoothed.csv").exists()  # live: off
+    code, out = _track(
+        footage, tmp_path / "b", "0", "--duration", "0.5", "--no-video", "--no-rerun", "--smooth"
+    )
+    assert code == 0 and len(rows(out / "smoothed.csv")) == 16
 
 
 # ------------------------------------------------------------------------------------------
