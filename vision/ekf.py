@@ -240,18 +240,24 @@ def _unicycle_step(m, P, F, Q, FP, h, qa, qw, ql):
     Q[2, 2] = qw * h**3 / 3.0
     Q[2, 4] = Q[4, 2] = qw * h**2 / 2.0
     Q[4, 4] = qw * h
-    for i in range(5):
-        for j in range(5):
-            acc = 0.0
-            for k in range(5):
-                acc += F[i, k] * P[k, j]
-            FP[i, j] = acc
+    _matmul5(F, P, FP)
     for i in range(5):
         for j in range(5):
             acc = 0.0
             for k in range(5):
                 acc += FP[i, k] * F[j, k]
             P[i, j] = acc + Q[i, j]
+
+
+@njit(cache=True, nogil=True)
+def _matmul5(A, B, out):
+    """``out = A @ B`` for (5, 5) arrays, summed in index order."""
+    for i in range(5):
+        for j in range(5):
+            acc = 0.0
+            for k in range(5):
+                acc += A[i, k] * B[k, j]
+            out[i, j] = acc
 
 
 @njit(cache=True, nogil=True)
@@ -284,12 +290,7 @@ def _predict_steps_jacobian(mean, cov, h, n, qa, qw, ql):
     JJ = np.empty((5, 5))
     for _ in range(n):
         _unicycle_step(m, P, F, Q, FP, h, qa, qw, ql)
-        for i in range(5):
-            for j in range(5):
-                acc = 0.0
-                for k in range(5):
-                    acc += F[i, k] * J[k, j]
-                JJ[i, j] = acc
+        _matmul5(F, J, JJ)
         J[:, :] = JJ
     return m, P, J
 

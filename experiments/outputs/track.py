@@ -103,17 +103,8 @@ class PosesWriter:
     abort = close
 
 
-SMOOTHED_COLUMNS = (
-    "frame",
-    "t",
-    "marker_id",
-    "x",
-    "y",
-    "theta",
-    "sigma_x",
-    "sigma_y",
-    "sigma_theta",
-)
+#: ``smoothed.csv``'s columns: the frame, the marker and ``poses.csv``'s pose and sigmas.
+SMOOTHED_COLUMNS = POSE_COLUMNS[:3] + POSE_COLUMNS[4:10]
 
 
 def write_smoothed(path: Path, summary) -> None:
