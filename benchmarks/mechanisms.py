@@ -22,7 +22,10 @@ after. A mechanism whose wall ratio's range straddles 1 has no effect beyond the
 - ``local-blur``: the optics blur applied only around the robots, over the background blurred
   once (off: the whole image blurred every frame), on a field run (camcorder sensor);
 - ``busy-render-off``: a local cluster with as many workers as cores runs its camera runs
-  without render helpers (off: each camera run starts one), on ``wmrlab reproduce --quick``.
+  without render helpers (off: each camera run starts one), on ``wmrlab sweep`` of
+  ``benchmarks/camera_sweep.toml`` (4 camera runs of 60 s on a worker per core). The
+  CPU figure of a cluster command counts only the processes waited for (not a worker's
+  helpers), so its wall time is the figure.
 
     python benchmarks/mechanisms.py [--pairs N >= 3] [--cold] [--only NAME,...]
 """
@@ -62,7 +65,7 @@ COMMANDS = {
         ["run", "field-round-rectangle", "--duration", "20", "--no-video", "--no-rerun"],
         False,
     ),
-    "busy-render-off": (["reproduce", "--quick"], False),
+    "busy-render-off": (["sweep", str(HERE / "camera_sweep.toml")], False),
 }
 
 

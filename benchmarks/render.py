@@ -10,6 +10,11 @@ shot + read noise over the whole frame, 8-bit output, ground truth) with the def
 radius circle about the field centre at 0.5 m/s (and at 1.5 m/s), so the robot is at a new
 place in every frame and always in view. Construction (the cached
 static background) and the first frame (compilation or cache load) are not timed.
+
+Then the camcorder sensor (``SensorSpec(model="dv-camcorder")``: interlaced, optics blur, DV
+coding) at 720x480, 0.5 m/s, with ``RenderQuality(local_blur=...)`` on and off in turn,
+``--pairs`` times: the median ms per frame of each and their ratio per pair, the effect of the
+``local-blur`` switch on the render alone.
 """
 
 from __future__ import annotations
@@ -31,15 +36,17 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from wmrlab.sim_camera.motion import constant_twist  # noqa: E402
-from wmrlab.sim_camera.render import Renderer  # noqa: E402
+from wmrlab.sim_camera.render import Renderer, RenderQuality  # noqa: E402
 from wmrlab.sim_camera.scene import default_scene  # noqa: E402
 from wmrlab.sim_camera.sensor import SensorSpec  # noqa: E402
 from wmrlab.vision.camera import default_camera  # noqa: E402
 
 
-def bench(width: int, height: int, frames: int, speed: float, omega: float) -> tuple:
+def bench(
+    width: int, height: int, frames: int, speed: float, omega: float, sensor=None, quality=None
+) -> tuple:
     camera = default_camera(width, height)
-    renderer = Renderer(camera, default_scene(), SensorSpec())
+    renderer = Renderer(camera, default_scene(), sensor or SensorSpec(), quality)
     motion = constant_twist(np.array([0.0, -0.8, 0.0]), speed, omega)
     rng = np.random.default_rng(0)
     renderer.render(0.0, motion, rng)  # warm-up
@@ -57,6 +64,7 @@ def bench(width: int, height: int, frames: int, speed: float, omega: float) -> t
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=300)
+    parser.add_argument("--pairs", type=int, default=3, help="local-blur on/off pairs")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -70,6 +78,17 @@ def main() -> None:
                 f"{width}x{height}  v={speed:.1f} m/s w={omega:.2f} rad/s  "
                 f"median {med:.2f} ms/frame  (p90 {p90:.2f} ms, {n_t} time samples)"
             )
+    dv = SensorSpec(model="dv-camcorder")
+    on, off = [], []
+    for _ in range(args.pairs):
+        on.append(bench(720, 480, args.frames, 0.5, 0.625, dv, RenderQuality(local_blur=True))[0])
+        off.append(bench(720, 480, args.frames, 0.5, 0.625, dv, RenderQuality(local_blur=False))[0])
+    ratios = sorted(b / a for a, b in zip(on, off, strict=True))
+    print(
+        f"720x480 dv-camcorder  local-blur on {np.median(on):.2f} ms/frame, off "
+        f"{np.median(off):.2f} ms/frame; off/on {np.median(ratios):.2f} "
+        f"({ratios[0]:.2f}-{ratios[-1]:.2f}), {args.pairs} pairs"
+    )
 
 
 if __name__ == "__main__":
