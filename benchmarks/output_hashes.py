@@ -127,7 +127,7 @@ def content_hash(path: Path) -> str:
         data = _rrd_content(path)
     else:
         data = path.read_bytes()
-    return hashlib.sha256(data).hexdigest()[:16]
+    return hashlib.sha256(data).hexdigest()
 
 
 def main() -> None:
@@ -150,7 +150,7 @@ def main() -> None:
     (out / "locate.json").write_text(located)
     for path in sorted(out.rglob("*")):
         if path.is_file() and path.name not in (".wmrlab-output.json", STAMP):
-            print(content_hash(path), path.relative_to(out).as_posix())
+            print(content_hash(path)[:16], path.relative_to(out).as_posix())
 
 
 if __name__ == "__main__":

@@ -36,16 +36,7 @@ def camera_to_toml(cam: Camera) -> str:
         "# field frame: origin at the field centre, x along the 3 m side, z up.\n"
         "# dist: k1, k2, p1, p2, k3.\n"
     )
-    data = {
-        "width": int(cam.width),
-        "height": int(cam.height),
-        "fps": float(cam.fps),
-        "K": [[float(v) for v in row] for row in cam.K],
-        "dist": [float(v) for v in cam.dist],
-        "rvec": [float(v) for v in cam.rvec],
-        "tvec": [float(v) for v in cam.tvec],
-    }
-    return header + tomli_w.dumps(data)
+    return header + tomli_w.dumps(cam.to_dict())
 
 
 def camera_from_toml(text: str) -> Camera:

@@ -104,17 +104,7 @@ def test_truth_and_estimate_both_visible_where_they_coincide(setup):
         fr = (
             record(renderer, t, pose, offset=(0.0, 0.0, 0.0))
             if k == len(ts) - 1
-            else (
-                SimpleNamespace(
-                    t=t,
-                    image=np.full((camera.height, camera.width), 90, np.uint8),
-                    truth=pose,
-                    found=True,
-                    estimate=pose.copy(),
-                    corners_px=None,
-                    status="tracking",
-                )
-            )
+            else _grey_frame(camera, t, pose)
         )
         out = drawer.draw(fr, row(e1=0.001))
     # Along the first metre of the trail (away from the robot at the end), count pixels that
@@ -123,6 +113,19 @@ def test_truth_and_estimate_both_visible_where_they_coincide(setup):
     # the truth shows between them, the dots (3 px) on either side of them.
     green, red, blue = _clear_colours(out, camera, e)
     assert green.sum() > 20 and red.sum() > 20 and blue.sum() > 20, (green.sum(), red.sum())
+
+
+def _grey_frame(camera, t, pose):
+    """A tracking frame at ``t`` on a grey image, its estimate exactly on the truth ``pose``."""
+    return SimpleNamespace(
+        t=t,
+        image=np.full((camera.height, camera.width), 90, np.uint8),
+        truth=pose,
+        found=True,
+        estimate=pose.copy(),
+        corners_px=None,
+        status="tracking",
+    )
 
 
 def _clear_colours(out, camera, e, n: int = 60):
@@ -143,16 +146,7 @@ def _follow(drawer, camera, e, ts, offset=(0.0, 0.0)):
     and the truth ``offset`` (m) off the reference; returns the last image."""
     for k, t in enumerate(ts):
         pose = np.array([e.x[k] + offset[0], e.y[k] + offset[1], e.theta[k]])
-        fr = SimpleNamespace(
-            t=t,
-            image=np.full((camera.height, camera.width), 90, np.uint8),
-            truth=pose,
-            found=True,
-            estimate=pose.copy(),
-            corners_px=None,
-            status="tracking",
-        )
-        out = drawer.draw(fr, row(x_r=e.x[k], y_r=e.y[k]))
+        out = drawer.draw(_grey_frame(camera, t, pose), row(x_r=e.x[k], y_r=e.y[k]))
     return out
 
 

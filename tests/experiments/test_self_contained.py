@@ -5,8 +5,8 @@ benchmarks/output_hashes.py does)."""
 
 from __future__ import annotations
 
-import csv
 import hashlib
+import importlib.util
 import json
 import shutil
 import subprocess
@@ -29,32 +29,18 @@ ROOT = Path(__file__).resolve().parents[2]
 WHEEL_PID = ROOT / "examples" / "wheel_pid.py"
 
 
-def _strip(obj):
-    """metrics.json without its measured times (as benchmarks/output_hashes.py leaves out)."""
-    if isinstance(obj, dict):
-        return {
-            k: _strip(v)
-            for k, v in obj.items()
-            if not (k.startswith("wall_time") or k == "real_time_factor" or "compute" in k)
-        }
-    if isinstance(obj, list):
-        return [_strip(v) for v in obj]
-    return obj
+def _load_output_hashes():
+    """benchmarks/output_hashes.py, whose ``content_hash`` leaves out what is wall-clock by
+    nature (one list of those fields for the benchmark and these tests)."""
+    spec = importlib.util.spec_from_file_location(
+        "output_hashes", ROOT / "benchmarks" / "output_hashes.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
-def content_hash(path: Path) -> str:
-    """Hash of an output file, its wall-clock fields left out: frames.csv's compute_ms
-    column, metrics.json's measured times."""
-    if path.name == "frames.csv":
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
-        i = rows[0].index("compute_ms")
-        data = json.dumps([r[:i] + r[i + 1 :] for r in rows]).encode()
-    elif path.suffix == ".json":
-        data = json.dumps(_strip(json.loads(path.read_text())), sort_keys=True).encode()
-    else:
-        data = path.read_bytes()
-    return hashlib.sha256(data).hexdigest()
+content_hash = _load_output_hashes().content_hash
 
 
 def _inputs(src: Path) -> Path:
