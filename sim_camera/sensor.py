@@ -429,7 +429,7 @@ def psf_kernel(sigma: float) -> np.ndarray:
     -------
     ndarray of shape (2 ceil(4 sigma) + 1,), float64
     """
-    r = max(1, math.ceil(4.0 * sigma))
+    r = (psf_kernel_size(sigma) - 1) // 2
     i = np.arange(-r, r + 1, dtype=np.float64)
 
     def kernel(s: float) -> np.ndarray:

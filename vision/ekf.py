@@ -481,16 +481,19 @@ def restarts(prior: FilterState, t: float, cfg: TrackerConfig) -> bool:
     """Whether a camera pose at ``t`` (s) re-initialises the filter (``prior`` predicted to
     ``t``) rather than updating it: before the first pose, after ``coast_time`` without one,
     or after ``reinit_after`` gated ones."""
-    lost = prior.last_pose_t is None or t - prior.last_pose_t > cfg.coast_time
-    return not prior.initialised or lost or prior.n_gated >= cfg.reinit_after
+    return not prior.initialised or _lost(prior, t, cfg) or prior.n_gated >= cfg.reinit_after
+
+
+def _lost(prior: FilterState, t: float, cfg: TrackerConfig) -> bool:
+    """No camera pose accepted within ``coast_time`` before ``t``."""
+    return prior.last_pose_t is None or t - prior.last_pose_t > cfg.coast_time
 
 
 def reinitialise(prior, t, pose, sigma, covariance, cfg) -> FilterState:
     """The state a camera pose starts where :func:`restarts` says so (the velocity kept
     unless the track was lost); ``sigma`` (3,) or ``covariance`` (3, 3) as in
     :func:`initialise`."""
-    lost = prior.last_pose_t is None or t - prior.last_pose_t > cfg.coast_time
-    vel = None if not prior.initialised or lost else prior.mean[3:]
+    vel = None if not prior.initialised or _lost(prior, t, cfg) else prior.mean[3:]
     return initialise(t, pose, sigma, cfg, vel, covariance)
 
 

@@ -246,6 +246,7 @@ def _track_into(staging: Path, footage, tracker, markers, camera, truth, args) -
     # packets on that thread): they draw and encode while the next frame is tracked.
     workers = [BackgroundObservers(outputs)] if outputs else []
     live = footage.kind == "camera"
+    smooth = _smooth(args, live)
     bar = tqdm(
         total=footage.expected_frames,
         desc="track",
@@ -270,7 +271,7 @@ def _track_into(staging: Path, footage, tracker, markers, camera, truth, args) -
                 progress=bar.update,
                 should_stop=(lambda: stop.is_set()) if stop is not None else None,
                 keep_images=bool(outputs),
-                smoothed_csv=staging / "smoothed.csv" if _smooth(args, live) else None,
+                smoothed_csv=staging / "smoothed.csv" if smooth else None,
             )
             stopped = stop is not None and stop.is_set()
     except BaseException:
@@ -287,7 +288,7 @@ def _track_into(staging: Path, footage, tracker, markers, camera, truth, args) -
     summary["stopped_by_user"] = stopped
     summary["wall_time"] = wall
     summary["frames_per_second"] = summary["frames"] / wall if wall > 0 else None
-    summary["settings"] = _settings(args, tracker, markers)
+    summary["settings"] = _settings(args, tracker, markers, smooth)
     write_track_json(staging / "track.json", summary)
     return summary
 
@@ -330,17 +331,15 @@ def _media_outputs(staging, footage, camera, markers, truth, args) -> list:
     return outputs
 
 
-def _settings(args, tracker, markers) -> dict:
+def _settings(args, tracker, markers, smooth: bool) -> dict:
     import dataclasses
-
-    from wmrlab.experiments.footage import is_device
 
     return {
         "camera": str(args.camera),
         "params": None if args.params is None else str(args.params),
         "timestamps": None if args.timestamps is None else str(args.timestamps),
         "truth": None if args.truth is None else str(args.truth),
-        "smooth": _smooth(args, is_device(args.source)),
+        "smooth": smooth,
         "markers": [dataclasses.asdict(m) for m in markers],
         "detector": tracker.estimator.params.to_dict(),
         "tracker": dataclasses.asdict(tracker.config),
